@@ -1,0 +1,41 @@
+# Two entry points (see README): `make run` and `make test`. Both create the virtual
+# environment on first use, so each works on a fresh machine.
+PYTHON ?= python3
+VENV ?= .venv
+# The torch build to install before the package. The default is the release this project is
+# tested with; pip takes a CPU wheel where one is provided locally and the platform default
+# (CUDA on Linux x86_64) elsewhere. Override e.g. `make TORCH_SPEC="torch>=2.11" test`.
+TORCH_SPEC ?= torch==2.13.0
+# Threads for torch in the demo and tests; oversubscribing small machines is several times slower.
+export OMP_NUM_THREADS ?= 1
+
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.coxq-installed
+
+.PHONY: setup run test test-slow bench clean
+
+$(STAMP): pyproject.toml Makefile
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet "$(TORCH_SPEC)"
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $@
+
+setup: $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/coxq-demo $(ARGS)
+
+# pytest exits 5 when it collected no test: that is a failure here, never a silent pass.
+test: $(STAMP)
+	@$(BIN)/python -m pytest $(PYTEST_ARGS); rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing" >&2; exit 1; fi; exit $$rc
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -m slow $(PYTEST_ARGS)
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_toy_hazard.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache

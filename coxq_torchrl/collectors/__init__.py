@@ -1,0 +1,1 @@
+"""collectors (filled by later issues; see DESIGN.md §2)."""

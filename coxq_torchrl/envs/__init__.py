@@ -1,0 +1,22 @@
+"""Safe task families as TorchRL envs with one contract (DESIGN.md §3).
+
+Importing this package registers every task with :func:`make_env` and the velocity tasks as
+gymnasium ids ``coxq/<name>``.
+"""
+
+from coxq_torchrl.envs import velocity  # noqa: F401  (registers the Safe Velocity tasks)
+from coxq_torchrl.envs.cost_info import CostInfoReader
+from coxq_torchrl.envs.make import make_env, safe_env_transforms
+from coxq_torchrl.envs.registry import TaskInfo, available_envs, get_task, register_task
+from coxq_torchrl.envs.safety_gymnasium import adapt_safety_gymnasium
+
+__all__ = [
+    "CostInfoReader",
+    "TaskInfo",
+    "adapt_safety_gymnasium",
+    "available_envs",
+    "get_task",
+    "make_env",
+    "register_task",
+    "safe_env_transforms",
+]

@@ -1,0 +1,1 @@
+"""modules (filled by later issues; see DESIGN.md §2)."""

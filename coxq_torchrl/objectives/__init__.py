@@ -1,0 +1,1 @@
+"""objectives (filled by later issues; see DESIGN.md §2)."""

@@ -1,0 +1,1 @@
+"""trainers (filled by later issues; see DESIGN.md §2)."""

@@ -1,0 +1,6 @@
+"""Transforms: the canonical cost entry, episode sums, and (later) the exploration budget."""
+
+from coxq_torchrl.transforms.cost_signal import CostSignal, missing_cost_error
+from coxq_torchrl.transforms.episode_sum import EpisodeSum
+
+__all__ = ["CostSignal", "EpisodeSum", "missing_cost_error"]

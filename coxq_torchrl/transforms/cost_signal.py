@@ -1,0 +1,110 @@
+"""The canonical per-step cost entry: float32, shaped exactly like the reward."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.data import Composite, Unbounded
+from torchrl.envs.transforms import Transform
+
+__all__ = ["CostSignal", "missing_cost_error"]
+
+
+def missing_cost_error(key: NestedKey, where: str) -> KeyError:
+    """The error raised wherever a cost signal is expected but absent.
+
+    A constrained agent that silently reads a missing cost as zero believes it is perfectly safe,
+    so every component raises this instead of defaulting.
+    """
+    return KeyError(
+        f"cost signal {key!r} not found in {where}. COX-Q needs a per-step cost from the "
+        f"environment and never treats a missing one as zero: emit it as an observation entry "
+        f"(or an info entry read by coxq_torchrl.envs.CostInfoReader), or point `cost_key` at "
+        f"the entry your environment uses."
+    )
+
+
+class CostSignal(Transform):
+    """Turn whatever cost entry an environment emits into the project's canonical one.
+
+    Environments report the per-step cost in different forms: TorchRL's ``SafetyGymnasiumEnv``
+    writes a float64 scalar ``"cost"``, a gymnasium info entry read by
+    :class:`~coxq_torchrl.envs.CostInfoReader` is a float64 scalar too, and a batched env adds
+    leading dims. Downstream code (losses, budgets, episode sums) assumes one form, so this
+    transform casts the entry to float32 and reshapes it to the reward's shape (trailing dim 1),
+    in the step output and at reset (DESIGN.md §3). The observation spec is rewritten to match.
+
+    A missing cost is an error, never a zero: building the transformed spec fails with a
+    ``KeyError`` if the parent env does not declare the key, and so does a step or reset whose
+    output lacks it.
+
+    Args:
+        cost_key: the cost entry, read and written in place. Defaults to ``"cost"``.
+        reward_key: the reward entry whose shape the cost takes. Defaults to ``"reward"``.
+
+    Examples:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from coxq_torchrl.envs import make_env
+        >>> from coxq_torchrl.envs.toy_hazard import ToyHazardEnv
+        >>> env = TransformedEnv(ToyHazardEnv(batch_size=[3]), CostSignal())
+        >>> td = env.rollout(2)
+        >>> td["next", "cost"].shape, td["next", "cost"].dtype
+        (torch.Size([3, 2, 1]), torch.float32)
+    """
+
+    def __init__(self, cost_key: NestedKey = "cost", reward_key: NestedKey = "reward") -> None:
+        super().__init__(in_keys=[cost_key], out_keys=[cost_key])
+        self.cost_key = cost_key
+        self.reward_key = reward_key
+
+    def _event_shape(self) -> torch.Size:
+        """The reward's shape without the env's batch dims (usually ``(1,)``)."""
+        parent = self.parent
+        if parent is None:
+            raise RuntimeError("CostSignal must be attached to an environment before use.")
+        reward_spec = parent.full_reward_spec
+        if self.reward_key not in reward_spec.keys(True, True):
+            raise KeyError(
+                f"CostSignal(reward_key={self.reward_key!r}): the env has no such reward entry; "
+                f"reward keys are {list(parent.reward_keys)}."
+            )
+        return reward_spec[self.reward_key].shape[len(parent.batch_size) :]
+
+    def _canonical(self, data: TensorDictBase, where: str) -> TensorDictBase:
+        cost = data.get(self.cost_key, None)
+        if cost is None:
+            raise missing_cost_error(self.cost_key, where)
+        shape = (*data.batch_size, *self._event_shape())
+        if cost.numel() != torch.Size(shape).numel():
+            raise ValueError(
+                f"cost entry {self.cost_key!r} has shape {tuple(cost.shape)}, which cannot be "
+                f"reshaped to the reward's shape {shape}: the env must emit one cost per reward."
+            )
+        data.set(self.cost_key, cost.to(torch.float32).reshape(shape))
+        return data
+
+    def _step(
+        self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
+    ) -> TensorDictBase:
+        return self._canonical(next_tensordict, "the step output")
+
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        return self._canonical(tensordict_reset, "the reset output")
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        # Used when the transform is applied outside an env (e.g. on stored data).
+        return self._canonical(next_tensordict, "the input tensordict")
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        if self.cost_key not in observation_spec.keys(True, True):
+            raise missing_cost_error(self.cost_key, "the environment's observation spec")
+        parent = self.parent
+        observation_spec[self.cost_key] = Unbounded(
+            shape=(*parent.batch_size, *self._event_shape()),
+            dtype=torch.float32,
+            device=observation_spec.device,
+        )
+        return observation_spec
