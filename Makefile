@@ -26,8 +26,9 @@ setup: $(STAMP)
 run: $(STAMP)
 	$(BIN)/coxq-demo $(ARGS)
 
-# pytest exits 5 when it collected no test: that is a failure here, never a silent pass.
+# Lint, then the tests. pytest exits 5 when it collected no test: that is a failure here, never a silent pass.
 test: $(STAMP)
+	$(BIN)/ruff check coxq_torchrl tests benchmarks
 	@$(BIN)/python -m pytest $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing" >&2; exit 1; fi; exit $$rc
 

@@ -4,15 +4,21 @@ Importing this package registers every task with :func:`make_env` and the veloci
 gymnasium ids ``coxq/<name>``.
 """
 
-from coxq_torchrl.envs import velocity  # noqa: F401  (registers the Safe Velocity tasks)
+from coxq_torchrl.envs import (
+    dmc_velocity,  # noqa: F401  (registers the dm-control tasks)
+    toy_hazard,  # noqa: F401  (registers ToyHazard-v0)
+    velocity,  # noqa: F401  (registers the Safe Velocity tasks)
+)
 from coxq_torchrl.envs.cost_info import CostInfoReader
 from coxq_torchrl.envs.make import make_env, safe_env_transforms
 from coxq_torchrl.envs.registry import TaskInfo, available_envs, get_task, register_task
 from coxq_torchrl.envs.safety_gymnasium import adapt_safety_gymnasium
+from coxq_torchrl.envs.toy_hazard import ToyHazardEnv
 
 __all__ = [
     "CostInfoReader",
     "TaskInfo",
+    "ToyHazardEnv",
     "adapt_safety_gymnasium",
     "available_envs",
     "get_task",

@@ -61,8 +61,10 @@ def make_env(
 
     Args:
         name: a registered task; see :func:`available_envs`.
-        seed: seeds the env (sub-env ``i`` of a batched env gets ``seed + i``). ``None`` leaves
-            the env unseeded.
+        seed: seeds the env with ``env.set_seed(seed)``. The copies of a batched env get
+            distinct seeds derived from it by TorchRL (copy 0 gets ``seed`` itself); a natively
+            batched task draws every member from one generator seeded with ``seed``. ``None``
+            leaves the env unseeded.
         device: device of the env's tensors.
         num_envs: ``> 1`` gives a batch of envs with batch size ``[num_envs]``: natively batched
             tasks (the toy CMDP) grow their own batch; the others become a TorchRL

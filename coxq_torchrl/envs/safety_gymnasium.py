@@ -23,7 +23,8 @@ def adapt_safety_gymnasium(env: EnvBase) -> TransformedEnv:
 
     Examples:
         >>> from torchrl.envs.libs.safety_gymnasium import SafetyGymnasiumEnv
-        >>> env = adapt_safety_gymnasium(SafetyGymnasiumEnv("SafetyPointGoal1-v0"))  # doctest: +SKIP
+        >>> base = SafetyGymnasiumEnv("SafetyPointGoal1-v0")  # doctest: +SKIP
+        >>> env = adapt_safety_gymnasium(base)  # doctest: +SKIP
         >>> env.rollout(3)["next", "cost"].dtype  # doctest: +SKIP
         torch.float32
     """

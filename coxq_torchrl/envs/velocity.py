@@ -21,7 +21,13 @@ from torchrl.envs import EnvBase, GymWrapper
 
 from coxq_torchrl.envs.cost_info import CostInfoReader
 
-__all__ = ["VelocityTask", "VELOCITY_TASKS", "VelocityCost", "make_velocity_gym_env", "build_velocity"]
+__all__ = [
+    "VELOCITY_TASKS",
+    "VelocityCost",
+    "VelocityTask",
+    "build_velocity",
+    "make_velocity_gym_env",
+]
 
 GYM_NAMESPACE = "coxq"
 

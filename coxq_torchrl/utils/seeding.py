@@ -16,7 +16,7 @@ _MAX_SEED = 2**32 - 1  # NumPy's legacy global RNG accepts at most 32-bit seeds
 def seed_everything(seed: int, env: EnvBase | None = None) -> int:
     """Seed Python's ``random``, NumPy's global RNG, torch (CPU and CUDA) and optionally an env.
 
-    A batched TorchRL env seeds its sub-env ``i`` with ``seed + i``.
+    A batched TorchRL env derives distinct seeds for its copies from ``seed``.
 
     Args:
         seed: an integer in ``[0, 2**32 - 1]``.
