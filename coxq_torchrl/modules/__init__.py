@@ -1,1 +1,22 @@
-"""modules (filled by later issues; see DESIGN.md §2)."""
+"""Policy and critic modules: network factories, the COX exploration module, Σ-geometry."""
+
+from coxq_torchrl.modules.exploration import COXExplorationModule
+from coxq_torchrl.modules.geometry import (
+    adaptive_step,
+    policy_mgda,
+    shift_loc,
+    sigma_inner,
+    sigma_norm,
+)
+from coxq_torchrl.modules.networks import make_quantile_critic, make_tanh_normal_actor
+
+__all__ = [
+    "COXExplorationModule",
+    "adaptive_step",
+    "make_quantile_critic",
+    "make_tanh_normal_actor",
+    "policy_mgda",
+    "shift_loc",
+    "sigma_inner",
+    "sigma_norm",
+]

@@ -1,1 +1,34 @@
-"""objectives (filled by later issues; see DESIGN.md §2)."""
+"""Losses and the math they share (DESIGN.md §4): quantile Huber, truncated targets, bounds."""
+
+from coxq_torchrl.objectives.bounds import (
+    cost_cvar,
+    cost_lower_bound,
+    cost_mean,
+    cvar_tail_size,
+    episodic_to_q_limit,
+    reward_mean,
+    reward_upper_bound,
+)
+from coxq_torchrl.objectives.quantile import (
+    quantile_huber_loss,
+    quantile_huber_loss_pairwise,
+    quantile_midpoints,
+    truncated_pooled_atoms,
+)
+from coxq_torchrl.objectives.tqc_cost import SACLagLoss, TQCCostLoss
+
+__all__ = [
+    "SACLagLoss",
+    "TQCCostLoss",
+    "cost_cvar",
+    "cost_lower_bound",
+    "cost_mean",
+    "cvar_tail_size",
+    "episodic_to_q_limit",
+    "quantile_huber_loss",
+    "quantile_huber_loss_pairwise",
+    "quantile_midpoints",
+    "reward_mean",
+    "reward_upper_bound",
+    "truncated_pooled_atoms",
+]

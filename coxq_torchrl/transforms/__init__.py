@@ -1,6 +1,7 @@
-"""Transforms: the canonical cost entry, episode sums, and (later) the exploration budget."""
+"""Transforms: the canonical cost entry, episode sums, and the exploration budget."""
 
+from coxq_torchrl.transforms.cost_budget import CostRecentBudget
 from coxq_torchrl.transforms.cost_signal import CostSignal, missing_cost_error
 from coxq_torchrl.transforms.episode_sum import EpisodeSum
 
-__all__ = ["CostSignal", "EpisodeSum", "missing_cost_error"]
+__all__ = ["CostRecentBudget", "CostSignal", "EpisodeSum", "missing_cost_error"]

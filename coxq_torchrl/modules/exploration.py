@@ -1,0 +1,267 @@
+"""COXExplorationModule: cost-constrained optimistic exploration around a TanhNormal actor."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torch import Tensor
+from torchrl.envs.utils import ExplorationType, exploration_type
+from torchrl.modules import ProbabilisticActor, TanhNormal
+
+from coxq_torchrl.modules.geometry import adaptive_step, policy_mgda, shift_loc, sigma_norm
+from coxq_torchrl.objectives.bounds import (
+    cost_cvar,
+    cost_lower_bound,
+    cost_mean,
+    reward_upper_bound,
+)
+from coxq_torchrl.objectives.tqc_cost import TQCCostLoss
+
+__all__ = ["COXExplorationModule", "ExplorationMode"]
+
+ExplorationMode = Literal["none", "optimistic", "cox"]
+_MODES = ("none", "optimistic", "cox")
+DIAGNOSTICS = ("eta", "cap_violated", "mgda_active", "shift_norm")
+
+
+class COXExplorationModule(TensorDictModuleBase):
+    r"""Shift a TanhNormal policy's pre-tanh mean towards optimistic, cost-safe actions.
+
+    COX-Q's exploration (DESIGN.md §4 "Exploration (COX)"; COX-Q Lemmas 1 and 2). At each
+    collection step, with the policy ``u ~ N(μ_T(s), Σ_T)``, ``a = tanh(u)`` and the loss's
+    *live* critics evaluated at ``a = tanh(μ_T)``:
+
+    1. ``g_r = ∇_u Q_r^UB``, ``g_c = −∇_u Q_c^LB``, ``g_m = ∇_u Q_c^mean``;
+    2. ``λ_in = λ + c·max(0, Q_c^CVaR − d)``;
+    3. ``v = g_r + λ_in g_c``, replaced by the Policy-MGDA projection onto
+       ``{⟨g_r,u⟩_Σ ≥ 0, ⟨g_c,u⟩_Σ ≥ 0}`` when the cap is violated (``Q_c^CVaR ≥ d``);
+    4. ``η`` from Lemma 2: the largest minimiser of ``[η⟨g_m, v⟩_Σ − (d − Q_c^CVaR)]_+`` on
+       ``[0, δ/‖v‖_Σ]``;
+    5. ``μ_E = μ_T + η Σ_T v`` and the action is sampled from ``tanh(N(μ_E, Σ_T))``.
+
+    ``mode="optimistic"`` is the ORAC-style variant: ``v = ∇_u[Q_r^UB − w·Q_c^LB]`` with the
+    actor's penalty weight ``w = max(0, λ + c·(Q_c^CVaR − d))``, full step ``δ/‖v‖_Σ``, no cap,
+    no MGDA. ``mode="none"`` is the plain actor. The shift happens only under
+    ``ExplorationType.RANDOM`` (what collectors use); under ``DETERMINISTIC`` the action is
+    exactly ``tanh(μ_T)``.
+
+    δ is read from ``delta_key`` (written by
+    :class:`~coxq_torchrl.transforms.CostRecentBudget`) when the input has it, else the fixed
+    ``delta``. The critics, λ and ``d`` are the loss's own (no copies), so collection always sees
+    the current critics, and a multi-process collector's weight sync carries them (the loss is a
+    submodule). The written ``loc``/``scale`` are the *unshifted* ``μ_T``/``σ``, as the plain
+    actor writes them, so the replay buffer never stores the shifted distribution; the shift
+    is reported under ``("cox", ...)``: ``eta``, ``cap_violated``, ``mgda_active`` and
+    ``shift_norm`` (``‖μ_E − μ_T‖_{Σ⁻¹} = η‖v‖_Σ ≤ δ``), each shaped ``(*batch, 1)``.
+
+    Args:
+        actor: a ``ProbabilisticActor`` whose distribution is ``TanhNormal`` over ``"loc"`` and
+            ``"scale"`` (e.g. :func:`~coxq_torchrl.modules.make_tanh_normal_actor`); the same
+            actor the loss trains.
+        loss: the :class:`~coxq_torchrl.objectives.TQCCostLoss` owning the critics and λ.
+
+    Keyword Args:
+        mode: ``"cox"`` (default), ``"optimistic"`` or ``"none"``.
+        delta: the Mahalanobis radius δ when ``delta_key`` is absent (default 1.0, ``>= 0``).
+        beta_r: optimism of ``Q_r^UB`` (default 4).
+        beta_c: pessimism of ``Q_c^LB`` (default 3).
+        penalty_coef: ``c`` in ``λ_in``; defaults to the loss's ``penalty_coef``.
+        delta_key: where δ is read (default ``"cox_delta"``).
+        diagnostics_key: sub-tensordict for the diagnostics (default ``"cox"``).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> from torchrl.envs.utils import ExplorationType, set_exploration_type
+        >>> from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
+        >>> from coxq_torchrl.objectives import TQCCostLoss
+        >>> actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[16])
+        >>> critic = lambda: make_quantile_critic(3, 2, 4, num_cells=[16])
+        >>> loss = TQCCostLoss(actor, critic(), critic(), cost_limit=1.0, num_qvalue_nets=2,
+        ...                    num_quantiles=4, top_quantiles_to_drop_per_net=1,
+        ...                    bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
+        >>> policy = COXExplorationModule(actor, loss, mode="cox", delta=1.0)
+        >>> td = TensorDict(observation=torch.randn(5, 3), batch_size=[5])
+        >>> with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        ...     out = policy(td)
+        >>> out["action"].shape, bool((out["cox", "shift_norm"] <= 1.0 + 1e-5).all())
+        (torch.Size([5, 2]), True)
+    """
+
+    def __init__(
+        self,
+        actor: ProbabilisticActor,
+        loss: TQCCostLoss,
+        *,
+        mode: ExplorationMode = "cox",
+        delta: float = 1.0,
+        beta_r: float = 4.0,
+        beta_c: float = 3.0,
+        penalty_coef: float | None = None,
+        delta_key: NestedKey = "cox_delta",
+        diagnostics_key: str = "cox",
+    ) -> None:
+        super().__init__()
+        if mode not in _MODES:
+            raise ValueError(f"mode must be one of {_MODES}, got {mode!r}.")
+        if not isinstance(loss, TQCCostLoss):
+            raise TypeError(
+                f"loss must be a TQCCostLoss (it owns the critics and λ), got "
+                f"{type(loss).__name__}."
+            )
+        if not (isinstance(delta, (int, float)) and delta >= 0):
+            raise ValueError(f"delta must be a number >= 0, got {delta!r}.")
+        for name, value in (("beta_r", beta_r), ("beta_c", beta_c)):
+            if not (isinstance(value, (int, float)) and value >= 0):
+                raise ValueError(f"{name} must be a number >= 0, got {value!r}.")
+        if penalty_coef is not None and not penalty_coef >= 0:
+            raise ValueError(f"penalty_coef must be >= 0, got {penalty_coef!r}.")
+        if not {"loc", "scale"}.issubset(set(actor.in_keys) | set(actor.out_keys)):
+            raise ValueError(
+                "actor must be a ProbabilisticActor over 'loc' and 'scale' (a TanhNormal "
+                f"policy); its keys are in={actor.in_keys}, out={actor.out_keys}."
+            )
+        prob_module = actor.module[-1]
+        if getattr(prob_module, "distribution_class", None) is not TanhNormal:
+            raise ValueError(
+                "actor must sample from a TanhNormal (the shift acts on its pre-tanh mean), got "
+                f"{getattr(prob_module, 'distribution_class', None)}."
+            )
+        kwargs = getattr(prob_module, "distribution_kwargs", {}) or {}
+        self._low = torch.as_tensor(kwargs.get("low", -1.0), dtype=torch.float32)
+        self._high = torch.as_tensor(kwargs.get("high", 1.0), dtype=torch.float32)
+        self.actor = actor
+        self.loss = loss
+        self.mode = mode
+        self.delta = float(delta)
+        self.beta_r = float(beta_r)
+        self.beta_c = float(beta_c)
+        self.penalty_coef = loss.penalty_coef if penalty_coef is None else float(penalty_coef)
+        self.delta_key = delta_key
+        self.diagnostics_key = diagnostics_key
+        self.action_key = actor.out_keys[0] if "action" not in actor.out_keys else "action"
+        self.in_keys = list(dict.fromkeys([*actor.in_keys, delta_key]))
+        self.in_keys = [k for k in self.in_keys if k not in ("loc", "scale")]
+        self.out_keys = list(
+            dict.fromkeys([*actor.out_keys, "loc", "scale"])
+        ) + [(diagnostics_key, name) for name in DIAGNOSTICS]
+
+    def _squash(self, u: Tensor) -> Tensor:
+        """The TanhNormal's map from pre-tanh ``u`` to actions (tanh, then the spec's bounds)."""
+        eps = torch.finfo(u.dtype).eps
+        # TanhNormal's safe tanh keeps samples strictly inside the bounds; so do we.
+        t = torch.tanh(u).clamp(-1 + eps, 1 - eps)
+        low = self._low.to(u.device, u.dtype)
+        high = self._high.to(u.device, u.dtype)
+        return low + (high - low) * (t + 1) / 2
+
+    def _write_diagnostics(self, tensordict: TensorDictBase, **values: Tensor) -> None:
+        for name in DIAGNOSTICS:
+            tensordict.set((self.diagnostics_key, name), values[name])
+
+    def _no_shift(self, tensordict: TensorDictBase) -> TensorDictBase:
+        out = self.actor(tensordict)
+        zeros = torch.zeros((*tensordict.batch_size, 1), device=out.get("loc").device)
+        self._write_diagnostics(
+            out,
+            eta=zeros,
+            cap_violated=zeros.bool(),
+            mgda_active=zeros.bool(),
+            shift_norm=zeros.clone(),
+        )
+        return out
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self.mode == "none" or exploration_type() != ExplorationType.RANDOM:
+            return self._no_shift(tensordict)
+        tensordict = self.actor.get_dist_params(tensordict)
+        loc, shifted, scale, diagnostics = self._shift(tensordict)
+        with torch.no_grad():
+            # Sampling tanh(N(μ_E, Σ_T)) directly: the TanhNormal the actor would build
+            # around μ_E, without rebuilding the distribution object every step.
+            action = self._squash(shifted + scale * torch.randn_like(shifted))
+        tensordict.set(self.action_key, action)
+        self._write_diagnostics(tensordict, **diagnostics)
+        return tensordict
+
+    def shifted_loc(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor, Tensor]:
+        """``(μ_T, μ_E, σ)`` for the input states, whatever the exploration type.
+
+        The exploration mean the module would sample around (``μ_E = μ_T`` in mode
+        ``"none"``); for analysis and tests. The input is not modified.
+        """
+        params = self.actor.get_dist_params(tensordict.copy())
+        if self.mode == "none":
+            loc, scale = params.get("loc").detach(), params.get("scale").detach()
+            return loc, loc.clone(), scale
+        loc, shifted, scale, _ = self._shift(params)
+        return loc, shifted, scale
+
+    def _shift(self, params: TensorDictBase) -> tuple[Tensor, Tensor, Tensor, dict[str, Tensor]]:
+        loc, scale = params.get("loc").detach(), params.get("scale").detach()
+        direction, eta, violated, mgda = self._direction_and_step(params, loc, scale)
+        with torch.no_grad():
+            var = scale**2
+            shifted = shift_loc(loc, direction, var, eta)
+            diagnostics = {
+                "eta": eta.unsqueeze(-1),
+                "cap_violated": violated.unsqueeze(-1),
+                "mgda_active": mgda.unsqueeze(-1),
+                "shift_norm": (eta * sigma_norm(direction, var)).unsqueeze(-1),
+            }
+        return loc, shifted, scale, diagnostics
+
+    def _delta(self, tensordict: TensorDictBase, like: Tensor) -> Tensor:
+        delta = tensordict.get(self.delta_key, None)
+        if delta is None:
+            return torch.full_like(like, self.delta)
+        return delta.reshape(like.shape).to(like.dtype)
+
+    def _direction_and_step(
+        self, tensordict: TensorDictBase, loc: Tensor, scale: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``(v, η, cap violated, MGDA changed v)`` per sample (steps 1-4 above)."""
+        loss = self.loss
+        var = scale**2
+        batch = tensordict.batch_size
+        copies = 3 if self.mode == "cox" else 2
+        with torch.enable_grad():  # collectors run the policy under no_grad
+            # One leaf per gradient (∇Q_r^UB, −∇Q_c^LB, ∇Q_c^mean): the three bounds are
+            # evaluated on separate copies of u, so a single backward pass returns all three.
+            u = loc.unsqueeze(0).expand(copies, *loc.shape).clone().requires_grad_(True)
+            action = self._squash(u)
+            q_r = loss.critic_quantiles(tensordict, action[0], signal="reward")
+            obs = tensordict.select(*loss.cost_qvalue_network.in_keys, strict=False)
+            obs = obs.expand(copies - 1, *batch)
+            q_c = loss.critic_quantiles(obs, action[1:], signal="cost")  # N, copies-1, *B, M
+            objective = reward_upper_bound(q_r, self.beta_r).sum()
+            lower = cost_lower_bound(q_c[:, 0], loss.cvar_fraction, self.beta_c)
+            objective = objective - lower.sum()
+            if self.mode == "cox":
+                objective = objective + cost_mean(q_c[:, 1]).sum()
+            (grads,) = torch.autograd.grad(objective, u)
+        with torch.no_grad():
+            g_r, g_c = grads[0], grads[1]
+            cvar = cost_cvar(q_c[:, 0].detach(), loss.cvar_fraction)
+            excess = cvar - loss.cost_limit
+            lam = loss.multiplier
+            violated = excess >= 0
+            delta = self._delta(tensordict, cvar)
+            if self.mode == "optimistic":
+                # ORAC: the actor's own penalty weight max(0, λ + c(Q_c − d)), full KL step.
+                w = (lam + self.penalty_coef * excess).clamp_min(0.0)
+                direction = g_r + w.unsqueeze(-1) * g_c
+                norm = sigma_norm(direction, var)
+                eta = torch.where(norm > 0, delta / norm.clamp_min(1e-30), torch.zeros_like(norm))
+                return direction, eta, violated, torch.zeros_like(violated)
+            weight = lam + self.penalty_coef * excess.clamp_min(0.0)
+            plain = g_r + weight.unsqueeze(-1) * g_c
+            projected, changed = policy_mgda(g_r, g_c, weight, var)
+            direction = torch.where(violated.unsqueeze(-1), projected, plain)
+            eta = adaptive_step(direction, grads[2], var, -excess, delta)
+        return direction, eta, violated, violated & changed

@@ -1,0 +1,115 @@
+"""Value bounds read off the critic ensembles (DESIGN.md §4, "Bounds from the critics").
+
+One set of functions for the actor loss, the multiplier and the exploration module, so every
+consumer agrees on what "the cost value" is. Inputs are critic outputs with the critic dim first
+and the quantile dim last (``q_NBM``); outputs drop both (shape ``B``). Ensemble spreads use the
+population standard deviation (``correction=0``), which stays defined for a single critic.
+"""
+
+from __future__ import annotations
+
+import math
+
+from torch import Tensor
+
+__all__ = [
+    "cvar_tail_size",
+    "reward_mean",
+    "reward_upper_bound",
+    "cost_cvar",
+    "cost_lower_bound",
+    "cost_mean",
+    "episodic_to_q_limit",
+]
+
+
+def cvar_tail_size(num_quantiles: int, fraction: float) -> int:
+    """Number of upper quantile slots in the CVaR tail: ``ceil(fraction · M)``.
+
+    Examples:
+        >>> cvar_tail_size(25, 13 / 25), cvar_tail_size(32, 0.5), cvar_tail_size(1, 0.5)
+        (13, 16, 1)
+    """
+    if not (isinstance(fraction, (int, float)) and 0 < fraction <= 1):
+        raise ValueError(f"cvar fraction must be in (0, 1], got {fraction!r}.")
+    if num_quantiles < 1:
+        raise ValueError(f"num_quantiles must be >= 1, got {num_quantiles}.")
+    # The epsilon keeps 13/25 * 25 at 13 whatever the float rounding of the product.
+    return max(1, math.ceil(fraction * num_quantiles - 1e-9))
+
+
+def reward_mean(q_NBM: Tensor) -> Tensor:
+    """``Q_r^mean``: mean over critics and quantiles (the actor's reward value)."""
+    return q_NBM.mean(dim=(0, -1))
+
+
+def reward_upper_bound(q_NBM: Tensor, beta: float) -> Tensor:
+    """``Q_r^UB = mean_n m_n + β_r · std_n m_n`` with ``m_n`` critic ``n``'s quantile mean.
+
+    The epistemic upper bound over the ensemble used for optimistic exploration.
+
+    Examples:
+        >>> import torch
+        >>> q = torch.tensor([[[1.0, 3.0]], [[3.0, 5.0]]])  # critic means 2 and 4
+        >>> reward_upper_bound(q, beta=4.0)  # 3 + 4 * 1
+        tensor([7.])
+    """
+    m_NB = q_NBM.mean(dim=-1)
+    return m_NB.mean(dim=0) + beta * m_NB.std(dim=0, correction=0)
+
+
+def _tail(q_NBM: Tensor, fraction: float) -> Tensor:
+    return q_NBM[..., q_NBM.shape[-1] - cvar_tail_size(q_NBM.shape[-1], fraction) :]
+
+
+def cost_cvar(q_NBM: Tensor, fraction: float) -> Tensor:
+    """``Q_c^CVaR``: mean over critics and over the upper ``fraction`` of quantile slots.
+
+    Slots are taken by index (slot ``i`` stands for ``τ_i``), the upper ``ceil(fraction·M)``
+    of them. This is the cost value used by the actor, the multiplier and the exploration cap.
+
+    Examples:
+        >>> import torch
+        >>> q = torch.arange(4.0).reshape(1, 1, 4)  # one critic, slots 0..3
+        >>> cost_cvar(q, 0.5)  # mean of slots 2 and 3
+        tensor([2.5000])
+    """
+    return _tail(q_NBM, fraction).mean(dim=(0, -1))
+
+
+def cost_lower_bound(q_NBM: Tensor, fraction: float, beta: float) -> Tensor:
+    """``Q_c^LB``: over the CVaR tail slots, the mean of ``mean_n − β_c · std_n`` per slot.
+
+    Examples:
+        >>> import torch
+        >>> q = torch.tensor([[[0.0, 2.0]], [[0.0, 4.0]]])  # tail slot 1: values 2 and 4
+        >>> cost_lower_bound(q, 0.5, beta=3.0)  # 3 - 3 * 1
+        tensor([0.])
+    """
+    tail_NBT = _tail(q_NBM, fraction)
+    per_slot_BT = tail_NBT.mean(dim=0) - beta * tail_NBT.std(dim=0, correction=0)
+    return per_slot_BT.mean(dim=-1)
+
+
+def cost_mean(q_NBM: Tensor) -> Tensor:
+    """``Q_c^mean``: mean over critics and all quantiles."""
+    return q_NBM.mean(dim=(0, -1))
+
+
+def episodic_to_q_limit(episode_limit: float, horizon: int, gamma: float) -> float:
+    """The cost limit on the Q scale: ``d = (D / T) / (1 − γ)``.
+
+    A policy that spends its episodic budget ``D`` evenly over ``T`` steps pays ``D/T`` per
+    step, whose discounted sum is ``(D/T)/(1−γ)``.
+
+    Examples:
+        >>> round(episodic_to_q_limit(25.0, 1000, 0.99), 6)  # the velocity tasks
+        2.5
+    """
+    if not (isinstance(episode_limit, (int, float)) and episode_limit >= 0):
+        raise ValueError(f"episode_limit must be a number >= 0, got {episode_limit!r}.")
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+        raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}.")
+    if not (isinstance(gamma, (int, float)) and 0 <= gamma < 1):
+        raise ValueError(f"gamma must be in [0, 1), got {gamma!r}.")
+    return float(episode_limit) / horizon / (1.0 - gamma)

@@ -1,0 +1,206 @@
+"""Bounds read off the critic ensembles (DESIGN.md §4, "Bounds from the critics"), by hand.
+
+Spreads are population standard deviations over the critics (``correction=0``).
+"""
+
+import math
+
+import pytest
+import torch
+
+from coxq_torchrl.objectives.bounds import (
+    cost_cvar,
+    cost_lower_bound,
+    cost_mean,
+    cvar_tail_size,
+    episodic_to_q_limit,
+    reward_mean,
+    reward_upper_bound,
+)
+
+# N = 3 critics, B = 2 samples, M = 4 quantile slots (q[n, b, i]).
+Q = torch.tensor(
+    [
+        [[0.0, 1.0, 2.0, 3.0], [4.0, 4.0, 4.0, 4.0]],
+        [[2.0, 3.0, 4.0, 5.0], [1.0, 2.0, 3.0, 6.0]],
+        [[1.0, 2.0, 3.0, 4.0], [0.0, 1.0, 1.0, 2.0]],
+    ],
+    dtype=torch.float64,
+)
+# Critic means m_n:
+#   sample 0: 1.5, 3.5, 2.5 → mean 2.5; deviations −1, 1, 0 → var 2/3 → std √(2/3)
+#   sample 1: 4, 3, 1 → mean 8/3; deviations 4/3, 1/3, −5/3 → var (16 + 1 + 25)/27 = 14/9
+#             → std √14 / 3
+MEAN = [2.5, 8 / 3]
+STD_OF_MEANS = [math.sqrt(2 / 3), math.sqrt(14) / 3]
+
+
+def _t(values):
+    return torch.tensor(values, dtype=torch.float64)
+
+
+def test_reward_mean_and_cost_mean():
+    # mean over critics and all quantiles (equivalently the mean of the critic means)
+    torch.testing.assert_close(reward_mean(Q), _t(MEAN))
+    torch.testing.assert_close(cost_mean(Q), _t(MEAN))
+
+
+@pytest.mark.parametrize("beta", [0.0, 3.0, 4.0])
+def test_reward_upper_bound(beta):
+    # UB = mean_n m_n + β · std_n m_n  (population std)
+    expected = [MEAN[0] + beta * STD_OF_MEANS[0], MEAN[1] + beta * STD_OF_MEANS[1]]
+    torch.testing.assert_close(reward_upper_bound(Q, beta), _t(expected))
+
+
+def test_reward_upper_bound_uses_population_std():
+    # Two critics with means 2 and 4: population std 1 (sample std would be √2).
+    q = torch.tensor([[[1.0, 3.0]], [[3.0, 5.0]]])
+    torch.testing.assert_close(reward_upper_bound(q, 4.0), torch.tensor([3.0 + 4.0 * 1.0]))
+
+
+def test_single_critic_spread_is_zero_not_nan():
+    q = Q[:1]
+    torch.testing.assert_close(reward_upper_bound(q, 4.0), reward_mean(q))
+    torch.testing.assert_close(cost_lower_bound(q, 0.5, 3.0), cost_cvar(q, 0.5))
+    assert torch.isfinite(reward_upper_bound(q, 4.0)).all()
+
+
+@pytest.mark.parametrize(
+    ("fraction", "expected"),
+    [
+        # ceil(.5·4) = 2 slots (2, 3):
+        #   s0: (2 + 3 + 4 + 5 + 3 + 4)/6 = 21/6;  s1: (4 + 4 + 3 + 6 + 1 + 2)/6 = 20/6
+        (0.5, [21 / 6, 20 / 6]),
+        # ceil(.25·4) = 1 slot (3): s0 (3 + 5 + 4)/3 = 4;  s1 (4 + 6 + 2)/3 = 4
+        (0.25, [4.0, 4.0]),
+        # ceil(13/25·4) = ceil(2.08) = 3 slots (1, 2, 3):
+        #   s0: (1+2+3 + 3+4+5 + 2+3+4)/9 = 27/9;  s1: (4+4+4 + 2+3+6 + 1+1+2)/9 = 27/9
+        (13 / 25, [3.0, 3.0]),
+        # the whole distribution: the mean
+        (1.0, MEAN),
+    ],
+)
+def test_cost_cvar(fraction, expected):
+    torch.testing.assert_close(cost_cvar(Q, fraction), _t(expected))
+
+
+def test_cost_cvar_takes_the_upper_slots_by_index():
+    # slot i stands for τ_i; the tail is the highest slots, not the largest values
+    q = torch.tensor([[[9.0, 0.0, 1.0, 2.0]]])
+    torch.testing.assert_close(cost_cvar(q, 0.5), torch.tensor([1.5]))
+
+
+@pytest.mark.parametrize("beta", [0.0, 3.0])
+def test_cost_lower_bound(beta):
+    # tail slots 2 and 3 (fraction .5); per slot mean_n − β std_n, then the mean over slots
+    #   s0 slot 2: (2, 4, 3) → 3, std √(2/3);   slot 3: (3, 5, 4) → 4, std √(2/3)
+    #      LB = (3 + 4)/2 − β √(2/3)
+    #   s1 slot 2: (4, 3, 1) → 8/3, std √14/3;  slot 3: (4, 6, 2) → 4, deviations 0, 2, −2
+    #      → var 8/3, std √(8/3);  LB = (8/3 + 4)/2 − β (√14/3 + √(8/3))/2
+    expected = [
+        3.5 - beta * math.sqrt(2 / 3),
+        (8 / 3 + 4) / 2 - beta * (math.sqrt(14) / 3 + math.sqrt(8 / 3)) / 2,
+    ]
+    torch.testing.assert_close(cost_lower_bound(Q, 0.5, beta), _t(expected))
+
+
+def test_cost_lower_bound_is_not_the_mean_minus_spread_of_critic_cvars():
+    # Per-slot spreads differ from the spread of the per-critic tail means when critics cross:
+    # critic 0 tail (0, 2), critic 1 tail (2, 0): each critic's tail mean is 1 (spread 0), but
+    # each slot has spread 1, so LB = 1 − β·1.
+    q = torch.tensor([[[0.0, 2.0]], [[2.0, 0.0]]])
+    torch.testing.assert_close(cost_lower_bound(q, 1.0, 3.0), torch.tensor([1.0 - 3.0]))
+
+
+def test_bounds_keep_multi_dim_batch():
+    q = torch.randn(4, 2, 3, 6)
+    for out in (
+        reward_mean(q),
+        reward_upper_bound(q, 4.0),
+        cost_cvar(q, 0.5),
+        cost_lower_bound(q, 0.5, 3.0),
+        cost_mean(q),
+    ):
+        assert out.shape == (2, 3)
+    # sample (1, 2) by hand from its own (N, M) slice: upper 3 slots, mean over critics and slots
+    torch.testing.assert_close(cost_cvar(q, 0.5)[1, 2], q[:, 1, 2, 3:].mean())
+
+
+def test_bounds_order_lb_le_cvar_le_ub_with_positive_betas():
+    q = torch.randn(5, 7, 8).sort(-1).values
+    assert (cost_lower_bound(q, 0.5, 3.0) <= cost_cvar(q, 0.5) + 1e-6).all()
+    assert (reward_upper_bound(q, 4.0) >= reward_mean(q) - 1e-6).all()
+    assert (cost_cvar(q, 0.5) >= cost_mean(q) - 1e-6).all()  # sorted quantiles
+
+
+# ---------------------------------------------------------------- CVaR tail size
+
+
+@pytest.mark.parametrize(
+    ("m", "fraction", "expected"),
+    [
+        (25, 13 / 25, 13),  # 13/25 · 25 = 13 exactly, despite float rounding
+        (32, 0.5, 16),
+        (1, 0.5, 1),  # ceil(.5) = 1
+        (1000, 1e-6, 1),  # tiny fractions keep one slot
+        (4, 1.0, 4),
+        (10, 0.31, 4),  # ceil(3.1)
+        (25, 7 / 25, 7),  # 0.28 · 25 = 7.000000000000001 in floats: still 7 slots
+        (25, 14 / 25, 14),  # 14.000000000000002
+        (10, 0.3, 3),
+    ],
+)
+def test_cvar_tail_size(m, fraction, expected):
+    assert cvar_tail_size(m, fraction) == expected
+
+
+@pytest.mark.parametrize("fraction", [0, 0.0, 1.5, -0.1, float("nan"), "0.5", None])
+def test_cvar_tail_size_bad_fraction(fraction):
+    with pytest.raises(ValueError, match="fraction"):
+        cvar_tail_size(25, fraction)
+
+
+def test_cvar_tail_size_bad_num_quantiles():
+    with pytest.raises(ValueError, match="num_quantiles"):
+        cvar_tail_size(0, 0.5)
+
+
+# ---------------------------------------------------------------- the cost limit on the Q scale
+
+
+def test_episodic_to_q_limit_velocity():
+    # (25 / 1000) / (1 − 0.99) = 0.025 / 0.01 = 2.5
+    assert episodic_to_q_limit(25, 1000, 0.99) == pytest.approx(2.5, rel=1e-12)
+    assert isinstance(episodic_to_q_limit(25, 1000, 0.99), float)
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        ((10.0, 1000, 0.975), 0.4),  # navigation: 0.01 / 0.025
+        ((0.0, 1000, 0.99), 0.0),
+        ((25.0, 1000, 0.0), 0.025),  # γ = 0: one step's cost
+        ((5, 1, 0.5), 10.0),  # 5 / 1 / 0.5
+    ],
+)
+def test_episodic_to_q_limit_values(args, expected):
+    assert episodic_to_q_limit(*args) == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("args", "name"),
+    [
+        ((-1.0, 1000, 0.99), "episode_limit"),
+        ((float("nan"), 1000, 0.99), "episode_limit"),
+        (("25", 1000, 0.99), "episode_limit"),
+        ((25.0, 0, 0.99), "horizon"),
+        ((25.0, 1000.0, 0.99), "horizon"),
+        ((25.0, True, 0.99), "horizon"),
+        ((25.0, 1000, 1.0), "gamma"),
+        ((25.0, 1000, -0.1), "gamma"),
+        ((25.0, 1000, 1.5), "gamma"),
+    ],
+)
+def test_episodic_to_q_limit_errors(args, name):
+    with pytest.raises(ValueError, match=name):
+        episodic_to_q_limit(*args)

@@ -1,0 +1,273 @@
+"""COXExplorationModule: the shift's direction and size with hand-built critics, its bounds,
+and its behaviour inside TorchRL collectors."""
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import Bounded
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import MLP, ValueOperator
+
+from coxq_torchrl.envs import make_env
+from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
+from coxq_torchrl.objectives import TQCCostLoss, cost_lower_bound, reward_upper_bound
+from coxq_torchrl.transforms import CostRecentBudget
+
+OBS, ACT, M, N = 2, 2, 4, 2
+
+
+def linear_critic():
+    return ValueOperator(
+        MLP(in_features=OBS + ACT, out_features=M, num_cells=[], activation_class=nn.ReLU),
+        in_keys=["observation", "action"],
+    )
+
+
+def centred_actor():
+    """An actor with loc = 0 and scale = 1 for every state (its last layer is zeroed)."""
+    actor = make_tanh_normal_actor(OBS, Bounded(-1, 1, (ACT,)), num_cells=[8])
+    last = actor.module[0].module[0][-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.zero_()
+    return actor
+
+
+def set_linear(params, action_weights, bias):
+    """Every critic and quantile outputs ``action_weights · a + bias`` (no obs dependence)."""
+    w = torch.zeros(M, OBS + ACT)
+    w[:, OBS:] = torch.tensor(action_weights, dtype=torch.float32)
+    with torch.no_grad():
+        params["module", "0", "weight"].copy_(w.expand(N, M, OBS + ACT))
+        params["module", "0", "bias"].fill_(bias)
+
+
+def hand_built(reward_w, cost_w, cost_bias, *, cost_limit=1.0):
+    actor = centred_actor()
+    loss = TQCCostLoss(
+        actor, linear_critic(), linear_critic(), cost_limit=cost_limit, num_qvalue_nets=N,
+        num_quantiles=M, top_quantiles_to_drop_per_net=1,
+        bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5, lambda_init=1.0,
+    )
+    set_linear(loss.qvalue_network_params, reward_w, 0.0)
+    set_linear(loss.cost_qvalue_network_params, cost_w, cost_bias)
+    return actor, loss
+
+
+def obs_td(batch=()):
+    return TensorDict(observation=torch.zeros(*batch, OBS), batch_size=list(batch))
+
+
+def scale_of(actor):
+    return actor.get_dist_params(obs_td())["scale"].detach()
+
+
+def test_mode_none_does_not_shift():
+    actor, loss = hand_built([0.0, 1.0], [1.0, 0.0], 0.0)
+    loc, shifted, _ = COXExplorationModule(actor, loss, mode="none").shifted_loc(obs_td())
+    assert torch.equal(loc, shifted)
+
+
+def test_optimistic_moves_towards_reward_with_full_kl_step():
+    # Q_r = a1, Q_c = a0 with cost 0 < d: the penalty weight max(0, 1 + 10 (0 − 1)) is 0, so
+    # v = ∇_u Q_r^UB = e1 (tanh'(0) = 1) and the step is the full η_KL = δ / (σ_1 · 1).
+    actor, loss = hand_built([0.0, 1.0], [1.0, 0.0], 0.0)
+    policy = COXExplorationModule(actor, loss, mode="optimistic", delta=0.5)
+    loc, shifted, scale = policy.shifted_loc(obs_td())
+    expected = loc + torch.tensor([0.0, 0.5]) * scale  # η σ² v = (δ/σ1) σ1² e1
+    torch.testing.assert_close(shifted, expected)
+
+
+def test_cox_under_budget_moves_up_reward_and_down_cost():
+    # v = g_r + λ g_c = e1 − e0 (λ = 1, g_c = −∇Q_c^LB = −e0); ⟨g_m, v⟩_Σ = −σ0² < 0 → η_KL.
+    actor, loss = hand_built([0.0, 1.0], [1.0, 0.0], 0.0)
+    policy = COXExplorationModule(actor, loss, mode="cox", delta=0.5)
+    loc, shifted, scale = policy.shifted_loc(obs_td())
+    v = torch.tensor([-1.0, 1.0])
+    eta = 0.5 / torch.sqrt((v**2 * scale**2).sum())
+    torch.testing.assert_close(shifted, loc + eta * scale**2 * v)
+    assert shifted[0] < loc[0] and shifted[1] > loc[1]
+
+
+def test_cox_step_stops_where_the_linearised_cost_meets_the_limit():
+    # Reward and cost both rise along a0: Q_r = 3 a0, Q_c = a0, d = 1, Q_c(tanh 0) = 0.
+    # v = 3 e0 − 1 · e0 = 2 e0; s = ⟨g_m, v⟩_Σ = 2 σ0²; r = 1 → η = min(δ/(2 σ0), 1/(2 σ0²)).
+    actor, loss = hand_built([3.0, 0.0], [1.0, 0.0], 0.0)
+    policy = COXExplorationModule(actor, loss, mode="cox", delta=10.0)
+    loc, shifted, scale = policy.shifted_loc(obs_td())
+    s0 = scale[0]
+    eta = min(10.0 / (2 * s0), 1.0 / (2 * s0**2))
+    torch.testing.assert_close(shifted, loc + torch.stack([eta * s0**2 * 2, torch.tensor(0.0)]))
+    # First order, the cost rises by exactly the slack r = 1.
+    torch.testing.assert_close(shifted[0] - loc[0], torch.tensor(1.0))
+
+
+def test_cox_over_budget_with_conflict_projects_to_no_cost_increase():
+    # Q_c = a0 + 2 ≥ d = 1: cap violated; Q_r = 3 a0 conflicts with cost. λ_in = 1 + 10·1 = 11,
+    # v = 3 e0 − 11 e0; the cone {3 u0 ≥ 0, −u0 ≥ 0} is u0 = 0, so MGDA removes the shift.
+    actor, loss = hand_built([3.0, 0.0], [1.0, 0.0], 2.0)
+    policy = COXExplorationModule(actor, loss, mode="cox", delta=1.0)
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        out = policy(obs_td())
+    assert out["cox", "cap_violated"].item() and out["cox", "mgda_active"].item()
+    loc, shifted, _ = policy.shifted_loc(obs_td())
+    torch.testing.assert_close(shifted, loc)
+
+
+def test_cox_over_budget_without_conflict_keeps_direction():
+    # Q_r = a1, Q_c = a0 + 2: v = e1 − 11 e0 is inside the cone, MGDA leaves it; s < 0 → η_KL.
+    actor, loss = hand_built([0.0, 1.0], [1.0, 0.0], 2.0)
+    policy = COXExplorationModule(actor, loss, mode="cox", delta=1.0)
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        out = policy(obs_td())
+    assert out["cox", "cap_violated"].item() and not out["cox", "mgda_active"].item()
+    loc, shifted, scale = policy.shifted_loc(obs_td())
+    assert shifted[0] < loc[0] and shifted[1] > loc[1]
+    assert out["cox", "shift_norm"].item() == pytest.approx(1.0, rel=1e-5)
+
+
+def _random_setup(cost_bias=0.0, cost_limit=2.5):
+    torch.manual_seed(0)
+    actor = make_tanh_normal_actor(OBS, Bounded(-1, 1, (ACT,)), num_cells=[16])
+    critic = lambda: make_quantile_critic(OBS, ACT, M, num_cells=[16])  # noqa: E731
+    loss = TQCCostLoss(actor, critic(), critic(), cost_limit=cost_limit, num_qvalue_nets=N,
+                       num_quantiles=M, top_quantiles_to_drop_per_net=1,
+                       bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
+    with torch.no_grad():
+        loss.cost_qvalue_network_params["module", "2", "bias"].add_(cost_bias)
+    return actor, loss
+
+
+@pytest.mark.parametrize("mode", ["optimistic", "cox"])
+def test_shift_stays_inside_the_mahalanobis_ball(mode):
+    actor, loss = _random_setup()
+    policy = COXExplorationModule(actor, loss, mode=mode, delta=0.7)
+    td = TensorDict(observation=torch.randn(64, OBS) * 3, batch_size=[64])
+    loc, shifted, scale = policy.shifted_loc(td)
+    mahalanobis = (((shifted - loc) / scale) ** 2).sum(-1).sqrt()
+    assert (mahalanobis <= 0.7 * (1 + 1e-5)).all()
+    if mode == "optimistic":  # the full step always uses the whole radius
+        torch.testing.assert_close(mahalanobis, torch.full_like(mahalanobis, 0.7))
+
+
+@pytest.fixture
+def float64():
+    previous = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    yield
+    torch.set_default_dtype(previous)
+
+
+def test_violated_cap_direction_is_safe_to_first_order(float64):
+    # In float64 so that the check measures the geometry, not float32 rounding: where g_r
+    # and g_c are nearly antiparallel the cone is a sliver (float32 leaves cosines of ~1e-5).
+    actor, loss = _random_setup(cost_bias=5.0, cost_limit=0.0)  # every state over the cap
+    policy = COXExplorationModule(actor, loss, mode="cox", delta=0.5)
+    td = TensorDict(observation=torch.randn(128, OBS) * 3, batch_size=[128])
+    loc, shifted, _ = policy.shifted_loc(td)
+    # Independent gradients of the bounds w.r.t. the pre-tanh mean at a = tanh(loc).
+    u = loc.clone().requires_grad_(True)
+    q_r = loss.critic_quantiles(td, torch.tanh(u), signal="reward")
+    q_c = loss.critic_quantiles(td, torch.tanh(u), signal="cost")
+    (g_ub,) = torch.autograd.grad(reward_upper_bound(q_r, 4.0).sum(), u, retain_graph=True)
+    (g_lb,) = torch.autograd.grad(cost_lower_bound(q_c, 0.5, 3.0).sum(), u)
+    step = shifted - loc
+
+    def cosine(g):
+        return (g * step).sum(-1) / (g.norm(dim=-1) * step.norm(dim=-1)).clamp_min(1e-30)
+
+    assert (cosine(g_lb) <= 1e-9).all(), "the cost lower bound must not increase"
+    assert (cosine(g_ub) >= -1e-9).all(), "the reward bound must not decrease"
+    assert (step.norm(dim=-1) > 0).any(), "some states must still move"
+
+
+def test_delta_entry_overrides_the_fixed_radius():
+    actor, loss = _random_setup()
+    policy = COXExplorationModule(actor, loss, mode="optimistic", delta=1.0)
+    delta = torch.tensor([[0.0], [0.3], [2.0]])
+    td = TensorDict(observation=torch.randn(3, OBS), cox_delta=delta, batch_size=[3])
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        out = policy(td)
+    torch.testing.assert_close(out["cox", "shift_norm"], delta)
+
+
+def test_deterministic_mode_gives_tanh_of_the_unshifted_mean():
+    actor, loss = _random_setup()
+    policy = COXExplorationModule(actor, loss, mode="cox", delta=1.0)
+    td = TensorDict(observation=torch.randn(8, OBS), batch_size=[8])
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        out = policy(td.clone())
+    loc = actor.get_dist_params(td.clone())["loc"]
+    torch.testing.assert_close(out["action"], torch.tanh(loc))
+    assert not out["cox", "eta"].any()
+
+
+def test_random_mode_samples_around_the_shifted_mean_and_writes_unshifted_loc():
+    actor, loss = hand_built([0.0, 1.0], [1.0, 0.0], 0.0)
+    policy = COXExplorationModule(actor, loss, mode="optimistic", delta=0.5)
+    td = obs_td((20000,))
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        out = policy(td)
+    assert torch.equal(out["loc"], torch.zeros(20000, ACT))  # the buffer sees μ_T, not μ_E
+    # pre-tanh sample mean ≈ μ_E = (0, 0.5 σ1); atanh recovers the Gaussian sample
+    u = torch.atanh(out["action"].clamp(-1 + 1e-6, 1 - 1e-6))
+    expected = torch.tensor([0.0, 0.5]) * scale_of(actor)
+    torch.testing.assert_close(u.mean(0), expected, atol=0.03, rtol=0)
+
+
+def test_no_gradients_leak_into_the_loss():
+    actor, loss = _random_setup()
+    policy = COXExplorationModule(actor, loss, mode="cox")
+    with set_exploration_type(ExplorationType.RANDOM):
+        policy(TensorDict(observation=torch.randn(4, OBS), batch_size=[4]))
+    assert all(p.grad is None for p in loss.parameters())
+
+
+def test_constructor_errors():
+    actor, loss = _random_setup()
+    with pytest.raises(ValueError, match="mode must be one of"):
+        COXExplorationModule(actor, loss, mode="greedy")
+    with pytest.raises(ValueError, match="delta must be a number >= 0"):
+        COXExplorationModule(actor, loss, delta=-1.0)
+    with pytest.raises(ValueError, match="beta_r"):
+        COXExplorationModule(actor, loss, beta_r=-1.0)
+    with pytest.raises(TypeError, match="TQCCostLoss"):
+        COXExplorationModule(actor, object())
+
+
+def test_inside_a_collector_with_the_budget_transform():
+    env = make_env("ToyHazard-v0", num_envs=4, seed=0)
+    env.append_transform(CostRecentBudget(cost_limit=1.0, gamma=0.99, window=64))
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    actor = make_tanh_normal_actor(obs_dim, env.action_spec_unbatched, num_cells=[16])
+    critic = lambda: make_quantile_critic(obs_dim, 2, M, num_cells=[16])  # noqa: E731
+    loss = TQCCostLoss(actor, critic(), critic(), cost_limit=1.0, num_qvalue_nets=N,
+                       num_quantiles=M, top_quantiles_to_drop_per_net=1,
+                       bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
+    policy = COXExplorationModule(actor, loss, mode="cox")
+    collector = Collector(env, policy, frames_per_batch=32, total_frames=64)
+    try:
+        for batch in collector:
+            assert ("cox", "shift_norm") in batch.keys(True)
+            assert ("next", "cox_delta") in batch.keys(True)
+            delta = batch["cox_delta"]
+            assert (batch["cox", "shift_norm"] <= delta * (1 + 1e-5)).all()
+            # stored loc is the actor's own (unshifted) mean
+            loc = actor.get_dist_params(batch.select("observation").clone())["loc"]
+            torch.testing.assert_close(batch["loc"], loc)
+    finally:
+        collector.shutdown()
+
+
+def test_exploration_sees_live_critics():
+    actor, loss = hand_built([0.0, 1.0], [1.0, 0.0], 0.0)
+    policy = COXExplorationModule(actor, loss, mode="optimistic", delta=0.5)
+    before = policy.shifted_loc(obs_td())[1]
+    set_linear(loss.qvalue_network_params, [0.0, -1.0], 0.0)  # the reward now falls along a1
+    after = policy.shifted_loc(obs_td())[1]
+    assert before[1] > 0 > after[1]
+    assert math.isclose(before[1].item(), -after[1].item(), rel_tol=1e-6)
