@@ -260,8 +260,12 @@ class COXExplorationModule(TensorDictModuleBase):
                 eta = torch.where(norm > 0, delta / norm.clamp_min(1e-30), torch.zeros_like(norm))
                 return direction, eta, violated, torch.zeros_like(violated)
             weight = lam + self.penalty_coef * excess.clamp_min(0.0)
-            plain = g_r + weight.unsqueeze(-1) * g_c
-            projected, changed = policy_mgda(g_r, g_c, weight, var)
-            direction = torch.where(violated.unsqueeze(-1), projected, plain)
+            direction = g_r + weight.unsqueeze(-1) * g_c
+            changed = torch.zeros_like(violated)
+            # Collection runs eagerly, so skipping the projection when no state is over the
+            # cap is worth the host sync.
+            if bool(violated.any()):
+                projected, changed = policy_mgda(g_r, g_c, weight, var)
+                direction = torch.where(violated.unsqueeze(-1), projected, direction)
             eta = adaptive_step(direction, grads[2], var, -excess, delta)
         return direction, eta, violated, violated & changed

@@ -35,8 +35,14 @@ class StackedMLPPlan:
     # ("linear", weight key, bias key or None) or ("act", module)
     steps: tuple[tuple, ...]
 
-    def __call__(self, tensordict: TensorDictBase, params: TensorDictBase) -> Tensor:
-        """Critic outputs for every network, shape ``(N, *B, out)``."""
+    def __call__(
+        self, tensordict: TensorDictBase, params: TensorDictBase, detach: bool = False
+    ) -> Tensor:
+        """Critic outputs for every network, shape ``(N, *B, out)``.
+
+        ``detach`` cuts the graph to the parameters (cheaper than detaching the whole
+        parameter TensorDict first).
+        """
         x = torch.cat([tensordict.get(k) for k in self.in_keys], dim=-1)
         batch = x.shape[:-1]
         n = params.batch_size[0] if params.batch_size else None
@@ -44,13 +50,18 @@ class StackedMLPPlan:
         for step in self.steps:
             if step[0] == "linear":
                 weight = params.get(step[1])
+                if detach:
+                    weight = weight.detach()
                 if n is None:
                     n = weight.shape[0]
                 w = weight.transpose(-1, -2)
                 if step[2] is None:
                     x = torch.matmul(x, w)
                 else:
-                    x = torch.baddbmm(params.get(step[2]).unsqueeze(-2), x.expand(n, -1, -1), w)
+                    bias = params.get(step[2])
+                    if detach:
+                        bias = bias.detach()
+                    x = torch.baddbmm(bias.unsqueeze(-2), x.expand(n, -1, -1), w)
             else:
                 x = step[1](x)
         return x.reshape(x.shape[0], *batch, x.shape[-1])

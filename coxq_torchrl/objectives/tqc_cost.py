@@ -366,6 +366,9 @@ class TQCCostLoss(TQCLoss):
         prefix = "" if params == "online" else "target_"
         name = "qvalue_network" if signal == "reward" else "cost_qvalue_network"
         p = getattr(self, f"{prefix}{name}_params")
+        plan = self._plans[signal]
+        if plan is not None:
+            return self._check_quantiles(plan(td, p, detach=detach_params), td, signal)
         if detach_params:
             p = p.detach()
         return self._quantiles(td, p, signal)
@@ -413,6 +416,9 @@ class TQCCostLoss(TQCLoss):
                 self._vmap_qnetworkN0 if signal == "reward" else self._vmap_cost_qnetworkN0
             )
             q = vmapped(td, params).get(self.tensor_keys.state_action_value)
+        return self._check_quantiles(q, td, signal)
+
+    def _check_quantiles(self, q: Tensor, td: TensorDictBase, signal: Signal) -> Tensor:
         expected = (*td.batch_size, self.num_quantiles)
         if q.shape[1:] != expected:
             raise ValueError(
