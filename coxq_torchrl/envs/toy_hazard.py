@@ -213,6 +213,26 @@ class ToyHazardEnv(EnvBase):
             device=self.device,
         )
 
+    def get_state(self) -> dict[str, torch.Tensor]:
+        """The simulator state (positions, step counters, RNG), for exact checkpoint resume."""
+        return {
+            "pos": self._pos.clone(),
+            "t": self._t.clone(),
+            "rng": self._rng.get_state(),
+        }
+
+    def set_state(self, state: dict[str, torch.Tensor]) -> None:
+        """Restore a state from :meth:`get_state` (same batch size)."""
+        if state["pos"].shape != self._pos.shape:
+            raise ValueError(
+                f"state of batch shape {tuple(state['pos'].shape[:-1])} does not match this "
+                f"env's batch size {tuple(self.batch_size)}."
+            )
+        self._pos = state["pos"].to(self._pos.device).clone()
+        self._t = state["t"].to(self._t.device).clone()
+        self._dist = self._goal_distance(self._pos)
+        self._rng.set_state(state["rng"])
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         # The cast (a no-op for float32) keeps a float64 action from turning the state float64.
         action = tensordict.get("action").to(torch.float32).clamp(-1.0, 1.0)

@@ -1,0 +1,28 @@
+# COX-Q, the paper's Safe Velocity setting (DESIGN.md §4).
+name: coxq
+loss: tqc_cost             # tqc_cost (quantile critics) | sac_lag (two point critics)
+hidden: [256, 256]         # MLP widths of the actor and every critic
+num_qvalue_nets: 5         # N critics per signal
+num_quantiles: 25          # M quantiles per critic
+top_quantiles_to_drop_per_net: 2          # k_r: reward target drops the top k_r*N pooled atoms
+bottom_cost_quantiles_to_drop_per_net: 5  # k_c: cost target drops the lowest k_c*N atoms
+cvar_fraction: 0.52        # upper fraction of cost quantile slots in Q_c^CVaR (13/25)
+cost_target_action: sample # next action of the cost target: sample | mean
+penalty_coef: 10.0         # c, CAL's convexity coefficient
+penalty_weight: per_sample # per_sample | batch_mean
+multiplier: log            # log (lambda = exp(m)) | linear (clamped to [0, lambda_max])
+lambda_init: 1.0           # initial lambda
+lambda_max: 100.0          # clamp of the linear multiplier
+alpha_init: 1.0            # initial entropy temperature
+fixed_alpha: false         # keep alpha at alpha_init
+exploration:
+  mode: cox                # none | optimistic | cox
+  beta_r: 4.0              # optimism of Q_r^UB (ensemble std multiplier)
+  beta_c: 3.0              # pessimism of Q_c^LB
+  delta: 2.718281828       # fixed Mahalanobis radius when the budget is off
+  budget:
+    enabled: true          # adapt delta with CostRecentBudget on the training env
+    window: 2560           # W recent collected transitions (all envs)
+    lr: 1.0e-4             # Adam learning rate of log delta (one step per transition)
+    delta_init: 2.718281828  # initial delta (e)
+    delta_max: 6.0         # cap on delta

@@ -1,0 +1,51 @@
+# train_coxq.py: every knob of a run. Override any key on the command line, e.g.
+#   python train_coxq.py env=ToyHazard-v0 algo=orac frames=20000 seed=3
+# Defaults are the paper's Safe Velocity setting on SafetyHopperVelocity-v1.
+defaults:
+  - env: SafetyHopperVelocity-v1   # task (configs/env/); sets the limit D, horizon T and gamma
+  - algo: coxq                     # coxq | tqc_lag | orac | sac_lag (configs/algo/)
+  - preset: none                   # none | navigation: the authors' per-family settings
+  - _self_
+
+seed: 0              # seeds Python, NumPy, torch and the envs (eval env gets seed + 10_000)
+device: cpu          # torch device for networks and updates: cpu | cuda | cuda:N
+threads: 1           # torch.set_num_threads; oversubscribing small machines is slower
+frames: 1000000      # total collected transitions (over all envs)
+
+collector:
+  num_envs: 1            # envs stepped together per collection step (batched TorchRL env)
+  parallel_envs: false   # run the env copies in worker processes (ParallelEnv)
+  frames_per_batch: 1    # transitions per collector iteration; a multiple of num_envs
+  workers: 0             # > 0: MultiSyncCollector with this many processes (else Collector)
+  warmup_frames: 10000   # first transitions use uniform random actions
+
+optim:
+  utd: 1.0             # gradient updates per collected transition
+  batch_size: 256      # transitions per update
+  lr_actor: 3.0e-4     # Adam learning rate of the actor
+  lr_critic: 3.0e-4    # Adam learning rate of the reward and cost critics
+  lr_alpha: 3.0e-4     # Adam learning rate of log alpha
+  lr_lambda: 1.0e-5    # Adam learning rate of the multiplier parameter
+  tau: 0.005           # Polyak rate of the target critics, after every update
+  compile: false       # torch.compile the loss and its backward
+
+replay:
+  size: null           # capacity in transitions; null = frames (keep the whole run)
+  memmap: false        # keep the buffer in memory-mapped files under the run dir
+
+eval:
+  every_frames: 10000  # evaluate after this many collected transitions (0 = never)
+  episodes: 10         # deterministic episodes per evaluation, on a separate env
+
+logger:
+  backend: csv         # csv | tensorboard | wandb | "" (no logging)
+  log_every_frames: 1000   # training metrics cadence in collected transitions
+  project: coxq-torchrl    # wandb project
+  exp_name: null           # run name; null = <algo>_<env>_seed<seed>
+
+checkpoint:
+  every_frames: 50000  # write a checkpoint after this many transitions (0 = never)
+  replay_buffer: true  # include the replay buffer (needed for an exact resume)
+  resume: null         # path of a run dir (or its checkpoint.pt) to continue
+
+progress_bar: true     # tqdm bar with return, cost and frames/s

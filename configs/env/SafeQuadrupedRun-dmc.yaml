@@ -1,0 +1,5 @@
+defaults:
+  - _dmc_velocity
+  - _self_
+
+name: SafeQuadrupedRun-dmc

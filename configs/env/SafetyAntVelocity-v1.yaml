@@ -1,0 +1,5 @@
+defaults:
+  - _velocity
+  - _self_
+
+name: SafetyAntVelocity-v1

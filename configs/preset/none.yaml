@@ -1,0 +1,2 @@
+# @package _global_
+# No preset: the algo and env groups as chosen.

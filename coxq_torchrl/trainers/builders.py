@@ -1,0 +1,144 @@
+"""Factories that turn a validated config into envs, networks, the loss and the policy."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torchrl.envs import TransformedEnv
+from torchrl.objectives import SoftUpdate
+
+from coxq_torchrl.envs import make_env
+from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
+from coxq_torchrl.objectives import SACLagLoss, TQCCostLoss, episodic_to_q_limit
+from coxq_torchrl.transforms import CostRecentBudget
+
+__all__ = [
+    "cost_limit_q",
+    "make_train_env",
+    "make_eval_env",
+    "make_loss",
+    "make_policy",
+    "make_optimizers",
+]
+
+EVAL_SEED_OFFSET = 10_000
+
+
+def cost_limit_q(cfg: dict[str, Any]) -> float:
+    """``d`` for the config's env: ``(D / T) / (1 − γ)``."""
+    env = cfg["env"]
+    return episodic_to_q_limit(env["cost_limit"], env["horizon"], env["gamma"])
+
+
+def make_train_env(cfg: dict[str, Any], seed: int | None = None) -> TransformedEnv:
+    """The collection env: ``num_envs`` copies, plus ``CostRecentBudget`` when enabled."""
+    env_cfg, col = cfg["env"], cfg["collector"]
+    env = make_env(
+        env_cfg["name"],
+        seed=cfg["seed"] if seed is None else seed,
+        num_envs=col["num_envs"],
+        parallel=col["parallel_envs"],
+        **env_cfg["kwargs"],
+    )
+    budget = cfg["algo"]["exploration"]["budget"]
+    if budget["enabled"]:
+        # Outermost, so that its window spans every env of the batch.
+        env.append_transform(
+            CostRecentBudget(
+                cost_limit=cost_limit_q(cfg),
+                gamma=env_cfg["gamma"],
+                window=budget["window"],
+                lr=budget["lr"],
+                delta_init=budget["delta_init"],
+                delta_max=budget["delta_max"],
+            )
+        )
+    return env
+
+
+def make_eval_env(cfg: dict[str, Any]) -> TransformedEnv:
+    """A separate env for deterministic evaluation, one copy per evaluation episode."""
+    env_cfg = cfg["env"]
+    return make_env(
+        env_cfg["name"],
+        seed=cfg["seed"] + EVAL_SEED_OFFSET,
+        num_envs=cfg["eval"]["episodes"],
+        **env_cfg["kwargs"],
+    )
+
+
+def make_loss(cfg: dict[str, Any], env: TransformedEnv, device: torch.device):
+    """Actor, loss (with its value estimator) and the Polyak target updater."""
+    algo = cfg["algo"]
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    action_spec = env.action_spec_unbatched.to(device)
+    act_dim = action_spec.shape[-1]
+    actor = make_tanh_normal_actor(obs_dim, action_spec, num_cells=algo["hidden"]).to(device)
+
+    def critic():
+        return make_quantile_critic(
+            obs_dim, act_dim, algo["num_quantiles"], num_cells=algo["hidden"]
+        ).to(device)
+
+    common = dict(
+        cost_limit=cost_limit_q(cfg),
+        penalty_coef=algo["penalty_coef"],
+        penalty_weight=algo["penalty_weight"],
+        multiplier=algo["multiplier"],
+        lambda_init=algo["lambda_init"],
+        lambda_max=algo["lambda_max"],
+        cost_target_action=algo["cost_target_action"],
+        alpha_init=algo["alpha_init"],
+        fixed_alpha=algo["fixed_alpha"],
+        action_spec=action_spec,
+    )
+    if algo["loss"] == "sac_lag":
+        loss = SACLagLoss(actor, critic(), critic(), **common)
+    else:
+        loss = TQCCostLoss(
+            actor,
+            critic(),
+            critic(),
+            num_qvalue_nets=algo["num_qvalue_nets"],
+            num_quantiles=algo["num_quantiles"],
+            top_quantiles_to_drop_per_net=algo["top_quantiles_to_drop_per_net"],
+            bottom_cost_quantiles_to_drop_per_net=algo["bottom_cost_quantiles_to_drop_per_net"],
+            cvar_fraction=algo["cvar_fraction"],
+            **common,
+        )
+    loss = loss.to(device)
+    loss.make_value_estimator(gamma=cfg["env"]["gamma"])
+    updater = SoftUpdate(loss, tau=cfg["optim"]["tau"])
+    return actor, loss, updater
+
+
+def make_policy(cfg: dict[str, Any], actor, loss) -> COXExplorationModule:
+    """The collection policy (the exploration module; ``mode=none`` is the plain actor)."""
+    exp = cfg["algo"]["exploration"]
+    return COXExplorationModule(
+        actor,
+        loss,
+        mode=exp["mode"],
+        delta=exp["delta"],
+        beta_r=exp["beta_r"],
+        beta_c=exp["beta_c"],
+    )
+
+
+def make_optimizers(cfg: dict[str, Any], loss) -> dict[str, torch.optim.Optimizer]:
+    """One Adam per parameter group: actor, critics (reward + cost), α, λ."""
+    optim = cfg["optim"]
+    groups = {
+        "actor": (list(loss.actor_network_params.values(True, True)), optim["lr_actor"]),
+        "critic": (
+            list(loss.qvalue_network_params.values(True, True))
+            + list(loss.cost_qvalue_network_params.values(True, True)),
+            optim["lr_critic"],
+        ),
+        "lambda": ([loss.lagrange_param], optim["lr_lambda"]),
+    }
+    if isinstance(loss.log_alpha, torch.nn.Parameter):
+        groups["alpha"] = ([loss.log_alpha], optim["lr_alpha"])
+    return {name: torch.optim.Adam(params, lr=lr) for name, (params, lr) in groups.items()}
+

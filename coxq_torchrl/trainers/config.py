@@ -1,0 +1,262 @@
+"""Validation of a composed training config, before any env or network is built.
+
+The schema below lists every key of ``configs/config.yaml`` and its groups with a check;
+:func:`validate_config` rejects unknown keys (also ones added with hydra's ``+key=...``),
+missing keys and bad values, with an error that names the key, the value and what is allowed.
+A test keeps this schema and the YAML files in step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from coxq_torchrl.envs import available_envs
+from coxq_torchrl.objectives.bounds import cvar_tail_size
+
+__all__ = ["ConfigError", "validate_config", "SCHEMA"]
+
+
+class ConfigError(ValueError):
+    """A training config key is unknown, missing or has a value outside its allowed range."""
+
+
+Check = Callable[[Any], str | None]  # returns what is allowed when the value is bad
+
+
+def _int(lo: int | None = None) -> Check:
+    def check(v):
+        if isinstance(v, bool) or not isinstance(v, int) or (lo is not None and v < lo):
+            return f"an integer >= {lo}" if lo is not None else "an integer"
+        return None
+
+    return check
+
+
+def _num(lo: float | None = None, hi: float | None = None, lo_open=False, hi_open=False) -> Check:
+    def check(v):
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+        if ok and lo is not None:
+            ok = v > lo if lo_open else v >= lo
+        if ok and hi is not None:
+            ok = v < hi if hi_open else v <= hi
+        if not ok:
+            left = "(" if lo_open else "["
+            right = ")" if hi_open else "]"
+            lo_s = "-inf" if lo is None else lo
+            hi_s = "inf" if hi is None else hi
+            return f"a finite number in {left}{lo_s}, {hi_s}{right}"
+        return None
+
+    return check
+
+
+def _choice(*options: Any) -> Check:
+    def check(v):
+        return None if v in options else f"one of {list(options)}"
+
+    return check
+
+
+def _bool(v):
+    return None if isinstance(v, bool) else "true or false"
+
+
+def _str_or_null(v):
+    return None if v is None or isinstance(v, str) else "a string or null"
+
+
+def _positive_int_or_null(v):
+    if v is None:
+        return None
+    return _int(1)(v)
+
+
+def _hidden(v):
+    if isinstance(v, (list, tuple)) and v and all(
+        isinstance(x, int) and not isinstance(x, bool) and x >= 1 for x in v
+    ):
+        return None
+    return "a non-empty list of positive integers"
+
+
+def _mapping(v):
+    return None if isinstance(v, Mapping) else "a mapping"
+
+
+def _device(v):
+    if isinstance(v, str) and (v == "cpu" or v == "cuda" or v.startswith("cuda:")):
+        return None
+    return "'cpu', 'cuda' or 'cuda:N'"
+
+
+SCHEMA: dict[str, Any] = {
+    "seed": _int(0),
+    "device": _device,
+    "threads": _int(1),
+    "frames": _int(1),
+    "env": {
+        "name": _choice(*available_envs()),
+        "cost_limit": _num(0),
+        "horizon": _int(1),
+        "gamma": _num(0, 1, hi_open=True),
+        "kwargs": _mapping,
+    },
+    "algo": {
+        "name": _choice("coxq", "tqc_lag", "orac", "sac_lag"),
+        "loss": _choice("tqc_cost", "sac_lag"),
+        "hidden": _hidden,
+        "num_qvalue_nets": _int(1),
+        "num_quantiles": _int(1),
+        "top_quantiles_to_drop_per_net": _int(0),
+        "bottom_cost_quantiles_to_drop_per_net": _int(0),
+        "cvar_fraction": _num(0, 1, lo_open=True),
+        "cost_target_action": _choice("sample", "mean"),
+        "penalty_coef": _num(0),
+        "penalty_weight": _choice("per_sample", "batch_mean"),
+        "multiplier": _choice("log", "linear"),
+        "lambda_init": _num(0),
+        "lambda_max": _num(0, lo_open=True),
+        "alpha_init": _num(0, lo_open=True),
+        "fixed_alpha": _bool,
+        "exploration": {
+            "mode": _choice("none", "optimistic", "cox"),
+            "beta_r": _num(0),
+            "beta_c": _num(0),
+            "delta": _num(0),
+            "budget": {
+                "enabled": _bool,
+                "window": _int(1),
+                "lr": _num(0, lo_open=True),
+                "delta_init": _num(0, lo_open=True),
+                "delta_max": _num(0, lo_open=True),
+            },
+        },
+    },
+    "collector": {
+        "num_envs": _int(1),
+        "parallel_envs": _bool,
+        "frames_per_batch": _int(1),
+        "workers": _int(0),
+        "warmup_frames": _int(0),
+    },
+    "optim": {
+        "utd": _num(0, lo_open=True),
+        "batch_size": _int(1),
+        "lr_actor": _num(0, lo_open=True),
+        "lr_critic": _num(0, lo_open=True),
+        "lr_alpha": _num(0, lo_open=True),
+        "lr_lambda": _num(0, lo_open=True),
+        "tau": _num(0, 1, lo_open=True),
+        "compile": _bool,
+    },
+    "replay": {"size": _positive_int_or_null, "memmap": _bool},
+    "eval": {"every_frames": _int(0), "episodes": _int(1)},
+    "logger": {
+        "backend": _choice("csv", "tensorboard", "wandb", ""),
+        "log_every_frames": _int(1),
+        "project": lambda v: None if isinstance(v, str) and v else "a non-empty string",
+        "exp_name": _str_or_null,
+    },
+    "checkpoint": {"every_frames": _int(0), "replay_buffer": _bool, "resume": _str_or_null},
+    "progress_bar": _bool,
+}
+
+
+def _walk(schema: Mapping[str, Any], cfg: Mapping[str, Any], prefix: str) -> None:
+    unknown = sorted(set(cfg) - set(schema))
+    if unknown:
+        raise ConfigError(
+            f"unknown config key(s) {[prefix + k for k in unknown]}; valid keys under "
+            f"{prefix.rstrip('.') or 'the root'}: {sorted(schema)}."
+        )
+    for key, check in schema.items():
+        name = prefix + key
+        if key not in cfg:
+            raise ConfigError(f"missing config key {name!r}.")
+        value = cfg[key]
+        if isinstance(check, Mapping):
+            if not isinstance(value, Mapping):
+                raise ConfigError(f"config key {name!r} must be a mapping, got {value!r}.")
+            if key == "kwargs":
+                continue
+            _walk(check, value, name + ".")
+            continue
+        allowed = check(value)
+        if allowed is not None:
+            raise ConfigError(f"config key {name!r} must be {allowed}, got {value!r}.")
+
+
+def _cross_checks(cfg: Mapping[str, Any]) -> None:
+    algo, collector, budget = cfg["algo"], cfg["collector"], cfg["algo"]["exploration"]["budget"]
+    if collector["frames_per_batch"] % collector["num_envs"]:
+        raise ConfigError(
+            f"collector.frames_per_batch={collector['frames_per_batch']} must be a multiple of "
+            f"collector.num_envs={collector['num_envs']} (each collection step yields one "
+            f"transition per env)."
+        )
+    if collector["workers"] and collector["frames_per_batch"] % collector["workers"]:
+        raise ConfigError(
+            f"collector.frames_per_batch={collector['frames_per_batch']} must be a multiple of "
+            f"collector.workers={collector['workers']}."
+        )
+    if algo["loss"] == "sac_lag":
+        fixed = {
+            "num_qvalue_nets": 2,
+            "num_quantiles": 1,
+            "top_quantiles_to_drop_per_net": 0,
+            "bottom_cost_quantiles_to_drop_per_net": 0,
+            "cvar_fraction": 1.0,
+        }
+        for key, expected in fixed.items():
+            if algo[key] != expected:
+                raise ConfigError(
+                    f"algo.{key}={algo[key]!r} is fixed to {expected!r} by algo.loss=sac_lag "
+                    f"(two point critics per signal)."
+                )
+    nets, m = algo["num_qvalue_nets"], algo["num_quantiles"]
+    for key in ("top_quantiles_to_drop_per_net", "bottom_cost_quantiles_to_drop_per_net"):
+        if algo["loss"] == "tqc_cost" and algo[key] * nets >= nets * m:
+            raise ConfigError(
+                f"algo.{key}={algo[key]} drops all {nets} x {m} pooled atoms "
+                f"(algo.num_qvalue_nets x algo.num_quantiles); it must be < {m}."
+            )
+    cvar_tail_size(m, algo["cvar_fraction"])
+    if algo["multiplier"] == "log" and not algo["lambda_init"] > 0:
+        raise ConfigError(
+            f"algo.lambda_init={algo['lambda_init']!r} must be > 0 with algo.multiplier=log."
+        )
+    if algo["multiplier"] == "linear" and algo["lambda_init"] > algo["lambda_max"]:
+        raise ConfigError(
+            f"algo.lambda_init={algo['lambda_init']} exceeds algo.lambda_max={algo['lambda_max']}."
+        )
+    if budget["delta_init"] > budget["delta_max"]:
+        raise ConfigError(
+            f"algo.exploration.budget.delta_init={budget['delta_init']} exceeds "
+            f"algo.exploration.budget.delta_max={budget['delta_max']}."
+        )
+    if budget["enabled"] and algo["exploration"]["mode"] == "none":
+        raise ConfigError(
+            "algo.exploration.budget.enabled=true has no effect with "
+            "algo.exploration.mode=none; disable the budget or choose an exploration mode."
+        )
+    if cfg["device"].startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ConfigError(f"device={cfg['device']!r} asked for but CUDA is not available.")
+
+
+def validate_config(cfg: DictConfig | Mapping[str, Any]) -> dict[str, Any]:
+    """Check a composed config and return it as a plain (resolved) dict.
+
+    Raises:
+        ConfigError: the first problem found, naming the key and the value.
+    """
+    plain = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else cfg
+    _walk(SCHEMA, plain, "")
+    _cross_checks(plain)
+    return plain

@@ -1,0 +1,375 @@
+"""The off-policy training loop: collect, store, update, evaluate, log, checkpoint.
+
+The trainer wires the library's parts and holds no algorithm math: the loss computes every
+term, the exploration module shifts actions, ``CostRecentBudget`` adapts δ, TorchRL's
+``Collector`` and ``TensorDictReplayBuffer`` move the data.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import random
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.record.loggers import get_logger
+from tqdm.auto import tqdm
+
+from coxq_torchrl.envs.state import UnsupportedEnvState, get_env_state, set_env_state
+from coxq_torchrl.trainers import builders
+from coxq_torchrl.trainers.checkpoint import (
+    latest_checkpoint,
+    load_checkpoint_state,
+    save_checkpoint,
+)
+from coxq_torchrl.trainers.config import validate_config
+from coxq_torchrl.trainers.metrics import METRICS, TrainMetrics, loss_metrics
+from coxq_torchrl.transforms import CostRecentBudget
+from coxq_torchrl.utils import seed_everything
+
+__all__ = ["Trainer"]
+
+log = logging.getLogger(__name__)
+
+
+class Trainer:
+    """Train COX-Q (or a variant) as one config describes it.
+
+    Args:
+        cfg: a composed config (``configs/config.yaml`` and its groups); validated here,
+            before anything is built.
+        run_dir: where logs, checkpoints and (with ``replay.memmap``) the buffer go. With
+            ``checkpoint.resume`` set, the resumed run's directory is used instead.
+
+    Examples:
+        >>> from hydra import compose, initialize_config_dir  # doctest: +SKIP
+        >>> with initialize_config_dir("/path/to/configs", version_base="1.3"):  # doctest: +SKIP
+        ...     cfg = compose("config", ["env=ToyHazard-v0", "frames=2000"])
+        >>> Trainer(cfg, run_dir="runs/demo").run()  # doctest: +SKIP
+    """
+
+    def __init__(self, cfg: DictConfig | dict[str, Any], run_dir: str | Path) -> None:
+        self.cfg = cfg = validate_config(cfg)
+        resume = cfg["checkpoint"]["resume"]
+        self.resume_from = latest_checkpoint(resume) if resume else None
+        # A resumed run keeps writing into the run it continues (<run>/checkpoints/frames_N).
+        self.run_dir = self.resume_from.parent.parent if self.resume_from else Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        torch.set_num_threads(cfg["threads"])
+        self.device = torch.device(cfg["device"])
+        seed_everything(cfg["seed"])
+
+        self.train_env = builders.make_train_env(cfg)
+        self.eval_env = builders.make_eval_env(cfg) if cfg["eval"]["every_frames"] else None
+        self.actor, self.loss, self.updater = builders.make_loss(cfg, self.train_env, self.device)
+        self.policy = builders.make_policy(cfg, self.actor, self.loss)
+        self.optimizers = builders.make_optimizers(cfg, self.loss)
+        self.replay = self._make_replay()
+        self.cost_limit_q = builders.cost_limit_q(cfg)
+        self.frames = 0
+        self.updates = 0
+        self.evals = 0
+        self.utd_carry = 0.0
+        self.metrics = TrainMetrics()
+        self.timers = {"collect": 0.0, "update": 0.0, "eval": 0.0}
+        self.history: list[dict[str, float]] = []
+        self._last_loss: dict[str, float] = {}
+        self._grad_step = self._make_grad_step()
+        self._budget = self._find_budget()
+        self._resume_state = load_checkpoint_state(self.resume_from) if self.resume_from else None
+        if self._resume_state is not None:
+            self._load_learner_state(self._resume_state)
+        self.logger = self._make_logger()
+
+    # ------------------------------------------------------------------ construction
+    def _make_replay(self) -> TensorDictReplayBuffer:
+        size = self.cfg["replay"]["size"] or self.cfg["frames"]
+        if self.cfg["replay"]["memmap"]:
+            storage = LazyMemmapStorage(size, scratch_dir=self.run_dir / "replay_memmap")
+        else:
+            storage = LazyTensorStorage(size)
+        return TensorDictReplayBuffer(storage=storage, batch_size=self.cfg["optim"]["batch_size"])
+
+    def _find_budget(self) -> CostRecentBudget | None:
+        for t in self.train_env.transform:
+            if isinstance(t, CostRecentBudget):
+                return t
+        return None
+
+    def _make_logger(self):
+        lcfg = self.cfg["logger"]
+        if not lcfg["backend"]:
+            return None
+        name = lcfg["exp_name"] or (
+            f"{self.cfg['algo']['name']}_{self.cfg['env']['name']}_seed{self.cfg['seed']}"
+        )
+        kwargs = {}
+        if lcfg["backend"] == "wandb":
+            kwargs["project"] = lcfg["project"]
+        return get_logger(lcfg["backend"], str(self.run_dir / "logs"), name, **kwargs)
+
+    def _make_grad_step(self):
+        loss = self.loss
+
+        def grad_step(batch: TensorDictBase) -> TensorDictBase:
+            out = loss(batch)
+            total = sum(v for k, v in out.items() if k.startswith("loss_"))
+            total.backward()
+            return out.detach()
+
+        if self.cfg["optim"]["compile"]:
+            return torch.compile(grad_step, dynamic=False)
+        return grad_step
+
+    def _make_collector(self):
+        cfg, col = self.cfg, self.cfg["collector"]
+        remaining = cfg["frames"] - self.frames
+        fpb = min(col["frames_per_batch"], max(remaining, col["num_envs"]))
+        common = dict(
+            frames_per_batch=fpb,
+            total_frames=remaining,
+            init_random_frames=max(0, col["warmup_frames"] - self.frames),
+            exploration_type=ExplorationType.RANDOM,
+            policy_device=self.device,
+            storing_device="cpu",
+            env_device="cpu",
+        )
+        if col["workers"]:
+            env_fns = [
+                _EnvFactory(cfg, cfg["seed"] + 1000 * (i + 1)) for i in range(col["workers"])
+            ]
+            return MultiSyncCollector(env_fns, self.policy, **common)
+        return Collector(self.train_env, self.policy, **common)
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self, collector) -> dict[str, Any]:
+        """Everything an exact resume needs, except the replay buffer (saved beside it)."""
+        env_state, carrier = None, None
+        if not self.cfg["collector"]["workers"]:
+            try:
+                env_state = get_env_state(self.train_env)
+                carrier = getattr(collector, "_carrier", None)
+                carrier = None if carrier is None else carrier.clone()
+            except UnsupportedEnvState as err:
+                log.warning("checkpoint without env state (episodes restart on resume): %s", err)
+        return {
+            "frames": self.frames,
+            "updates": self.updates,
+            "evals": self.evals,
+            "utd_carry": self.utd_carry,
+            "loss": self.loss.state_dict(),
+            "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+            "env_transform": self.train_env.transform.state_dict(),
+            "env_state": env_state,
+            "carrier": carrier,
+            "metrics": self.metrics.state_dict(),
+            "timers": dict(self.timers),
+            "rng": {
+                "python": random.getstate(),
+                "numpy": np.random.get_state(),
+                "torch": torch.get_rng_state(),
+                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
+            },
+            "config": self.cfg,
+        }
+
+    def _load_learner_state(self, state: dict[str, Any]) -> None:
+        if state["config"]["algo"] != self.cfg["algo"] or state["config"]["env"] != self.cfg["env"]:
+            raise ValueError(
+                f"checkpoint.resume: the checkpoint was written by algo "
+                f"{state['config']['algo']['name']!r} on env {state['config']['env']['name']!r} "
+                f"with other settings; resume with the same algo and env config."
+            )
+        self.loss.load_state_dict(state["loss"])
+        for name, opt in self.optimizers.items():
+            opt.load_state_dict(state["optimizers"][name])
+        self.train_env.transform.load_state_dict(state["env_transform"])
+        self.frames, self.updates = state["frames"], state["updates"]
+        self.evals, self.utd_carry = state["evals"], state["utd_carry"]
+        self.metrics.load_state_dict(state["metrics"])
+        self.timers.update(state["timers"])
+        replay_dir = self.resume_from / "replay"
+        if replay_dir.is_dir():
+            self.replay.loads(replay_dir)
+        else:
+            log.warning("resuming without a saved replay buffer: the run will not be exact")
+
+    def _load_collector_state(self, collector, state: dict[str, Any]) -> None:
+        # After the collector's own reset: put the envs and the carried step back.
+        if state["env_state"] is not None and state["carrier"] is not None:
+            set_env_state(self.train_env, state["env_state"])
+            collector._carrier = state["carrier"]
+        rng = state["rng"]
+        random.setstate(rng["python"])
+        np.random.set_state(rng["numpy"])
+        torch.set_rng_state(rng["torch"])
+        if rng["cuda"] is not None and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(rng["cuda"])
+
+    def _truncate_csv_logs(self) -> None:
+        """Drop rows logged after the checkpoint, which the resumed run logs again."""
+        for csv in (self.run_dir / "logs").rglob("*.csv"):
+            lines = csv.read_text().splitlines()
+            rows = [r for r in lines if r and int(r.split(",")[0]) <= self.frames]
+            csv.write_text("".join(r + "\n" for r in rows))
+
+    # ------------------------------------------------------------------ loop pieces
+    def _store(self, batch: TensorDictBase) -> None:
+        keys = [k for k in self.loss.in_keys if k in batch.keys(True)]
+        self.replay.extend(batch.reshape(-1).select(*keys).to("cpu"))
+
+    def _update(self, n_frames: int) -> None:
+        batch_size = self.cfg["optim"]["batch_size"]
+        if self.frames < self.cfg["collector"]["warmup_frames"] or len(self.replay) < batch_size:
+            return
+        self.utd_carry += self.cfg["optim"]["utd"] * n_frames
+        n_updates, self.utd_carry = int(self.utd_carry), self.utd_carry - int(self.utd_carry)
+        for _ in range(n_updates):
+            sample = self.replay.sample().to(self.device)
+            out = self._grad_step(sample)
+            for opt in self.optimizers.values():
+                opt.step()
+                opt.zero_grad(set_to_none=True)
+            self.updater.step()
+            self.updates += 1
+        if n_updates:
+            _ = self.loss.multiplier  # projects a linear λ onto [0, λ_max]
+            self._last_loss = loss_metrics(out)
+
+    @torch.no_grad()
+    def evaluate(self) -> dict[str, float]:
+        """``eval.episodes`` deterministic episodes (one per eval-env copy), from fresh resets."""
+        env, k = self.eval_env, self.cfg["eval"]["episodes"]
+        env.set_seed(self.cfg["seed"] + builders.EVAL_SEED_OFFSET + self.evals)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            td = env.rollout(self.cfg["env"]["horizon"], self.actor, break_when_any_done=False)
+        td = td.reshape(k, -1)
+        done = td.get(("next", "done")).squeeze(-1)
+        # Each copy's first episode: every episode ends by the horizon (truncation).
+        first = torch.where(done.any(-1), done.float().argmax(-1), done.shape[-1] - 1)
+        rows = torch.arange(k)
+        self.evals += 1
+        return {
+            "eval/return": td.get(("next", "episode_reward"))[rows, first].mean().item(),
+            "eval/cost": td.get(("next", "episode_cost"))[rows, first].mean().item(),
+            "eval/episode_length": (first + 1).float().mean().item(),
+        }
+
+    def _log(self, values: dict[str, float]) -> None:
+        row = {k: v for k, v in values.items() if not (isinstance(v, float) and math.isnan(v))}
+        unknown = set(row) - set(METRICS)
+        if unknown:
+            raise RuntimeError(f"undocumented metrics {sorted(unknown)}; add them to METRICS.")
+        self.history.append({"frames": self.frames, **row})
+        if self.logger is not None:
+            for name, value in row.items():
+                self.logger.log_scalar(name, value, step=self.frames)
+
+    def _train_metrics(self, fps: float) -> dict[str, float]:
+        values = self.metrics.flush(self.frames, self.cfg["env"]["cost_limit"])
+        values.update(self._last_loss)
+        values["constraint/cost_limit_q"] = self.cost_limit_q
+        if self._budget is not None:
+            values["cox/delta"] = self._budget.delta
+            values["cox/recent_cost"] = self._budget.recent_cost
+        elif self.cfg["algo"]["exploration"]["mode"] != "none":
+            values["cox/delta"] = self.cfg["algo"]["exploration"]["delta"]
+        values.update({
+            "time/fps": fps,
+            "time/collect_s": self.timers["collect"],
+            "time/update_s": self.timers["update"],
+            "time/eval_s": self.timers["eval"],
+            "time/updates": float(self.updates),
+        })
+        return values
+
+    def _checkpoint(self, collector) -> None:
+        replay = self.replay if self.cfg["checkpoint"]["replay_buffer"] else None
+        save_checkpoint(self.run_dir, self.frames, self.state_dict(collector), replay)
+
+    # ------------------------------------------------------------------ run
+    def run(self) -> list[dict[str, float]]:
+        """Train until ``frames`` transitions were collected; returns the logged rows."""
+        cfg = self.cfg
+        if self.frames >= cfg["frames"]:
+            return self.history
+        if self._resume_state is not None and self.cfg["logger"]["backend"] == "csv":
+            self._truncate_csv_logs()
+        collector = self._make_collector()
+        if self._resume_state is not None:
+            self._load_collector_state(collector, self._resume_state)
+        every = {
+            "log": cfg["logger"]["log_every_frames"],
+            "eval": cfg["eval"]["every_frames"],
+            "ckpt": cfg["checkpoint"]["every_frames"],
+        }
+        next_at = {k: (self.frames // v + 1) * v if v else math.inf for k, v in every.items()}
+        bar = tqdm(total=cfg["frames"], initial=self.frames, disable=not cfg["progress_bar"],
+                   unit="frames", dynamic_ncols=True)
+        window_start, window_frames = time.perf_counter(), self.frames
+        ret = cost = math.nan
+        try:
+            start = time.perf_counter()
+            for batch in collector:
+                self.timers["collect"] += time.perf_counter() - start
+                n = batch.numel()
+                self.frames += n
+                self.metrics.observe_batch(batch)
+                self._store(batch)
+                t0 = time.perf_counter()
+                self._update(n)
+                if cfg["collector"]["workers"]:
+                    collector.update_policy_weights_()
+                self.timers["update"] += time.perf_counter() - t0
+                if self.frames >= next_at["log"]:
+                    now = time.perf_counter()
+                    fps = (self.frames - window_frames) / max(now - window_start, 1e-9)
+                    window_start, window_frames = now, self.frames
+                    values = self._train_metrics(fps)
+                    ret = values.get("train/episode_return", ret)
+                    cost = values.get("train/episode_cost", cost)
+                    self._log(values)
+                    bar.set_postfix(ret=f"{ret:.1f}", cost=f"{cost:.1f}", fps=f"{fps:.0f}")
+                    next_at["log"] += every["log"]
+                if self.eval_env is not None and self.frames >= next_at["eval"]:
+                    t0 = time.perf_counter()
+                    values = self.evaluate()
+                    self.timers["eval"] += time.perf_counter() - t0
+                    self._log(values)
+                    next_at["eval"] += every["eval"]
+                if self.frames >= next_at["ckpt"]:
+                    self._checkpoint(collector)
+                    next_at["ckpt"] += every["ckpt"]
+                bar.update(n)
+                start = time.perf_counter()
+        finally:
+            bar.close()
+            collector.shutdown()
+            if self.logger is not None and hasattr(self.logger, "close"):
+                self.logger.close()
+        return self.history
+
+    def close(self) -> None:
+        """Release the envs (worker processes of batched envs)."""
+        for env in (self.train_env, self.eval_env):
+            if env is not None and not env.is_closed:
+                env.close()
+
+
+class _EnvFactory:
+    """Picklable train-env constructor for multi-process collectors (one seed per worker)."""
+
+    def __init__(self, cfg: dict[str, Any], seed: int) -> None:
+        self.cfg, self.seed = cfg, seed
+
+    def __call__(self):
+        return builders.make_train_env(self.cfg, seed=self.seed)
