@@ -12,7 +12,7 @@ export OMP_NUM_THREADS ?= 1
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.coxq-installed
 
-.PHONY: setup run test test-slow bench clean
+.PHONY: setup run demo test test-slow bench clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -23,7 +23,12 @@ $(STAMP): pyproject.toml Makefile
 
 setup: $(STAMP)
 
+# The main job: train_coxq.py on its defaults (COX-Q on SafetyHopperVelocity-v1, 1M frames).
+# Pass hydra overrides with ARGS, e.g. make run ARGS="env=ToyHazard-v0 frames=20000".
 run: $(STAMP)
+	$(BIN)/python train_coxq.py $(ARGS)
+
+demo: $(STAMP)
 	$(BIN)/coxq-demo $(ARGS)
 
 # Lint, then the tests. pytest exits 5 when it collected no test: that is a failure here, never a silent pass.

@@ -73,6 +73,7 @@ class Trainer:
         self.actor, self.loss, self.updater = builders.make_loss(cfg, self.train_env, self.device)
         self.policy = builders.make_policy(cfg, self.actor, self.loss)
         self.optimizers = builders.make_optimizers(cfg, self.loss)
+        self._resume_state = load_checkpoint_state(self.resume_from) if self.resume_from else None
         self.replay = self._make_replay()
         self.cost_limit_q = builders.cost_limit_q(cfg)
         self.frames = 0
@@ -85,7 +86,6 @@ class Trainer:
         self._last_loss: dict[str, float] = {}
         self._grad_step = self._make_grad_step()
         self._budget = self._find_budget()
-        self._resume_state = load_checkpoint_state(self.resume_from) if self.resume_from else None
         if self._resume_state is not None:
             self._load_learner_state(self._resume_state)
         self.logger = self._make_logger()
@@ -93,6 +93,19 @@ class Trainer:
     # ------------------------------------------------------------------ construction
     def _make_replay(self) -> TensorDictReplayBuffer:
         size = self.cfg["replay"]["size"] or self.cfg["frames"]
+        if self._resume_state is not None:
+            saved = self._resume_state["replay_capacity"]
+            if self.cfg["replay"]["size"] not in (None, saved):
+                raise ValueError(
+                    f"replay.size={self.cfg['replay']['size']} differs from the checkpoint's "
+                    f"buffer capacity {saved}; resume with replay.size=null or {saved}."
+                )
+            if size != saved:
+                log.warning(
+                    "resumed run keeps the checkpoint's replay capacity %d (frames=%d)",
+                    saved, self.cfg["frames"],
+                )
+            size = saved
         if self.cfg["replay"]["memmap"]:
             storage = LazyMemmapStorage(size, scratch_dir=self.run_dir / "replay_memmap")
         else:
@@ -148,7 +161,10 @@ class Trainer:
                 _EnvFactory(cfg, cfg["seed"] + 1000 * (i + 1)) for i in range(col["workers"])
             ]
             return MultiSyncCollector(env_fns, self.policy, **common)
-        return Collector(self.train_env, self.policy, **common)
+        # The policy needs no extra env transforms (it reads observations and cox_delta).
+        return Collector(
+            self.train_env, self.policy, auto_register_policy_transforms=False, **common
+        )
 
     # ------------------------------------------------------------------ state
     def state_dict(self, collector) -> dict[str, Any]:
@@ -166,6 +182,7 @@ class Trainer:
             "updates": self.updates,
             "evals": self.evals,
             "utd_carry": self.utd_carry,
+            "replay_capacity": self.replay.storage.max_size,
             "loss": self.loss.state_dict(),
             "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
             "env_transform": self.train_env.transform.state_dict(),

@@ -1,0 +1,363 @@
+"""coxq-plot on synthetic run dirs: discovery, loading, grouping, aggregation, figures, CLI."""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from coxq_torchrl import plot
+from coxq_torchrl.plot import (
+    aggregate,
+    find_runs,
+    group_runs,
+    load_run,
+    make_figures,
+    plot_groups,
+)
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+# Two seeds with known series (frames -> value); hand-computed results in the tests.
+SEED0 = {
+    "eval/return": [(500, 1.0), (1000, 2.0), (1500, 3.0)],
+    "eval/cost": [(500, 0.0), (1000, 1.0), (1500, 2.0)],
+    "train/cumulative_cost": [(250, 0.0), (500, 5.0), (750, 10.0), (1000, 20.0)],
+    "train/budget_cumulative": [(250, 2.0), (500, 4.0), (750, 6.0), (1000, 8.0)],
+    "train/episodes": [(250, 1.0), (500, 2.0), (750, 3.0), (1000, 4.0)],
+}
+SEED1 = {
+    "eval/return": [(500, 3.0), (1000, 4.0), (1500, 9.0)],
+    "eval/cost": [(500, 4.0), (1000, 3.0), (1500, 2.0)],
+    "train/cumulative_cost": [(250, 0.0), (500, 1.0), (750, 2.0), (1000, 4.0)],
+    "train/budget_cumulative": [(250, 2.0), (500, 4.0), (750, 6.0), (1000, 10.0)],
+    "train/episodes": [(250, 1.0), (500, 2.0), (750, 3.0), (1000, 5.0)],
+}
+
+
+def make_run(run_dir: Path, metrics: dict, *, seed: int = 0, algo: str = "coxq",
+             cost_limit: float = 2.0, **top) -> Path:
+    """A run dir as train_coxq.py writes it: .hydra/config.yaml and CSVLogger scalars."""
+    cfg = {
+        "env": {"name": "ToyHazard-v0", "cost_limit": cost_limit, "horizon": 50, "kwargs": {}},
+        "algo": {"name": algo, "loss": "tqc_cost" if algo == "coxq" else "tqc",
+                 "hidden": [32, 32]},
+        "seed": seed, "device": "cpu", "threads": 1, "frames": 1500,
+        "logger": {"backend": "csv", "log_every_frames": 250, "exp_name": None},
+        "checkpoint": {"every_frames": 0, "resume": None},
+        "progress_bar": False,
+        **top,
+    }
+    (run_dir / ".hydra").mkdir(parents=True)
+    OmegaConf.save(OmegaConf.create(cfg), run_dir / ".hydra" / "config.yaml")
+    scalars = run_dir / "logs" / f"{algo}_ToyHazard-v0_seed{seed}" / "scalars"
+    for name, rows in metrics.items():
+        path = scalars / f"{name}.csv"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("".join(f"{s},{v}\n" for s, v in rows))
+    return run_dir
+
+
+@pytest.fixture
+def two_seeds(tmp_path):
+    sweep = tmp_path / "multirun" / "2026-12-13" / "10-00-00"
+    make_run(sweep / "0", SEED0, seed=0)
+    make_run(sweep / "1", SEED1, seed=1)
+    return sweep
+
+
+def _groups(*paths, group_by=None):
+    return group_runs([load_run(p) for p in find_runs(paths)], group_by)
+
+
+# ---------------------------------------------------------------------------- discovery
+def test_find_runs_multirun_and_nested_layouts(tmp_path):
+    sweep = tmp_path / "multirun" / "2026-12-13" / "10-00-00"
+    for job in range(11):
+        make_run(sweep / str(job), SEED0, seed=job)
+    single = make_run(tmp_path / "outputs" / "2026-12-14" / "09-30-00", SEED0)
+    # the hydra dir of a resume call: config but no logs/ -> not a run
+    (tmp_path / "outputs" / "2026-12-15" / "08-00-00" / ".hydra").mkdir(parents=True)
+    (tmp_path / "outputs" / "2026-12-15" / "08-00-00" / ".hydra" / "config.yaml").write_text("a: 1")
+    make_run(tmp_path / ".hidden" / "run", SEED0)  # hidden dirs are not searched
+
+    found = find_runs([tmp_path])
+    assert found == [(sweep / str(j)).resolve() for j in range(11)] + [single.resolve()]
+    # a run dir itself, a sweep dir, overlapping paths (deduplicated), a str path
+    assert find_runs([sweep / "3"]) == [(sweep / "3").resolve()]
+    assert len(find_runs([sweep, sweep / "3", str(tmp_path / "multirun")])) == 11
+    assert find_runs(str(tmp_path / "outputs")) == [single.resolve()]
+
+
+def test_find_runs_errors(tmp_path):
+    with pytest.raises(ValueError, match="no such file"):
+        find_runs([tmp_path / "missing"])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="no run directories found"):
+        find_runs([tmp_path / "empty"])
+    with pytest.raises(ValueError, match="no paths given"):
+        find_runs([])
+    cfg_only = tmp_path / "cfg_only"
+    (cfg_only / ".hydra").mkdir(parents=True)
+    (cfg_only / ".hydra" / "config.yaml").write_text("seed: 0\n")
+    with pytest.raises(ValueError, match=r"1 dir\(s\) have .hydra/config.yaml but no logs/"):
+        find_runs([cfg_only])
+    # one good path does not hide a bad one
+    make_run(tmp_path / "run", SEED0)
+    with pytest.raises(ValueError, match="empty"):
+        find_runs([tmp_path / "run", tmp_path / "empty"])
+    (tmp_path / "file.txt").write_text("x")
+    with pytest.raises(ValueError, match="not a directory"):
+        find_runs([tmp_path / "file.txt"])
+
+
+# ---------------------------------------------------------------------------- loading
+def test_load_run_reads_config_and_slash_named_metrics(two_seeds, caplog):
+    csv_path = two_seeds / "0" / "logs" / "coxq_ToyHazard-v0_seed0" / "scalars" / "loss" / "x.csv"
+    csv_path.parent.mkdir()
+    # repeated step (keep the last), a NaN (dropped), a torn last line (warned, dropped)
+    csv_path.write_text("2,5.0\n1,1.0\n2,6.0\n3,nan\n4,")
+    with caplog.at_level(logging.WARNING, logger="coxq_torchrl.plot"):
+        run = load_run(two_seeds / "0")
+    assert "malformed" in caplog.text
+    assert run.seed == 0 and run.cost_limit == 2.0 and run.get("algo.name") == "coxq"
+    assert run.get("algo.hidden") == [32, 32] and run.get("no.such", "d") == "d"
+    assert set(run.metrics) == set(SEED0) | {"loss/x"}
+    steps, values = run.series("eval/return")
+    assert steps.tolist() == [500, 1000, 1500] and values.tolist() == [1.0, 2.0, 3.0]
+    assert run.series("loss/x")[0].tolist() == [1, 2]
+    assert run.series("loss/x")[1].tolist() == [1.0, 6.0]
+    assert run.series("eval/episode_length") is None
+
+
+def test_load_run_errors(tmp_path):
+    with pytest.raises(ValueError, match="not a run dir"):
+        load_run(tmp_path)
+    run = make_run(tmp_path / "run", {})
+    with pytest.raises(ValueError, match="no logged scalar"):
+        load_run(run)
+    (tmp_path / "tb" / ".hydra").mkdir(parents=True)
+    (tmp_path / "tb" / ".hydra" / "config.yaml").write_text("logger: {backend: tensorboard}\n")
+    (tmp_path / "tb" / "logs" / "exp" / "events").mkdir(parents=True)
+    with pytest.raises(ValueError, match="no CSV scalars.*tensorboard"):
+        load_run(tmp_path / "tb")
+
+
+# ---------------------------------------------------------------------------- grouping
+def test_seed_only_differences_form_one_group(tmp_path):
+    make_run(tmp_path / "a", SEED0, seed=0)
+    # bookkeeping keys differ too: still the same experiment
+    make_run(tmp_path / "b", SEED1, seed=1, threads=2, device="cuda", progress_bar=True)
+    (group,) = _groups(tmp_path)
+    assert group.label == "algo.name=coxq, env.name=ToyHazard-v0"
+    assert group.seeds == [0, 1] and len(group.runs) == 2
+    assert group.values["env.cost_limit"] == 2.0 and "seed" not in group.values
+
+
+def test_algorithms_form_two_groups_labelled_by_name(tmp_path):
+    for i, (algo, seed) in enumerate([("coxq", 0), ("tqc_lag", 0), ("coxq", 1), ("tqc_lag", 1)]):
+        make_run(tmp_path / str(i), SEED0 if seed == 0 else SEED1, seed=seed, algo=algo)
+    groups = _groups(tmp_path)
+    # algo.loss differs as well, but algo.name alone tells the groups apart
+    assert [g.label for g in groups] == ["algo.name=coxq", "algo.name=tqc_lag"]
+    assert [g.seeds for g in groups] == [[0, 1], [0, 1]]
+    assert [g.label for g in _groups(tmp_path, group_by=["algo.loss"])] == [
+        "algo.loss=tqc_cost", "algo.loss=tqc"]
+    (everything,) = _groups(tmp_path, group_by=[])
+    assert everything.label == "all runs" and len(everything.runs) == 4
+    (by_env,) = _groups(tmp_path, group_by=["env.name"])
+    assert by_env.label == "env.name=ToyHazard-v0"
+    with pytest.raises(ValueError, match="unknown group-by key 'algo.nme'"):
+        _groups(tmp_path, group_by=["algo.nme"])
+    with pytest.raises(ValueError, match="no runs"):
+        group_runs([])
+
+
+def test_label_keeps_every_key_needed(tmp_path):
+    make_run(tmp_path / "0", SEED0, algo="coxq", frames=1500)
+    make_run(tmp_path / "1", SEED0, algo="coxq", frames=3000)
+    make_run(tmp_path / "2", SEED0, algo="tqc_lag", frames=1500)
+    assert [g.label for g in _groups(tmp_path)] == [
+        "algo.name=coxq, frames=1500", "algo.name=coxq, frames=3000",
+        "algo.name=tqc_lag, frames=1500"]
+
+
+# ---------------------------------------------------------------------------- aggregation
+def test_aggregate_aligned_seeds_minmax_and_std():
+    a = (np.array([0.0, 10.0, 20.0]), np.array([1.0, 2.0, 3.0]))
+    b = (np.array([0.0, 10.0, 20.0]), np.array([3.0, 4.0, 9.0]))
+    agg = aggregate([a, b])
+    assert agg.n == 2 and agg.band == "minmax"
+    assert agg.steps.tolist() == [0, 10, 20]
+    assert agg.mean.tolist() == [2.0, 3.0, 6.0]
+    assert agg.lower.tolist() == [1.0, 2.0, 3.0] and agg.upper.tolist() == [3.0, 4.0, 9.0]
+    agg = aggregate([a, b], band="std")  # population std: 1, 1, 3
+    assert agg.lower.tolist() == [1.0, 2.0, 3.0] and agg.upper.tolist() == [3.0, 4.0, 9.0]
+    c = (np.array([0.0, 10.0, 20.0]), np.array([2.0, 3.0, 6.0]))
+    agg = aggregate([a, b, c], band="std")
+    std = math.sqrt(2 / 3)  # values 1, 3, 2 around mean 2
+    assert agg.mean[0] == pytest.approx(2.0) and agg.upper[0] == pytest.approx(2.0 + std)
+
+
+def test_aggregate_interpolates_on_the_common_range():
+    a = (np.array([0.0, 10.0]), np.array([0.0, 10.0]))
+    b = (np.array([5.0, 15.0, 30.0]), np.array([1.0, 3.0, 0.0]))
+    agg = aggregate([a, b])
+    # common range [5, 10]; union steps in it: 5, 10; a(5)=5, a(10)=10; b(10)=2
+    assert agg.steps.tolist() == [5.0, 10.0]
+    assert agg.mean.tolist() == [3.0, 6.0]
+    assert agg.lower.tolist() == [1.0, 2.0] and agg.upper.tolist() == [5.0, 10.0]
+    with pytest.raises(ValueError, match="do not overlap"):
+        aggregate([(np.array([0.0, 1.0]), np.zeros(2)), (np.array([2.0, 3.0]), np.zeros(2))])
+    with pytest.raises(ValueError, match="unknown band"):
+        aggregate([a], band="iqr")
+    with pytest.raises(ValueError, match="no series"):
+        aggregate([])
+
+
+# ---------------------------------------------------------------------------- figures
+def _line(ax, label_start):
+    (line,) = [ln for ln in ax.get_lines() if str(ln.get_label()).startswith(label_start)]
+    return line
+
+
+def test_figures_hold_mean_band_and_limit_line(two_seeds):
+    pytest.importorskip("matplotlib")
+    figs = make_figures(_groups(two_seeds))
+    assert list(figs) == ["eval_return.png", "eval_cost.png", "cumulative_cost.png"]
+
+    ax = figs["eval_return.png"].axes[0]
+    mean = _line(ax, "algo.name=coxq")
+    assert mean.get_label().endswith("(n=2)")
+    assert list(mean.get_xdata()) == [500, 1000, 1500]
+    assert list(mean.get_ydata()) == [2.0, 3.0, 6.0]
+    (band,) = ax.collections  # the shaded min-max band
+    ys = band.get_paths()[0].vertices[:, 1]
+    assert ys.min() == 1.0 and ys.max() == 9.0
+    assert "min–max" in ax.get_title()
+    assert ax.get_xlabel().startswith("frames")
+
+    ax = figs["eval_cost.png"].axes[0]
+    limit = _line(ax, "cost limit D = 2")
+    assert list(limit.get_ydata()) == [2.0, 2.0] and limit.get_linestyle() == "--"
+    assert list(_line(ax, "algo.name").get_ydata()) == [2.0, 2.0, 2.0]
+
+    ax = figs["cumulative_cost.png"].axes[0]
+    assert list(_line(ax, "algo.name=coxq, env.name=ToyHazard-v0 (n=2)").get_ydata()) == [
+        0.0, 3.0, 6.0, 12.0]
+    budget = _line(ax, "algo.name=coxq, env.name=ToyHazard-v0: budget")
+    assert budget.get_linestyle() == "--" and list(budget.get_ydata()) == [2.0, 4.0, 6.0, 9.0]
+
+    std = make_figures(_groups(two_seeds), band="std")["eval_return.png"].axes[0]
+    assert "± std" in std.get_title()
+
+
+def test_one_limit_line_per_distinct_limit(tmp_path):
+    pytest.importorskip("matplotlib")
+    make_run(tmp_path / "a", SEED0, cost_limit=2.0)
+    make_run(tmp_path / "b", SEED0, cost_limit=25.0)
+    groups = _groups(tmp_path)
+    assert [g.label for g in groups] == ["env.cost_limit=2.0", "env.cost_limit=25.0"]
+    ax = make_figures(groups)["eval_cost.png"].axes[0]
+    limits = sorted(ln.get_ydata()[0] for ln in ax.get_lines()
+                    if str(ln.get_label()).startswith("cost limit"))
+    assert limits == [2.0, 25.0]
+
+
+def test_plot_groups_writes_pngs_and_exact_summary(two_seeds, tmp_path):
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "plots"
+    written = plot_groups(_groups(two_seeds), out, dpi=40)
+    assert [p.name for p in written] == [
+        "eval_return.png", "eval_cost.png", "cumulative_cost.png", "summary.csv"]
+    assert sorted(p.name for p in out.glob("*.png")) == [
+        "cumulative_cost.png", "eval_cost.png", "eval_return.png"]
+    for png in written[:3]:
+        data = png.read_bytes()
+        assert len(data) > 1000 and data.startswith(PNG_MAGIC)
+
+    (row,) = list(csv.DictReader((out / "summary.csv").open()))
+    assert row["group"] == "algo.name=coxq, env.name=ToyHazard-v0"
+    assert row["n_seeds"] == "2" and row["seeds"] == "0 1"
+    assert float(row["cost_limit"]) == 2.0 and row["final_frames"] == "1500"
+    assert float(row["final_eval_return_mean"]) == 6.0   # (3 + 9) / 2
+    assert float(row["final_eval_return_std"]) == 3.0    # population std of 3, 9
+    assert float(row["final_eval_cost_mean"]) == 2.0     # (2 + 2) / 2
+    assert float(row["final_eval_cost_std"]) == 0.0
+    assert float(row["final_cumulative_cost_mean"]) == 12.0  # (20 + 4) / 2
+    assert float(row["final_budget_cumulative_mean"]) == 9.0  # (8 + 10) / 2
+
+
+# ---------------------------------------------------------------------------- missing data
+def test_run_without_a_metric_is_left_out_of_that_figure(tmp_path, caplog):
+    pytest.importorskip("matplotlib")
+    make_run(tmp_path / "0", SEED0, seed=0)
+    no_eval = {k: v for k, v in SEED1.items() if not k.startswith("eval/")}
+    make_run(tmp_path / "1", no_eval, seed=1)
+    groups = _groups(tmp_path)
+    with caplog.at_level(logging.WARNING, logger="coxq_torchrl.plot"):
+        figs = make_figures(groups)
+    assert "no 'eval/return'; left out of eval_return.png" in caplog.text
+    mean = _line(figs["eval_return.png"].axes[0], "algo.name")
+    assert mean.get_label().endswith("(n=1)") and list(mean.get_ydata()) == [1.0, 2.0, 3.0]
+    assert _line(figs["cumulative_cost.png"].axes[0], "algo.name").get_label().endswith("(n=2)")
+    (row,) = plot.summarize(groups)
+    assert row["n_seeds"] == 2 and row["final_eval_return_mean"] == 3.0
+
+
+def test_metric_in_no_run_is_an_error(tmp_path):
+    pytest.importorskip("matplotlib")
+    make_run(tmp_path / "0", {k: v for k, v in SEED0.items() if k != "eval/cost"})
+    with pytest.raises(ValueError, match="no run has the metric 'eval/cost'.*eval_cost.png"):
+        make_figures(_groups(tmp_path))
+
+
+def test_budget_falls_back_to_limit_times_episodes(tmp_path):
+    pytest.importorskip("matplotlib")
+    make_run(tmp_path / "0", {k: v for k, v in SEED1.items() if k != "train/budget_cumulative"})
+    ax = make_figures(_groups(tmp_path))["cumulative_cost.png"].axes[0]
+    assert list(_line(ax, "algo.name=coxq, env.name=ToyHazard-v0: budget").get_ydata()) == [
+        2.0, 4.0, 6.0, 10.0]
+
+
+def test_missing_matplotlib_names_the_extra(two_seeds, monkeypatch, tmp_path):
+    for name in [m for m in sys.modules if m == "matplotlib" or m.startswith("matplotlib.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError
+    with pytest.raises(ImportError, match=r"pip install coxq-torchrl\[plot\]"):
+        make_figures(_groups(two_seeds))
+    with pytest.raises(SystemExit, match=r"coxq-torchrl\[plot\]"):
+        plot.main([str(two_seeds), "--out", str(tmp_path / "p")])
+
+
+# ---------------------------------------------------------------------------- CLI
+def test_cli_writes_files_and_lists_them(two_seeds, tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "out"
+    plot.main([str(two_seeds.parent.parent), "--out", str(out), "--dpi", "40",
+               "--group-by", "algo.name", "--band", "std"])
+    printed = capsys.readouterr().out
+    assert "2 run(s), 1 group(s)" in printed
+    for name in ("eval_return.png", "eval_cost.png", "cumulative_cost.png", "summary.csv"):
+        assert str(out / name) in printed and (out / name).stat().st_size > 0
+    (row,) = list(csv.DictReader((out / "summary.csv").open()))
+    assert row["group"] == "algo.name=coxq"
+
+
+def test_cli_errors_exit_with_a_message(tmp_path):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SystemExit, match="coxq-plot: error: .*no run directories found"):
+        plot.main([str(tmp_path / "empty")])
+    with pytest.raises(SystemExit, match="no such file"):
+        plot.main([str(tmp_path / "nope")])
+    make_run(tmp_path / "run", SEED0)
+    with pytest.raises(SystemExit, match="unknown group-by key"):
+        plot.main([str(tmp_path / "run"), "--group-by", "nope", "--out", str(tmp_path / "p")])
+    with pytest.raises(SystemExit):  # argparse: at least one path
+        plot.main([])

@@ -1,0 +1,295 @@
+"""train_coxq.py and the trainer: config validation, smoke runs of every algo, the metrics
+table, determinism, and exact resume after SIGKILL."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from coxq_torchrl.trainers import METRICS, ConfigError, Trainer, builders, metrics_table_markdown
+from coxq_torchrl.trainers.config import SCHEMA, validate_config
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIGS = REPO / "configs"
+SCRIPT = REPO / "train_coxq.py"
+ALGOS = ["coxq", "tqc_lag", "orac", "sac_lag"]
+
+# A toy run that takes a few seconds: small networks, short warm-up, frequent logs.
+TINY = [
+    "env=ToyHazard-v0",
+    "frames=240",
+    "collector.warmup_frames=40",
+    "collector.num_envs=2",
+    "collector.frames_per_batch=2",
+    "eval.every_frames=120",
+    "eval.episodes=2",
+    "logger.log_every_frames=40",
+    "checkpoint.every_frames=0",
+    "algo.hidden=[16,16]",
+    "optim.batch_size=16",
+    "progress_bar=false",
+]
+
+
+def compose_cfg(overrides=()):
+    with initialize_config_dir(str(CONFIGS), version_base="1.3"):
+        return compose("config", list(overrides))
+
+
+def tiny(algo="coxq", *extra):
+    nets = [] if algo == "sac_lag" else ["algo.num_qvalue_nets=2"]
+    return compose_cfg([f"algo={algo}", *TINY, *nets, *extra])
+
+
+# ---------------------------------------------------------------------------- config
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_every_algo_config_validates(algo):
+    plain = validate_config(compose_cfg([f"algo={algo}"]))
+    assert plain["algo"]["name"] == algo
+
+
+def test_defaults_are_the_paper_velocity_setting():
+    cfg = validate_config(compose_cfg())
+    assert cfg["env"]["name"] == "SafetyHopperVelocity-v1"
+    env = cfg["env"]
+    assert (env["cost_limit"], env["horizon"], env["gamma"]) == (25, 1000, 0.99)
+    algo = cfg["algo"]
+    assert (algo["num_qvalue_nets"], algo["num_quantiles"]) == (5, 25)
+    assert algo["top_quantiles_to_drop_per_net"] == 2
+    assert algo["bottom_cost_quantiles_to_drop_per_net"] == 5
+    assert algo["exploration"]["mode"] == "cox" and algo["exploration"]["budget"]["enabled"]
+    assert cfg["optim"]["batch_size"] == 256 and cfg["collector"]["warmup_frames"] == 10000
+    assert builders.cost_limit_q(cfg) == pytest.approx(2.5)
+
+
+def test_navigation_preset():
+    cfg = validate_config(compose_cfg(["preset=navigation"]))
+    assert cfg["env"]["cost_limit"] == 10.0 and cfg["env"]["gamma"] == 0.975
+    assert cfg["algo"]["num_quantiles"] == 32 and cfg["algo"]["multiplier"] == "linear"
+    assert cfg["algo"]["cost_target_action"] == "mean" and cfg["algo"]["fixed_alpha"]
+
+
+def test_schema_matches_the_yaml_keys():
+    composed = OmegaConf.to_container(compose_cfg(), resolve=True)
+
+    def keys(tree, prefix=""):
+        out = set()
+        for k, v in tree.items():
+            if isinstance(v, dict) and k != "kwargs":
+                out |= keys(v, prefix + k + ".")
+            else:
+                out.add(prefix + k)
+        return out
+
+    assert keys(composed) == keys(SCHEMA)
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("+foo=1", r"unknown config key\(s\) \['foo'\]"),
+        ("+optim.momentum=0.9", r"unknown config key\(s\) \['optim.momentum'\]"),
+        ("optim.batch_size=0", r"'optim.batch_size' must be an integer >= 1, got 0"),
+        ("frames=-5", r"'frames' must be an integer >= 1, got -5"),
+        ("collector.num_envs=0", r"'collector.num_envs' must be an integer >= 1"),
+        ("env.cost_limit=-1", r"'env.cost_limit' must be a finite number in \[0, inf\], got -1"),
+        ("env.gamma=1.0", r"'env.gamma' must be a finite number in \[0, 1\)"),
+        ("env.name=Nope-v0", r"'env.name' must be one of .*ToyHazard-v0"),
+        ("algo.name=ppo", r"'algo.name' must be one of \['coxq'"),
+        ("algo.top_quantiles_to_drop_per_net=25", r"algo.top_quantiles_to_drop_per_net=25 drops"),
+        ("algo.bottom_cost_quantiles_to_drop_per_net=30", r"cost_quantiles_to_drop_per_net=30"),
+        ("algo.cvar_fraction=0", r"'algo.cvar_fraction' must be a finite number in \(0, 1\]"),
+        ("algo.exploration.mode=greedy", r"'algo.exploration.mode' must be one of"),
+        ("collector.frames_per_batch=3", r"frames_per_batch=3 must be a multiple of"),
+        ("optim.tau=2", r"'optim.tau'"),
+        ("logger.backend=mlflow", r"'logger.backend' must be one of"),
+        ("algo.exploration.budget.delta_init=7", r"delta_init=7 exceeds"),
+    ],
+)
+def test_bad_config_is_rejected_with_key_and_value(override, message):
+    extra = ["collector.num_envs=2"] if "frames_per_batch" in override else []
+    with pytest.raises(ConfigError, match=message):
+        validate_config(compose_cfg([override, *extra]))
+
+
+def test_validation_happens_before_any_env_is_built(monkeypatch, tmp_path):
+    def fail(*args, **kwargs):
+        raise AssertionError("an env was built before validation")
+
+    monkeypatch.setattr(builders, "make_train_env", fail)
+    with pytest.raises(ConfigError, match="optim.batch_size"):
+        Trainer(compose_cfg(["optim.batch_size=-1"]), tmp_path)
+
+
+def test_script_reports_config_errors_cleanly(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPT), "optim.batch_size=0", f"hydra.run.dir={tmp_path}"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode != 0
+    assert "invalid config: config key 'optim.batch_size' must be an integer >= 1" in proc.stderr
+
+
+# ---------------------------------------------------------------------------- smoke
+
+
+def _run_script(args, cwd, timeout=240):
+    env = dict(os.environ, HYDRA_FULL_ERROR="1")
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args], cwd=cwd, capture_output=True, text=True,
+        timeout=timeout, env=env,
+    )
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_script_smoke_on_the_toy(algo, tmp_path):
+    nets = [] if algo == "sac_lag" else ["algo.num_qvalue_nets=2"]
+    proc = _run_script(
+        [f"algo={algo}", *TINY, *nets, "frames=60", "collector.warmup_frames=20",
+         "eval.every_frames=60", "logger.backend=", f"hydra.run.dir={tmp_path}"],
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "finished 60 frames" in proc.stdout + proc.stderr
+
+
+def test_script_smoke_on_mujoco(tmp_path):
+    proc = _run_script(
+        ["env=SafetyHopperVelocity-v1", "frames=48", "collector.warmup_frames=16",
+         "collector.num_envs=2", "collector.frames_per_batch=2", "eval.every_frames=48",
+         "eval.episodes=1", "algo.num_qvalue_nets=2", "algo.hidden=[16,16]",
+         "optim.batch_size=8", "logger.backend=", "progress_bar=false",
+         f"hydra.run.dir={tmp_path}"],
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "finished 48 frames" in proc.stdout + proc.stderr
+
+
+# ---------------------------------------------------------------------------- metrics
+
+
+def test_metrics_doc_is_the_table():
+    doc = (REPO / "docs" / "METRICS.md").read_text()
+    assert metrics_table_markdown() in doc
+    documented = {line.split("`")[1] for line in doc.splitlines() if line.startswith("| `")}
+    assert documented == set(METRICS)
+
+
+def test_a_run_logs_exactly_the_documented_metrics(tmp_path):
+    trainer = Trainer(tiny("coxq", "logger.backend=csv"), tmp_path)
+    try:
+        history = trainer.run()
+    finally:
+        trainer.close()
+    logged = {k for row in history for k in row if k != "frames"}
+    assert logged == set(METRICS)
+    csv_names = {
+        str(p.relative_to(next((tmp_path / "logs").glob("*/scalars"))))[: -len(".csv")]
+        for p in (tmp_path / "logs").rglob("*.csv")
+    }
+    assert csv_names == set(METRICS)
+    last = [row for row in history if "train/cost_rate" in row][-1]
+    assert last["train/cost_rate"] == pytest.approx(last["train/cumulative_cost"] / last["frames"])
+    assert last["train/budget_cumulative"] == pytest.approx(2.0 * last["train/episodes"])
+
+
+# ---------------------------------------------------------------------------- determinism
+
+
+def _losses(history):
+    return [
+        (row["frames"], tuple(row[k] for k in sorted(row) if k.startswith("loss/")))
+        for row in history
+        if "loss/qvalue" in row
+    ]
+
+
+def test_same_seed_same_losses_for_200_updates(tmp_path):
+    overrides = ["frames=259", "collector.warmup_frames=60", "collector.num_envs=1",
+                 "collector.frames_per_batch=1", "logger.log_every_frames=1",
+                 "eval.every_frames=0", "logger.backend="]
+    runs = []
+    for i in range(2):
+        trainer = Trainer(tiny("coxq", *overrides), tmp_path / str(i))
+        try:
+            runs.append(_losses(trainer.run()))
+        finally:
+            trainer.close()
+        assert trainer.updates == 200
+    assert len(runs[0]) == 200
+    assert runs[0] == runs[1]
+    other = Trainer(tiny("coxq", *overrides, "seed=1"), tmp_path / "other")
+    try:
+        assert _losses(other.run()) != runs[0]
+    finally:
+        other.close()
+
+
+# ---------------------------------------------------------------------------- resume
+
+
+def _scalars(run_dir):
+    out = {}
+    for path in Path(run_dir, "logs").rglob("*.csv"):
+        name = str(path).split("scalars/")[1][: -len(".csv")]
+        if not name.startswith("time/"):  # wall-clock timings differ between runs
+            out[name] = path.read_text()
+    return out
+
+
+def test_resume_after_sigkill_matches_an_uninterrupted_run(tmp_path):
+    args = [*TINY, "algo.num_qvalue_nets=2", "frames=1200", "collector.warmup_frames=100",
+            "checkpoint.every_frames=300", "eval.every_frames=300", "logger.log_every_frames=50",
+            "logger.backend=csv"]
+    full = tmp_path / "full"
+    proc = _run_script([*args, f"hydra.run.dir={full}"], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+
+    killed = tmp_path / "killed"
+    child = subprocess.Popen(
+        [sys.executable, str(SCRIPT), *args, f"hydra.run.dir={killed}"],
+        cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    pointer = killed / "checkpoints" / "latest"
+    deadline = time.monotonic() + 180
+    while not pointer.exists() and child.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    child.send_signal(signal.SIGKILL)
+    child.wait(timeout=30)
+    assert pointer.exists(), "the run ended before writing a checkpoint"
+    checkpoint_frames = int(pointer.read_text().strip().split("_")[1])
+    assert checkpoint_frames < 1200, "the kill must interrupt the run"
+
+    proc = _run_script(
+        [*args, f"checkpoint.resume={killed}", f"hydra.run.dir={tmp_path / 'resume_call'}"],
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    expected, got = _scalars(full), _scalars(killed)
+    assert expected.keys() == got.keys()
+    for name in expected:
+        assert got[name] == expected[name], f"{name} differs after resuming at {checkpoint_frames}"
+
+
+def test_resume_rejects_a_different_algo(tmp_path):
+    trainer = Trainer(tiny("coxq", "checkpoint.every_frames=120", "logger.backend="), tmp_path)
+    try:
+        trainer.run()
+    finally:
+        trainer.close()
+    with pytest.raises(ValueError, match="resume with the same algo and env config"):
+        Trainer(tiny("orac", f"checkpoint.resume={tmp_path}"), tmp_path / "other")
+
+
+def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no checkpoint found"):
+        Trainer(tiny("coxq", f"checkpoint.resume={tmp_path}"), tmp_path / "x")
