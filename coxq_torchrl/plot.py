@@ -748,7 +748,9 @@ def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
 # ---------------------------------------------------------------------------- CLI
 def _parse(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
-        prog="coxq-plot", description=__doc__.splitlines()[0].split(": ", 1)[-1],
+        prog="coxq-plot",
+        description="Plot learning curves (mean over seeds with a band) and a summary table "
+                    "from train_coxq.py run directories.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Figures: eval_return.png, eval_cost.png, cumulative_cost.png; table: "
                "summary.csv. Curves are means over seeds on the steps all seeds cover.")

@@ -140,6 +140,7 @@ def test_load_run_errors(tmp_path):
     with pytest.raises(ValueError, match="not a run dir"):
         load_run(tmp_path)
     run = make_run(tmp_path / "run", {})
+    (run / "logs" / "coxq_ToyHazard-v0_seed0" / "scalars").mkdir(parents=True)
     with pytest.raises(ValueError, match="no logged scalar"):
         load_run(run)
     (tmp_path / "tb" / ".hydra").mkdir(parents=True)
@@ -306,7 +307,7 @@ def test_run_without_a_metric_is_left_out_of_that_figure(tmp_path, caplog):
     assert "no 'eval/return'; left out of eval_return.png" in caplog.text
     mean = _line(figs["eval_return.png"].axes[0], "algo.name")
     assert mean.get_label().endswith("(n=1)") and list(mean.get_ydata()) == [1.0, 2.0, 3.0]
-    assert _line(figs["cumulative_cost.png"].axes[0], "algo.name").get_label().endswith("(n=2)")
+    assert _line(figs["cumulative_cost.png"].axes[0], "algo.name=coxq, env.name=ToyHazard-v0 (n=2)")
     (row,) = plot.summarize(groups)
     assert row["n_seeds"] == 2 and row["final_eval_return_mean"] == 3.0
 
