@@ -283,7 +283,7 @@ def test_plot_groups_writes_pngs_and_exact_summary(two_seeds, tmp_path):
         data = png.read_bytes()
         assert len(data) > 1000 and data.startswith(PNG_MAGIC)
 
-    (row,) = list(csv.DictReader((out / "summary.csv").open()))
+    (row,) = list(csv.DictReader((out / "summary.csv").read_text().splitlines()))
     assert row["group"] == "algo.name=coxq, env.name=ToyHazard-v0"
     assert row["n_seeds"] == "2" and row["seeds"] == "0 1"
     assert float(row["cost_limit"]) == 2.0 and row["final_frames"] == "1500"
@@ -347,7 +347,7 @@ def test_cli_writes_files_and_lists_them(two_seeds, tmp_path, capsys):
     assert "2 run(s), 1 group(s)" in printed
     for name in ("eval_return.png", "eval_cost.png", "cumulative_cost.png", "summary.csv"):
         assert str(out / name) in printed and (out / name).stat().st_size > 0
-    (row,) = list(csv.DictReader((out / "summary.csv").open()))
+    (row,) = list(csv.DictReader((out / "summary.csv").read_text().splitlines()))
     assert row["group"] == "algo.name=coxq"
 
 

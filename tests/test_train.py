@@ -1,6 +1,7 @@
 """train_coxq.py and the trainer: config validation, smoke runs of every algo, the metrics
 table, determinism, and exact resume after SIGKILL."""
 
+import math
 import os
 import signal
 import subprocess
@@ -172,6 +173,32 @@ def test_script_smoke_on_mujoco(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "finished 48 frames" in proc.stdout + proc.stderr
+
+
+def test_multiprocess_collection_with_weight_sync(tmp_path):
+    trainer = Trainer(
+        tiny("coxq", "collector.workers=2", "collector.frames_per_batch=4", "frames=200",
+             "logger.backend="),
+        tmp_path,
+    )
+    try:
+        history = trainer.run()
+    finally:
+        trainer.close()
+    assert trainer.frames == 200 and trainer.updates > 0
+    rows = [r for r in history if "cox/eta_mean" in r]
+    assert rows, "the exploration module ran in the worker processes"
+
+
+def test_compiled_update_runs(tmp_path):
+    trainer = Trainer(tiny("coxq", "optim.compile=true", "frames=120", "logger.backend=",
+                           "eval.every_frames=0"), tmp_path)
+    try:
+        history = trainer.run()
+    finally:
+        trainer.close()
+    losses = [r["loss/qvalue"] for r in history if "loss/qvalue" in r]
+    assert losses and all(math.isfinite(v) for v in losses)
 
 
 # ---------------------------------------------------------------------------- metrics

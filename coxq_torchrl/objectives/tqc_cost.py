@@ -312,6 +312,28 @@ class TQCCostLoss(TQCLoss):
         # One parameter whose meaning depends on `multiplier_type`: log λ or λ itself.
         self.lagrange_param = torch.nn.Parameter(torch.tensor(init, device=device))
 
+    # vmap'd critics are closures, which pickle cannot carry to collector worker processes;
+    # they are rebuilt from the (picklable) modules on arrival.
+    _VMAP_ATTRS = ("_vmap_qnetworkN0", "_vmap_qnetwork00", "_vmap_cost_qnetworkN0")
+
+    def __getstate__(self) -> dict:
+        state = super().__getstate__() if hasattr(super(), "__getstate__") else self.__dict__
+        state = dict(state)
+        for name in self._VMAP_ATTRS:
+            state.pop(name, None)
+        state.pop("_cache", None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        super().__setstate__(state)
+        self._make_vmap()
+        self._vmap_cost_qnetworkN0 = _vmap_func(
+            self.cost_qvalue_network,
+            (None, 0),
+            randomness=self.vmap_randomness,
+            pseudo_vmap=self.deactivate_vmap,
+        )
+
     @staticmethod
     def _check_drop(name: str, total: int, nets: int, quantiles: int) -> None:
         if total >= nets * quantiles:

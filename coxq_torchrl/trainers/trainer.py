@@ -22,6 +22,7 @@ from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
+from torchrl.weight_update import SharedMemWeightSyncScheme
 from tqdm.auto import tqdm
 
 from coxq_torchrl.envs.state import UnsupportedEnvState, get_env_state, set_env_state
@@ -160,7 +161,12 @@ class Trainer:
             env_fns = [
                 _EnvFactory(cfg, cfg["seed"] + 1000 * (i + 1)) for i in range(col["workers"])
             ]
-            return MultiSyncCollector(env_fns, self.policy, **common)
+            # Atomic weight sync: workers see new critics, λ and actor only when
+            # update_policy_weights_() is called (after each batch's updates), never a mix.
+            schemes = {"policy": SharedMemWeightSyncScheme(atomic=True)}
+            return MultiSyncCollector(
+                env_fns, self.policy, weight_sync_schemes=schemes, **common
+            )
         # The policy needs no extra env transforms (it reads observations and cox_delta).
         return Collector(
             self.train_env, self.policy, auto_register_policy_transforms=False, **common
