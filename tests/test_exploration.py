@@ -271,3 +271,34 @@ def test_exploration_sees_live_critics():
     after = policy.shifted_loc(obs_td())[1]
     assert before[1] > 0 > after[1]
     assert math.isclose(before[1].item(), -after[1].item(), rel_tol=1e-6)
+
+
+def test_multiprocess_collector_workers_see_updated_critics():
+    from torchrl.collectors import MultiSyncCollector
+    from torchrl.weight_update import SharedMemWeightSyncScheme
+
+    obs_dim = 6
+    actor = make_tanh_normal_actor(obs_dim, Bounded(-1, 1, (2,)), num_cells=[16])
+    critic = lambda: make_quantile_critic(obs_dim, 2, M, num_cells=[16])  # noqa: E731
+    loss = TQCCostLoss(actor, critic(), critic(), cost_limit=1.0, num_qvalue_nets=N,
+                       num_quantiles=M, top_quantiles_to_drop_per_net=1,
+                       bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
+    with torch.no_grad():  # every state well under the cap at first
+        loss.cost_qvalue_network_params["module", "2", "weight"].zero_()
+        loss.cost_qvalue_network_params["module", "2", "bias"].fill_(-100.0)
+    policy = COXExplorationModule(actor, loss, mode="cox")
+    collector = MultiSyncCollector(
+        [lambda: make_env("ToyHazard-v0", num_envs=2)] * 2, policy, frames_per_batch=8,
+        total_frames=16, weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
+    )
+    try:
+        batches = iter(collector)
+        first = next(batches)
+        assert not first["cox", "cap_violated"].any()
+        with torch.no_grad():  # now every state is over the cap
+            loss.cost_qvalue_network_params["module", "2", "bias"].fill_(100.0)
+        collector.update_policy_weights_()
+        second = next(batches)
+        assert second["cox", "cap_violated"].all()
+    finally:
+        collector.shutdown()
