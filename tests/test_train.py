@@ -320,3 +320,33 @@ def test_resume_rejects_a_different_algo(tmp_path):
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="no checkpoint found"):
         Trainer(tiny("coxq", f"checkpoint.resume={tmp_path}"), tmp_path / "x")
+
+
+def test_missing_logger_package_is_a_config_error(monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "wandb" else real(name, *a)
+    )
+    with pytest.raises(ConfigError, match=r"logger.backend='wandb' needs the 'wandb' package"):
+        validate_config(compose_cfg(["logger.backend=wandb"]))
+
+
+def test_memmap_replay_checkpoints_and_resumes(tmp_path):
+    extra = ["replay.memmap=true", "checkpoint.every_frames=120", "logger.backend=",
+             "eval.every_frames=0"]
+    trainer = Trainer(tiny("coxq", *extra), tmp_path)
+    try:
+        trainer.run()
+    finally:
+        trainer.close()
+    assert (tmp_path / "replay_memmap").is_dir()
+    resumed = Trainer(tiny("coxq", *extra, "frames=300", f"checkpoint.resume={tmp_path}"),
+                      tmp_path / "unused")
+    try:
+        assert resumed.frames == 240 and len(resumed.replay) == 240
+        resumed.run()
+    finally:
+        resumed.close()
+    assert resumed.frames == 300

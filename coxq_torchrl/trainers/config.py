@@ -243,6 +243,16 @@ def _cross_checks(cfg: Mapping[str, Any]) -> None:
             "algo.exploration.budget.enabled=true has no effect with "
             "algo.exploration.mode=none; disable the budget or choose an exploration mode."
         )
+    backend = cfg["logger"]["backend"]
+    package = {"tensorboard": "tensorboard", "wandb": "wandb"}.get(backend)
+    if package is not None:
+        import importlib.util
+
+        if importlib.util.find_spec(package) is None:
+            raise ConfigError(
+                f"logger.backend={backend!r} needs the {package!r} package: "
+                f"pip install 'coxq-torchrl[{package}]', or use logger.backend=csv."
+            )
     if cfg["device"].startswith("cuda"):
         import torch
 

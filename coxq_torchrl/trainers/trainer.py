@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import math
 import random
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -108,7 +109,10 @@ class Trainer:
                 )
             size = saved
         if self.cfg["replay"]["memmap"]:
-            storage = LazyMemmapStorage(size, scratch_dir=self.run_dir / "replay_memmap")
+            scratch = self.run_dir / "replay_memmap"
+            # Scratch space only: a resumed run reloads the buffer from its checkpoint copy.
+            shutil.rmtree(scratch, ignore_errors=True)
+            storage = LazyMemmapStorage(size, scratch_dir=scratch)
         else:
             storage = LazyTensorStorage(size)
         return TensorDictReplayBuffer(storage=storage, batch_size=self.cfg["optim"]["batch_size"])
