@@ -4,8 +4,8 @@
 defaults:
   - env: SafetyHopperVelocity-v1   # task (configs/env/); sets the limit D, horizon T and gamma
   - algo: coxq                     # coxq | tqc_lag | orac | sac_lag (configs/algo/)
-  - preset: none                   # none | navigation: the authors' per-family settings
-  - _self_
+  - _self_                         # this file; listed before the preset so a preset wins
+  - preset: none                   # none | navigation | toy: settings bundles over the above
 
 seed: 0              # seeds Python, NumPy, torch and the envs (eval env gets seed + 10_000)
 device: cpu          # torch device for networks and updates: cpu | cuda | cuda:N

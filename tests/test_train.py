@@ -76,6 +76,12 @@ def test_navigation_preset():
     assert cfg["env"]["cost_limit"] == 10.0 and cfg["env"]["gamma"] == 0.975
     assert cfg["algo"]["num_quantiles"] == 32 and cfg["algo"]["multiplier"] == "linear"
     assert cfg["algo"]["cost_target_action"] == "mean" and cfg["algo"]["fixed_alpha"]
+    assert cfg["optim"]["lr_lambda"] == 5e-4  # a preset overrides config.yaml's own keys
+
+
+def test_command_line_beats_the_preset():
+    cfg = validate_config(compose_cfg(["env=ToyHazard-v0", "preset=toy", "frames=123"]))
+    assert cfg["frames"] == 123 and cfg["collector"]["num_envs"] == 4
 
 
 def test_schema_matches_the_yaml_keys():

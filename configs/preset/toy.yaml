@@ -1,32 +1,33 @@
 # @package _global_
 # A short run on the toy CMDP: `python train_coxq.py env=ToyHazard-v0 preset=toy`.
-# Sized for one CPU core (threads=1): COX-Q reaches the goal around 2000-3000 frames and a full
-# run takes ~35 s. The values were measured with tests/test_learning.py (its docstring has the
-# numbers); the learning tests use exactly this preset. The paper's Safe Velocity values
-# (configs/algo/coxq.yaml, configs/config.yaml) are for 1M-frame MuJoCo runs; what changes here
-# is scale, not the algorithm.
-frames: 4000                 # eval return ~50 (goal reached) by 3000 frames in every seed tried
+# Sized for one CPU core (threads=1): every variant reaches the goal by 4000 frames and a run
+# takes 25-40 s. tests/test_learning.py trains with exactly this preset; its docstring has the
+# measured numbers. The paper's Safe Velocity values (configs/algo/coxq.yaml, config.yaml) are
+# for 1M-frame MuJoCo runs; what changes here is scale, not the algorithm.
+frames: 4000                 # COX-Q's eval return is >= 48.9 at 3000 frames (seeds 0-2), the
+                             # baselines' 40-49; at 4000 all are 49.2-50.4
 collector:
-  num_envs: 4                # 4 toy copies per step: 4x fewer policy calls per frame, same UTD
+  num_envs: 4                # 4 toy copies per step: 4x fewer policy calls per frame
   frames_per_batch: 4        # one step of every env per collector iteration
-  warmup_frames: 1000        # 20 random episodes fill the buffer (default 10k = 2.5 toy runs)
+  warmup_frames: 1000        # 20 random episodes in the buffer (the default 10k > the whole run)
 optim:
-  batch_size: 128            # small nets, small buffer; halves the update cost against 256
-  lr_actor: 1.0e-3           # 3e-4 needs ~10k frames to reach the goal, 1e-3 ~3k
-  lr_critic: 1.0e-3          # as above (both tried; TorchRL's SAC toy test uses 1e-3 too)
-  lr_lambda: 1.0e-3          # the velocity 1e-5 would leave λ at its initial value for the
-                             # whole 3000 updates; 1e-3 lets exp(m) move by ~e^-1.6 in a run
+  batch_size: 128            # small nets and a buffer of at most 4000 transitions
+  lr_actor: 1.0e-3           # with the velocity lr 3e-4 and alpha_init 1, COX-Q needed ~10k
+  lr_critic: 1.0e-3          # frames to reach the goal; with these and 0.2, ~3k
+  lr_lambda: 1.0e-3          # the velocity 1e-5 leaves λ at its initial value for a whole toy
+                             # run; with 1e-3, λ went from 1 to ~0.2 over the 4000 frames
 algo:
-  hidden: [64, 64]           # a 6-d observation, 2-d action: 256x256 nets are 10x the compute
-  num_qvalue_nets: 2         # N=2 per signal: half the update cost of N=5; N=5 measured no
-                             # better on the toy (COX-Q collection cost 113 vs 124, 3 seeds)
-  alpha_init: 0.2            # per-step rewards are <= ~1.4: an initial α of 1 lets the entropy
-                             # term dominate and delays learning by several thousand frames
+  hidden: [64, 64]           # 6-d observation, 2-d action; 256x256 is 16x the hidden layer's work
+  num_qvalue_nets: 2         # N per signal: N=5 (the paper's) cost 1.8x per update and gave the
+                             # same picture (3 seeds at 3000 frames, mean collection cost
+                             # COX-Q 113 vs ORAC 139 with N=5, 124 vs 160 with N=2)
+  alpha_init: 0.2            # per-step rewards are <= ~1.4: with α = 1 the entropy bonus
+                             # dominates and delays learning (see lr_actor)
   exploration:
     budget:
-      lr: 3.0e-3             # δ's Adam step: the velocity 1e-4 moves log δ by ~0.3 in a whole
-                             # toy run (δ stayed 2.7-3 while collection cost 10x the budget);
-                             # 3e-3 halves δ in ~250 over-budget transitions
+      lr: 3.0e-3             # δ's Adam lr: with the velocity 1e-4, δ stayed in [2.2, 3] while
+                             # training episodes cost 5-8x D; 3e-3 halves δ in ~230
+                             # over-budget transitions (measured: 6 -> 1.5 in 500)
       window: 500            # W: ~2.5 recent episodes of each of the 4 envs; 2560 would still
                              # average in the warm-up when the first costly episodes arrive
 eval:
