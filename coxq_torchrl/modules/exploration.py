@@ -135,6 +135,7 @@ class COXExplorationModule(TensorDictModuleBase):
         kwargs = getattr(prob_module, "distribution_kwargs", {}) or {}
         self._low = torch.as_tensor(kwargs.get("low", -1.0), dtype=torch.float32)
         self._high = torch.as_tensor(kwargs.get("high", 1.0), dtype=torch.float32)
+        self._unit_bounds = bool((self._low == -1).all() and (self._high == 1).all())
         self.actor = actor
         self.loss = loss
         self.mode = mode
@@ -156,6 +157,8 @@ class COXExplorationModule(TensorDictModuleBase):
         eps = torch.finfo(u.dtype).eps
         # TanhNormal's safe tanh keeps samples strictly inside the bounds; so do we.
         t = torch.tanh(u).clamp(-1 + eps, 1 - eps)
+        if self._unit_bounds:
+            return t
         low = self._low.to(u.device, u.dtype)
         high = self._high.to(u.device, u.dtype)
         return low + (high - low) * (t + 1) / 2
