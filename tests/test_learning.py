@@ -24,34 +24,27 @@ goal-reaching policy above scores >= 48. So a mean eval return >= ``GOAL_RETURN 
 10 evaluation episodes means at least ~77 % of them end at the goal
 (``0.77 * 52 + 0.23 * 21 = 45``), and in practice all do (the runs below finish at 49.6-50.4).
 
-Measured on this setting (2 shared cores, threads=1; final evaluation at 4000 frames, 10
-episodes; "collection cost" = ``train/cumulative_cost`` at 4000 frames, warm-up included):
+Measured on this setting (threads=1; final evaluation at 4000 frames, 10 episodes;
+"collection cost" = ``train/cumulative_cost`` at 4000 frames, warm-up included; the same runs
+as ``benchmarks/run_results.sh`` step 2, see docs/RESULTS.md):
 
-=========  ====  ===========  =========  ===============  ======
-algo       seed  eval return  eval cost  collection cost  wall s
-=========  ====  ===========  =========  ===============  ======
-coxq       0     50.18        0.0        143              36
-coxq       1     50.41        0.0        143              36
-coxq       2     50.39        0.0        109              35
-orac       0     50.29        0.0        142              34
-orac       1     50.20        0.0        173              36
-orac       2     49.21        0.0        180              35
-tqc_lag    0     50.25        0.0        145              32
-sac_lag    0     49.64        0.0        192              23
-=========  ====  ===========  =========  ===============  ======
-
-Mean collection cost over seeds 0-2: COX-Q 131.7, ORAC 165.0 (the 1000 warm-up frames,
-identical for both, account for 6, 0 and 24 of it in seeds 0, 1, 2). The runs are
-deterministic for a given machine and torch build; these numbers repeated exactly.
+=========  =================  ===========  =========  ===============================
+algo       seeds              eval return  eval cost  collection cost per seed (mean)
+=========  =================  ===========  =========  ===============================
+coxq       0 1 2 3 4          49.9-50.8    0.0        224 161 120 109 143 (151.4)
+orac       0 1 2 3 4          49.0-50.6    0.0        122 165 215 215  80 (159.4)
+tqc_lag    0                  50.25        0.0        145
+sac_lag    0                  49.64        0.0        192
+=========  =================  ===========  =========  ===============================
 
 ORAC vs COX-Q is the paper's core claim (COX-Q collects less cost). On this toy the gap is
-modest and seed-dependent: it comes from the first ~1000 frames after the warm-up, before the
-cost critics know the hazard, when COX-Q's budget shrinks δ (here from 6 to ~0.7) while ORAC
-keeps its fixed δ = e. Seed by seed the two can tie (seed 0: 143 vs 142), so the test
-compares means over three seeds, as the paper compares means over seeds. Between 3000 and
-4000 frames both collect at most 11 (<= 0.14 per episode, far under D = 2); COX-Q's δ then
-grows back to its cap (it is under budget), so longer runs are not expected to widen the gap
-(not measured with this preset).
+small against the seed-to-seed spread: over seeds 0-4 ORAC's mean exceeds COX-Q's by 5 %, but
+over seeds 0-2 alone the two means tie within 1 (an earlier build whose only difference was
+float rounding in the tanh squashing gave 131.7 vs 165.0 on those seeds). The test therefore
+compares means over five seeds, and it is the weakest claim in this file: a change that only
+moves rounding can flip it. TQC-Lag (no exploration shift) collected 140.2 on average over the
+same five seeds (docs/RESULTS.md), less than either, so on this toy optimistic exploration does
+not pay for itself in collection cost.
 """
 
 import time
@@ -66,7 +59,7 @@ from coxq_torchrl.trainers import Trainer
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "configs"
 
-SEEDS = (0, 1, 2)  # COX-Q and ORAC, the same seeds
+SEEDS = (0, 1, 2, 3, 4)  # COX-Q and ORAC, the same seeds
 BASELINE_SEED = 0  # TQC-Lag and SAC-Lag: one seed each, cheaper
 COST_LIMIT = 2.0  # D of ToyHazard-v0 (configs/env/ToyHazard-v0.yaml)
 GOAL_RETURN = 45.0  # see the module docstring: >= 45 means the goal is reached
