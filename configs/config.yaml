@@ -7,7 +7,7 @@ defaults:
   - _self_                         # this file; listed before the preset so a preset wins
   - preset: none                   # none | navigation | toy: settings bundles over the above
 
-seed: 0              # seeds Python, NumPy, torch and the envs (eval env gets seed + 10_000)
+seed: 0              # seeds Python, NumPy, torch and the envs (evaluation k: seed + 10_000 + k)
 device: cpu          # torch device for networks and updates: cpu | cuda | cuda:N
 threads: 1           # torch.set_num_threads; oversubscribing small machines is slower
 frames: 1000000      # total collected transitions (over all envs)

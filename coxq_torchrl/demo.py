@@ -7,6 +7,8 @@ This is the quick-start job until the training script lands: it exercises the wh
 from __future__ import annotations
 
 import argparse
+import logging
+import sys
 import time
 
 import torch
@@ -31,11 +33,17 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> None:
     args = _parse(argv)
+    # The demo's report is its output: plain lines on stdout.
+    log = logging.getLogger("coxq_torchrl.demo")
+    log.propagate = False
+    log.setLevel(logging.INFO)
+    log.handlers = [logging.StreamHandler(sys.stdout)]
     torch.set_num_threads(args.threads)
     env = make_env(args.env)
     seed_everything(args.seed, env)
     task = get_task(args.env)
-    print(f"{args.env} ({task.family}): cost limit D = {task.cost_limit} per {task.horizon} steps")
+    log.info("%s (%s): cost limit D = %s per %d steps", args.env, task.family, task.cost_limit,
+             task.horizon)
     total_steps, start = 0, time.perf_counter()
     for episode in range(args.episodes):
         # A random policy; rollout stops at the episode's end (termination or truncation).
@@ -43,13 +51,13 @@ def main(argv: list[str] | None = None) -> None:
         last = td[..., -1]["next"]
         steps = int(last["step_count"].max())
         total_steps += td.numel()
-        print(
-            f"episode {episode}: length {steps:4d}  "
-            f"return {last['episode_reward'].mean().item():9.2f}  "
-            f"cost {last['episode_cost'].mean().item():6.1f}"
+        log.info(
+            "episode %d: length %4d  return %9.2f  cost %6.1f",
+            episode, steps, last["episode_reward"].mean().item(),
+            last["episode_cost"].mean().item(),
         )
     elapsed = time.perf_counter() - start
-    print(f"{total_steps} steps in {elapsed:.2f} s ({total_steps / elapsed:.0f} steps/s)")
+    log.info("%d steps in %.2f s (%.0f steps/s)", total_steps, elapsed, total_steps / elapsed)
     env.close()
 
 

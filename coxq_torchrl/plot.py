@@ -55,6 +55,7 @@ import logging
 import math
 import os
 import re
+import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -797,9 +798,14 @@ def main(argv: list[str] | None = None) -> None:
         written = plot_groups(groups, args.out, band=args.band, dpi=args.dpi)
     except (ValueError, ImportError) as err:
         raise SystemExit(f"coxq-plot: error: {err}") from None
-    print(f"coxq-plot: {len(runs)} run(s), {len(groups)} group(s); wrote:")
+    # The command's result goes to stdout; diagnostics stay on the root logger (stderr).
+    report = logging.getLogger("coxq_torchrl.plot.report")
+    report.propagate = False
+    report.setLevel(logging.INFO)
+    report.handlers = [logging.StreamHandler(sys.stdout)]
+    report.info("coxq-plot: %d run(s), %d group(s); wrote:", len(runs), len(groups))
     for path in written:
-        print(f"  {path}")
+        report.info("  %s", path)
 
 
 if __name__ == "__main__":

@@ -136,7 +136,6 @@ def register_gym_ids() -> None:
 
 def build_velocity(name: str, *, device: str = "cpu", **task_kwargs: Any) -> EnvBase:
     """One TorchRL env of a velocity task, emitting the cost as a float64 ``"cost"`` entry."""
-    register_gym_ids()
     env = GymWrapper(gym.make(f"{GYM_NAMESPACE}/{name}", **task_kwargs), device=device)
     return env.set_info_dict_reader(CostInfoReader())
 

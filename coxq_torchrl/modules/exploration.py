@@ -145,9 +145,10 @@ class COXExplorationModule(TensorDictModuleBase):
         self.penalty_coef = loss.penalty_coef if penalty_coef is None else float(penalty_coef)
         self.delta_key = delta_key
         self.diagnostics_key = diagnostics_key
-        self.action_key = actor.out_keys[0] if "action" not in actor.out_keys else "action"
-        self.in_keys = list(dict.fromkeys([*actor.in_keys, delta_key]))
-        self.in_keys = [k for k in self.in_keys if k not in ("loc", "scale")]
+        self.action_key = prob_module.out_keys[0]
+        self.in_keys = [
+            k for k in dict.fromkeys([*actor.in_keys, delta_key]) if k not in ("loc", "scale")
+        ]
         self.out_keys = list(
             dict.fromkeys([*actor.out_keys, "loc", "scale"])
         ) + [(diagnostics_key, name) for name in DIAGNOSTICS]

@@ -150,21 +150,18 @@ def quantile_huber_loss(
     mid = torch.searchsorted(t_BK, p_detached)  # #{t < p}
     hi = torch.searchsorted(t_BK, p_detached + kappa, right=True)  # #{t ≤ p + κ}
 
-    def range_stats(start: Tensor | int, stop: Tensor | int) -> tuple[Tensor, Tensor, Tensor]:
-        def at(table: Tensor, idx: Tensor | int) -> Tensor:
-            if isinstance(idx, int):
-                return table[:, idx : idx + 1]
-            return table.gather(1, idx)
-
-        count = (stop - start) if not isinstance(stop, int) else (k - start)
-        return count.to(torch.float64), at(sum1, stop) - at(sum1, start), at(sum2, stop) - at(
-            sum2, start
+    def range_stats(start: Tensor, stop: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Count, Σ t and Σ t² of the atoms at sorted positions [start, stop)."""
+        return (
+            (stop - start).to(torch.float64),
+            sum1.gather(1, stop) - sum1.gather(1, start),
+            sum2.gather(1, stop) - sum2.gather(1, start),
         )
 
     n_a, s_a, _ = range_stats(torch.zeros_like(lo), lo)
     n_b, s_b, q_b = range_stats(lo, mid)
     n_c, s_c, q_c = range_stats(mid, hi)
-    n_d, s_d, _ = range_stats(hi, k)
+    n_d, s_d, _ = range_stats(hi, torch.full_like(hi, k))
     p = p_BP
     below = kappa * (n_a * p - s_a) - 0.5 * kappa**2 * n_a + 0.5 * (q_b - 2 * p * s_b + n_b * p**2)
     above = 0.5 * (q_c - 2 * p * s_c + n_c * p**2) + kappa * (s_d - n_d * p) - 0.5 * kappa**2 * n_d

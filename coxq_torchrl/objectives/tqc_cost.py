@@ -317,8 +317,7 @@ class TQCCostLoss(TQCLoss):
     _VMAP_ATTRS = ("_vmap_qnetworkN0", "_vmap_qnetwork00", "_vmap_cost_qnetworkN0")
 
     def __getstate__(self) -> dict:
-        state = super().__getstate__() if hasattr(super(), "__getstate__") else self.__dict__
-        state = dict(state)
+        state = dict(super().__getstate__())
         for name in self._VMAP_ATTRS:
             state.pop(name, None)
         state.pop("_cache", None)
@@ -354,9 +353,18 @@ class TQCCostLoss(TQCLoss):
         with torch.no_grad():
             if self.multiplier_type == "log":
                 return self.lagrange_param.exp()
-            # Projection onto [0, λ_max] in place, as SACLoss clamps log α when it is read.
-            self.lagrange_param.data.clamp_(0.0, self.lambda_max)
+            # Projected when read, as SACLoss clamps log α when it is read.
+            self.project_multiplier_()
             return self.lagrange_param.detach().clone()
+
+    def project_multiplier_(self) -> None:
+        """Clamp a linear λ onto ``[0, lambda_max]`` in place (no-op for the log form).
+
+        Call it after the multiplier's optimiser step; reading :attr:`multiplier` also does.
+        """
+        if self.multiplier_type == "linear":
+            with torch.no_grad():
+                self.lagrange_param.clamp_(0.0, self.lambda_max)
 
     def critic_quantiles(
         self,

@@ -251,8 +251,8 @@ class Trainer:
 
     # ------------------------------------------------------------------ loop pieces
     def _store(self, batch: TensorDictBase) -> None:
-        keys = [k for k in self.loss.in_keys if k in batch.keys(True)]
-        self.replay.extend(batch.reshape(-1).select(*keys).to("cpu"))
+        # Only what the loss reads: no exploration diagnostics, no (shifted) loc/scale.
+        self.replay.extend(batch.reshape(-1).select(*self.loss.in_keys).to("cpu"))
 
     def _update(self, n_frames: int) -> None:
         batch_size = self.cfg["optim"]["batch_size"]
@@ -269,7 +269,7 @@ class Trainer:
             self.updater.step()
             self.updates += 1
         if n_updates:
-            _ = self.loss.multiplier  # projects a linear λ onto [0, λ_max]
+            self.loss.project_multiplier_()
             self._last_loss = loss_metrics(out)
 
     @torch.no_grad()
