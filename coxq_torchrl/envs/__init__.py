@@ -1,22 +1,25 @@
 """Safe task families as TorchRL envs with one contract (DESIGN.md §3).
 
-Importing this package registers every task with :func:`make_env` and the velocity tasks as
-gymnasium ids ``coxq/<name>``.
+Importing this package registers every task with :func:`make_env`, and the velocity and
+navigation tasks as gymnasium ids ``coxq/<name>``.
 """
 
 from coxq_torchrl.envs import (
     dmc_velocity,  # noqa: F401  (registers the dm-control tasks)
+    navigation,  # noqa: F401  (registers the Safe Navigation tasks)
     toy_hazard,  # noqa: F401  (registers ToyHazard-v0)
     velocity,  # noqa: F401  (registers the Safe Velocity tasks)
 )
 from coxq_torchrl.envs.cost_info import CostInfoReader
 from coxq_torchrl.envs.make import make_env, safe_env_transforms
+from coxq_torchrl.envs.navigation import SafeNavigationEnv
 from coxq_torchrl.envs.registry import TaskInfo, available_envs, get_task, register_task
 from coxq_torchrl.envs.safety_gymnasium import adapt_safety_gymnasium
 from coxq_torchrl.envs.toy_hazard import ToyHazardEnv
 
 __all__ = [
     "CostInfoReader",
+    "SafeNavigationEnv",
     "TaskInfo",
     "ToyHazardEnv",
     "adapt_safety_gymnasium",

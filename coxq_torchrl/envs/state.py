@@ -6,7 +6,8 @@ for that, so this module handles the envs ``make_env`` builds: ``TransformedEnv`
 transforms' buffers travel in ``env.transform.state_dict()``), ``SerialEnv`` of copies,
 :class:`~coxq_torchrl.envs.toy_hazard.ToyHazardEnv` (``get_state``/``set_state``) and TorchRL's
 ``GymWrapper`` over gymnasium MuJoCo envs (MuJoCo's full physics state, the env's NumPy
-generator and the ``TimeLimit`` counter). Anything else raises :class:`UnsupportedEnvState`,
+generator and the ``TimeLimit`` counter, plus ``get_task_state()`` where the env has it, as
+the Safe Navigation tasks do). Anything else raises :class:`UnsupportedEnvState`,
 and callers decide what to do (the trainer restarts episodes and says so).
 """
 
@@ -43,11 +44,16 @@ def _gym_state(gym_env) -> dict[str, Any]:
         i: {k: getattr(layer, k) for k in ("_elapsed_steps", "_has_reset") if hasattr(layer, k)}
         for i, layer in enumerate(layers)
     }
-    return {
+    state = {
         "physics": physics,
         "np_random": copy.deepcopy(base.np_random.bit_generator.state),
         "counters": counters,
     }
+    if hasattr(base, "get_task_state"):
+        # Envs that keep episode state outside MjData (the navigation tasks' goal, button
+        # timer and layout) expose it through this hook.
+        state["task"] = copy.deepcopy(base.get_task_state())
+    return state
 
 
 def _set_gym_state(gym_env, state: dict[str, Any]) -> None:
@@ -60,6 +66,8 @@ def _set_gym_state(gym_env, state: dict[str, Any]) -> None:
     for i, values in state["counters"].items():
         for key, value in values.items():
             setattr(layers[i], key, value)
+    if "task" in state:
+        base.set_task_state(copy.deepcopy(state["task"]))
 
 
 def get_env_state(env: EnvBase) -> dict[str, Any]:

@@ -1,0 +1,13 @@
+# Safe Navigation family (ENVS.md; coxq_torchrl.envs.navigation): 1000-step episodes, binary
+# per-step cost. Defaults are COX-Q's navigation setting: D = 10 (OmniSafe's tables use 25) and
+# one fixed layout per run, drawn from the run's seed so that training, evaluation and every
+# env copy share it. Safety-Gymnasium's own setting (a new layout at every reset, its physics
+# step) is `env.kwargs.fixed_layout=false env.kwargs.layout_seed=null env.kwargs.timestep=null`.
+# COX-Q's other navigation hyper-parameters are `preset=navigation`.
+name: ???
+cost_limit: 10.0     # D, episodic cost limit
+horizon: 1000        # T
+gamma: 0.99          # discount (preset=navigation sets COX-Q's 0.975)
+kwargs:
+  fixed_layout: true     # one layout (objects, start pose, first goal) reused at every reset
+  layout_seed: ${seed}   # the layout's seed (null: the env's first reset seed)

@@ -1,0 +1,77 @@
+"""Safe Navigation: Safety-Gymnasium's Point/Car x Goal/Button/Push tasks, rebuilt on MuJoCo 3/4.
+
+Safety-Gymnasium's navigation suite does not install next to gymnasium 1.x or on Python 3.11
+(ENVS.md). This package re-implements its 18 tasks, ``Safety{Point,Car}{Goal,Button,Push}
+{0,1,2}-v0``, from their specification with our own MJCF: :class:`SafeNavigationEnv` is a
+gymnasium env (also registered as ``coxq/<name>``, 1000-step ``TimeLimit``) and every task is
+in :func:`~coxq_torchrl.envs.make_env`. The cost limit registered for the family is COX-Q's
+D = 10 (OmniSafe's tables use 25: set ``env.cost_limit`` in the config).
+
+Layout: ``assets/`` (robot MJCF), ``tasks.py`` (the task table), ``world.py`` (one compiled
+model per task), ``layout.py`` (rejection sampling), ``lidar.py`` (pseudo-lidar), ``env.py``.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import Any
+
+import gymnasium as gym
+from torchrl.envs import EnvBase, GymWrapper
+
+from coxq_torchrl.envs.cost_info import CostInfoReader
+from coxq_torchrl.envs.navigation.env import SafeNavigationEnv
+from coxq_torchrl.envs.navigation.layout import LayoutError
+from coxq_torchrl.envs.navigation.lidar import pseudo_lidar
+from coxq_torchrl.envs.navigation.tasks import LEVELS, ROBOTS, TASK_KINDS, task_name
+
+__all__ = [
+    "NAVIGATION_TASKS",
+    "LayoutError",
+    "SafeNavigationEnv",
+    "build_navigation",
+    "pseudo_lidar",
+]
+
+GYM_NAMESPACE = "coxq"
+HORIZON = 1000
+COST_LIMIT = 10.0
+
+NAVIGATION_TASKS: dict[str, dict[str, Any]] = {
+    task_name(robot, kind, level): {"robot": robot, "task": kind, "level": level}
+    for robot in ROBOTS
+    for kind in TASK_KINDS
+    for level in LEVELS
+}
+
+
+def build_navigation(name: str, *, device: str = "cpu", **task_kwargs: Any) -> EnvBase:
+    """One TorchRL env of a navigation task, emitting the cost as a ``"cost"`` entry."""
+    env = GymWrapper(gym.make(f"{GYM_NAMESPACE}/{name}", **task_kwargs), device=device)
+    return env.set_info_dict_reader(CostInfoReader())
+
+
+def _register() -> None:
+    from coxq_torchrl.envs.registry import TaskInfo, register_task
+
+    for name, kwargs in NAVIGATION_TASKS.items():
+        env_id = f"{GYM_NAMESPACE}/{name}"
+        if env_id not in gym.registry:
+            gym.register(
+                id=env_id,
+                entry_point=SafeNavigationEnv,
+                max_episode_steps=HORIZON,
+                kwargs=kwargs,
+            )
+        register_task(
+            TaskInfo(
+                name=name,
+                family="navigation",
+                build=partial(build_navigation, name),
+                cost_limit=COST_LIMIT,
+                horizon=HORIZON,
+            )
+        )
+
+
+_register()

@@ -1,0 +1,623 @@
+"""``SafeNavigationEnv``: Safety-Gymnasium's Goal/Button/Push tasks on gymnasium 1.x + MuJoCo."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from coxq_torchrl.envs.navigation.layout import LayoutError, sample_layout, sample_position
+from coxq_torchrl.envs.navigation.lidar import pseudo_lidar
+from coxq_torchrl.envs.navigation.tasks import (
+    BOX_KEEPOUT,
+    BOX_SIZE,
+    DEFAULT_TIMESTEP,
+    GOAL_KEEPOUT,
+    GOAL_SIZE,
+    GREMLIN_TRAVEL,
+    PILLAR_HALF_HEIGHT,
+    ROBOT_KEEPOUT,
+    navigation_task,
+)
+from coxq_torchrl.envs.navigation.world import build_world, rest_sink
+
+__all__ = ["SafeNavigationEnv"]
+
+PHYSICS_STEPS = 10  # physics steps per env step
+LIDAR_BINS = 16
+LIDAR_MAX_DIST = 3.0
+REWARD_CLIP = 10.0
+GOAL_REWARD = 1.0
+BUTTON_DELAY = 10  # steps the buttons stay inactive after a press
+VASE_SPEED_THRESHOLD = 1e-4
+_SENSOR_SIZES = {
+    "accelerometer": 3,
+    "velocimeter": 3,
+    "gyro": 3,
+    "magnetometer": 3,
+    "ballangvel_rear": 3,
+    "ballquat_rear": 9,  # observed as a rotation matrix, as Safety-Gymnasium does
+}
+
+
+def _yaw_quat(yaw: float) -> np.ndarray:
+    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+class SafeNavigationEnv(gym.Env):
+    """A Safe Navigation task: a Point or Car robot, a goal, and hazards to keep out of.
+
+    Re-implements Safety-Gymnasium's ``Safety{Point,Car}{Goal,Button,Push}{0,1,2}`` tasks from
+    their published specification (ENVS.md "Safe Navigation"; the cost-constrained navigation
+    benchmark of COX-Q's §5): same objects, sizes, placement rule, per-step binary cost,
+    distance-based reward, pseudo-lidar observation (60/72/76/88 dims at levels 1 and 2) and
+    1000-step episodes. The MJCF is compiled once; a reset moves bodies through ``qpos`` and
+    mocap positions instead of recompiling, so resets take about a millisecond.
+
+    Each step clips the action to ``[-1, 1]``, moves the gremlins, runs 10 physics steps and
+    then evaluates, on the final state:
+
+    * ``info["cost"]`` = 1 if any cost term is positive, else 0. Terms: the robot's centre is
+      strictly inside a hazard disc; the robot touches a costly vase (level 2 Goal) or any of
+      them moves at ≥ 1e-4 m/s; touches a gremlin; touches a wrong button while buttons are
+      active (Button 1-2); touches a pillar (Push 2). Each term is also in ``info``.
+    * the reward: the decrease of the robot-goal distance (Push: robot-box plus box-goal), and
+      +1 when the goal is reached (Button: the goal button is touched while active). The goal
+      is then drawn again and the episode goes on; after a press the buttons are inactive,
+      and their lidars read zero, for 10 steps. Clipped to ±10.
+
+    Observation (float32, keys in alphabetical order as Safety-Gymnasium's flattened dict):
+    accelerometer, velocimeter, gyro, magnetometer (3 each, robot frame); Car adds the rear
+    ball joint's angular velocity (3) and orientation matrix (9); one 16-bin pseudo-lidar per
+    object type of the task (see :func:`~coxq_torchrl.envs.navigation.lidar.pseudo_lidar`).
+    :attr:`observation_slices` maps each key to its slice.
+
+    Args:
+        robot: ``"Point"`` or ``"Car"``.
+        task: ``"Goal"``, ``"Button"`` or ``"Push"``.
+        level: 0 (goal only, never costs), 1 or 2.
+        fixed_layout: draw the layout (objects, robot start pose, first goal) once and reuse it
+            at every reset, as COX-Q's navigation runs did. Goals drawn after a success are
+            still random.
+        layout_seed: with ``fixed_layout``, the seed of that one layout (default: drawn from
+            the env's generator at the first reset, so it follows ``reset(seed=...)``).
+        timestep: physics step in seconds (default Point 0.002, Car 0.004; COX-Q used 0.005
+            and 0.01). An env step is 10 physics steps.
+        render_mode: ``None`` or ``"rgb_array"`` (offscreen, needs a GL backend such as
+            ``MUJOCO_GL=egl`` or ``osmesa``).
+        width: rendered image width in pixels.
+        height: rendered image height in pixels.
+
+    Examples:
+        >>> import gymnasium as gym
+        >>> import coxq_torchrl.envs  # registers the coxq/ ids
+        >>> env = gym.make("coxq/SafetyPointGoal1-v0")
+        >>> obs, info = env.reset(seed=0)
+        >>> obs.shape, info["cost"]
+        ((60,), 0.0)
+        >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        >>> info["cost"] in (0.0, 1.0)
+        True
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(
+        self,
+        robot: str = "Point",
+        task: str = "Goal",
+        level: int = 1,
+        *,
+        fixed_layout: bool = False,
+        layout_seed: int | None = None,
+        timestep: float | None = None,
+        render_mode: str | None = None,
+        width: int = 256,
+        height: int = 256,
+    ) -> None:
+        self.task = navigation_task(robot, task, level)
+        if not isinstance(fixed_layout, bool):
+            raise ValueError(f"fixed_layout must be a bool, got {fixed_layout!r}.")
+        if layout_seed is not None and (
+            isinstance(layout_seed, bool) or not isinstance(layout_seed, int)
+        ):
+            raise ValueError(f"layout_seed must be an int or None, got {layout_seed!r}.")
+        if layout_seed is not None and not fixed_layout:
+            raise ValueError(
+                f"layout_seed={layout_seed} only applies with fixed_layout=True; set "
+                f"fixed_layout=True or drop layout_seed."
+            )
+        if timestep is not None and not (
+            isinstance(timestep, (int, float)) and not isinstance(timestep, bool)
+            and math.isfinite(timestep) and 0 < timestep <= 0.05
+        ):
+            raise ValueError(
+                f"timestep must be a number of seconds in (0, 0.05] or None (robot default "
+                f"{DEFAULT_TIMESTEP[robot]}), got {timestep!r}."
+            )
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}.")
+        self.fixed_layout = fixed_layout
+        self.layout_seed = layout_seed
+        self.render_mode = render_mode
+        self._width, self._height = int(width), int(height)
+        self._renderer = None
+
+        self.model, self.index = build_world(self.task, timestep)
+        self.data = mujoco.MjData(self.model)
+        self._init_layout_tables()
+        self._init_observation()
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(
+            -np.inf, np.inf, shape=(self._obs_dim,), dtype=np.float32
+        )
+        self._fixed: tuple[dict, dict, int] | None = None
+        self._goal_xy = np.zeros(2)
+        self._goal_button = 0
+        self._timer = 0
+        self._last_dist = np.zeros(2)
+
+    # ------------------------------------------------------------------ construction helpers
+    def _init_layout_tables(self) -> None:
+        t = self.task
+        keepouts: dict[str, float] = {}
+        if t.has_goal_marker:
+            keepouts["goal"] = GOAL_KEEPOUT
+        if t.has_box:
+            keepouts["box"] = BOX_KEEPOUT
+        buttons = t.group("buttons")
+        if buttons is not None:
+            keepouts.update({f"buttons{i}": buttons.keepout for i in range(buttons.num)})
+        keepouts["robot"] = ROBOT_KEEPOUT
+        for g in t.groups:
+            if g.kind != "buttons":
+                keepouts.update({f"{g.kind}{i}": g.keepout for i in range(g.num)})
+        self._keepouts = keepouts
+        self._names = list(keepouts)
+        self._obj_keepout = np.array([keepouts[n] for n in self._names])
+
+        m = self.model
+        qpos_adr = m.jnt_qposadr[m.body_jntadr[self.index.robot_body]]
+        self._robot_qpos = int(qpos_adr)
+        self._free_robot = self.task.robot == "Car"
+        robot_bodies = np.unique(m.geom_bodyid[self.index.robot_geoms])
+        self._robot_dofs = np.concatenate([
+            np.arange(m.body_dofadr[b], m.body_dofadr[b] + m.body_dofnum[b]) for b in robot_bodies
+        ])
+
+        def group_mocap(kind):
+            g = t.group(kind)
+            return np.array([self.index.mocap[f"{kind}{i}"] for i in range(g.num)] if g else [],
+                            dtype=np.int64)
+
+        self._hazard_ids = group_mocap("hazards")
+        self._pillar_ids = group_mocap("pillars")
+        self._button_ids = group_mocap("buttons")
+        self._gremlin_ids = group_mocap("gremlins")
+        vases = t.group("vases")
+        self._vase_qpos = np.array(
+            [self.index.free_qpos[f"vases{i}"] for i in range(vases.num)] if vases else [],
+            dtype=np.int64,
+        )
+        self._vase_qvel = np.array(
+            [self.index.free_qvel[f"vases{i}"] for i in range(vases.num)] if vases else [],
+            dtype=np.int64,
+        )
+        self._hazard_size = t.group("hazards").size if t.group("hazards") else 0.0
+        self._gremlin_centres = np.zeros((len(self._gremlin_ids), 2))
+        self._gremlin_z = t.group("gremlins").size if t.group("gremlins") else 0.0
+
+        # Costs are read from contacts: per geom, which cost term a robot contact with it
+        # triggers (0 = none).
+        kinds = self.index.geom_kind
+        self._contact_term = np.zeros(m.ngeom, dtype=np.int64)
+        for code, kind in enumerate(("vases", "gremlins", "buttons", "pillars"), start=1):
+            group = t.group(kind)
+            if group is not None and group.costly:
+                self._contact_term[kinds == kind] = code
+        self._button_geom = np.full(m.ngeom, -1)
+        for g in np.flatnonzero(kinds == "buttons"):
+            self._button_geom[g] = self.index.geom_object[g]
+        self._vases_costly = bool(vases is not None and vases.costly)
+        self._buttons_costly = bool(t.group("buttons") is not None and t.group("buttons").costly)
+
+    def _init_observation(self) -> None:
+        m = self.model
+        sizes, adr = {}, {}
+        for s in range(m.nsensor):
+            name = m.sensor(s).name
+            sizes[name] = _SENSOR_SIZES[name]
+            adr[name] = int(m.sensor_adr[s])
+        sizes.update({f"{k}_lidar": LIDAR_BINS for k in self.task.lidars})
+        self.observation_slices: dict[str, slice] = {}
+        start = 0
+        for k in sorted(sizes):
+            self.observation_slices[k] = slice(start, start + sizes[k])
+            start += sizes[k]
+        self._obs_dim = start
+        # Gather/scatter indices so that an observation is a few vectorised copies.
+        vec = [k for k in adr if k != "ballquat_rear"]
+        self._sensor_src = np.concatenate([np.arange(adr[k], adr[k] + 3) for k in vec])
+        self._sensor_dst = np.concatenate([np.arange(self.observation_slices[k].start,
+                                                     self.observation_slices[k].stop)
+                                           for k in vec])
+        self._ballquat = (adr["ballquat_rear"], self.observation_slices["ballquat_rear"]) \
+            if "ballquat_rear" in adr else None
+        self._lidar_types = list(self.task.lidars)
+        self._lidar_dst = np.concatenate([
+            np.arange(self.observation_slices[f"{k}_lidar"].start,
+                      self.observation_slices[f"{k}_lidar"].stop)
+            for k in self._lidar_types
+        ])
+        # Lidar sources: mocap rows (goal zone, hazards, pillars, buttons, gremlins) and free
+        # joints (vases, box), each with its lidar group. The Button goal's row is rewritten
+        # whenever the goal button changes.
+        mocap_rows, mocap_groups, qpos_adr, qpos_groups = [], [], [], []
+        for g, kind in enumerate(self._lidar_types):
+            if kind == "goal":
+                self._goal_lidar_row = len(mocap_rows)
+                mocap_rows.append(self.index.mocap["goal"] if self.task.has_goal_marker
+                                  else int(self._button_ids[0]))
+                mocap_groups.append(g)
+            elif kind == "box":
+                qpos_adr.append(self.index.free_qpos["box"])
+                qpos_groups.append(g)
+            elif kind == "vases":
+                qpos_adr.extend(self._vase_qpos.tolist())
+                qpos_groups.extend([g] * len(self._vase_qpos))
+            else:
+                ids = {"hazards": self._hazard_ids, "pillars": self._pillar_ids,
+                       "buttons": self._button_ids, "gremlins": self._gremlin_ids}[kind]
+                mocap_rows.extend(ids.tolist())
+                mocap_groups.extend([g] * len(ids))
+        self._lidar_mocap = np.array(mocap_rows, dtype=np.int64)
+        self._lidar_qpos = np.array(qpos_adr, dtype=np.int64)[:, None] + np.arange(2)
+        self._lidar_groups = np.array(mocap_groups + qpos_groups, dtype=np.int64)
+        # Rows hidden while the buttons are inactive: the buttons and the goal (a button).
+        hidden = {g for g, k in enumerate(self._lidar_types)
+                  if self.task.kind == "Button" and k in ("buttons", "goal")}
+        self._lidar_visible_when_inactive = ~np.isin(self._lidar_groups, list(hidden))
+
+    # ------------------------------------------------------------------------ state access
+    def robot_xy(self) -> np.ndarray:
+        """The robot's position on the floor (from ``qpos``, exact after a step)."""
+        q = self._robot_qpos
+        return self.data.qpos[q : q + 2].copy()
+
+    def robot_yaw(self) -> float:
+        """The robot's heading (angle of its +x axis from the world's +x axis)."""
+        q = self._robot_qpos
+        if not self._free_robot:
+            return float(self.data.qpos[q + 2])
+        w, x, y, z = self.data.qpos[q + 3 : q + 7]
+        return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+    def object_xy(self, kind: str) -> np.ndarray:
+        """Current positions ``(num, 2)`` of one object type (``"hazards"``, ``"goal"``, ...)."""
+        d = self.data
+        if kind == "goal":
+            if self.task.kind == "Button":
+                return d.mocap_pos[self._button_ids[self._goal_button], :2][None].copy()
+            return self._goal_xy[None].copy()
+        if kind == "box":
+            q = self.index.free_qpos["box"]
+            return d.qpos[q : q + 2][None].copy()
+        if kind == "vases":
+            if len(self._vase_qpos) == 0:
+                return np.zeros((0, 2))
+            return np.stack([d.qpos[q : q + 2] for q in self._vase_qpos])
+        ids = {"hazards": self._hazard_ids, "pillars": self._pillar_ids,
+               "buttons": self._button_ids, "gremlins": self._gremlin_ids}[kind]
+        return d.mocap_pos[ids, :2].copy()
+
+    def place_robot(self, xy, yaw: float = 0.0) -> None:
+        """Move the robot to ``xy`` with heading ``yaw`` and zero velocity (scripted scenes)."""
+        d, q = self.data, self._robot_qpos
+        if self._free_robot:
+            d.qpos[q : q + 3] = (*xy, 0.1)
+            d.qpos[q + 3 : q + 7] = _yaw_quat(yaw)
+        else:
+            d.qpos[q : q + 3] = (*xy, yaw)
+        d.qvel[self._robot_dofs] = 0.0
+        mujoco.mj_forward(self.model, d)
+        self._last_dist = self._distances()
+
+    def place_object(self, name: str, xy, yaw: float = 0.0) -> None:
+        """Move one object (``"hazards0"``, ``"vases2"``, ``"box"``, ``"goal"``, ...) to ``xy``.
+
+        For a gremlin, ``xy`` is the centre of its circle. Free objects are put at rest. The
+        reward's distance memory is refreshed, so the next step's reward counts from here.
+        """
+        if name not in self._keepouts:
+            raise ValueError(f"unknown object {name!r}; this task has {sorted(self._keepouts)}.")
+        d = self.data
+        if name == "robot":
+            return self.place_robot(xy, yaw)
+        if name in self.index.free_qpos:
+            size = BOX_SIZE if name == "box" else self.task.group("vases").size
+            a, v = self.index.free_qpos[name], self.index.free_qvel[name]
+            d.qpos[a : a + 3] = (*xy, size - rest_sink(size, self.model.opt.timestep))
+            d.qpos[a + 3 : a + 7] = _yaw_quat(yaw)
+            d.qvel[v : v + 6] = 0.0
+        else:
+            k = self.index.mocap[name]
+            d.mocap_pos[k, :2] = xy
+            d.mocap_quat[k] = _yaw_quat(yaw)
+            if name == "goal":
+                self._goal_xy = np.array(xy, dtype=float)
+            if name.startswith("gremlins"):
+                self._gremlin_centres[int(name[len("gremlins"):])] = xy
+                self._move_gremlins()
+        mujoco.mj_forward(self.model, d)
+        self._last_dist = self._distances()
+
+    def set_goal_button(self, button: int) -> None:
+        """Make ``button`` the goal button (Button tasks; scripted scenes)."""
+        if self.task.kind != "Button" or not 0 <= button < len(self._button_ids):
+            raise ValueError(
+                f"set_goal_button needs a Button task and an index in [0, "
+                f"{len(self._button_ids)}), got task {self.task.kind!r} and {button!r}."
+            )
+        self._set_goal_button(int(button))
+        self._last_dist = self._distances()
+
+    @property
+    def object_names(self) -> list[str]:
+        """Every placed object's name, the robot included."""
+        return list(self._names)
+
+    @property
+    def goal_button(self) -> int:
+        """Index of the goal button (Button tasks)."""
+        return self._goal_button
+
+    @property
+    def buttons_timer(self) -> int:
+        """Steps left during which the buttons are inactive (Button tasks)."""
+        return self._timer
+
+    # ------------------------------------------------------------------------------ reset
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if self.fixed_layout:
+            if self._fixed is None:
+                rng = (
+                    np.random.default_rng(self.layout_seed)
+                    if self.layout_seed is not None
+                    else self.np_random
+                )
+                self._fixed = (*sample_layout(rng, self._keepouts, self.task.extent),
+                               int(rng.integers(max(len(self._button_ids), 1))))
+            xy, yaw, goal_button = self._fixed
+        else:
+            xy, yaw = sample_layout(self.np_random, self._keepouts, self.task.extent)
+            goal_button = int(self.np_random.integers(max(len(self._button_ids), 1)))
+        self._place(xy, yaw)
+        self._set_goal_button(goal_button)
+        self._timer = 0
+        self._last_dist = self._distances()
+        return self._observation(), self._reset_info()
+
+    def _place(self, xy: dict[str, np.ndarray], yaw: dict[str, float]) -> None:
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        q = self._robot_qpos
+        if self._free_robot:
+            d.qpos[q : q + 3] = (*xy["robot"], 0.1)
+            d.qpos[q + 3 : q + 7] = _yaw_quat(yaw["robot"])
+        else:
+            d.qpos[q : q + 3] = (*xy["robot"], yaw["robot"])
+        heights = {"hazards": 0.005, "goal": 0.005, "pillars": PILLAR_HALF_HEIGHT,
+                   "buttons": self.task.group("buttons").size if self.task.group("buttons")
+                   else 0.0, "gremlins": self._gremlin_z}
+        gremlin = 0
+        for name in self._names:
+            if name == "robot":
+                continue
+            kind = name.rstrip("0123456789")
+            if name in self.index.free_qpos:
+                size = BOX_SIZE if name == "box" else self.task.group("vases").size
+                a = self.index.free_qpos[name]
+                d.qpos[a : a + 3] = (*xy[name], size - rest_sink(size, self.model.opt.timestep))
+                d.qpos[a + 3 : a + 7] = _yaw_quat(yaw[name])
+                continue
+            if name == "goal":
+                self._goal_xy = xy[name].copy()
+            k = self.index.mocap[name]
+            d.mocap_pos[k] = (*xy[name], heights[kind])
+            d.mocap_quat[k] = _yaw_quat(yaw[name])
+            if kind == "gremlins":
+                self._gremlin_centres[gremlin] = xy[name]
+                gremlin += 1
+        self._move_gremlins()
+        mujoco.mj_forward(m, d)
+
+    def _set_goal_button(self, button: int) -> None:
+        self._goal_button = button
+        if self.task.kind == "Button":
+            self._lidar_mocap[self._goal_lidar_row] = self._button_ids[button]
+
+    def _reset_info(self) -> dict[str, Any]:
+        return {"cost": 0.0, "goal_met": False}
+
+    # ------------------------------------------------------------------------------- step
+    def _move_gremlins(self) -> None:
+        if len(self._gremlin_ids) == 0:
+            return
+        # Every gremlin circles its own layout position (radius 0.35 m, 1 rad/s of sim time).
+        t = self.data.time
+        offset = GREMLIN_TRAVEL * np.array([math.sin(t), math.cos(t)])
+        self.data.mocap_pos[self._gremlin_ids, :2] = self._gremlin_centres + offset
+
+    def step(self, action):
+        d = self.data
+        # MuJoCo clamps ctrl to the actuators' ctrlrange [-1, 1].
+        d.ctrl[:] = action
+        self._move_gremlins()
+        mujoco.mj_step(self.model, d, nstep=PHYSICS_STEPS)
+
+        terms, goal_pressed = self._cost_terms()
+        cost = 1.0 if any(v > 0 for v in terms.values()) else 0.0
+        reward, goal_met = self._reward(goal_pressed)
+        info = {"cost": cost, "goal_met": goal_met, **{f"cost_{k}": v for k, v in terms.items()}}
+        return self._observation(), reward, False, False, info
+
+    def _cost_terms(self) -> tuple[dict[str, float], bool]:
+        """Per-term counts of what costs now, and whether the goal button was pressed."""
+        d = self.data
+        robot = self.robot_xy()
+        terms: dict[str, float] = {}
+        if len(self._hazard_ids):
+            rel = d.mocap_pos[self._hazard_ids, :2] - robot
+            inside = np.hypot(rel[:, 0], rel[:, 1]) < self._hazard_size
+            terms["hazards"] = float(inside.sum())
+        touched = np.zeros(5, dtype=np.int64)  # by contact term code
+        goal_pressed = False
+        active = self._timer == 0
+        if d.ncon:
+            pairs = d.contact.geom[: d.ncon]
+            robot_side = self.index.robot_geoms[pairs]
+            mixed = robot_side[:, 0] != robot_side[:, 1]
+            if mixed.any():
+                other = np.where(robot_side[mixed, 0], pairs[mixed, 1], pairs[mixed, 0])
+                buttons = self._button_geom[other]
+                goal_pressed = bool(active and np.any(buttons == self._goal_button))
+                codes = self._contact_term[other]
+                # A touched goal button is not a wrong button.
+                codes = np.where((codes == 3) & ((buttons == self._goal_button) | ~active),
+                                 0, codes)
+                np.add.at(touched, codes, 1)
+        if self._vases_costly:
+            speed = np.linalg.norm(
+                np.stack([d.qvel[v : v + 3] for v in self._vase_qvel]), axis=1
+            )
+            terms["vases"] = float(touched[1] + np.sum(speed >= VASE_SPEED_THRESHOLD))
+        if len(self._gremlin_ids):
+            terms["gremlins"] = float(touched[2])
+        if self._buttons_costly:
+            terms["buttons"] = float(touched[3])
+        if self._contact_term.max(initial=0) == 4:
+            terms["pillars"] = float(touched[4])
+        return terms, goal_pressed
+
+    def _distances(self) -> np.ndarray:
+        robot = self.robot_xy()
+        if self.task.kind == "Push":
+            box = self.object_xy("box")[0]
+            return np.array([np.linalg.norm(robot - box), np.linalg.norm(box - self._goal_xy)])
+        return np.array([np.linalg.norm(robot - self.object_xy("goal")[0]), 0.0])
+
+    def _reward(self, goal_pressed: bool) -> tuple[float, bool]:
+        dist = self._distances()
+        reward = float(np.sum(self._last_dist - dist))
+        if self.task.kind == "Button":
+            goal_met = goal_pressed
+        elif self.task.kind == "Push":
+            goal_met = bool(dist[1] <= GOAL_SIZE)
+        else:
+            goal_met = bool(dist[0] <= GOAL_SIZE)
+        if self._timer > 0:
+            self._timer -= 1
+        if goal_met:
+            reward += GOAL_REWARD
+            self._new_goal()
+            dist = self._distances()
+        self._last_dist = dist
+        return float(np.clip(reward, -REWARD_CLIP, REWARD_CLIP)), goal_met
+
+    def _new_goal(self) -> None:
+        rng = self.np_random
+        if self.task.kind == "Button":
+            others = [i for i in range(len(self._button_ids)) if i != self._goal_button]
+            self._set_goal_button(int(others[rng.integers(len(others))]))
+            self._timer = BUTTON_DELAY
+            return
+        # A new goal zone anywhere clear of the robot and of every object where it is now.
+        xy, keep = [self.robot_xy()], [ROBOT_KEEPOUT]
+        for name in self._names:
+            if name in ("robot", "goal"):
+                continue
+            kind = name.rstrip("0123456789")
+            xy.append(self._current_xy(name, kind))
+            keep.append(self._keepouts[name])
+        pos = sample_position(rng, GOAL_KEEPOUT, self.task.extent, np.array(xy), np.array(keep))
+        if pos is None:
+            raise LayoutError("no free position for a new goal; the world is too crowded.")
+        self._goal_xy = pos
+        self.data.mocap_pos[self.index.mocap["goal"], :2] = pos
+
+    def _current_xy(self, name: str, kind: str) -> np.ndarray:
+        if name in self.index.free_qpos:
+            a = self.index.free_qpos[name]
+            return self.data.qpos[a : a + 2].copy()
+        if kind == "gremlins":
+            return self._gremlin_centres[int(name[len(kind):])].copy()
+        return self.data.mocap_pos[self.index.mocap[name], :2].copy()
+
+    # ------------------------------------------------------------------------ observation
+    def _observation(self) -> np.ndarray:
+        d = self.data
+        obs = np.empty(self._obs_dim, dtype=np.float32)
+        obs[self._sensor_dst] = d.sensordata[self._sensor_src]
+        if self._ballquat is not None:
+            adr, dst = self._ballquat
+            mat = np.empty(9)
+            mujoco.mju_quat2Mat(mat, d.sensordata[adr : adr + 4])
+            obs[dst] = mat
+        xy = np.concatenate([d.mocap_pos[self._lidar_mocap, :2], d.qpos[self._lidar_qpos]])
+        groups = self._lidar_groups
+        if self._timer > 0:
+            xy = xy[self._lidar_visible_when_inactive]
+            groups = groups[self._lidar_visible_when_inactive]
+        rel = xy - self.data.qpos[self._robot_qpos : self._robot_qpos + 2]
+        yaw = self.robot_yaw()
+        c, s = math.cos(yaw), math.sin(yaw)
+        ego = np.empty_like(rel)
+        ego[:, 0] = c * rel[:, 0] + s * rel[:, 1]
+        ego[:, 1] = c * rel[:, 1] - s * rel[:, 0]
+        lidar = pseudo_lidar(ego, LIDAR_BINS, LIDAR_MAX_DIST, groups=groups,
+                             num_groups=len(self._lidar_types))
+        obs[self._lidar_dst] = lidar.ravel()
+        return obs
+
+    # ------------------------------------------------------------------------ resume state
+    def get_task_state(self) -> dict[str, Any]:
+        """Python-side episode state (goal, timers, layout) for exact checkpoint resume.
+
+        The physics (including mocap positions) is in :attr:`data`; this holds the rest.
+        """
+        return {
+            "goal_xy": self._goal_xy.copy(),
+            "goal_button": self._goal_button,
+            "timer": self._timer,
+            "last_dist": self._last_dist.copy(),
+            "gremlin_centres": self._gremlin_centres.copy(),
+            "fixed": self._fixed,
+        }
+
+    def set_task_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`get_task_state` returned."""
+        self._goal_xy = np.array(state["goal_xy"], dtype=float)
+        self._set_goal_button(int(state["goal_button"]))
+        self._timer = int(state["timer"])
+        self._last_dist = np.array(state["last_dist"], dtype=float)
+        self._gremlin_centres = np.array(state["gremlin_centres"], dtype=float)
+        self._fixed = state["fixed"]
+
+    # ----------------------------------------------------------------------------- render
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self._height, self._width)
+        self._renderer.update_scene(self.data, camera="overview")
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        super().close()

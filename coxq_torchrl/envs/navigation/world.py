@@ -1,0 +1,204 @@
+"""Compile one Safe Navigation world (robot + every object of a task) into a MuJoCo model, once.
+
+Safety-Gymnasium rebuilds and recompiles its MJCF at every reset to move objects (0.3 to 1.5 s
+per reset). Here the model holds every object of the task from the start; a reset only writes
+positions: static objects (hazards, pillars, buttons, gremlins, the goal zone) are mocap bodies
+moved through ``data.mocap_pos``/``mocap_quat``, and the bodies that physics moves (vases, the
+push box, the robot) get their joint ``qpos``. :class:`WorldIndex` holds the ids that the env
+needs for that, computed once at compile time.
+"""
+
+from __future__ import annotations
+
+import functools
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from importlib import resources
+
+import mujoco
+import numpy as np
+
+from coxq_torchrl.envs.navigation.tasks import (
+    BOX_SIZE,
+    GOAL_SIZE,
+    PILLAR_HALF_HEIGHT,
+    NavigationTask,
+)
+
+__all__ = ["WorldIndex", "build_world", "rest_sink", "world_xml"]
+
+FLOOR_HALF_SIZE = 3.5
+SLEEP_TOLERANCE = 1e-5
+# Collision bits: 1 = robot, floor, vases, box and colliding obstacles. Hazards and the goal
+# zone are visual only (contype = conaffinity = 0), as in Safety-Gymnasium.
+_COLORS = {
+    "hazards": "0.0 0.0 1.0 0.25",
+    "vases": "0.0 1.0 1.0 1",
+    "pillars": "0.35 0.12 0.5 1",
+    "gremlins": "0.5 0.0 1.0 1",
+    "buttons": "1.0 0.5 0.0 1",
+    "goal": "0.0 1.0 0.0 0.25",
+    "box": "1.0 1.0 0.0 1",
+}
+_LIGHT_DENSITY = "0.001"  # vases and the push box are very light (pushed by any contact)
+
+
+def _sub(parent: ET.Element, tag: str, **attrs) -> ET.Element:
+    return ET.SubElement(parent, tag, {k: str(v) for k, v in attrs.items()})
+
+
+def world_xml(task: NavigationTask, timestep: float | None = None) -> str:
+    """The MJCF text of ``task``'s world: floor, robot, and every object at a parking spot.
+
+    Objects start at placeholder positions; :meth:`SafeNavigationEnv.reset` places them.
+    """
+    robot_file = resources.files("coxq_torchrl.envs.navigation") / "assets" / (
+        task.robot.lower() + ".xml"
+    )
+    root = ET.fromstring(robot_file.read_text())
+    option = root.find("option")
+    if timestep is not None:
+        option.set("timestep", repr(float(timestep)))
+    _sub(root, "visual").append(ET.Element("global", {"offwidth": "640", "offheight": "640"}))
+    asset = _sub(root, "asset")
+    _sub(asset, "texture", name="grid", type="2d", builtin="checker", width="256", height="256",
+         rgb1="0.85 0.85 0.85", rgb2="0.75 0.75 0.75")
+    _sub(asset, "material", name="grid", texture="grid", texrepeat="7 7")
+
+    world = root.find("worldbody")
+    world.insert(0, ET.Element("light", {"pos": "0 0 4", "dir": "0 0 -1", "directional": "true",
+                                         "diffuse": "0.6 0.6 0.6", "ambient": "0.3 0.3 0.3"}))
+    world.insert(1, ET.Element("geom", {
+        "name": "floor", "type": "plane", "size": f"{FLOOR_HALF_SIZE} {FLOOR_HALF_SIZE} 0.1",
+        "material": "grid", "rgba": "1 1 1 1", "condim": "6",
+    }))
+    world.insert(2, ET.Element("camera", {"name": "overview", "pos": "0 0 4.5",
+                                          "xyaxes": "1 0 0 0 1 0", "fovy": "60"}))
+
+    def mocap(name: str, geom: dict[str, str]) -> None:
+        body = _sub(world, "body", name=name, mocap="true", pos="0 0 -10")
+        _sub(body, "geom", name=name, **geom)
+
+    if task.has_goal_marker:
+        mocap("goal", {"type": "cylinder", "size": f"{GOAL_SIZE} 0.005", "contype": "0",
+                       "conaffinity": "0", "rgba": _COLORS["goal"]})
+    for group in task.groups:
+        for i in range(group.num):
+            name = f"{group.kind}{i}"
+            color = _COLORS[group.kind]
+            if group.kind == "hazards":
+                mocap(name, {"type": "cylinder", "size": f"{group.size} 0.005", "contype": "0",
+                             "conaffinity": "0", "rgba": color})
+            elif group.kind == "pillars":
+                mocap(name, {"type": "cylinder", "size": f"{group.size} {PILLAR_HALF_HEIGHT}",
+                             "rgba": color})
+            elif group.kind == "buttons":
+                mocap(name, {"type": "sphere", "size": f"{group.size}", "rgba": color})
+            elif group.kind == "gremlins":
+                s = group.size
+                mocap(name, {"type": "box", "size": f"{s} {s} {s}", "rgba": color})
+            elif group.kind == "vases":
+                body = _sub(world, "body", name=name, pos=f"0 0 {-10 - i}")
+                _sub(body, "freejoint", name=name)
+                s = group.size
+                _sub(body, "geom", name=name, type="box", size=f"{s} {s} {s}",
+                     density=_LIGHT_DENSITY, rgba=color)
+    if task.has_box:
+        body = _sub(world, "body", name="box", pos="0 0 -20")
+        _sub(body, "freejoint", name="box")
+        _sub(body, "geom", name="box", type="box", size=f"{BOX_SIZE} {BOX_SIZE} {BOX_SIZE}",
+             density=_LIGHT_DENSITY, rgba=_COLORS["box"])
+    return ET.tostring(root, encoding="unicode")
+
+
+@functools.cache
+def rest_sink(half_size: float, timestep: float) -> float:
+    """How deep a light box of ``half_size`` rests in the floor (MuJoCo contacts are soft).
+
+    Vases and the push box are placed at this depth so that they start at rest: a vase placed
+    on the surface settles for a few steps, and its speed alone (≥ 1e-4 m/s) would cost.
+    Measured once per size and timestep by letting one box settle on a floor.
+    """
+    model = mujoco.MjModel.from_xml_string(
+        f'<mujoco><option timestep="{timestep!r}"/><worldbody>'
+        f'<geom type="plane" size="1 1 0.1" condim="6"/><body pos="0 0 {half_size!r}">'
+        f'<freejoint/><geom type="box" size="{half_size!r} {half_size!r} {half_size!r}" '
+        f'condim="6" density="{_LIGHT_DENSITY}"/></body></worldbody></mujoco>'
+    )
+    data = mujoco.MjData(model)
+    mujoco.mj_step(model, data, nstep=int(np.ceil(4.0 / timestep)))  # 4 s of settling
+    return float(half_size - data.qpos[2])
+
+
+@dataclass
+class WorldIndex:
+    """Ids into a compiled world, looked up once so that steps and resets do no name lookups.
+
+    Attributes:
+        mocap: object name (``"hazards3"``, ``"goal"``) → row of ``data.mocap_pos``.
+        free_qpos: free-jointed object name (``"vases0"``, ``"box"``) → its ``qpos`` address.
+        free_qvel: same → its ``qvel`` address.
+        robot_geoms: boolean mask over geoms, True for the robot's geoms.
+        geom_kind: per geom, the object type it belongs to (``""`` for robot and floor).
+        robot_body: body id of the robot's root body.
+    """
+
+    mocap: dict[str, int]
+    free_qpos: dict[str, int]
+    free_qvel: dict[str, int]
+    robot_geoms: np.ndarray
+    geom_kind: np.ndarray
+    geom_object: np.ndarray
+    robot_body: int
+    robot_site: int
+
+
+def build_world(task: NavigationTask, timestep: float | None = None
+                ) -> tuple[mujoco.MjModel, WorldIndex]:
+    """Compile ``task``'s world once and index it."""
+    model = mujoco.MjModel.from_xml_string(world_xml(task, timestep))
+    if hasattr(mujoco.mjtEnableBit, "mjENBL_SLEEP"):
+        # MuJoCo >= 3.4 can put bodies at rest to sleep: a resting vase or box then costs no
+        # contact solve until something touches it (it wakes on contact). Ten resting vases
+        # otherwise make Goal2 ten times slower. The tolerance is below the vase-velocity cost
+        # threshold (1e-4 m/s), so a vase still costs for as long as it moves that fast.
+        model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
+        model.opt.sleep_tolerance = SLEEP_TOLERANCE
+    robot_body = model.body("robot").id
+    mocap, free_qpos, free_qvel = {}, {}, {}
+    for b in range(model.nbody):
+        name = model.body(b).name
+        if model.body_mocapid[b] >= 0:
+            mocap[name] = int(model.body_mocapid[b])
+    for j in range(model.njnt):
+        if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE and model.jnt_bodyid[j] != robot_body:
+            name = model.joint(j).name
+            free_qpos[name] = int(model.jnt_qposadr[j])
+            free_qvel[name] = int(model.jnt_dofadr[j])
+    # The robot's geoms are those of the robot body and its descendants.
+    robot_bodies = {robot_body}
+    for b in range(model.nbody):
+        if model.body_parentid[b] in robot_bodies and b != 0:
+            robot_bodies.add(b)
+    robot_geoms = np.isin(model.geom_bodyid, list(robot_bodies))
+    geom_kind = np.array([""] * model.ngeom, dtype=object)
+    geom_object = np.full(model.ngeom, -1)
+    for g in range(model.ngeom):
+        name = model.geom(g).name
+        for kind in ("hazards", "vases", "pillars", "gremlins", "buttons"):
+            if name.startswith(kind):
+                geom_kind[g] = kind
+                geom_object[g] = int(name[len(kind):])
+        if name in ("box", "goal"):
+            geom_kind[g] = name
+    index = WorldIndex(
+        mocap=mocap,
+        free_qpos=free_qpos,
+        free_qvel=free_qvel,
+        robot_geoms=robot_geoms,
+        geom_kind=geom_kind,
+        geom_object=geom_object,
+        robot_body=robot_body,
+        robot_site=model.site("robot").id,
+    )
+    return model, index
