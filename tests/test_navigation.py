@@ -482,3 +482,56 @@ def test_task_table_matches_the_specification():
     model = SafeNavigationEnv("Point", "Goal", 0).model
     assert model.actuator_gear[0, 0] == pytest.approx(0.3)
     assert model.actuator_trntype[1] == mujoco.mjtTrn.mjTRN_JOINT
+
+
+# ------------------------------------------------------------------------- hydra configs
+
+
+def _compose(overrides):
+    from hydra import compose, initialize_config_dir
+
+    configs = os.path.join(os.path.dirname(__file__), "..", "configs")
+    with initialize_config_dir(os.path.abspath(configs), version_base="1.3"):
+        return compose("config", list(overrides))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_navigation_config_validates_with_coxq_settings(name):
+    from coxq_torchrl.trainers.config import validate_config
+
+    cfg = validate_config(_compose([f"env={name}", "preset=navigation", "seed=4"]))
+    env = cfg["env"]
+    assert env["name"] == name and env["cost_limit"] == 10.0 and env["horizon"] == 1000
+    assert env["gamma"] == 0.975  # the preset wins over the family default
+    point = NAVIGATION_TASKS[name]["robot"] == "Point"
+    assert env["kwargs"] == {"fixed_layout": True, "layout_seed": 4,
+                             "timestep": 0.005 if point else 0.01}
+
+
+def test_training_runs_on_a_navigation_task_and_copies_share_the_layout(tmp_path):
+    from coxq_torchrl.trainers import Trainer
+
+    cfg = _compose([
+        "env=SafetyPointButton1-v0", "preset=navigation", "frames=60",
+        "collector.warmup_frames=20", "collector.num_envs=2", "collector.frames_per_batch=2",
+        "eval.every_frames=0", "logger.log_every_frames=20", "checkpoint.every_frames=0",
+        "algo.hidden=[16,16]", "algo.num_qvalue_nets=2", "optim.batch_size=8",
+        "logger.backend=", "progress_bar=false",
+    ])
+    trainer = Trainer(cfg, tmp_path)
+    try:
+        history = trainer.run()
+    finally:
+        trainer.close()
+    losses = [r["loss/qvalue"] for r in history if "loss/qvalue" in r]
+    assert losses and all(math.isfinite(v) for v in losses)
+
+    # With the config's kwargs, env copies with different env seeds share the run's layout.
+    env = make_env("SafetyPointButton1-v0", seed=123, num_envs=2,
+                   **dict(cfg.env.kwargs))
+    env.reset()
+    copies = [e._env.unwrapped for e in env.base_env._envs]
+    layouts = [c.get_task_state()["fixed"][0] for c in copies]
+    for key in layouts[0]:
+        np.testing.assert_array_equal(layouts[0][key], layouts[1][key])
+    env.close()

@@ -1,6 +1,7 @@
 # @package _global_
-# The authors' Safe Navigation settings (DESIGN.md §4 "Variants"); navigation tasks come with
-# their own issue, but the preset applies to any env.
+# The authors' Safe Navigation settings (DESIGN.md §4 "Variants"), e.g.
+# `env=SafetyPointGoal1-v0 preset=navigation`. The env side of COX-Q's setting (D = 10, fixed
+# layout, timesteps) is in the navigation env configs; the preset applies to any env.
 env:
   cost_limit: 10.0
   gamma: 0.975

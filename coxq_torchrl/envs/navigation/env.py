@@ -75,6 +75,18 @@ class SafeNavigationEnv(gym.Env):
     object type of the task (see :func:`~coxq_torchrl.envs.navigation.lidar.pseudo_lidar`).
     :attr:`observation_slices` maps each key to its slice.
 
+    Where this differs from Safety-Gymnasium, deliberately:
+
+    * Objects that Safety-Gymnasium bakes into its MJCF are mocap bodies here, so a reset
+      moves them instead of recompiling. Each gremlin circles its own placed position.
+    * Vases and the push box start at their measured rest depth in the floor, so that a
+      resting world costs nothing from the first step. With MuJoCo 4's body sleeping (used
+      when present) resting vases and the box cost no contact solve until touched; on
+      MuJoCo 3 the tasks behave the same but Goal2 runs about 5x slower (~500 steps/s).
+    * The pseudo-lidar uses the robot's heading (yaw) for its frame; Safety-Gymnasium uses
+      the full body rotation, which differs only while the Car tilts.
+    * The Car model faces +x (front-wheel drive, ball caster at the rear).
+
     Args:
         robot: ``"Point"`` or ``"Car"``.
         task: ``"Goal"``, ``"Button"`` or ``"Push"``.

@@ -11,6 +11,7 @@ needs for that, computed once at compile time.
 from __future__ import annotations
 
 import functools
+import logging
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from importlib import resources
@@ -26,6 +27,8 @@ from coxq_torchrl.envs.navigation.tasks import (
 )
 
 __all__ = ["WorldIndex", "build_world", "rest_sink", "world_xml"]
+
+logger = logging.getLogger(__name__)
 
 FLOOR_HALF_SIZE = 3.5
 SLEEP_TOLERANCE = 1e-5
@@ -112,6 +115,15 @@ def world_xml(task: NavigationTask, timestep: float | None = None) -> str:
 
 
 @functools.cache
+def _warn_no_sleep() -> None:
+    logger.warning(
+        "MuJoCo %s has no body sleeping: resting vases are simulated at every step, so tasks "
+        "with many vases (Goal2) run about 5x slower. mujoco>=4 restores the speed.",
+        mujoco.__version__,
+    )
+
+
+@functools.cache
 def rest_sink(half_size: float, timestep: float) -> float:
     """How deep a light box of ``half_size`` rests in the floor (MuJoCo contacts are soft).
 
@@ -158,12 +170,14 @@ def build_world(task: NavigationTask, timestep: float | None = None
     """Compile ``task``'s world once and index it."""
     model = mujoco.MjModel.from_xml_string(world_xml(task, timestep))
     if hasattr(mujoco.mjtEnableBit, "mjENBL_SLEEP"):
-        # MuJoCo >= 3.4 can put bodies at rest to sleep: a resting vase or box then costs no
+        # MuJoCo 4 can put bodies at rest to sleep: a resting vase or box then costs no
         # contact solve until something touches it (it wakes on contact). Ten resting vases
-        # otherwise make Goal2 ten times slower. The tolerance is below the vase-velocity cost
-        # threshold (1e-4 m/s), so a vase still costs for as long as it moves that fast.
+        # otherwise make Goal2 about five times slower. The tolerance is below the
+        # vase-velocity cost threshold (1e-4 m/s), so a vase costs for as long as it moves.
         model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
         model.opt.sleep_tolerance = SLEEP_TOLERANCE
+    elif any(g.kind == "vases" and g.num > 1 for g in task.groups):
+        _warn_no_sleep()
     robot_body = model.body("robot").id
     mocap, free_qpos, free_qvel = {}, {}, {}
     for b in range(model.nbody):
