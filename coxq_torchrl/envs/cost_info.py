@@ -11,7 +11,7 @@ from torchrl.envs.gym_like import BaseInfoDictReader
 
 from coxq_torchrl.transforms.cost_signal import missing_cost_error
 
-__all__ = ["CostInfoReader"]
+__all__ = ["CostInfoReader", "gym_cost_env"]
 
 
 class CostInfoReader(BaseInfoDictReader):
@@ -49,3 +49,15 @@ class CostInfoReader(BaseInfoDictReader):
     @property
     def info_spec(self) -> Composite:
         return self._spec
+
+
+def gym_cost_env(gym_id: str, *, device: str | torch.device = "cpu", **kwargs: Any):
+    """``gymnasium.make(gym_id, **kwargs)`` as a TorchRL env whose info cost is read strictly.
+
+    The builder of every gymnasium-backed task family (velocity, navigation).
+    """
+    import gymnasium as gym
+    from torchrl.envs import GymWrapper
+
+    env = GymWrapper(gym.make(gym_id, **kwargs), device=device)
+    return env.set_info_dict_reader(CostInfoReader())

@@ -17,9 +17,9 @@ from typing import Any, Literal
 
 import gymnasium as gym
 from gymnasium.envs.registration import load_env_creator
-from torchrl.envs import EnvBase, GymWrapper
+from torchrl.envs import EnvBase
 
-from coxq_torchrl.envs.cost_info import CostInfoReader
+from coxq_torchrl.envs.cost_info import gym_cost_env
 
 __all__ = [
     "VELOCITY_TASKS",
@@ -136,8 +136,7 @@ def register_gym_ids() -> None:
 
 def build_velocity(name: str, *, device: str = "cpu", **task_kwargs: Any) -> EnvBase:
     """One TorchRL env of a velocity task, emitting the cost as a float64 ``"cost"`` entry."""
-    env = GymWrapper(gym.make(f"{GYM_NAMESPACE}/{name}", **task_kwargs), device=device)
-    return env.set_info_dict_reader(CostInfoReader())
+    return gym_cost_env(f"{GYM_NAMESPACE}/{name}", device=device, **task_kwargs)
 
 
 def _register() -> None:

@@ -17,9 +17,9 @@ from functools import partial
 from typing import Any
 
 import gymnasium as gym
-from torchrl.envs import EnvBase, GymWrapper
+from torchrl.envs import EnvBase
 
-from coxq_torchrl.envs.cost_info import CostInfoReader
+from coxq_torchrl.envs.cost_info import gym_cost_env
 from coxq_torchrl.envs.navigation.env import SafeNavigationEnv
 from coxq_torchrl.envs.navigation.layout import LayoutError
 from coxq_torchrl.envs.navigation.lidar import pseudo_lidar
@@ -47,8 +47,7 @@ NAVIGATION_TASKS: dict[str, dict[str, Any]] = {
 
 def build_navigation(name: str, *, device: str = "cpu", **task_kwargs: Any) -> EnvBase:
     """One TorchRL env of a navigation task, emitting the cost as a ``"cost"`` entry."""
-    env = GymWrapper(gym.make(f"{GYM_NAMESPACE}/{name}", **task_kwargs), device=device)
-    return env.set_info_dict_reader(CostInfoReader())
+    return gym_cost_env(f"{GYM_NAMESPACE}/{name}", device=device, **task_kwargs)
 
 
 def _register() -> None:
