@@ -302,3 +302,50 @@ def test_multiprocess_collector_workers_see_updated_critics():
         assert second["cox", "cap_violated"].all()
     finally:
         collector.shutdown()
+
+
+# ----------------------------------------------------------------- driving-variant options
+
+
+def test_mgda_always_projects_even_under_budget():
+    # As in the step test: Q_r = 3 a0, Q_c = a0, d = 1, Q_c(tanh 0) = 0 (under budget), so the
+    # default only caps the step. With mgda="always" the cone {3 u0 ≥ 0, −u0 ≥ 0} is u0 = 0:
+    # the projection removes the shift although the cap holds.
+    actor, loss = hand_built([3.0, 0.0], [1.0, 0.0], 0.0)
+    policy = COXExplorationModule(actor, loss, mode="cox", delta=10.0, mgda="always")
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        out = policy(obs_td())
+    assert not out["cox", "cap_violated"].item() and out["cox", "mgda_active"].item()
+    loc, shifted, _ = policy.shifted_loc(obs_td())
+    torch.testing.assert_close(shifted, loc)
+    # A direction already inside the cone is left alone: same shift as the default.
+    actor, loss = hand_built([0.0, 1.0], [1.0, 0.0], 0.0)
+    always = COXExplorationModule(actor, loss, mode="cox", delta=0.5, mgda="always")
+    default = COXExplorationModule(actor, loss, mode="cox", delta=0.5)
+    torch.testing.assert_close(always.shifted_loc(obs_td())[1], default.shifted_loc(obs_td())[1])
+
+
+def test_rising_step_zero_stops_where_the_cost_rises():
+    # Step test setup: s = ⟨g_m, v⟩_Σ = 2 σ0² > 0 with slack r = 1 > 0. Lemma 2 takes a
+    # partial step; rising_step="zero" takes none.
+    actor, loss = hand_built([3.0, 0.0], [1.0, 0.0], 0.0)
+    policy = COXExplorationModule(actor, loss, mode="cox", delta=10.0, rising_step="zero")
+    loc, shifted, _ = policy.shifted_loc(obs_td())
+    torch.testing.assert_close(shifted, loc)
+    # Where the cost falls (s < 0) the full KL step is kept.
+    actor, loss = hand_built([0.0, 1.0], [1.0, 0.0], 0.0)
+    policy = COXExplorationModule(actor, loss, mode="cox", delta=0.5, rising_step="zero")
+    loc, shifted, scale = policy.shifted_loc(obs_td())
+    v = torch.tensor([-1.0, 1.0])
+    eta = 0.5 / torch.sqrt((v**2 * scale**2).sum())
+    torch.testing.assert_close(shifted, loc + eta * scale**2 * v)
+
+
+def test_driving_options_are_validated():
+    actor, loss = _random_setup()
+    with pytest.raises(ValueError, match="mgda must be 'violated' or 'always', got 'sometimes'"):
+        COXExplorationModule(actor, loss, mgda="sometimes")
+    with pytest.raises(ValueError, match="rising_step must be 'lemma2' or 'zero', got 1"):
+        COXExplorationModule(actor, loss, rising_step=1)
+    with pytest.raises(ValueError, match="only apply to mode='cox'"):
+        COXExplorationModule(actor, loss, mode="optimistic", mgda="always")

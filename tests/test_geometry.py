@@ -410,3 +410,14 @@ def test_shape_errors_name_the_shapes():
         shift_loc(torch.ones(2), torch.ones(3), torch.ones(3), 0.1)
     with pytest.raises(ValueError, match="delta"):
         adaptive_step(torch.ones(2), torch.ones(2), torch.ones(2), 0.0, -1.0)
+
+
+def test_adaptive_step_stop_when_rising():
+    v, var = torch.tensor([3.0, 4.0]), torch.ones(2)  # η_KL = δ / 5
+    rising, falling = torch.tensor([1.0, 0.0]), torch.tensor([-1.0, 0.0])
+    # s = 3 > 0 with slack 0.3 > 0: Lemma 2 gives r/s = 0.1, the driving rule gives 0.
+    assert adaptive_step(v, rising, var, 0.3, 1.0).item() == pytest.approx(0.1)
+    assert adaptive_step(v, rising, var, 0.3, 1.0, stop_when_rising=True).item() == 0.0
+    # s ≤ 0: both take the full KL step.
+    assert adaptive_step(v, falling, var, -1.0, 1.0, stop_when_rising=True).item() == (
+        pytest.approx(0.2))

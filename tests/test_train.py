@@ -356,3 +356,20 @@ def test_memmap_replay_checkpoints_and_resumes(tmp_path):
     finally:
         resumed.close()
     assert resumed.frames == 300
+
+
+def test_driving_exploration_options_validate_and_reach_the_module(tmp_path):
+    cfg = validate_config(compose_cfg(["algo.exploration.mgda=always",
+                                       "algo.exploration.rising_step=zero"]))
+    assert cfg["algo"]["exploration"]["mgda"] == "always"
+    with pytest.raises(ConfigError, match=r"'algo.exploration.mgda' must be one of"):
+        validate_config(compose_cfg(["algo.exploration.mgda=often"]))
+    with pytest.raises(ConfigError, match=r"only apply to algo.exploration.mode=cox"):
+        validate_config(compose_cfg(["algo=orac", "algo.exploration.rising_step=zero"]))
+    trainer = Trainer(tiny("coxq", "algo.exploration.mgda=always",
+                           "algo.exploration.rising_step=zero", "frames=40",
+                           "logger.backend=", "eval.every_frames=0"), tmp_path)
+    try:
+        assert (trainer.policy.mgda, trainer.policy.rising_step) == ("always", "zero")
+    finally:
+        trainer.close()

@@ -20,6 +20,8 @@ exploration:
   beta_r: 4.0              # optimism of Q_r^UB (ensemble std multiplier)
   beta_c: 3.0              # pessimism of Q_c^LB
   delta: 2.718281828       # fixed Mahalanobis radius when the budget is off
+  mgda: violated           # Policy-MGDA where the cap is violated | always (driving preset)
+  rising_step: lemma2      # Lemma 2's step | zero: no shift where the cost rises (driving)
   budget:
     enabled: true          # adapt delta with CostRecentBudget on the training env
     window: 2560           # W recent collected transitions (all envs)

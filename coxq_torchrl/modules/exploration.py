@@ -43,6 +43,10 @@ class COXExplorationModule(TensorDictModuleBase):
        ``[0, δ/‖v‖_Σ]``;
     5. ``μ_E = μ_T + η Σ_T v`` and the action is sampled from ``tanh(N(μ_E, Σ_T))``.
 
+    The driving variant of the paper (DESIGN.md §4 "Variants") is ``mgda="always"`` (the
+    projection of step 3 for every state, not only over the cap) with ``rising_step="zero"``
+    (no shift whenever ``⟨g_m, v⟩_Σ > 0``, whatever the slack), and a fixed δ.
+
     ``mode="optimistic"`` is the ORAC-style variant: ``v = ∇_u[Q_r^UB − w·Q_c^LB]`` with the
     actor's penalty weight ``w = max(0, λ + c·(Q_c^CVaR − d))``, full step ``δ/‖v‖_Σ``, no cap,
     no MGDA. ``mode="none"`` is the plain actor. The shift happens only under
@@ -70,6 +74,11 @@ class COXExplorationModule(TensorDictModuleBase):
         beta_r: optimism of ``Q_r^UB`` (default 4).
         beta_c: pessimism of ``Q_c^LB`` (default 3).
         penalty_coef: ``c`` in ``λ_in``; defaults to the loss's ``penalty_coef``.
+        mgda: ``"violated"`` (default: Policy-MGDA only where ``Q_c^CVaR ≥ d``) or
+            ``"always"`` (every state; the driving preset). Mode ``"cox"`` only.
+        rising_step: ``"lemma2"`` (default: Lemma 2's step) or ``"zero"`` (η = 0 wherever the
+            first-order cost rises, ``⟨g_m, v⟩_Σ > 0``; the driving preset). Mode ``"cox"``
+            only.
         delta_key: where δ is read (default ``"cox_delta"``).
         diagnostics_key: sub-tensordict for the diagnostics (default ``"cox"``).
 
@@ -103,6 +112,8 @@ class COXExplorationModule(TensorDictModuleBase):
         beta_r: float = 4.0,
         beta_c: float = 3.0,
         penalty_coef: float | None = None,
+        mgda: Literal["violated", "always"] = "violated",
+        rising_step: Literal["lemma2", "zero"] = "lemma2",
         delta_key: NestedKey = "cox_delta",
         diagnostics_key: str = "cox",
     ) -> None:
@@ -119,6 +130,15 @@ class COXExplorationModule(TensorDictModuleBase):
         for name, value in (("beta_r", beta_r), ("beta_c", beta_c)):
             if not (isinstance(value, (int, float)) and value >= 0):
                 raise ValueError(f"{name} must be a number >= 0, got {value!r}.")
+        if mgda not in ("violated", "always"):
+            raise ValueError(f"mgda must be 'violated' or 'always', got {mgda!r}.")
+        if rising_step not in ("lemma2", "zero"):
+            raise ValueError(f"rising_step must be 'lemma2' or 'zero', got {rising_step!r}.")
+        if mode != "cox" and (mgda, rising_step) != ("violated", "lemma2"):
+            raise ValueError(
+                f"mgda={mgda!r} and rising_step={rising_step!r} only apply to mode='cox' "
+                f"(got mode={mode!r}); keep the defaults 'violated' and 'lemma2'."
+            )
         if penalty_coef is not None and not penalty_coef >= 0:
             raise ValueError(f"penalty_coef must be >= 0, got {penalty_coef!r}.")
         if not {"loc", "scale"}.issubset(set(actor.in_keys) | set(actor.out_keys)):
@@ -143,6 +163,8 @@ class COXExplorationModule(TensorDictModuleBase):
         self.beta_r = float(beta_r)
         self.beta_c = float(beta_c)
         self.penalty_coef = loss.penalty_coef if penalty_coef is None else float(penalty_coef)
+        self.mgda = mgda
+        self.rising_step = rising_step
         self.delta_key = delta_key
         self.diagnostics_key = diagnostics_key
         self.action_key = prob_module.out_keys[0]
@@ -266,10 +288,12 @@ class COXExplorationModule(TensorDictModuleBase):
             weight = lam + self.penalty_coef * excess.clamp_min(0.0)
             direction = g_r + weight.unsqueeze(-1) * g_c
             changed = torch.zeros_like(violated)
+            projects = violated if self.mgda == "violated" else torch.ones_like(violated)
             # Collection runs eagerly, so skipping the projection when no state is over the
             # cap is worth the host sync.
-            if bool(violated.any()):
+            if self.mgda == "always" or bool(violated.any()):
                 projected, changed = policy_mgda(g_r, g_c, weight, var)
-                direction = torch.where(violated.unsqueeze(-1), projected, direction)
-            eta = adaptive_step(direction, grads[2], var, -excess, delta)
-        return direction, eta, violated, violated & changed
+                direction = torch.where(projects.unsqueeze(-1), projected, direction)
+            eta = adaptive_step(direction, grads[2], var, -excess, delta,
+                                stop_when_rising=self.rising_step == "zero")
+        return direction, eta, violated, projects & changed

@@ -189,7 +189,13 @@ def policy_mgda(
 
 
 def adaptive_step(
-    v: Tensor, g_m: Tensor, var: Tensor, slack: Tensor | float, delta: Tensor | float
+    v: Tensor,
+    g_m: Tensor,
+    var: Tensor,
+    slack: Tensor | float,
+    delta: Tensor | float,
+    *,
+    stop_when_rising: bool = False,
 ) -> Tensor:
     """Adaptive step size (COX-Q Lemma 2), shape ``(...)``.
 
@@ -198,7 +204,8 @@ def adaptive_step(
     ``η = η_KL`` if ``s ≤ 0``; ``min(η_KL, r/s)`` if ``s > 0`` and ``r > 0``; ``0`` if ``s > 0``
     and ``r ≤ 0``. This is the largest minimiser of the hinge ``[η s − r]_+`` on ``[0, η_KL]``.
     A zero direction (``‖v‖_Σ = 0``) gives ``η = 0``. ``slack`` and ``delta ≥ 0`` have shape
-    ``(...)`` or are scalars.
+    ``(...)`` or are scalars. ``stop_when_rising`` gives ``η = 0`` whenever ``s > 0``, whatever
+    the slack (the paper's driving variant).
 
     Examples:
         >>> import torch
@@ -224,6 +231,8 @@ def adaptive_step(
     s, r, eta_kl = torch.broadcast_tensors(s, r, eta_kl)
     rising = s > 0
     ratio = r / torch.where(rising, s, torch.ones_like(s))
+    if stop_when_rising:
+        return torch.where(rising, torch.zeros_like(eta_kl), eta_kl)
     capped = torch.where(r > 0, torch.minimum(eta_kl, ratio), torch.zeros_like(eta_kl))
     return torch.where(rising, capped, eta_kl)
 

@@ -123,6 +123,8 @@ def make_policy(cfg: dict[str, Any], actor, loss) -> COXExplorationModule:
         delta=exp["delta"],
         beta_r=exp["beta_r"],
         beta_c=exp["beta_c"],
+        mgda=exp["mgda"],
+        rising_step=exp["rising_step"],
     )
 
 
