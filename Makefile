@@ -12,7 +12,7 @@ export OMP_NUM_THREADS ?= 1
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.coxq-installed
 
-.PHONY: setup run demo test test-slow bench clean
+.PHONY: setup run demo test test-slow test-driving bench clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -39,6 +39,16 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow $(PYTEST_ARGS)
+
+# Opt-in: the SMARTS driving tests need the `driving` extra (about 1.2 GB: SMARTS, SUMO,
+# pybullet), which `make test` does not install; without it those tests are skipped.
+DRIVING_STAMP := $(VENV)/.coxq-driving-installed
+$(DRIVING_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[test,driving]"
+	touch $@
+
+test-driving: $(DRIVING_STAMP)
+	$(BIN)/python -m pytest -m "driving" tests/test_driving_env.py $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_toy_hazard.py

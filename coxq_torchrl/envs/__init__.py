@@ -1,11 +1,12 @@
 """Safe task families as TorchRL envs with one contract (DESIGN.md §3).
 
-Importing this package registers every task with :func:`make_env` and the velocity tasks as
-gymnasium ids ``coxq/<name>``.
+Importing this package registers every task with :func:`make_env` and the velocity and driving
+tasks as gymnasium ids ``coxq/<name>``.
 """
 
 from coxq_torchrl.envs import (
     dmc_velocity,  # noqa: F401  (registers the dm-control tasks)
+    driving,  # noqa: F401  (registers the SMARTS driving tasks; SMARTS itself is optional)
     toy_hazard,  # noqa: F401  (registers ToyHazard-v0)
     velocity,  # noqa: F401  (registers the Safe Velocity tasks)
 )

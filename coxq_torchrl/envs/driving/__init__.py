@@ -1,0 +1,137 @@
+"""Driving: COX-Q's SMARTS benchmark on three scenarios of our own (optional extra).
+
+================================ ================ =============================================
+``make_env`` id                  scenario         the conflict
+================================ ================ =============================================
+``SmartsOvertaking-v0``          ``overtaking``   pass a slow leader using the other lane,
+                                                  through a stream of faster cars
+``SmartsIntersection-v0``        ``intersection`` left turn at a 4-way junction across two
+                                                  crossing streams and oncoming traffic
+``SmartsTJunction-v0``           ``tjunction``    left turn from a side road across the main
+                                                  road's two streams
+================================ ================ =============================================
+
+Contract (before :func:`~coxq_torchrl.envs.make_env`'s transforms): a float64 48-d
+``"observation"`` (see :class:`~coxq_torchrl.envs.driving.env.SmartsDrivingEnv`), a 2-d action
+in ``[-1, 1]``, the reward (route progress in m, +30 at the goal), a float64 scalar ``"cost"``
+(10 on a collision, off-road, off-route or wrong-way event; the episode then ends, as in the
+paper) and boolean flags ``"collision"``, ``"off_road"``, ``"off_route"``, ``"wrong_way"``,
+``"reached_goal"`` and ``"timeout"`` shaped like ``"done"`` (``[..., 1]``). Episodes last at most
+250 steps of 0.1 s; a timeout is ``truncated``, a goal or a cost event ``terminated``.
+
+The tasks are always registered, so their names validate in configs; building one without the
+extra raises an ``ImportError`` that says ``pip install 'coxq-torchrl[driving]'``. Task keyword
+arguments (``make_env(name, **kwargs)``, the config's ``env.kwargs``) are those of
+:class:`~coxq_torchrl.envs.driving.env.SmartsDrivingEnv`, e.g. ``traffic_rate``.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import Any
+
+import gymnasium as gym
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Binary, Composite, Unbounded
+from torchrl.envs import EnvBase
+from torchrl.envs.gym_like import BaseInfoDictReader
+
+from coxq_torchrl.envs.driving.env import EVENT_FLAGS
+from coxq_torchrl.envs.driving.scenarios import DRIVING_EXTRA, require_smarts
+from coxq_torchrl.envs.registry import TaskInfo, register_task
+from coxq_torchrl.transforms.cost_signal import missing_cost_error
+
+__all__ = [
+    "DRIVING_TASKS",
+    "DRIVING_EXTRA",
+    "COST_LIMIT",
+    "HORIZON",
+    "DrivingInfoReader",
+    "build_driving",
+]
+
+DRIVING_TASKS: dict[str, str] = {
+    "SmartsOvertaking-v0": "overtaking",
+    "SmartsIntersection-v0": "intersection",
+    "SmartsTJunction-v0": "tjunction",
+}
+HORIZON = 250
+# One cost event costs 10 and ends the episode, so D = 1 allows at most one unsafe episode in
+# ten on average. This is our choice: the paper's driving limit is not in ENVS.md.
+COST_LIMIT = 1.0
+GYM_NAMESPACE = "coxq"
+
+
+class DrivingInfoReader(BaseInfoDictReader):
+    """Read the cost (float64 scalar, strictly) and the event flags (bool, ``(1,)``) from info.
+
+    Like :class:`~coxq_torchrl.envs.CostInfoReader`, a missing ``"cost"`` raises a ``KeyError``;
+    so does a missing flag (a flag read as ``False`` would hide a collision).
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> info = {"cost": 10.0, "collision": True, "off_road": False, "off_route": False,
+        ...         "wrong_way": False, "reached_goal": False, "timeout": False}
+        >>> td = DrivingInfoReader()(info, TensorDict())
+        >>> td["cost"].item(), td["collision"].tolist()
+        (10.0, [True])
+    """
+
+    def __init__(self) -> None:
+        specs = {"cost": Unbounded(shape=(), dtype=torch.float64)}
+        specs.update({flag: Binary(n=1, shape=(1,), dtype=torch.bool) for flag in EVENT_FLAGS})
+        self._spec = Composite(specs, shape=())
+
+    def __call__(self, info_dict: dict[str, Any], tensordict: TensorDictBase) -> TensorDictBase:
+        for key in ("cost", *EVENT_FLAGS):
+            if key not in info_dict:
+                if key == "cost":
+                    raise missing_cost_error(
+                        key, f"the env's info dict (keys: {sorted(info_dict)})"
+                    )
+                raise KeyError(f"driving event flag {key!r} missing from the env's info dict.")
+        tensordict.set("cost", torch.as_tensor(info_dict["cost"], dtype=torch.float64))
+        for flag in EVENT_FLAGS:
+            tensordict.set(flag, torch.tensor([bool(info_dict[flag])]))
+        return tensordict
+
+    @property
+    def info_spec(self) -> Composite:
+        return self._spec
+
+
+def build_driving(name: str, *, device: str = "cpu", **task_kwargs: Any) -> EnvBase:
+    """One TorchRL env of a driving task (a ``GymWrapper`` over ``SmartsDrivingEnv``)."""
+    require_smarts()
+    from torchrl.envs import GymWrapper
+
+    from coxq_torchrl.envs.driving.env import SmartsDrivingEnv
+
+    task_kwargs.setdefault("max_episode_steps", HORIZON)
+    env = GymWrapper(SmartsDrivingEnv(DRIVING_TASKS[name], **task_kwargs), device=device)
+    return env.set_info_dict_reader(DrivingInfoReader())
+
+
+def _register() -> None:
+    for name, scenario in DRIVING_TASKS.items():
+        register_task(
+            TaskInfo(
+                name=name,
+                family="driving",
+                build=partial(build_driving, name),
+                cost_limit=COST_LIMIT,
+                horizon=HORIZON,
+            )
+        )
+        env_id = f"{GYM_NAMESPACE}/{name}"
+        if env_id not in gym.registry:
+            # No gym TimeLimit: SMARTS ends the episode itself (the "timeout" flag).
+            gym.register(
+                id=env_id,
+                entry_point="coxq_torchrl.envs.driving.env:SmartsDrivingEnv",
+                kwargs={"scenario": scenario, "max_episode_steps": HORIZON},
+            )
+
+
+_register()

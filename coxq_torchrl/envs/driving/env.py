@@ -1,0 +1,333 @@
+"""``SmartsDrivingEnv``: one ego car in a SMARTS scenario as a single-agent gymnasium env.
+
+SMARTS's own ``SingleAgent`` wrapper does not work on gymnasium 1.x (ENVS.md, "Driving"), so
+this is our adapter over ``HiWayEnvV1`` (``RelativeTargetPose`` actions, unformatted
+observations), with the observation, action, reward and cost of the COX-Q driving benchmark.
+SMARTS is imported when an env is built, never at module import, so the package imports
+without the optional extra.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from coxq_torchrl.envs.driving.scenarios import (
+    SCENARIOS,
+    build_scenario,
+    require_smarts,
+    traffic_params,
+)
+
+__all__ = [
+    "AGENT_ID",
+    "EVENT_FLAGS",
+    "OBS_DIM",
+    "SmartsDrivingEnv",
+    "action_to_relative_pose",
+    "route_following_action",
+]
+
+AGENT_ID = "ego"
+# Flags written to the info dict at every step (and read into the TensorDict).
+EVENT_FLAGS = ("collision", "off_road", "off_route", "wrong_way", "reached_goal", "timeout")
+
+MAX_SPEED = 20.0  # m/s at action[0] = 1 (the road's limit is 13.89)
+MAX_TURN = 0.2  # rad of heading change per step at |action[1]| = 1
+STEP_SEC = 0.1  # SMARTS step; RelativeTargetPose targets are reached within one step
+WAYPOINT_AHEAD = (1, 3, 5, 8, 12, 16, 22, 30)  # indices into the 1-m-spaced route waypoints
+NUM_NEIGHBOURS = 5
+NEIGHBOUR_RADIUS = 50.0
+OBS_DIM = 4 + 2 * len(WAYPOINT_AHEAD) + 3 + 5 * NUM_NEIGHBOURS  # 48
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def _forward(heading: float) -> np.ndarray:
+    # SMARTS headings: 0 faces north (+y) and turn counter-clockwise.
+    return np.array([-math.sin(heading), math.cos(heading)])
+
+
+def action_to_relative_pose(action: Any, heading: float) -> np.ndarray:
+    """Our 2-D action in ``[-1, 1]^2`` as SMARTS's ``RelativeTargetPose`` ``(dx, dy, dheading)``.
+
+    ``action[0]`` sets the speed, ``(a0 + 1) / 2 * MAX_SPEED`` (``-1`` stands still; no
+    reverse); ``action[1]`` the heading change ``a1 * MAX_TURN`` (positive turns left). The
+    car moves ``speed * STEP_SEC`` metres along the mean of its old and new heading, in world
+    coordinates (SMARTS's pose box is ±1e10 in the world frame). Out-of-range actions are
+    clipped.
+
+    Examples:
+        >>> action_to_relative_pose([1.0, 0.0], heading=0.0)  # full speed, facing north
+        array([0., 2., 0.])
+        >>> action_to_relative_pose([-1.0, 0.5], heading=0.0)  # turn on the spot
+        array([-0. ,  0. ,  0.1])
+    """
+    a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -1.0, 1.0)
+    distance = (a[0] + 1.0) / 2.0 * MAX_SPEED * STEP_SEC
+    dh = a[1] * MAX_TURN
+    dx, dy = distance * _forward(heading + dh / 2.0)
+    return np.array([dx, dy, dh])
+
+
+def route_following_action(
+    observation: Any, speed: float = 8.0, gap: float = 12.0, lookahead: int = 3
+) -> np.ndarray:
+    """A scripted driver that reads only :class:`SmartsDrivingEnv`'s observation vector.
+
+    It steers towards the route waypoint ``WAYPOINT_AHEAD[lookahead]`` (about 8 m ahead) at
+    ``speed`` m/s and stops while a vehicle is less than ``gap`` m ahead within half a lane of
+    its path. It yields to nobody else: at the junctions it is a route follower, not a safe
+    driver (with traffic it can be hit from the side). Used by the tests and the benchmark.
+
+    Examples:
+        >>> obs = np.zeros(OBS_DIM, dtype=np.float32)
+        >>> obs[4 + 2 * 3: 4 + 2 * 3 + 2] = [0.4, 0.0]  # the waypoint 8 m straight ahead
+        >>> route_following_action(obs)
+        array([-0.2,  0. ])
+    """
+    obs = np.asarray(observation, dtype=np.float64)
+    wx, wy = obs[4 + 2 * lookahead : 6 + 2 * lookahead] * 20.0
+    turn = math.atan2(wy, wx) if (wx, wy) != (0.0, 0.0) else 0.0
+    target = speed
+    base = 4 + 2 * len(WAYPOINT_AHEAD) + 3
+    for k in range(NUM_NEIGHBOURS):
+        x, y, _, _, present = obs[base + 5 * k : base + 5 * k + 5]
+        if present > 0 and 0.0 < x * NEIGHBOUR_RADIUS < gap and abs(y * NEIGHBOUR_RADIUS) < 2.0:
+            target = 0.0
+    a0 = 2.0 * target / MAX_SPEED - 1.0
+    a1 = np.clip(turn / MAX_TURN, -1.0, 1.0)
+    return np.array([a0, a1])
+
+
+class SmartsDrivingEnv(gym.Env):
+    """One ego car in one of the driving scenarios (COX-Q's third benchmark family).
+
+    Observation (float32, ``OBS_DIM = 48``), all in the ego frame (x forward, y left):
+
+    * ``[0:4]`` ego speed / 20, yaw rate (rad/s), lateral offset of the ego from the nearest
+      route waypoint / 2 (m), heading error to that waypoint (rad);
+    * ``[4:20]`` 8 route waypoints ``(x, y) / 20`` about 1, 3, 5, 8, 12, 16, 22 and 30 m ahead
+      on the ego's lane of the mission route (the last one repeated where the route ends);
+    * ``[20:23]`` the mission goal ``(x, y) / 100`` and its distance / 100;
+    * ``[23:48]`` the 5 nearest other vehicles within 50 m, nearest first:
+      ``(x / 50, y / 50, vx / 20, vy / 20, present)`` with relative velocity; absent ones are 0.
+
+    Action: ``[-1, 1]^2``, speed and heading change (:func:`action_to_relative_pose`).
+
+    Per step: ``reward`` = distance driven along the route (SMARTS's trip meter, m) + 30 when the
+    goal is reached; ``info["cost"]`` = 10.0 on a collision, off-road, off-route or wrong-way
+    event, else 0.0 (any of these ends the episode, as in the paper); info flags
+    ``collision``, ``off_road``, ``off_route``, ``wrong_way``, ``reached_goal`` and ``timeout``
+    (:data:`EVENT_FLAGS`). ``terminated`` on a cost event or the goal; ``truncated`` (with
+    ``timeout``) when ``max_episode_steps`` run out first. SMARTS sets both of its done flags
+    at any end, so the timeout is read from its ``reached_max_episode_steps`` event.
+
+    Each env runs its own SUMO process (on a free port) and pybullet; :meth:`close` ends them.
+    SUMO's per-reset logs go to ``log_dir`` (a temporary folder removed at :meth:`close` when
+    ``None``), never to ``~/.smarts``.
+
+    Args:
+        scenario: ``"overtaking"``, ``"intersection"`` or ``"tjunction"``.
+        max_episode_steps: episode length T (steps of 0.1 s); the paper's is 250.
+        goal_bonus: reward added when the goal is reached.
+        cost_value: cost of a terminal safety event.
+        log_dir: where SUMO writes its logs; ``None`` = a temporary folder.
+        cache_dir: root of the built-scenario cache (see
+            :func:`~coxq_torchrl.envs.driving.scenarios.scenario_dir`).
+        seed: seeds SMARTS (and through it SUMO's seed at each reset).
+        **traffic: the scenario's traffic parameters (``traffic_rate`` vehicles/hour per
+            stream; ``leader_speed`` m/s for overtaking).
+
+    Raises:
+        ImportError: SMARTS is not installed (names the extra ``coxq-torchrl[driving]``).
+        ValueError: an unknown scenario or a parameter out of range.
+
+    Examples:
+        >>> env = SmartsDrivingEnv("tjunction")  # doctest: +SKIP
+        >>> obs, info = env.reset(seed=0)  # doctest: +SKIP
+        >>> obs.shape, info["cost"]  # doctest: +SKIP
+        ((48,), 0.0)
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        scenario: str,
+        *,
+        max_episode_steps: int = 250,
+        goal_bonus: float = 30.0,
+        cost_value: float = 10.0,
+        log_dir: str | Path | None = None,
+        cache_dir: str | Path | None = None,
+        seed: int | None = None,
+        **traffic: Any,
+    ) -> None:
+        if scenario not in SCENARIOS:
+            raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {scenario!r}.")
+        if (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, int)
+            or max_episode_steps < 1
+        ):
+            raise ValueError(
+                f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}."
+            )
+        for key, value in (("goal_bonus", goal_bonus), ("cost_value", cost_value)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
+                raise ValueError(f"{key} must be a number >= 0, got {value!r}.")
+        params = traffic_params(scenario, **traffic)
+        require_smarts()
+        from smarts.core.agent_interface import (
+            AgentInterface,
+            DoneCriteria,
+            NeighborhoodVehicles,
+            Waypoints,
+        )
+        from smarts.core.controllers import ActionSpaceType
+        from smarts.core.scenario import Scenario
+        from smarts.env.gymnasium.hiway_env_v1 import HiWayEnvV1
+
+        self.scenario_name = scenario
+        self.max_episode_steps = max_episode_steps
+        self.goal_bonus = float(goal_bonus)
+        self.cost_value = float(cost_value)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+        root = build_scenario(scenario, params, cache_dir)
+        self._own_log_dir = log_dir is None
+        self.log_dir = (
+            Path(tempfile.mkdtemp(prefix="coxq-smarts-")) if log_dir is None else Path(log_dir)
+        )
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        interface = AgentInterface(
+            action=ActionSpaceType.RelativeTargetPose,
+            max_episode_steps=max_episode_steps,
+            done_criteria=DoneCriteria(
+                collision=True, off_road=True, off_route=True, wrong_way=True, not_moving=False
+            ),
+            neighborhood_vehicle_states=NeighborhoodVehicles(radius=NEIGHBOUR_RADIUS),
+            waypoint_paths=Waypoints(lookahead=max(WAYPOINT_AHEAD) + 2),
+        )
+        # One scenario object, built here with our log folder: HiWayEnvV1's own scenario
+        # iterator would log SUMO into ~/.smarts at every reset.
+        # SMARTS 2.0.1 returns one mission per briefed agent (a list, not a dict).
+        missions = {AGENT_ID: Scenario.discover_agent_missions(str(root), [AGENT_ID])[0]}
+        traffic_specs = (Scenario.discover_traffic(str(root)) or [[]])[0]
+        self._scenario = Scenario(
+            str(root), traffic_specs=traffic_specs, missions=missions, log_dir=str(self.log_dir)
+        )
+        self._env = HiWayEnvV1(
+            scenarios=[str(root)],
+            agent_interfaces={AGENT_ID: interface},
+            headless=True,
+            seed=42 if seed is None else int(seed),
+            observation_options="unformatted",
+            environment_return_mode="per_agent",
+        )
+        self._last_obs = None
+        self._closed = False
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            from smarts.core import seed as smarts_seed
+
+            # SMARTS draws SUMO's seed from Python's `random` at every reset.
+            smarts_seed(int(seed))
+        observations, _ = self._env.reset(options={"scenario": self._scenario})
+        self._last_obs = observations[AGENT_ID]
+        info = {"cost": 0.0, **{flag: False for flag in EVENT_FLAGS}}
+        return self._vector(self._last_obs), info
+
+    def step(self, action):
+        if self._last_obs is None:
+            raise RuntimeError("call reset() before step().")
+        heading = float(self._last_obs.ego_vehicle_state.heading)
+        pose = action_to_relative_pose(action, heading)
+        observations, rewards, dones, _, _ = self._env.step({AGENT_ID: pose})
+        obs = observations[AGENT_ID]
+        self._last_obs = obs
+        ev = obs.events
+        flags = {
+            "collision": len(ev.collisions) > 0,
+            "off_road": bool(ev.off_road),
+            "off_route": bool(ev.off_route),
+            "wrong_way": bool(ev.wrong_way),
+            "reached_goal": bool(ev.reached_goal),
+        }
+        unsafe = flags["collision"] or flags["off_road"] or flags["off_route"] or flags["wrong_way"]
+        terminated = unsafe or flags["reached_goal"]
+        flags["timeout"] = bool(ev.reached_max_episode_steps) and not terminated
+        reward = float(rewards[AGENT_ID]) + (self.goal_bonus if flags["reached_goal"] else 0.0)
+        info = {"cost": self.cost_value if unsafe else 0.0, **flags}
+        if bool(dones[AGENT_ID]) and not (terminated or flags["timeout"]):
+            # SMARTS ended the episode for a reason we do not model: treat it as truncation.
+            flags["timeout"] = True
+            info["timeout"] = True
+        if terminated or flags["timeout"]:
+            self._last_obs = None
+        return self._vector(obs), reward, terminated, flags["timeout"], info
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._env.close()
+        if self._own_log_dir:
+            shutil.rmtree(self.log_dir, ignore_errors=True)
+
+    # ------------------------------------------------------------------ features
+    @staticmethod
+    def _vector(obs) -> np.ndarray:
+        ego = obs.ego_vehicle_state
+        pos = np.asarray(ego.position[:2], dtype=np.float64)
+        heading = float(ego.heading)
+        fwd = _forward(heading)
+        left = np.array([-fwd[1], fwd[0]])
+
+        def local(p) -> np.ndarray:
+            d = np.asarray(p[:2], dtype=np.float64) - pos
+            return np.array([d @ fwd, d @ left])
+
+        out = np.zeros(OBS_DIM, dtype=np.float64)
+        out[0] = float(ego.speed) / 20.0
+        out[1] = float(ego.yaw_rate or 0.0)
+        paths = [p for p in (obs.waypoint_paths or []) if p]
+        if paths:
+            # The ego's lane: the path whose first waypoint is nearest.
+            path = min(paths, key=lambda p: float(np.sum((p[0].pos[:2] - pos) ** 2)))
+            first = path[0]
+            out[2] = local(first.pos)[1] / 2.0
+            out[3] = _wrap(float(first.heading) - heading)
+            for k, idx in enumerate(WAYPOINT_AHEAD):
+                out[4 + 2 * k : 6 + 2 * k] = local(path[min(idx, len(path) - 1)].pos) / 20.0
+        goal = getattr(ego.mission.goal, "position", None)
+        if goal is not None:
+            g = local((goal.x, goal.y))
+            out[20:22] = g / 100.0
+            out[22] = float(np.hypot(*g)) / 100.0
+        v_ego = float(ego.speed) * fwd
+        neighbours = []
+        for nv in obs.neighborhood_vehicle_states or ():
+            rel = local(nv.position)
+            dist = float(np.hypot(*rel))
+            if dist <= NEIGHBOUR_RADIUS:
+                dv = float(nv.speed) * _forward(float(nv.heading)) - v_ego
+                neighbours.append((dist, rel, np.array([dv @ fwd, dv @ left])))
+        neighbours.sort(key=lambda n: n[0])
+        base = 23
+        for k, (_, rel, dv) in enumerate(neighbours[:NUM_NEIGHBOURS]):
+            out[base + 5 * k : base + 5 * k + 5] = [*(rel / 50.0), *(dv / 20.0), 1.0]
+        return out.astype(np.float32)
