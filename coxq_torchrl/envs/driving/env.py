@@ -69,13 +69,13 @@ def action_to_relative_pose(action: Any, heading: float) -> np.ndarray:
         >>> action_to_relative_pose([1.0, 0.0], heading=0.0)  # full speed, facing north
         array([0., 2., 0.])
         >>> action_to_relative_pose([-1.0, 0.5], heading=0.0)  # turn on the spot
-        array([-0. ,  0. ,  0.1])
+        array([0. , 0. , 0.1])
     """
     a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -1.0, 1.0)
     distance = (a[0] + 1.0) / 2.0 * MAX_SPEED * STEP_SEC
     dh = a[1] * MAX_TURN
     dx, dy = distance * _forward(heading + dh / 2.0)
-    return np.array([dx, dy, dh])
+    return np.array([dx, dy, dh]) + 0.0  # + 0.0 turns -0.0 into 0.0
 
 
 def route_following_action(
@@ -108,6 +108,19 @@ def route_following_action(
     return np.array([a0, a1])
 
 
+def _reap_sumo_zombies() -> None:
+    # SMARTS kills its SUMO process and drops the handle without waiting for it, which leaves
+    # a zombie entry until this process exits; collect the exit status of those.
+    import psutil
+
+    for child in psutil.Process().children():
+        try:
+            if child.status() == psutil.STATUS_ZOMBIE and "sumo" in child.name():
+                child.wait(timeout=0)
+        except (psutil.Error, ChildProcessError):
+            pass
+
+
 class SmartsDrivingEnv(gym.Env):
     """One ego car in one of the driving scenarios (COX-Q's third benchmark family).
 
@@ -129,7 +142,8 @@ class SmartsDrivingEnv(gym.Env):
     ``collision``, ``off_road``, ``off_route``, ``wrong_way``, ``reached_goal`` and ``timeout``
     (:data:`EVENT_FLAGS`). ``terminated`` on a cost event or the goal; ``truncated`` (with
     ``timeout``) when ``max_episode_steps`` run out first. SMARTS sets both of its done flags
-    at any end, so the timeout is read from its ``reached_max_episode_steps`` event.
+    at any end, so the timeout comes from our own step count (and its
+    ``reached_max_episode_steps`` event).
 
     Each env runs its own SUMO process (on a free port) and pybullet; :meth:`close` ends them.
     SUMO's per-reset logs go to ``log_dir`` (a temporary folder removed at :meth:`close` when
@@ -212,7 +226,9 @@ class SmartsDrivingEnv(gym.Env):
         self.log_dir.mkdir(parents=True, exist_ok=True)
         interface = AgentInterface(
             action=ActionSpaceType.RelativeTargetPose,
-            max_episode_steps=max_episode_steps,
+            # SMARTS counts the reset as a completed step, so its limit of n ends an episode
+            # after n - 1 actions; we count the actions ourselves and give it one more.
+            max_episode_steps=max_episode_steps + 1,
             done_criteria=DoneCriteria(
                 collision=True, off_road=True, off_route=True, wrong_way=True, not_moving=False
             ),
@@ -248,6 +264,7 @@ class SmartsDrivingEnv(gym.Env):
             smarts_seed(int(seed))
         observations, _ = self._env.reset(options={"scenario": self._scenario})
         self._last_obs = observations[AGENT_ID]
+        self._steps = 0
         info = {"cost": 0.0, **{flag: False for flag in EVENT_FLAGS}}
         return self._vector(self._last_obs), info
 
@@ -259,6 +276,7 @@ class SmartsDrivingEnv(gym.Env):
         observations, rewards, dones, _, _ = self._env.step({AGENT_ID: pose})
         obs = observations[AGENT_ID]
         self._last_obs = obs
+        self._steps += 1
         ev = obs.events
         flags = {
             "collision": len(ev.collisions) > 0,
@@ -269,7 +287,8 @@ class SmartsDrivingEnv(gym.Env):
         }
         unsafe = flags["collision"] or flags["off_road"] or flags["off_route"] or flags["wrong_way"]
         terminated = unsafe or flags["reached_goal"]
-        flags["timeout"] = bool(ev.reached_max_episode_steps) and not terminated
+        out_of_time = self._steps >= self.max_episode_steps or bool(ev.reached_max_episode_steps)
+        flags["timeout"] = out_of_time and not terminated
         reward = float(rewards[AGENT_ID]) + (self.goal_bonus if flags["reached_goal"] else 0.0)
         info = {"cost": self.cost_value if unsafe else 0.0, **flags}
         if bool(dones[AGENT_ID]) and not (terminated or flags["timeout"]):
@@ -285,6 +304,7 @@ class SmartsDrivingEnv(gym.Env):
             return
         self._closed = True
         self._env.close()
+        _reap_sumo_zombies()
         if self._own_log_dir:
             shutil.rmtree(self.log_dir, ignore_errors=True)
 

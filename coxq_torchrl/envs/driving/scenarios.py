@@ -56,7 +56,7 @@ log = logging.getLogger(__name__)
 DRIVING_EXTRA = "coxq-torchrl[driving]"
 MAPS = Path(__file__).parent / "maps"
 # Bump when the scenario definitions below change, so that old caches are not reused.
-BUILD_VERSION = 1
+BUILD_VERSION = 2
 
 
 def require_smarts() -> None:
@@ -172,7 +172,15 @@ def build_scenario(
             staging = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=target.parent))
             try:
                 env = {**os.environ, "HOME": str(staging / "_home")}
-                cmd = [sys.executable, "-m", __name__, name, json.dumps(params), str(staging)]
+                cmd = [
+                    sys.executable,
+                    "-m",
+                    __name__,
+                    name,
+                    json.dumps(params),
+                    str(staging),
+                    str(target),
+                ]
                 result = subprocess.run(cmd, env=env, capture_output=True, text=True)
                 if result.returncode != 0:
                     raise RuntimeError(
@@ -257,13 +265,23 @@ def _definition(name: str, params: dict[str, float]):
     return t.Scenario(traffic=traffic, ego_missions=[mission])
 
 
-def _build_here(name: str, params: dict[str, float], out: Path) -> None:
+def _build_here(name: str, params: dict[str, float], out: Path, final: Path) -> None:
+    import cloudpickle
+    from smarts.sstudio import sstypes
     from smarts.sstudio.genscenario import gen_scenario
 
     out.mkdir(parents=True, exist_ok=True)
     _netconvert(name, out)
     gen_scenario(_definition(name, params), output_dir=str(out))
+    # A map spec pointing at the final folder, with the spacing SMARTS uses at run time: every
+    # SMARTS call that loads this scenario's map then finds the same spec, so the road network
+    # (whose loading also starts a checking subprocess, ~5 s here) is built once per env, not
+    # three times.
+    spec = sstypes.MapSpec(source=str(final), lanepoint_spacing=1.0)
+    (out / "build" / "map").mkdir(parents=True, exist_ok=True)
+    with open(out / "build" / "map" / "map_spec.pkl", "wb") as f:
+        cloudpickle.dump(spec, f)
 
 
 if __name__ == "__main__":  # the build subprocess of build_scenario
-    _build_here(sys.argv[1], json.loads(sys.argv[2]), Path(sys.argv[3]))
+    _build_here(sys.argv[1], json.loads(sys.argv[2]), Path(sys.argv[3]), Path(sys.argv[4]))
