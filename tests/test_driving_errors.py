@@ -76,3 +76,29 @@ def test_route_follower_stops_behind_a_car():
     assert route_following_action(obs)[0] > -1.0  # drives
     obs[23:28] = [8.0 / 50, 0.0, 0.0, 0.0, 1.0]  # a car 8 m ahead in the lane
     assert route_following_action(obs)[0] == -1.0  # stands still
+
+
+@pytest.mark.parametrize(
+    "name", ["SmartsOvertaking-v0", "SmartsIntersection-v0", "SmartsTJunction-v0"]
+)
+def test_driving_configs_compose_and_validate(name):
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+
+    from coxq_torchrl.trainers.builders import cost_limit_q
+    from coxq_torchrl.trainers.config import validate_config
+
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    overrides = [f"env={name}", "preset=driving", "+env.kwargs.traffic_rate=0.0"]
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        cfg = validate_config(compose("config", overrides=overrides))
+    assert (cfg["env"]["horizon"], cfg["env"]["cost_limit"], cfg["env"]["gamma"]) == (
+        250,
+        1.0,
+        0.99,
+    )
+    assert cfg["env"]["kwargs"] == {"traffic_rate": 0.0}
+    assert cost_limit_q(cfg) == pytest.approx(0.4)  # (D / T) / (1 - gamma)
+    exploration = cfg["algo"]["exploration"]
+    assert exploration["mode"] == "cox" and not exploration["budget"]["enabled"]  # fixed delta
