@@ -29,6 +29,7 @@ __all__ = [
     "AGENT_ID",
     "EVENT_FLAGS",
     "OBS_DIM",
+    "RouteFollowingPolicy",
     "SmartsDrivingEnv",
     "action_to_relative_pose",
     "route_following_action",
@@ -106,6 +107,35 @@ def route_following_action(
     a0 = 2.0 * target / MAX_SPEED - 1.0
     a1 = np.clip(turn / MAX_TURN, -1.0, 1.0)
     return np.array([a0, a1])
+
+
+class RouteFollowingPolicy:
+    """:func:`route_following_action` as a TorchRL policy: reads ``"observation"``, writes
+    ``"action"`` (any batch shape). ``stationary=True`` always stands still instead.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"observation": torch.zeros(3, OBS_DIM)}, batch_size=[3])
+        >>> RouteFollowingPolicy(stationary=True)(td)["action"][0].tolist()
+        [-1.0, 0.0]
+    """
+
+    def __init__(self, stationary: bool = False, **kwargs: float) -> None:
+        self.stationary = stationary
+        self.kwargs = kwargs
+
+    def __call__(self, tensordict):
+        import torch
+
+        obs = tensordict.get("observation")
+        flat = obs.reshape(-1, obs.shape[-1]).cpu().numpy()
+        if self.stationary:
+            actions = np.tile([-1.0, 0.0], (len(flat), 1))
+        else:
+            actions = np.stack([route_following_action(o, **self.kwargs) for o in flat])
+        action = torch.as_tensor(actions, dtype=obs.dtype).reshape(*obs.shape[:-1], 2)
+        return tensordict.set("action", action.to(obs.device))
 
 
 def _reap_sumo_zombies() -> None:

@@ -23,7 +23,8 @@ scenario                map              ego mission, traffic
 ======================= ================ =====================================================
 
 Speed limit 13.89 m/s (50 km/h) everywhere. Traffic is simulated by SUMO, with its own seed
-drawn at every reset (so episodes differ), and starts empty at time 0.
+drawn at every reset (so episodes differ); it starts at time 0 on an empty map and the ego
+(and the overtaking leader) enter at ``EGO_START_S`` = 10 s, when the streams are running.
 """
 
 from __future__ import annotations
@@ -56,7 +57,11 @@ log = logging.getLogger(__name__)
 DRIVING_EXTRA = "coxq-torchrl[driving]"
 MAPS = Path(__file__).parent / "maps"
 # Bump when the scenario definitions below change, so that old caches are not reused.
-BUILD_VERSION = 2
+BUILD_VERSION = 3
+# The ego enters this many seconds after the traffic starts, so that the streams have reached
+# the junction (or the overtaking lane is busy) when it arrives; SMARTS's reset simulates this
+# lead-in (about 100 SUMO steps) before the first observation.
+EGO_START_S = 10.0
 
 
 def require_smarts() -> None:
@@ -86,12 +91,15 @@ class DrivingScenario:
     defaults: dict[str, float]
 
 
+# Default densities: with them the scripted route follower (which yields to nobody) collided in
+# 4/10 (intersection at 800 veh/h) and 7/10 (T-junction at 1200 veh/h) episodes and in 0/10 at
+# 500 veh/h (T-junction), so the defaults sit in between: the left turns need gap acceptance.
 SCENARIOS: dict[str, DrivingScenario] = {
     s.name: s
     for s in (
-        DrivingScenario("overtaking", {"traffic_rate": 300.0, "leader_speed": 4.0}),
-        DrivingScenario("intersection", {"traffic_rate": 400.0}),
-        DrivingScenario("tjunction", {"traffic_rate": 500.0}),
+        DrivingScenario("overtaking", {"traffic_rate": 600.0, "leader_speed": 4.0}),
+        DrivingScenario("intersection", {"traffic_rate": 700.0}),
+        DrivingScenario("tjunction", {"traffic_rate": 1000.0}),
     )
 }
 
@@ -234,7 +242,9 @@ def _definition(name: str, params: dict[str, float]):
 
     flows, trips = [], []
     if name == "overtaking":
-        mission = t.Mission(t.Route(begin=("road", 0, 20), end=("road", 0, 290)))
+        mission = t.Mission(
+            t.Route(begin=("road", 0, 20), end=("road", 0, 290)), start_time=EGO_START_S
+        )
         leader = car(
             "leader",
             max_speed=params["leader_speed"],
@@ -245,14 +255,16 @@ def _definition(name: str, params: dict[str, float]):
             t.Trip(
                 vehicle_name="leader",
                 route=t.Route(begin=("road", 0, 50), end=("road", 0, "max")),
-                depart=0,
+                depart=EGO_START_S,  # 30 m ahead of the ego when it enters
                 actor=leader,
             )
         )
         if params["traffic_rate"] > 0:
             flows.append(flow(("road", 1, 0), ("road", 1, "max"), "passing"))
     else:
-        mission = t.Mission(t.Route(begin=("south-in", 0, 60), end=("west-out", 0, 60)))
+        mission = t.Mission(
+            t.Route(begin=("south-in", 0, 60), end=("west-out", 0, 60)), start_time=EGO_START_S
+        )
         if params["traffic_rate"] > 0:
             flows.append(flow(("west-in", 0, 0), ("east-out", 0, "max"), "eastbound"))
             flows.append(flow(("east-in", 0, 0), ("west-out", 0, "max"), "westbound"))
