@@ -124,3 +124,16 @@ def test_no_sumo_process_left_after_close(tmp_path):
         time.sleep(0.2)
     # Not even a zombie entry: close() collects the exit status of the SUMO it ended.
     assert not [(p.pid, p.status()) for p in _sumo_children() if p.pid not in before]
+
+
+def test_evaluation_command_counts_outcomes():
+    from coxq_torchrl.trainers.evaluate_driving import evaluate_driving
+
+    # Two worker processes, no traffic: the route follower reaches the goal every time.
+    summary = evaluate_driving(
+        "SmartsTJunction-v0", episodes=3, workers=2, kwargs={"traffic_rate": 0.0}
+    )
+    assert summary["episodes"] == 3 and summary["goal"] == 3
+    assert summary["collision"] == summary["timeout"] == 0 and summary["cost_mean"] == 0.0
+    stationary = evaluate_driving("SmartsTJunction-v0", episodes=1, workers=1, policy="stationary")
+    assert stationary["timeout"] == 1 and stationary["length_mean"] == 250

@@ -102,3 +102,14 @@ def test_driving_configs_compose_and_validate(name):
     assert cost_limit_q(cfg) == pytest.approx(0.4)  # (D / T) / (1 - gamma)
     exploration = cfg["algo"]["exploration"]
     assert exploration["mode"] == "cox" and not exploration["budget"]["enabled"]  # fixed delta
+
+
+def test_evaluation_arguments_validated():
+    from coxq_torchrl.trainers.evaluate_driving import evaluate_driving
+
+    with pytest.raises(ValueError, match="env must be one of"):
+        evaluate_driving("ToyHazard-v0")
+    with pytest.raises(ValueError, match="episodes must be an integer >= 1, got 0"):
+        evaluate_driving("SmartsTJunction-v0", episodes=0)
+    with pytest.raises(ValueError, match="policy must be 'route' or 'stationary'"):
+        evaluate_driving("SmartsTJunction-v0", policy="fast")

@@ -138,6 +138,18 @@ class RouteFollowingPolicy:
         return tensordict.set("action", action.to(obs.device))
 
 
+def _quiet_smarts_loggers() -> None:
+    # SMARTS logs every simulation step ("SMARTS") and every sensor reset ("SensorManager") at
+    # INFO, which floods any application logging at INFO (hydra's default). Raise them to
+    # WARNING unless the application has set their level itself.
+    import logging
+
+    for name in ("SMARTS", "SensorManager"):
+        logger = logging.getLogger(name)
+        if logger.level == logging.NOTSET:
+            logger.setLevel(logging.WARNING)
+
+
 def _reap_sumo_zombies() -> None:
     # SMARTS kills its SUMO process and drops the handle without waiting for it, which leaves
     # a zombie entry until this process exits; collect the exit status of those.
@@ -231,6 +243,7 @@ class SmartsDrivingEnv(gym.Env):
                 raise ValueError(f"{key} must be a number >= 0, got {value!r}.")
         params = traffic_params(scenario, **traffic)
         require_smarts()
+        _quiet_smarts_loggers()
         from smarts.core.agent_interface import (
             AgentInterface,
             DoneCriteria,
