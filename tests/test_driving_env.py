@@ -137,3 +137,39 @@ def test_evaluation_command_counts_outcomes():
     assert summary["collision"] == summary["timeout"] == 0 and summary["cost_mean"] == 0.0
     stationary = evaluate_driving("SmartsTJunction-v0", episodes=1, workers=1, policy="stationary")
     assert stationary["timeout"] == 1 and stationary["length_mean"] == 250
+
+
+def test_evaluation_loads_the_checkpointed_actor(tmp_path):
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from coxq_torchrl.trainers import builders
+    from coxq_torchrl.trainers.checkpoint import save_checkpoint
+    from coxq_torchrl.trainers.config import validate_config
+    from coxq_torchrl.trainers.evaluate_driving import _make_policy
+
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    overrides = ["env=SmartsTJunction-v0", "preset=driving", "algo.hidden=[8,8]"]
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        cfg = validate_config(compose("config", overrides=overrides))
+    env = make_env("SmartsTJunction-v0", traffic_rate=0.0)
+    try:
+        trained, loss, _ = builders.make_loss(cfg, env, torch.device("cpu"))
+        with torch.no_grad():
+            for p in loss.actor_network_params.values(True, True):
+                p.add_(torch.randn_like(p))  # "training": the actor moves away from its init
+        save_checkpoint(tmp_path, 100, {"config": cfg, "loss": loss.state_dict()})
+        loaded = _make_policy("route", str(tmp_path), env)
+        fresh, _, _ = builders.make_loss(cfg, env, torch.device("cpu"))
+    finally:
+        env.close()
+    td = TensorDict({"observation": torch.randn(4, OBS_DIM)}, batch_size=[4])
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        a_trained = trained(td.clone())["action"]
+        a_loaded = loaded(td.clone())["action"]
+        a_fresh = fresh(td.clone())["action"]
+    torch.testing.assert_close(a_loaded, a_trained)
+    assert not torch.allclose(a_fresh, a_trained)
