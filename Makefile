@@ -11,14 +11,19 @@ export OMP_NUM_THREADS ?= 1
 
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.coxq-installed
+DRIVING_STAMP := $(VENV)/.coxq-driving-installed
 
-.PHONY: setup run demo test test-slow bench clean
+.PHONY: setup run demo test test-slow test-driving bench clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet "$(TORCH_SPEC)"
 	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $@
+
+$(DRIVING_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[test,driving]"
 	touch $@
 
 setup: $(STAMP)
@@ -32,13 +37,20 @@ demo: $(STAMP)
 	$(BIN)/coxq-demo $(ARGS)
 
 # Lint, then the tests. pytest exits 5 when it collected no test: that is a failure here, never a silent pass.
-test: $(STAMP)
+# The tests install the optional `driving` extra too (SMARTS, SUMO, pybullet: about 0.8 GB and
+# a minute or two), so that CI covers the driving tasks; `make test SKIP_DRIVING=1` leaves it
+# out, and the driving tests then skip with the reason.
+test: $(if $(SKIP_DRIVING),$(STAMP),$(DRIVING_STAMP))
 	$(BIN)/ruff check coxq_torchrl tests benchmarks
 	@$(BIN)/python -m pytest $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing" >&2; exit 1; fi; exit $$rc
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow $(PYTEST_ARGS)
+
+# The SMARTS driving tests alone (they need the `driving` extra, installed here).
+test-driving: $(DRIVING_STAMP)
+	$(BIN)/python -m pytest -m "driving" tests/test_driving_env.py $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_toy_hazard.py
