@@ -347,5 +347,8 @@ def test_driving_options_are_validated():
         COXExplorationModule(actor, loss, mgda="sometimes")
     with pytest.raises(ValueError, match="rising_step must be 'lemma2' or 'zero', got 1"):
         COXExplorationModule(actor, loss, rising_step=1)
-    with pytest.raises(ValueError, match="only apply to mode='cox'"):
-        COXExplorationModule(actor, loss, mode="optimistic", mgda="always")
+    # Other modes ignore them, so one preset serves the ablations: ORAC's shift is unchanged.
+    plain = COXExplorationModule(actor, loss, mode="optimistic").shifted_loc(obs_td())[1]
+    driving = COXExplorationModule(actor, loss, mode="optimistic", mgda="always",
+                                   rising_step="zero").shifted_loc(obs_td())[1]
+    torch.testing.assert_close(plain, driving)

@@ -364,8 +364,9 @@ def test_driving_exploration_options_validate_and_reach_the_module(tmp_path):
     assert cfg["algo"]["exploration"]["mgda"] == "always"
     with pytest.raises(ConfigError, match=r"'algo.exploration.mgda' must be one of"):
         validate_config(compose_cfg(["algo.exploration.mgda=often"]))
-    with pytest.raises(ConfigError, match=r"only apply to algo.exploration.mode=cox"):
-        validate_config(compose_cfg(["algo=orac", "algo.exploration.rising_step=zero"]))
+    # The driving preset composes with every algo (the options only act in mode=cox).
+    for algo in ALGOS:
+        validate_config(compose_cfg([f"algo={algo}", "preset=driving"]))
     trainer = Trainer(tiny("coxq", "algo.exploration.mgda=always",
                            "algo.exploration.rising_step=zero", "frames=40",
                            "logger.backend=", "eval.every_frames=0"), tmp_path)

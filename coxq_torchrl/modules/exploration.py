@@ -75,10 +75,11 @@ class COXExplorationModule(TensorDictModuleBase):
         beta_c: pessimism of ``Q_c^LB`` (default 3).
         penalty_coef: ``c`` in ``λ_in``; defaults to the loss's ``penalty_coef``.
         mgda: ``"violated"`` (default: Policy-MGDA only where ``Q_c^CVaR ≥ d``) or
-            ``"always"`` (every state; the driving preset). Mode ``"cox"`` only.
+            ``"always"`` (every state; the driving preset). Used by mode ``"cox"`` only, like
+            the cap itself (so one preset serves the ablations too).
         rising_step: ``"lemma2"`` (default: Lemma 2's step) or ``"zero"`` (η = 0 wherever the
-            first-order cost rises, ``⟨g_m, v⟩_Σ > 0``; the driving preset). Mode ``"cox"``
-            only.
+            first-order cost rises, ``⟨g_m, v⟩_Σ > 0``; the driving preset). Used by mode
+            ``"cox"`` only.
         delta_key: where δ is read (default ``"cox_delta"``).
         diagnostics_key: sub-tensordict for the diagnostics (default ``"cox"``).
 
@@ -134,11 +135,6 @@ class COXExplorationModule(TensorDictModuleBase):
             raise ValueError(f"mgda must be 'violated' or 'always', got {mgda!r}.")
         if rising_step not in ("lemma2", "zero"):
             raise ValueError(f"rising_step must be 'lemma2' or 'zero', got {rising_step!r}.")
-        if mode != "cox" and (mgda, rising_step) != ("violated", "lemma2"):
-            raise ValueError(
-                f"mgda={mgda!r} and rising_step={rising_step!r} only apply to mode='cox' "
-                f"(got mode={mode!r}); keep the defaults 'violated' and 'lemma2'."
-            )
         if penalty_coef is not None and not penalty_coef >= 0:
             raise ValueError(f"penalty_coef must be >= 0, got {penalty_coef!r}.")
         if not {"loc", "scale"}.issubset(set(actor.in_keys) | set(actor.out_keys)):

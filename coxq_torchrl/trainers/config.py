@@ -240,16 +240,6 @@ def _cross_checks(cfg: Mapping[str, Any]) -> None:
             f"algo.exploration.budget.delta_init={budget['delta_init']} exceeds "
             f"algo.exploration.budget.delta_max={budget['delta_max']}."
         )
-    exploration = algo["exploration"]
-    if exploration["mode"] != "cox" and (exploration["mgda"], exploration["rising_step"]) != (
-        "violated", "lemma2"
-    ):
-        raise ConfigError(
-            f"algo.exploration.mgda={exploration['mgda']!r} and "
-            f"algo.exploration.rising_step={exploration['rising_step']!r} only apply to "
-            f"algo.exploration.mode=cox (got {exploration['mode']!r}); keep 'violated' and "
-            f"'lemma2'."
-        )
     if budget["enabled"] and algo["exploration"]["mode"] == "none":
         raise ConfigError(
             "algo.exploration.budget.enabled=true has no effect with "
