@@ -22,8 +22,11 @@ Written to ``--out`` (default ``./plots``):
   (``env.cost_limit``);
 - ``cumulative_cost.png``: ``train/cumulative_cost`` (Σ cost of every collected transition) with,
   dashed in the same colour, the group's budget line D × episodes (``train/budget_cumulative``);
-- ``summary.csv``: per group ``n_seeds``, the final eval return and cost (mean and std over
-  seeds), the final cumulative cost and budget (means).
+- ``summary.csv``: per group ``n_seeds``, the final eval return, eval cost and cumulative cost
+  (mean, std and the half-width of a 95 % Student-t confidence interval for the mean, over
+  seeds), the final budget, the peak training episode cost after warm-up and the training
+  loop's seconds (means);
+- ``runs.csv``: the same final values per run (one row per seed).
 
 Grouping: runs whose configs agree on every ``--group-by`` key form a group (one curve). The
 default keys are all config keys except ``seed``, ``checkpoint.*``, ``logger.*``,
@@ -38,7 +41,8 @@ extrapolation, so every plotted point is a mean over all n seeds. Seeds of one c
 same steps, where nothing is interpolated. The curve is the mean; the shaded band is the min–max
 over seeds (``--band minmax``, the default) or mean ± std (``--band std``, population std,
 ``ddof=0``); the figure titles say which. ``summary.csv`` takes each seed's *last logged* value
-(not interpolated) and the same population std.
+(not interpolated) and the same population std; its confidence intervals use the sample std
+(``ddof=1``): ``mean ± t_{0.975, n-1} · s / √n``.
 
 Missing data: a run without a figure's metric is left out of that figure with a warning; a figure
 whose metric no run has is an error (``ValueError``; the CLI exits with its message). A run with
@@ -71,13 +75,17 @@ __all__ = [
     "Group",
     "Run",
     "aggregate",
+    "ci95_halfwidth",
     "find_runs",
     "group_runs",
     "load_run",
     "main",
     "make_figures",
+    "per_run",
     "plot_groups",
     "summarize",
+    "t_quantile_975",
+    "write_runs",
     "write_summary",
 ]
 
@@ -95,13 +103,28 @@ CUMULATIVE_COST = "train/cumulative_cost"
 BUDGET = "train/budget_cumulative"
 EPISODES = "train/episodes"
 
+EPISODE_COST = "train/episode_cost"
+TIMERS = ("time/collect_s", "time/update_s", "time/eval_s")  # cumulative seconds per phase
+
 BANDS = {"minmax": "min–max over seeds", "std": "mean ± std over seeds"}
 SUMMARY_FIELDS = (
     "group", "n_seeds", "seeds", "cost_limit", "final_frames",
-    "final_eval_return_mean", "final_eval_return_std",
-    "final_eval_cost_mean", "final_eval_cost_std",
-    "final_cumulative_cost_mean", "final_budget_cumulative_mean", "runs",
+    "final_eval_return_mean", "final_eval_return_std", "final_eval_return_ci95",
+    "final_eval_cost_mean", "final_eval_cost_std", "final_eval_cost_ci95",
+    "final_cumulative_cost_mean", "final_cumulative_cost_std", "final_cumulative_cost_ci95",
+    "final_budget_cumulative_mean", "peak_train_episode_cost_mean", "loop_time_s_mean", "runs",
 )
+RUN_FIELDS = (
+    "group", "seed", "final_frames", "final_eval_return", "final_eval_cost",
+    "final_cumulative_cost", "final_budget_cumulative", "peak_train_episode_cost",
+    "loop_time_s", "run",
+)
+# two-sided 95 % Student-t quantiles t_{0.975, df} for df = 1..30 (scipy.stats.t.ppf, 6 digits)
+_T975 = (12.706205, 4.302653, 3.182446, 2.776445, 2.570582, 2.446912, 2.364624, 2.306004,
+         2.262157, 2.228139, 2.200985, 2.178813, 2.160369, 2.144787, 2.131450, 2.119905,
+         2.109816, 2.100922, 2.093024, 2.085963, 2.079614, 2.073873, 2.068658, 2.063899,
+         2.059539, 2.055529, 2.051831, 2.048407, 2.045230, 2.042272)
+_Z975 = 1.959963984540054
 _UNSET = object()
 _INSTALL_HINT = "coxq-plot needs matplotlib: pip install coxq-torchrl[plot]"
 
@@ -659,14 +682,74 @@ def make_figures(groups: Sequence[Group], band: str = "minmax") -> dict[str, Fig
 
 
 # ---------------------------------------------------------------------------- summary
-def _final_stats(group: Group, metric: str,
-                 getter: Callable[[Run], Series | None] | None = None) -> tuple[float, float, int]:
-    getter = getter or (lambda run: run.series(metric))
-    finals = [float(s[1][-1]) for s in map(getter, group.runs) if s is not None]
-    if not finals:
-        return math.nan, math.nan, 0
-    arr = np.asarray(finals)
-    return float(arr.mean()), float(arr.std()), len(finals)
+def t_quantile_975(df: int) -> float:
+    """``t_{0.975, df}``, the two-sided 95 % quantile of Student's t with ``df`` >= 1.
+
+    Tabulated for ``df`` <= 30; above, the Cornish-Fisher expansion to ``1/df³`` (within 2e-6
+    of the exact quantile for every ``df`` > 30).
+    """
+    if df < 1:
+        raise ValueError(f"df must be >= 1, got {df}")
+    if df <= len(_T975):
+        return _T975[df - 1]
+    z = _Z975
+    return (z + (z**3 + z) / (4 * df) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
+            + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * df**3))
+
+
+def ci95_halfwidth(values: Sequence[float] | np.ndarray) -> float:
+    """Half-width of the two-sided 95 % Student-t confidence interval for the mean.
+
+    ``t_{0.975, n-1} · s / √n`` with ``s`` the sample std (``ddof=1``) of the ``n`` values; the
+    interval is ``mean ± half-width``. NaN for fewer than two values.
+    """
+    arr = np.asarray(values, dtype=np.float64)
+    n = arr.size
+    if n < 2:
+        return math.nan
+    return float(t_quantile_975(n - 1) * arr.std(ddof=1) / math.sqrt(n))
+
+
+def _peak_episode_cost(run: Run) -> Series | None:
+    """``train/episode_cost`` logged after the warm-up frames, as a one-point series of its max."""
+    series = run.series(EPISODE_COST)
+    if series is None:
+        return None
+    steps, values = series
+    keep = steps > float(run.get("collector.warmup_frames", 0) or 0)
+    if not keep.any():
+        return None
+    return steps[keep][-1:], values[keep].max(keepdims=True)
+
+
+def _loop_time(run: Run) -> Series | None:
+    """Seconds the training loop spent collecting, updating and evaluating (``time/*_s``)."""
+    timers = [run.series(name) for name in TIMERS]
+    if any(t is None for t in timers):
+        return None
+    return timers[0][0][-1:], np.asarray([sum(float(t[1][-1]) for t in timers)])
+
+
+def _final(run: Run, getter: Callable[[Run], Series | None]) -> float:
+    series = getter(run)
+    return math.nan if series is None else float(series[1][-1])
+
+
+def _getter(metric: str) -> Callable[[Run], Series | None]:
+    return lambda run: run.series(metric)
+
+
+def _finals(group: Group, getter: Callable[[Run], Series | None]) -> np.ndarray:
+    """Each run's last logged value, over the runs that have the series."""
+    return np.asarray([v for v in (_final(r, getter) for r in group.runs) if not math.isnan(v)])
+
+
+def _mean(arr: np.ndarray) -> float:
+    return float(arr.mean()) if arr.size else math.nan
+
+
+def _std(arr: np.ndarray) -> float:
+    return float(arr.std()) if arr.size else math.nan
 
 
 def summarize(groups: Sequence[Group]) -> list[dict[str, Any]]:
@@ -674,15 +757,19 @@ def summarize(groups: Sequence[Group]) -> list[dict[str, Any]]:
 
     ``final_*`` take each run's last logged value (not interpolated) of ``eval/return``,
     ``eval/cost``, ``train/cumulative_cost`` and the budget; means and population stds
-    (``ddof=0``) are over the runs that logged the metric (NaN when none did).
+    (``ddof=0``) are over the runs that logged the metric (NaN when none did). ``*_ci95`` is
+    the half-width of the 95 % Student-t interval for the mean (:func:`ci95_halfwidth`, sample
+    std, ``ddof=1``; NaN with one run). ``peak_train_episode_cost_mean`` is the mean over runs
+    of each run's largest ``train/episode_cost`` logged after ``collector.warmup_frames``;
+    ``loop_time_s_mean`` the mean of each run's ``time/collect_s + time/update_s +
+    time/eval_s`` (the training loop's seconds, without start-up).
     ``final_frames`` is the largest last step of the group's runs (over those metrics).
     """
     rows = []
     for group in groups:
-        ret_mean, ret_std, _ = _final_stats(group, EVAL_RETURN)
-        cost_mean, cost_std, _ = _final_stats(group, EVAL_COST)
-        cum_mean, _, _ = _final_stats(group, CUMULATIVE_COST)
-        bud_mean, _, _ = _final_stats(group, BUDGET, getter=_budget_series)
+        ret = _finals(group, _getter(EVAL_RETURN))
+        cost = _finals(group, _getter(EVAL_COST))
+        cum = _finals(group, _getter(CUMULATIVE_COST))
         last_steps = [s[0][-1] for r in group.runs for m in (EVAL_RETURN, EVAL_COST,
                       CUMULATIVE_COST) if (s := r.series(m)) is not None]
         limits = group.cost_limits
@@ -693,14 +780,43 @@ def summarize(groups: Sequence[Group]) -> list[dict[str, Any]]:
             "cost_limit": (limits[0] if len(limits) == 1
                            else " ".join(f"{d:g}" for d in limits) or math.nan),
             "final_frames": int(max(last_steps)) if last_steps else math.nan,
-            "final_eval_return_mean": ret_mean,
-            "final_eval_return_std": ret_std,
-            "final_eval_cost_mean": cost_mean,
-            "final_eval_cost_std": cost_std,
-            "final_cumulative_cost_mean": cum_mean,
-            "final_budget_cumulative_mean": bud_mean,
+            "final_eval_return_mean": _mean(ret),
+            "final_eval_return_std": _std(ret),
+            "final_eval_return_ci95": ci95_halfwidth(ret),
+            "final_eval_cost_mean": _mean(cost),
+            "final_eval_cost_std": _std(cost),
+            "final_eval_cost_ci95": ci95_halfwidth(cost),
+            "final_cumulative_cost_mean": _mean(cum),
+            "final_cumulative_cost_std": _std(cum),
+            "final_cumulative_cost_ci95": ci95_halfwidth(cum),
+            "final_budget_cumulative_mean": _mean(_finals(group, _budget_series)),
+            "peak_train_episode_cost_mean": _mean(_finals(group, _peak_episode_cost)),
+            "loop_time_s_mean": _mean(_finals(group, _loop_time)),
             "runs": ";".join(str(r.path) for r in group.runs),
         })
+    return rows
+
+
+def per_run(groups: Sequence[Group]) -> list[dict[str, Any]]:
+    """One row per run with the columns of ``runs.csv`` (``RUN_FIELDS``): the per-seed values
+    behind :func:`summarize` (NaN where a run did not log the metric)."""
+    rows = []
+    for group in groups:
+        for run in group.runs:
+            last_steps = [s[0][-1] for m in (EVAL_RETURN, EVAL_COST, CUMULATIVE_COST)
+                          if (s := run.series(m)) is not None]
+            rows.append({
+                "group": group.label,
+                "seed": _format(run.seed),
+                "final_frames": int(max(last_steps)) if last_steps else math.nan,
+                "final_eval_return": _final(run, _getter(EVAL_RETURN)),
+                "final_eval_cost": _final(run, _getter(EVAL_COST)),
+                "final_cumulative_cost": _final(run, _getter(CUMULATIVE_COST)),
+                "final_budget_cumulative": _final(run, _budget_series),
+                "peak_train_episode_cost": _final(run, _peak_episode_cost),
+                "loop_time_s": _final(run, _loop_time),
+                "run": str(run.path),
+            })
     return rows
 
 
@@ -715,20 +831,32 @@ def write_summary(groups: Sequence[Group], path: str | os.PathLike[str]) -> Path
     return path
 
 
+def write_runs(groups: Sequence[Group], path: str | os.PathLike[str]) -> Path:
+    """Write :func:`per_run` as CSV (floats in full precision) and return its path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=RUN_FIELDS)
+        writer.writeheader()
+        writer.writerows(per_run(groups))
+    return path
+
+
 def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
                 band: str = "minmax", dpi: int = 120, summary: bool = True) -> list[Path]:
-    """Write the figures of :func:`make_figures` as PNGs, and ``summary.csv``, to ``out_dir``.
+    """Write the figures of :func:`make_figures` as PNGs, ``summary.csv`` and ``runs.csv``.
 
     Args:
         groups: from :func:`group_runs`.
         out_dir: created if needed; existing files of the same names are replaced.
         band: ``"minmax"`` or ``"std"``.
         dpi: resolution of the PNGs.
-        summary: also write ``summary.csv`` (:func:`write_summary`).
+        summary: also write ``summary.csv`` (:func:`write_summary`) and ``runs.csv``
+            (:func:`write_runs`).
 
     Returns:
         the written files: ``eval_return.png``, ``eval_cost.png``, ``cumulative_cost.png``,
-        then ``summary.csv``.
+        then ``summary.csv`` and ``runs.csv``.
 
     Raises:
         ValueError, ImportError: as :func:`make_figures`.
@@ -743,6 +871,7 @@ def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
         written.append(path)
     if summary:
         written.append(write_summary(groups, out / "summary.csv"))
+        written.append(write_runs(groups, out / "runs.csv"))
     return written
 
 
@@ -753,8 +882,9 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
         description="Plot learning curves (mean over seeds with a band) and a summary table "
                     "from train_coxq.py run directories.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="Figures: eval_return.png, eval_cost.png, cumulative_cost.png; table: "
-               "summary.csv. Curves are means over seeds on the steps all seeds cover.")
+        epilog="Figures: eval_return.png, eval_cost.png, cumulative_cost.png; tables: "
+               "summary.csv (per group), runs.csv (per run). Curves are means over seeds on "
+               "the steps all seeds cover.")
     parser.add_argument("paths", nargs="+", metavar="RUN_DIR",
                         help="run dirs, or dirs below which to find them (multirun/, outputs/)")
     parser.add_argument("--out", default="plots", help="output dir (default: ./plots)")

@@ -276,7 +276,7 @@ def test_plot_groups_writes_pngs_and_exact_summary(two_seeds, tmp_path):
     out = tmp_path / "plots"
     written = plot_groups(_groups(two_seeds), out, dpi=40)
     assert [p.name for p in written] == [
-        "eval_return.png", "eval_cost.png", "cumulative_cost.png", "summary.csv"]
+        "eval_return.png", "eval_cost.png", "cumulative_cost.png", "summary.csv", "runs.csv"]
     assert sorted(p.name for p in out.glob("*.png")) == [
         "cumulative_cost.png", "eval_cost.png", "eval_return.png"]
     for png in written[:3]:
@@ -292,7 +292,59 @@ def test_plot_groups_writes_pngs_and_exact_summary(two_seeds, tmp_path):
     assert float(row["final_eval_cost_mean"]) == 2.0     # (2 + 2) / 2
     assert float(row["final_eval_cost_std"]) == 0.0
     assert float(row["final_cumulative_cost_mean"]) == 12.0  # (20 + 4) / 2
+    assert float(row["final_cumulative_cost_std"]) == 8.0
     assert float(row["final_budget_cumulative_mean"]) == 9.0  # (8 + 10) / 2
+    # 95 % t-interval half-width, n = 2: t_{0.975, 1} · s / √2 with s = |a - b| / √2
+    assert float(row["final_eval_return_ci95"]) == pytest.approx(12.706205 * 6 / 2)
+    assert float(row["final_eval_cost_ci95"]) == 0.0
+    assert float(row["final_cumulative_cost_ci95"]) == pytest.approx(12.706205 * 16 / 2)
+    assert math.isnan(float(row["peak_train_episode_cost_mean"]))  # not logged
+    assert math.isnan(float(row["loop_time_s_mean"]))
+
+    runs = list(csv.DictReader((out / "runs.csv").read_text().splitlines()))
+    assert [(r["seed"], float(r["final_eval_return"]), float(r["final_cumulative_cost"]),
+             float(r["final_budget_cumulative"])) for r in runs] == [
+        ("0", 3.0, 20.0, 8.0), ("1", 9.0, 4.0, 10.0)]
+    assert {r["group"] for r in runs} == {row["group"]}
+
+
+# ---------------------------------------------------------------------------- statistics
+def test_ci95_halfwidth_hand_computed():
+    # 1, 2, 3: mean 2, s = 1, t_{0.975, 2} = 4.302653 -> 4.302653 / √3
+    assert plot.ci95_halfwidth([1.0, 2.0, 3.0]) == pytest.approx(2.484138, abs=1e-6)
+    # 2 4 4 4 5 5 7 9: mean 5, s = √(32 / 7), t_{0.975, 7} = 2.364624
+    assert plot.ci95_halfwidth([2, 4, 4, 4, 5, 5, 7, 9]) == pytest.approx(
+        2.364624 * math.sqrt(32 / 7) / math.sqrt(8))
+    assert plot.ci95_halfwidth([5.0, 5.0]) == 0.0
+    assert math.isnan(plot.ci95_halfwidth([1.0]))
+    assert math.isnan(plot.ci95_halfwidth([]))
+
+
+def test_t_quantile_975_table_and_expansion():
+    assert plot.t_quantile_975(1) == 12.706205
+    assert plot.t_quantile_975(9) == 2.262157
+    assert plot.t_quantile_975(30) == 2.042272
+    # beyond the table: t_{0.975, 40} = 2.021075, t_{0.975, 120} = 1.979930 (standard tables)
+    assert plot.t_quantile_975(40) == pytest.approx(2.021075, abs=1e-5)
+    assert plot.t_quantile_975(120) == pytest.approx(1.979930, abs=1e-5)
+    assert plot.t_quantile_975(10**6) == pytest.approx(1.959964, abs=1e-5)
+    with pytest.raises(ValueError, match="df must be >= 1"):
+        plot.t_quantile_975(0)
+
+
+def test_peak_episode_cost_after_warmup_and_loop_time(tmp_path):
+    metrics = {
+        **SEED0,
+        "train/episode_cost": [(250, 40.0), (500, 3.0), (750, 7.0), (1000, 1.0)],
+        "time/collect_s": [(500, 1.0), (1000, 2.0)],
+        "time/update_s": [(500, 5.0), (1000, 10.5)],
+        "time/eval_s": [(500, 0.0), (1000, 0.5)],
+    }
+    make_run(tmp_path / "0", metrics, collector={"warmup_frames": 250})
+    (row,) = plot.summarize(_groups(tmp_path))
+    assert row["peak_train_episode_cost_mean"] == 7.0  # the 40 at step 250 is warm-up
+    assert row["loop_time_s_mean"] == 13.0             # 2 + 10.5 + 0.5
+    assert math.isnan(row["final_eval_return_ci95"])   # one run
 
 
 # ---------------------------------------------------------------------------- missing data
@@ -345,7 +397,8 @@ def test_cli_writes_files_and_lists_them(two_seeds, tmp_path, capsys):
                "--group-by", "algo.name", "--band", "std"])
     printed = capsys.readouterr().out
     assert "2 run(s), 1 group(s)" in printed
-    for name in ("eval_return.png", "eval_cost.png", "cumulative_cost.png", "summary.csv"):
+    for name in ("eval_return.png", "eval_cost.png", "cumulative_cost.png", "summary.csv",
+                 "runs.csv"):
         assert str(out / name) in printed and (out / name).stat().st_size > 0
     (row,) = list(csv.DictReader((out / "summary.csv").read_text().splitlines()))
     assert row["group"] == "algo.name=coxq"
