@@ -1,27 +1,44 @@
 #!/usr/bin/env bash
 # Regenerates every number and figure of docs/RESULTS.md (see that page for the budgets).
 # Usage: bash benchmarks/run_results.sh [OUT_DIR]   (default: results/)
-# Runs two jobs at a time (joblib launcher, threads=1 each): about 35 min on 2 cores.
+#   PYTHON=...  the interpreter (default .venv/bin/python)
+#   JOBS=N      jobs at a time (default 1; each uses threads=1, i.e. one core)
+#   SKIP_COMPUTE=1  skip step 4 (the throughput benchmark; run it on an otherwise idle machine)
+# With JOBS=1 this takes about 2.5 h on one core: Hopper 9 runs x 13-15 min, toy 40 runs x ~45 s.
+# Runs are seeded (python, numpy, torch, envs): the CSVs should not depend on JOBS or on the
+# order of the jobs (checked on one toy run, docs/RESULTS.md); time/* (wall clock) always differ.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-results}"
 PY="${PYTHON:-.venv/bin/python}"
+JOBS="${JOBS:-1}"
+mkdir -p "$OUT"
 
-# 1. Ablation on Safe Velocity at a reduced budget: 3000 random + 10000 training frames.
-"$PY" train_coxq.py -m hydra/launcher=joblib hydra.launcher.n_jobs=2 \
-    algo=coxq,orac,tqc_lag seed=0 frames=13000 collector.warmup_frames=3000 \
-    eval.every_frames=2500 eval.episodes=5 logger.log_every_frames=1000 \
-    checkpoint.every_frames=0 progress_bar=false hydra.sweep.dir="$OUT/hopper_ablation"
+# 0. Version info of this checkout and interpreter.
+PYTHON="$PY" bash benchmarks/versions.sh | tee "$OUT/versions.txt"
 
-# 2. The toy CMDP: four variants x five seeds with the toy preset.
-"$PY" train_coxq.py -m hydra/launcher=joblib hydra.launcher.n_jobs=2 \
-    env=ToyHazard-v0 preset=toy algo=coxq,orac,tqc_lag,sac_lag seed=0,1,2,3,4 \
-    checkpoint.every_frames=0 progress_bar=false hydra.sweep.dir="$OUT/toy"
+LAUNCH=(hydra/launcher=joblib "hydra.launcher.n_jobs=$JOBS")
+COMMON=(checkpoint.every_frames=0 progress_bar=false threads=1)
 
-# 3. Figures and summaries.
+# 1. Ablation on Safe Velocity (SafetyHopperVelocity-v1, the default env) at a reduced budget:
+#    3000 uniform-random frames, then 10,000 frames with one update each; seeds 0, 1, 2.
+"$PY" train_coxq.py -m "${LAUNCH[@]}" \
+    seed=0,1,2 algo=coxq,orac,tqc_lag frames=13000 collector.warmup_frames=3000 \
+    eval.every_frames=2500 eval.episodes=5 logger.log_every_frames=1000 "${COMMON[@]}" \
+    hydra.sweep.dir="$OUT/hopper_ablation"
+
+# 2. The toy CMDP: four variants x ten seeds with the toy preset (4000 frames each).
+"$PY" train_coxq.py -m "${LAUNCH[@]}" \
+    env=ToyHazard-v0 preset=toy algo=coxq,orac,tqc_lag,sac_lag seed=0,1,2,3,4,5,6,7,8,9 \
+    "${COMMON[@]}" hydra.sweep.dir="$OUT/toy"
+
+# 3. Figures, summary.csv (per algo: mean, std, 95 % t-interval) and runs.csv (per seed).
+#    Default grouping: runs whose configs differ only in the seed form one group (one per algo).
 "$PY" -m coxq_torchrl.plot "$OUT/hopper_ablation" --out docs/results/hopper_ablation
 "$PY" -m coxq_torchrl.plot "$OUT/toy" --out docs/results/toy
 
 # 4. Compute: training frames/s of the default config (eager, compiled; 1 and 2 threads) and
 #    TorchRL's plain TQC loop on the same task, in one command.
-"$PY" benchmarks/bench_train_fps.py --frames 300 --torchrl-tqc | tee docs/results/compute.txt
+if [ -z "${SKIP_COMPUTE:-}" ]; then
+    "$PY" benchmarks/bench_train_fps.py --frames 300 --torchrl-tqc | tee docs/results/compute.txt
+fi
