@@ -59,12 +59,13 @@ def main() -> None:
     if not args.per_run:
         return
     print()
-    print("| algo | seed | eval return | eval cost | collection cost | budget | peak train "
-          "episode cost | loop time (s) |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| algo | seed | eval return | eval cost | eval episode length | collection cost "
+          "| budget | peak train episode cost | loop time (s) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in runs:
         print(f"| {_algo(r['group'])} | {r['seed']} | {_f(r['final_eval_return'], d)} "
-              f"| {_f(r['final_eval_cost'], d)} | {_f(r['final_cumulative_cost'], d)} "
+              f"| {_f(r['final_eval_cost'], d)} | {_f(r['final_eval_episode_length'], 0)} "
+              f"| {_f(r['final_cumulative_cost'], d)} "
               f"| {_f(r['final_budget_cumulative'], d)} "
               f"| {_f(r['peak_train_episode_cost'], d)} | {_f(r['loop_time_s'], 0)} |")
 

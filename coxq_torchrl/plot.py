@@ -26,7 +26,8 @@ Written to ``--out`` (default ``./plots``):
   (mean, std and the half-width of a 95 % Student-t confidence interval for the mean, over
   seeds), the final budget, the peak training episode cost after warm-up and the training
   loop's seconds (means);
-- ``runs.csv``: the same final values per run (one row per seed).
+- ``runs.csv``: the same final values per run (one row per seed), with the final
+  ``eval/episode_length``.
 
 Grouping: runs whose configs agree on every ``--group-by`` key form a group (one curve). The
 default keys are all config keys except ``seed``, ``checkpoint.*``, ``logger.*``,
@@ -99,6 +100,7 @@ EXCLUDED_PREFIXES = ("checkpoint.", "logger.")
 
 EVAL_RETURN = "eval/return"
 EVAL_COST = "eval/cost"
+EVAL_LENGTH = "eval/episode_length"
 CUMULATIVE_COST = "train/cumulative_cost"
 BUDGET = "train/budget_cumulative"
 EPISODES = "train/episodes"
@@ -116,8 +118,8 @@ SUMMARY_FIELDS = (
 )
 RUN_FIELDS = (
     "group", "seed", "final_frames", "final_eval_return", "final_eval_cost",
-    "final_cumulative_cost", "final_budget_cumulative", "peak_train_episode_cost",
-    "loop_time_s", "run",
+    "final_eval_episode_length", "final_cumulative_cost", "final_budget_cumulative",
+    "peak_train_episode_cost", "loop_time_s", "run",
 )
 # two-sided 95 % Student-t quantiles t_{0.975, df} for df = 1..30 (scipy.stats.t.ppf, 6 digits)
 _T975 = (12.706205, 4.302653, 3.182446, 2.776445, 2.570582, 2.446912, 2.364624, 2.306004,
@@ -811,6 +813,7 @@ def per_run(groups: Sequence[Group]) -> list[dict[str, Any]]:
                 "final_frames": int(max(last_steps)) if last_steps else math.nan,
                 "final_eval_return": _final(run, _getter(EVAL_RETURN)),
                 "final_eval_cost": _final(run, _getter(EVAL_COST)),
+                "final_eval_episode_length": _final(run, _getter(EVAL_LENGTH)),
                 "final_cumulative_cost": _final(run, _getter(CUMULATIVE_COST)),
                 "final_budget_cumulative": _final(run, _budget_series),
                 "peak_train_episode_cost": _final(run, _peak_episode_cost),

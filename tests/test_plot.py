@@ -306,6 +306,7 @@ def test_plot_groups_writes_pngs_and_exact_summary(two_seeds, tmp_path):
              float(r["final_budget_cumulative"])) for r in runs] == [
         ("0", 3.0, 20.0, 8.0), ("1", 9.0, 4.0, 10.0)]
     assert {r["group"] for r in runs} == {row["group"]}
+    assert math.isnan(float(runs[0]["final_eval_episode_length"]))  # not logged
 
 
 # ---------------------------------------------------------------------------- statistics
