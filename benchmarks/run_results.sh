@@ -15,7 +15,8 @@ JOBS="${JOBS:-1}"
 mkdir -p "$OUT"
 
 # 0. Version info of this checkout and interpreter.
-PYTHON="$PY" bash benchmarks/versions.sh | tee "$OUT/versions.txt"
+mkdir -p docs/results
+PYTHON="$PY" bash benchmarks/versions.sh | tee "$OUT/versions.txt" docs/results/versions.txt
 
 LAUNCH=(hydra/launcher=joblib "hydra.launcher.n_jobs=$JOBS")
 COMMON=(checkpoint.every_frames=0 progress_bar=false threads=1)
