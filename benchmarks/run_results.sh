@@ -40,7 +40,7 @@ COMMON=(checkpoint.every_frames=0 progress_bar=false threads=1)
 #    The page's tables, from those summary.csv / runs.csv files.
 "$PY" benchmarks/results_tables.py docs/results/hopper_ablation --per-run \
     > docs/results/hopper_ablation/tables.md
-"$PY" benchmarks/results_tables.py docs/results/toy > docs/results/toy/tables.md
+"$PY" benchmarks/results_tables.py docs/results/toy --per-run > docs/results/toy/tables.md
 
 # 4. Compute: training frames/s of the default config (eager, compiled; 1 and 2 threads) and
 #    TorchRL's plain TQC loop on the same task, in one command.
