@@ -175,7 +175,8 @@ class Group:
     Attributes:
         label: a short name for legends and ``summary.csv`` (e.g. ``"algo.name=coxq"``).
         values: the grouping keys and the value the group's runs share for each.
-        runs: the runs, in discovery order.
+        runs: the runs, by integer seed (ascending; runs in several folders may be found out
+            of seed order), then any others in discovery order.
     """
 
     label: str
@@ -422,6 +423,13 @@ def _minimal_label_keys(keys: list[str], signatures: list[dict[str, str]]) -> li
     return sorted(kept, key=keys.index)
 
 
+def _seed_key(run: Run) -> tuple[int, int]:
+    """Integer seeds first, ascending; other seeds after them (a stable sort keeps their order)."""
+    seed = run.seed
+    is_int = isinstance(seed, int) and not isinstance(seed, bool)
+    return (0, seed) if is_int else (1, 0)
+
+
 def group_runs(runs: Sequence[Run], group_by: Sequence[str] | None = None) -> list[Group]:
     """Group runs that agree on every ``group_by`` key (dotted config keys).
 
@@ -434,10 +442,10 @@ def group_runs(runs: Sequence[Run], group_by: Sequence[str] | None = None) -> li
             ``<unset>``.
 
     Returns:
-        the groups, in order of their first run. Labels name the keys that differ between
-        groups (with the default keys, the fewest that tell the groups apart, ``*.name`` keys
-        first); a single group is labelled by its ``algo.name``/``env.name`` (default) or by
-        the given keys.
+        the groups, in order of their first run; within a group, runs by seed. Labels name
+        the keys that differ between groups (with the default keys, the fewest that tell the
+        groups apart, ``*.name`` keys first); a single group is labelled by its
+        ``algo.name``/``env.name`` (default) or by the given keys.
 
     Raises:
         ValueError: ``runs`` is empty, or a ``group_by`` key is in no run's config.
@@ -477,7 +485,7 @@ def group_runs(runs: Sequence[Run], group_by: Sequence[str] | None = None) -> li
         if len(set(map(_canonical, seeds))) < len(seeds):
             log.warning("group %s: several runs share a seed (%s); each counts as one seed",
                         label, seeds)
-        groups.append(Group(label=label, values=values, runs=list(members)))
+        groups.append(Group(label=label, values=values, runs=sorted(members, key=_seed_key)))
     return groups
 
 

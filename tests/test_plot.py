@@ -161,6 +161,15 @@ def test_seed_only_differences_form_one_group(tmp_path):
     assert group.values["env.cost_limit"] == 2.0 and "seed" not in group.values
 
 
+def test_runs_of_a_group_are_in_seed_order(tmp_path):
+    make_run(tmp_path / "sweep_s12" / "0", SEED0, seed=1)
+    make_run(tmp_path / "sweep_s12" / "1", SEED1, seed=2)
+    make_run(tmp_path / "sweep_s3" / "0", SEED0, seed=3)   # found before sweep_s12
+    make_run(tmp_path / "sweep_s0" / "0", SEED1, seed=0)
+    (group,) = _groups(tmp_path)
+    assert group.seeds == [0, 1, 2, 3]
+
+
 def test_algorithms_form_two_groups_labelled_by_name(tmp_path):
     for i, (algo, seed) in enumerate([("coxq", 0), ("tqc_lag", 0), ("coxq", 1), ("tqc_lag", 1)]):
         make_run(tmp_path / str(i), SEED0 if seed == 0 else SEED1, seed=seed, algo=algo)
