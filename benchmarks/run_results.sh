@@ -4,7 +4,7 @@
 #   PYTHON=...  the interpreter (default .venv/bin/python)
 #   JOBS=N      jobs at a time (default 1; each uses threads=1, i.e. one core)
 #   SKIP_COMPUTE=1  skip step 4 (the throughput benchmark; run it on an otherwise idle machine)
-# With JOBS=1 this takes about 2.5 h on one core: Hopper 9 runs x 13-15 min, toy 40 runs x ~45 s.
+# With JOBS=1 this takes about 3 h on one core: Hopper 12 runs x 10-15 min, toy 40 runs x 20-40 s.
 # Runs are seeded (python, numpy, torch, envs): the CSVs should not depend on JOBS or on the
 # order of the jobs (checked on one toy run, docs/RESULTS.md); time/* (wall clock) always differ.
 set -euo pipefail
@@ -22,9 +22,9 @@ LAUNCH=(hydra/launcher=joblib "hydra.launcher.n_jobs=$JOBS")
 COMMON=(checkpoint.every_frames=0 progress_bar=false threads=1)
 
 # 1. Ablation on Safe Velocity (SafetyHopperVelocity-v1, the default env) at a reduced budget:
-#    3000 uniform-random frames, then 10,000 frames with one update each; seeds 0, 1, 2.
+#    3000 uniform-random frames, then 10,000 frames with one update each; seeds 0-3.
 "$PY" train_coxq.py -m "${LAUNCH[@]}" \
-    seed=0,1,2 algo=coxq,orac,tqc_lag frames=13000 collector.warmup_frames=3000 \
+    seed=0,1,2,3 algo=coxq,orac,tqc_lag frames=13000 collector.warmup_frames=3000 \
     eval.every_frames=2500 eval.episodes=5 logger.log_every_frames=1000 "${COMMON[@]}" \
     hydra.sweep.dir="$OUT/hopper_ablation"
 
