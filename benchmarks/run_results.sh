@@ -6,7 +6,7 @@
 #   SKIP_COMPUTE=1  skip step 4 (the throughput benchmark; run it on an otherwise idle machine)
 # With JOBS=1 this takes about 3 h on one core: Hopper 12 runs x 10-15 min, toy 40 runs x 20-40 s.
 # Runs are seeded (python, numpy, torch, envs): the CSVs should not depend on JOBS or on the
-# order of the jobs (checked on one toy run, docs/RESULTS.md); time/* (wall clock) always differ.
+# order of the jobs (checked on toy seed 0 and Hopper, docs/RESULTS.md §5); time/* always differ.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-results}"
