@@ -43,8 +43,9 @@ over seeds 0-2 alone the two means tie within 1 (an earlier build whose only dif
 float rounding in the tanh squashing gave 131.7 vs 165.0 on those seeds). The test therefore
 compares means over five seeds, and it is the weakest claim in this file: a change that only
 moves rounding can flip it. TQC-Lag (no exploration shift) collected 140.2 on average over the
-same five seeds (docs/RESULTS.md), less than either, so on this toy optimistic exploration does
-not pay for itself in collection cost.
+same five seeds (seeds 0-4 of the per-seed table in docs/RESULTS.md, which now has ten seeds),
+less than either, so on this toy optimistic exploration does not pay for itself in collection
+cost.
 """
 
 import time
