@@ -831,26 +831,24 @@ def per_run(groups: Sequence[Group]) -> list[dict[str, Any]]:
     return rows
 
 
-def write_summary(groups: Sequence[Group], path: str | os.PathLike[str]) -> Path:
-    """Write :func:`summarize` as CSV (floats in full precision) and return its path."""
+def _write_csv(rows: list[dict], fields: Sequence[str], path: str | os.PathLike[str]) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=SUMMARY_FIELDS)
+        writer = csv.DictWriter(fh, fieldnames=fields)
         writer.writeheader()
-        writer.writerows(summarize(groups))
+        writer.writerows(rows)
     return path
+
+
+def write_summary(groups: Sequence[Group], path: str | os.PathLike[str]) -> Path:
+    """Write :func:`summarize` as CSV (floats in full precision) and return its path."""
+    return _write_csv(summarize(groups), SUMMARY_FIELDS, path)
 
 
 def write_runs(groups: Sequence[Group], path: str | os.PathLike[str]) -> Path:
     """Write :func:`per_run` as CSV (floats in full precision) and return its path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=RUN_FIELDS)
-        writer.writeheader()
-        writer.writerows(per_run(groups))
-    return path
+    return _write_csv(per_run(groups), RUN_FIELDS, path)
 
 
 def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,

@@ -48,7 +48,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import partial
 from typing import Any
 
 import numpy as np
@@ -61,7 +60,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.libs.dm_control import DMControlWrapper
 
 from coxq_torchrl.envs.cost_info import CostInfoReader
-from coxq_torchrl.envs.registry import TaskInfo, register_task
+from coxq_torchrl.envs.registry import register_family
 
 __all__ = [
     "DMC_VELOCITY_TASKS",
@@ -263,16 +262,10 @@ def build_dmc_velocity(
 
 
 def _register() -> None:
-    for name in DMC_VELOCITY_TASKS:
-        register_task(
-            TaskInfo(
-                name=name,
-                family="dmc_velocity",
-                build=partial(build_dmc_velocity, name),
-                cost_limit=COST_LIMIT,
-                horizon=HORIZON,
-            )
-        )
+    register_family(
+        "dmc_velocity", DMC_VELOCITY_TASKS, build_dmc_velocity, cost_limit=COST_LIMIT,
+        horizon=HORIZON,
+    )
 
 
 _register()

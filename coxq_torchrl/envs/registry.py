@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from functools import partial
 
 from torchrl.envs import EnvBase
 
-__all__ = ["TaskInfo", "register_task", "get_task", "available_envs"]
+__all__ = ["TaskInfo", "register_task", "register_family", "get_task", "available_envs"]
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,27 @@ def register_task(info: TaskInfo) -> TaskInfo:
         raise ValueError(f"task {info.name!r} is already registered ({_TASKS[info.name].family}).")
     _TASKS[info.name] = info
     return info
+
+
+def register_family(
+    family: str,
+    names: Iterable[str],
+    build: Callable[..., EnvBase],
+    *,
+    cost_limit: float,
+    horizon: int,
+) -> None:
+    """Register every task of one family; ``build(name, device=..., **task_kwargs)`` builds one."""
+    for name in names:
+        register_task(
+            TaskInfo(
+                name=name,
+                family=family,
+                build=partial(build, name),
+                cost_limit=cost_limit,
+                horizon=horizon,
+            )
+        )
 
 
 def available_envs(family: str | None = None) -> list[str]:

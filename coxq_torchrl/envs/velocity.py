@@ -140,21 +140,12 @@ def build_velocity(name: str, *, device: str = "cpu", **task_kwargs: Any) -> Env
 
 
 def _register() -> None:
-    from functools import partial
-
-    from coxq_torchrl.envs.registry import TaskInfo, register_task
+    from coxq_torchrl.envs.registry import register_family
 
     register_gym_ids()
-    for name in VELOCITY_TASKS:
-        register_task(
-            TaskInfo(
-                name=name,
-                family="velocity",
-                build=partial(build_velocity, name),
-                cost_limit=COST_LIMIT,
-                horizon=HORIZON,
-            )
-        )
+    register_family(
+        "velocity", VELOCITY_TASKS, build_velocity, cost_limit=COST_LIMIT, horizon=HORIZON
+    )
 
 
 _register()

@@ -27,7 +27,6 @@ arguments (``make_env(name, **kwargs)``, the config's ``env.kwargs``) are those 
 
 from __future__ import annotations
 
-from functools import partial
 from typing import Any
 
 import gymnasium as gym
@@ -39,7 +38,7 @@ from torchrl.envs.gym_like import BaseInfoDictReader
 
 from coxq_torchrl.envs.driving.env import EVENT_FLAGS
 from coxq_torchrl.envs.driving.scenarios import DRIVING_EXTRA, require_smarts
-from coxq_torchrl.envs.registry import TaskInfo, register_task
+from coxq_torchrl.envs.registry import register_family
 from coxq_torchrl.transforms.cost_signal import missing_cost_error
 
 __all__ = [
@@ -114,16 +113,10 @@ def build_driving(name: str, *, device: str = "cpu", **task_kwargs: Any) -> EnvB
 
 
 def _register() -> None:
+    register_family(
+        "driving", DRIVING_TASKS, build_driving, cost_limit=COST_LIMIT, horizon=HORIZON
+    )
     for name, scenario in DRIVING_TASKS.items():
-        register_task(
-            TaskInfo(
-                name=name,
-                family="driving",
-                build=partial(build_driving, name),
-                cost_limit=COST_LIMIT,
-                horizon=HORIZON,
-            )
-        )
         env_id = f"{GYM_NAMESPACE}/{name}"
         if env_id not in gym.registry:
             # No gym TimeLimit: SMARTS ends the episode itself (the "timeout" flag).

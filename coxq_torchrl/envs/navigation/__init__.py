@@ -13,7 +13,6 @@ model per task), ``layout.py`` (rejection sampling), ``lidar.py`` (pseudo-lidar)
 
 from __future__ import annotations
 
-from functools import partial
 from typing import Any
 
 import gymnasium as gym
@@ -51,7 +50,7 @@ def build_navigation(name: str, *, device: str = "cpu", **task_kwargs: Any) -> E
 
 
 def _register() -> None:
-    from coxq_torchrl.envs.registry import TaskInfo, register_task
+    from coxq_torchrl.envs.registry import register_family
 
     for name, kwargs in NAVIGATION_TASKS.items():
         env_id = f"{GYM_NAMESPACE}/{name}"
@@ -62,15 +61,9 @@ def _register() -> None:
                 max_episode_steps=HORIZON,
                 kwargs=kwargs,
             )
-        register_task(
-            TaskInfo(
-                name=name,
-                family="navigation",
-                build=partial(build_navigation, name),
-                cost_limit=COST_LIMIT,
-                horizon=HORIZON,
-            )
-        )
+    register_family(
+        "navigation", NAVIGATION_TASKS, build_navigation, cost_limit=COST_LIMIT, horizon=HORIZON
+    )
 
 
 _register()

@@ -234,6 +234,8 @@ class SafeNavigationEnv(gym.Env):
         for g in np.flatnonzero(kinds == "buttons"):
             self._button_geom[g] = self.index.geom_object[g]
         self._vases_costly = bool(vases is not None and vases.costly)
+        self._pillars_costly = bool(t.group("pillars") is not None and t.group("pillars").costly)
+        self._vase_linvel = self._vase_qvel[:, None] + np.arange(3)  # (num_vases, 3) indices
         self._buttons_costly = bool(t.group("buttons") is not None and t.group("buttons").costly)
 
     def _init_observation(self) -> None:
@@ -503,15 +505,13 @@ class SafeNavigationEnv(gym.Env):
                                  0, codes)
                 np.add.at(touched, codes, 1)
         if self._vases_costly:
-            speed = np.linalg.norm(
-                np.stack([d.qvel[v : v + 3] for v in self._vase_qvel]), axis=1
-            )
+            speed = np.linalg.norm(d.qvel[self._vase_linvel], axis=1)
             terms["vases"] = float(touched[1] + np.sum(speed >= VASE_SPEED_THRESHOLD))
         if len(self._gremlin_ids):
             terms["gremlins"] = float(touched[2])
         if self._buttons_costly:
             terms["buttons"] = float(touched[3])
-        if self._contact_term.max(initial=0) == 4:
+        if self._pillars_costly:
             terms["pillars"] = float(touched[4])
         return terms, goal_pressed
 

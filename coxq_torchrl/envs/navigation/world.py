@@ -32,8 +32,6 @@ logger = logging.getLogger(__name__)
 
 FLOOR_HALF_SIZE = 3.5
 SLEEP_TOLERANCE = 1e-5
-# Collision bits: 1 = robot, floor, vases, box and colliding obstacles. Hazards and the goal
-# zone are visual only (contype = conaffinity = 0), as in Safety-Gymnasium.
 _COLORS = {
     "hazards": "0.0 0.0 1.0 0.25",
     "vases": "0.0 1.0 1.0 1",
@@ -44,6 +42,10 @@ _COLORS = {
     "box": "1.0 1.0 0.0 1",
 }
 _LIGHT_DENSITY = "0.001"  # vases and the push box are very light (pushed by any contact)
+
+
+# Hazards and the goal zone are visual only (contype = conaffinity = 0), as in
+# Safety-Gymnasium; every other geom collides with MuJoCo's default contact bits.
 
 
 def _sub(parent: ET.Element, tag: str, **attrs) -> ET.Element:
@@ -152,7 +154,9 @@ class WorldIndex:
         free_qvel: same → its ``qvel`` address.
         robot_geoms: boolean mask over geoms, True for the robot's geoms.
         geom_kind: per geom, the object type it belongs to (``""`` for robot and floor).
+        geom_object: per geom, the index of its object within its type (-1 if none).
         robot_body: body id of the robot's root body.
+        robot_site: site id of the robot's sensor site.
     """
 
     mocap: dict[str, int]
