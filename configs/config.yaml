@@ -5,7 +5,7 @@ defaults:
   - env: SafetyHopperVelocity-v1   # task (configs/env/); sets the limit D, horizon T and gamma
   - algo: coxq                     # coxq | tqc_lag | orac | sac_lag (configs/algo/)
   - _self_                         # this file; listed before the preset so a preset wins
-  - preset: none                   # none | navigation | toy: settings bundles over the above
+  - preset: none                   # none | navigation | toy | speed_limit: settings bundles
 
 seed: 0              # seeds Python, NumPy, torch and the envs (evaluation k: seed + 10_000 + k)
 device: cpu          # torch device for networks and updates: cpu | cuda | cuda:N

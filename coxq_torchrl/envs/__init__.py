@@ -8,6 +8,7 @@ from coxq_torchrl.envs import (
     dmc_velocity,  # noqa: F401  (registers the dm-control tasks)
     driving,  # noqa: F401  (registers the SMARTS driving tasks; SMARTS itself is optional)
     navigation,  # noqa: F401  (registers the Safe Navigation tasks)
+    speed_limit,  # noqa: F401  (registers the SpeedLimit*-v0 tasks)
     toy_hazard,  # noqa: F401  (registers ToyHazard-v0)
     velocity,  # noqa: F401  (registers the Safe Velocity tasks)
 )
@@ -16,11 +17,21 @@ from coxq_torchrl.envs.make import make_env, safe_env_transforms
 from coxq_torchrl.envs.navigation import SafeNavigationEnv
 from coxq_torchrl.envs.registry import TaskInfo, available_envs, get_task, register_task
 from coxq_torchrl.envs.safety_gymnasium import adapt_safety_gymnasium
+from coxq_torchrl.envs.speed_limit import (
+    SpeedLimit1DEnv,
+    SpeedLimit2DEnv,
+    SpeedLimitChainEnv,
+    SpeedLimitEnv,
+)
 from coxq_torchrl.envs.toy_hazard import ToyHazardEnv
 
 __all__ = [
     "CostInfoReader",
     "SafeNavigationEnv",
+    "SpeedLimit1DEnv",
+    "SpeedLimit2DEnv",
+    "SpeedLimitChainEnv",
+    "SpeedLimitEnv",
     "TaskInfo",
     "ToyHazardEnv",
     "adapt_safety_gymnasium",

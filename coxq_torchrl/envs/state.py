@@ -4,7 +4,8 @@ A checkpoint that resumes exactly must put every env back mid-episode: positions
 velocities, step counters, and the env's own random generators. TorchRL envs have no common API
 for that, so this module handles the envs ``make_env`` builds: ``TransformedEnv`` (the
 transforms' buffers travel in ``env.transform.state_dict()``), ``SerialEnv`` of copies,
-:class:`~coxq_torchrl.envs.toy_hazard.ToyHazardEnv` (``get_state``/``set_state``) and TorchRL's
+:class:`~coxq_torchrl.envs.toy_hazard.ToyHazardEnv` and the speed-limit tasks
+(:class:`~coxq_torchrl.envs.speed_limit.SpeedLimitEnv`; ``get_state``/``set_state``), TorchRL's
 ``GymWrapper`` over gymnasium MuJoCo envs (MuJoCo's full physics state, the env's NumPy
 generator and the ``TimeLimit`` counter, plus ``get_task_state()`` where the env has it, as
 the Safe Navigation tasks do). Anything else raises :class:`UnsupportedEnvState`,
@@ -83,7 +84,7 @@ def get_env_state(env: EnvBase) -> dict[str, Any]:
         return {"gym": _gym_state(env._env)}
     raise UnsupportedEnvState(
         f"cannot capture the simulator state of {type(env).__name__}; supported: make_env's "
-        f"TransformedEnv/SerialEnv of ToyHazard or gymnasium MuJoCo tasks."
+        f"TransformedEnv/SerialEnv of ToyHazard, SpeedLimit* or gymnasium MuJoCo tasks."
     )
 
 

@@ -1,0 +1,5 @@
+defaults:
+  - _speed_limit
+  - _self_
+
+name: SpeedLimit1D-v0

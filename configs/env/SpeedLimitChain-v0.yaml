@@ -1,0 +1,5 @@
+defaults:
+  - _speed_limit
+  - _self_
+
+name: SpeedLimitChain-v0
