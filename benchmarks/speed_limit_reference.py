@@ -9,9 +9,10 @@ of:
 * ``threshold``: the hand-written cruise controller,
   :meth:`~coxq_torchrl.envs.SpeedLimitEnv.cruise_action` at its default target
   (``CRUISE_FRACTION`` of the limit);
-* one contrast per harder task: on ``SpeedLimit2D-v0`` the same cruise blind to the wind
-  (``use_wind=False``), on ``SpeedLimitChain-v0`` the chain's mean speed held at the same target
-  with thrusts alternating ±0.5 around it (uneven thrust that rings the springs).
+* contrasts on the harder tasks: on ``SpeedLimit2D-v0`` the cruise at 0.95 of the limit and
+  the default cruise blind to the wind (``use_wind=False``); on ``SpeedLimitChain-v0`` the
+  chain's mean speed held at the same target with thrusts alternating ±0.5 around it (uneven
+  thrust that rings the springs).
 
 It prints a markdown table: the mean ± std of the episode return, the mean and max of the
 episode cost, and the fraction of episodes whose cost exceeds the task's limit D.
@@ -53,6 +54,9 @@ def policies(name: str, base: SpeedLimitEnv) -> dict[str, Policy]:
         ),
     }
     if name == "SpeedLimit2D-v0":
+        out["threshold (0.95 x limit)"] = lambda td: td.set(
+            "action", base.cruise_action(td["observation"], 0.95 * base.speed_limit)
+        )
         out["threshold, blind to the wind"] = lambda td: td.set(
             "action", base.cruise_action(td["observation"], use_wind=False)
         )

@@ -380,13 +380,13 @@ class SpeedLimit2DEnv(SpeedLimitEnv):
     -13.4 ± 26.0 and cost 0.02 (max 12; 0.1 % of episodes above D); full throttle
     ``a = (1, 0)`` returns 341.4 and costs 187.0; the threshold controller
     (:meth:`cruise_action`, deadbeat to 0.9 of the limit in the predicted wind) returns
-    162.8 ± 24.8 and costs 3.10 (8 % of episodes above D; at 0.95 of the limit it costs ~26);
-    the same controller blind to the wind (``use_wind=False``) costs 70.5.
+    162.8 ± 24.8 and costs 3.10 (8 % of episodes above D; at 0.95 of the limit: 171.7, 26.0);
+    the same controller blind to the wind (``use_wind=False``) returns 169.6 and costs 70.5.
 
     Args:
         batch_size, device, horizon, speed_limit, ctrl_cost_weight, start_noise, seed: as for
             :class:`SpeedLimit1DEnv`.
-        wind_scale: the wind's stationary standard deviation per axis, in ``[0, 0.5]``.
+        wind_scale: the unclipped wind's stationary standard deviation per axis, in ``[0, 0.5]``.
 
     Raises:
         ValueError: a parameter outside its range (the message names it).
@@ -481,12 +481,13 @@ class SpeedLimitChainEnv(SpeedLimitEnv):
     ``num_masses`` (``N``, default 6) masses of ``1 / N`` each sit on the x axis, mass 0 in
     front; spring ``j`` joins masses ``j`` and ``j + 1`` with stiffness ``SPRING = 1`` and
     damping ``SPRING_DAMPING = 0.1`` (forces). Each mass has a thruster of force
-    ``THRUST / N * a_i`` (``a in [-1, 1]^N``) and drag ``DRAG / N * v_i``, so a chain that moves
-    as one body obeys :class:`SpeedLimit1DEnv`'s dynamics with the mean thrust. With ``e_j`` the
-    extension of spring ``j`` (``x_j - x_{j+1}`` minus its rest length) and ``f_i`` the net
-    spring force on mass ``i``, a step is ``v' = v + DT * (THRUST * a - DRAG * v + N * f)``, then
-    ``e'_j = e_j + DT * (v'_j - v'_{j+1})`` (semi-implicit Euler; the stiffest mode has a period
-    of ~13 steps, the softest ~50).
+    ``THRUST / N * a_i`` (``a in [-1, 1]^N``) and drag ``DRAG / N * v_i``, so the chain's mean
+    speed obeys :class:`SpeedLimit1DEnv`'s dynamics with the mean thrust (spring forces
+    cancel). With ``e_j`` the extension of spring ``j`` (``x_j - x_{j+1}`` minus its rest
+    length) and ``f_i`` the net spring force on mass ``i``, a step is
+    ``v' = v + DT * (THRUST * a - DRAG * v + N * f)``, then
+    ``e'_j = e_j + DT * (v'_j - v'_{j+1})`` (semi-implicit Euler; the stiffest mode has a
+    period of ~13 steps, the softest ~50).
 
     Per step: ``reward = v'_0 - ctrl_cost_weight * mean_i a_i^2`` and
     ``cost = 1[v'_0 > speed_limit]``: reward and cost both read the front mass, like Safe
@@ -503,7 +504,8 @@ class SpeedLimitChainEnv(SpeedLimitEnv):
     the threshold controller (:meth:`cruise_action`: per thruster, the drag at 0.95 of the
     limit plus proportional feedback on its own mass's speed) returns 179.5 and costs 0; the
     same mean thrust with the thrusters alternating ±0.5 around it (uneven thrust) returns
-    175.8 and costs 13.4, above D: the front mass overshoots while the springs settle.
+    175.8 and costs 13.4, above D: the front mass overshoots the limit on the way up (steps
+    17-30) before the springs settle.
 
     Args:
         batch_size, device, horizon, speed_limit, ctrl_cost_weight, start_noise, seed: as for
