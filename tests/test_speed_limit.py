@@ -582,3 +582,35 @@ def test_script_runs_with_the_preset(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "finished 300 frames" in proc.stdout + proc.stderr
+
+
+def test_trainer_resumes_mid_episode_exactly(tmp_path):
+    """A run stopped at 120 frames (60 steps into 200-step episodes) and resumed from its
+    checkpoint logs what the uninterrupted run logs: the env state, wind RNG included, is
+    restored, not restarted."""
+    common = [
+        "env=SpeedLimit2D-v0", "preset=speed_limit", "collector.num_envs=2",
+        "collector.frames_per_batch=2", "collector.warmup_frames=60", "replay.size=240",
+        "eval.every_frames=120", "eval.episodes=2", "logger.backend=", "progress_bar=false",
+        "logger.log_every_frames=20", "checkpoint.every_frames=120", "algo.hidden=[16,16]",
+        "optim.batch_size=16",
+    ]
+
+    def run(run_dir, *extra):
+        trainer = Trainer(_compose([*common, *extra]), run_dir)
+        try:
+            return trainer.run()
+        finally:
+            trainer.close()
+
+    def comparable(rows):
+        return [
+            {k: v for k, v in row.items() if not k.startswith("time/")}
+            for row in rows
+            if row["frames"] > 120
+        ]
+
+    full = run(tmp_path / "full", "frames=240")
+    run(tmp_path / "part", "frames=120")
+    resumed = run(tmp_path / "unused", "frames=240", f"checkpoint.resume={tmp_path / 'part'}")
+    assert comparable(full) and comparable(resumed) == comparable(full)
