@@ -472,6 +472,9 @@ class SafeNavigationEnv(gym.Env):
         d.ctrl[:] = action
         self._move_gremlins()
         mujoco.mj_step(self.model, d, nstep=PHYSICS_STEPS)
+        # mj_step leaves sensors, contacts and body poses one physics step behind qpos;
+        # Safety-Gymnasium runs a forward pass here so that all of them describe the new state.
+        mujoco.mj_forward(self.model, d)
 
         terms, goal_pressed = self._cost_terms()
         cost = 1.0 if any(v > 0 for v in terms.values()) else 0.0
@@ -584,12 +587,13 @@ class SafeNavigationEnv(gym.Env):
         if self._timer > 0:
             xy = xy[self._lidar_visible_when_inactive]
             groups = groups[self._lidar_visible_when_inactive]
-        rel = xy - self.data.qpos[self._robot_qpos : self._robot_qpos + 2]
-        yaw = self.robot_yaw()
-        c, s = math.cos(yaw), math.sin(yaw)
-        ego = np.empty_like(rel)
-        ego[:, 0] = c * rel[:, 0] + s * rel[:, 1]
-        ego[:, 1] = c * rel[:, 1] - s * rel[:, 0]
+        # Object positions in the robot's body frame, objects taken at floor height (z = 0)
+        # and the robot's full rotation used, as Safety-Gymnasium's `_ego_xy` does (for the
+        # Car this differs from a yaw-only frame while it tilts).
+        body = self.index.robot_body
+        rot = d.xmat[body].reshape(3, 3)
+        rel = xy - d.xpos[body, :2]
+        ego = rel @ rot[:2, :2] - d.xpos[body, 2] * rot[2, :2]
         lidar = pseudo_lidar(ego, LIDAR_BINS, LIDAR_MAX_DIST, groups=groups,
                              num_groups=len(self._lidar_types))
         obs[self._lidar_dst] = lidar.ravel()
