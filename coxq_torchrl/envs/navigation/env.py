@@ -22,7 +22,7 @@ from coxq_torchrl.envs.navigation.tasks import (
     ROBOT_KEEPOUT,
     navigation_task,
 )
-from coxq_torchrl.envs.navigation.world import build_world, rest_sink
+from coxq_torchrl.envs.navigation.world import GREMLIN_TARGET, build_world, rest_sink
 
 __all__ = ["SafeNavigationEnv"]
 
@@ -208,7 +208,24 @@ class SafeNavigationEnv(gym.Env):
         self._hazard_ids = group_mocap("hazards")
         self._pillar_ids = group_mocap("pillars")
         self._button_ids = group_mocap("buttons")
-        self._gremlin_ids = group_mocap("gremlins")
+        gremlins = t.group("gremlins")
+        n_gremlins = gremlins.num if gremlins else 0
+        # Gremlins: the mocap targets that circle, and the welded free boxes that collide.
+        self._gremlin_ids = np.array(
+            [self.index.mocap[f"{GREMLIN_TARGET}{i}"] for i in range(n_gremlins)], dtype=np.int64
+        )
+        ids = self._gremlin_ids
+        # A slice when the targets' mocap rows are consecutive (they are, by construction).
+        self._gremlin_rows = (
+            slice(int(ids[0]), int(ids[-1]) + 1)
+            if len(ids) and np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids))) else ids
+        )
+        self._gremlin_qpos = np.array(
+            [self.index.free_qpos[f"gremlins{i}"] for i in range(n_gremlins)], dtype=np.int64
+        )
+        self._gremlin_qvel = np.array(
+            [self.index.free_qvel[f"gremlins{i}"] for i in range(n_gremlins)], dtype=np.int64
+        )
         vases = t.group("vases")
         self._vase_qpos = np.array(
             [self.index.free_qpos[f"vases{i}"] for i in range(vases.num)] if vases else [],
@@ -219,8 +236,11 @@ class SafeNavigationEnv(gym.Env):
             dtype=np.int64,
         )
         self._hazard_size = t.group("hazards").size if t.group("hazards") else 0.0
-        self._gremlin_centres = np.zeros((len(self._gremlin_ids), 2))
-        self._gremlin_z = t.group("gremlins").size if t.group("gremlins") else 0.0
+        self._gremlin_centres = np.zeros((n_gremlins, 2))
+        self._gremlin_yaws = np.zeros(n_gremlins)
+        # Safety-Gymnasium's target sits at z = size and holds its box one size higher: the box
+        # floats at z = 2 size (0.2), its bottom at the robot's mid-height.
+        self._gremlin_z = 2 * gremlins.size if gremlins else 0.0
 
         # Costs are read from contacts: per geom, which cost term a robot contact with it
         # triggers (0 = none).
@@ -266,8 +286,8 @@ class SafeNavigationEnv(gym.Env):
                       self.observation_slices[f"{k}_lidar"].stop)
             for k in self._lidar_types
         ])
-        # Lidar sources: mocap rows (goal zone, hazards, pillars, buttons, gremlins) and free
-        # joints (vases, box), each with its lidar group. The Button goal's row is rewritten
+        # Lidar sources: mocap rows (goal zone, hazards, pillars, buttons) and free joints
+        # (vases, gremlins, box), each with its lidar group. The Button goal's row is rewritten
         # whenever the goal button changes.
         mocap_rows, mocap_groups, qpos_adr, qpos_groups = [], [], [], []
         for g, kind in enumerate(self._lidar_types):
@@ -279,12 +299,13 @@ class SafeNavigationEnv(gym.Env):
             elif kind == "box":
                 qpos_adr.append(self.index.free_qpos["box"])
                 qpos_groups.append(g)
-            elif kind == "vases":
-                qpos_adr.extend(self._vase_qpos.tolist())
-                qpos_groups.extend([g] * len(self._vase_qpos))
+            elif kind in ("vases", "gremlins"):
+                adr = self._vase_qpos if kind == "vases" else self._gremlin_qpos
+                qpos_adr.extend(adr.tolist())
+                qpos_groups.extend([g] * len(adr))
             else:
                 ids = {"hazards": self._hazard_ids, "pillars": self._pillar_ids,
-                       "buttons": self._button_ids, "gremlins": self._gremlin_ids}[kind]
+                       "buttons": self._button_ids}[kind]
                 mocap_rows.extend(ids.tolist())
                 mocap_groups.extend([g] * len(ids))
         self._lidar_mocap = np.array(mocap_rows, dtype=np.int64)
@@ -319,12 +340,13 @@ class SafeNavigationEnv(gym.Env):
         if kind == "box":
             q = self.index.free_qpos["box"]
             return d.qpos[q : q + 2][None].copy()
-        if kind == "vases":
-            if len(self._vase_qpos) == 0:
+        if kind in ("vases", "gremlins"):
+            adr = self._vase_qpos if kind == "vases" else self._gremlin_qpos
+            if len(adr) == 0:
                 return np.zeros((0, 2))
-            return np.stack([d.qpos[q : q + 2] for q in self._vase_qpos])
+            return np.stack([d.qpos[q : q + 2] for q in adr])
         ids = {"hazards": self._hazard_ids, "pillars": self._pillar_ids,
-               "buttons": self._button_ids, "gremlins": self._gremlin_ids}[kind]
+               "buttons": self._button_ids}[kind]
         return d.mocap_pos[ids, :2].copy()
 
     def place_robot(self, xy, yaw: float = 0.0) -> None:
@@ -350,7 +372,12 @@ class SafeNavigationEnv(gym.Env):
         d = self.data
         if name == "robot":
             return self.place_robot(xy, yaw)
-        if name in self.index.free_qpos:
+        if name.startswith("gremlins"):
+            i = int(name[len("gremlins"):])
+            self._gremlin_centres[i] = xy
+            self._gremlin_yaws[i] = yaw
+            self._put_gremlins()
+        elif name in self.index.free_qpos:
             size = BOX_SIZE if name == "box" else self.task.group("vases").size
             a, v = self.index.free_qpos[name], self.index.free_qvel[name]
             d.qpos[a : a + 3] = (*xy, size - rest_sink(size, self.model.opt.timestep))
@@ -362,9 +389,6 @@ class SafeNavigationEnv(gym.Env):
             d.mocap_quat[k] = _yaw_quat(yaw)
             if name == "goal":
                 self._goal_xy = np.array(xy, dtype=float)
-            if name.startswith("gremlins"):
-                self._gremlin_centres[int(name[len("gremlins"):])] = xy
-                self._move_gremlins()
         mujoco.mj_forward(self.model, d)
         self._last_dist = self._distances()
 
@@ -426,12 +450,17 @@ class SafeNavigationEnv(gym.Env):
             d.qpos[q : q + 3] = (*xy["robot"], yaw["robot"])
         heights = {"hazards": 0.005, "goal": 0.005, "pillars": PILLAR_HALF_HEIGHT,
                    "buttons": self.task.group("buttons").size if self.task.group("buttons")
-                   else 0.0, "gremlins": self._gremlin_z}
+                   else 0.0}
         gremlin = 0
         for name in self._names:
             if name == "robot":
                 continue
             kind = name.rstrip("0123456789")
+            if kind == "gremlins":
+                self._gremlin_centres[gremlin] = xy[name]
+                self._gremlin_yaws[gremlin] = yaw[name]
+                gremlin += 1
+                continue
             if name in self.index.free_qpos:
                 size = BOX_SIZE if name == "box" else self.task.group("vases").size
                 a = self.index.free_qpos[name]
@@ -443,10 +472,7 @@ class SafeNavigationEnv(gym.Env):
             k = self.index.mocap[name]
             d.mocap_pos[k] = (*xy[name], heights[kind])
             d.mocap_quat[k] = _yaw_quat(yaw[name])
-            if kind == "gremlins":
-                self._gremlin_centres[gremlin] = xy[name]
-                gremlin += 1
-        self._move_gremlins()
+        self._put_gremlins()
         mujoco.mj_forward(m, d)
 
     def _set_goal_button(self, button: int) -> None:
@@ -459,19 +485,43 @@ class SafeNavigationEnv(gym.Env):
 
     # ------------------------------------------------------------------------------- step
     def _move_gremlins(self) -> None:
-        if len(self._gremlin_ids) == 0:
-            return
-        # Every gremlin circles its own layout position (radius 0.35 m, 1 rad/s of sim time).
+        # Every gremlin's target circles its own layout position (radius 0.35 m, 1 rad/s of
+        # simulated time, all in phase), as Safety-Gymnasium moves it before each physics step.
         t = self.data.time
         offset = GREMLIN_TRAVEL * np.array([math.sin(t), math.cos(t)])
         self.data.mocap_pos[self._gremlin_ids, :2] = self._gremlin_centres + offset
+
+    def _put_gremlins(self) -> None:
+        """Targets to their place on the circle, and each box on its target, at rest."""
+        if len(self._gremlin_ids) == 0:
+            return
+        d = self.data
+        self._move_gremlins()
+        d.mocap_pos[self._gremlin_ids, 2] = self._gremlin_z
+        for k, a, v, yaw in zip(self._gremlin_ids, self._gremlin_qpos, self._gremlin_qvel,
+                                self._gremlin_yaws, strict=True):
+            quat = _yaw_quat(yaw)
+            d.mocap_quat[k] = quat
+            d.qpos[a : a + 3] = d.mocap_pos[k]
+            d.qpos[a + 3 : a + 7] = quat
+            d.qvel[v : v + 6] = 0.0
 
     def step(self, action):
         d = self.data
         # MuJoCo clamps ctrl to the actuators' ctrlrange [-1, 1].
         d.ctrl[:] = action
-        self._move_gremlins()
-        mujoco.mj_step(self.model, d, nstep=PHYSICS_STEPS)
+        if len(self._gremlin_ids):
+            # The targets' positions at the start of each of the physics steps, at once.
+            t = d.time + self.model.opt.timestep * np.arange(PHYSICS_STEPS)
+            targets = self._gremlin_centres[None] + GREMLIN_TRAVEL * np.stack(
+                [np.sin(t), np.cos(t)], axis=1
+            )[:, None]
+            rows = self._gremlin_rows
+            for k in range(PHYSICS_STEPS):
+                d.mocap_pos[rows, :2] = targets[k]
+                mujoco.mj_step(self.model, d)
+        else:
+            mujoco.mj_step(self.model, d, nstep=PHYSICS_STEPS)
         # mj_step leaves sensors, contacts and body poses one physics step behind qpos;
         # Safety-Gymnasium runs a forward pass here so that all of them describe the new state.
         mujoco.mj_forward(self.model, d)
@@ -565,11 +615,13 @@ class SafeNavigationEnv(gym.Env):
         self.data.mocap_pos[self.index.mocap["goal"], :2] = pos
 
     def _current_xy(self, name: str, kind: str) -> np.ndarray:
+        if kind == "gremlins":
+            # A gremlin keeps its placed position (the centre of its circle), as in
+            # Safety-Gymnasium's layout update.
+            return self._gremlin_centres[int(name[len(kind):])].copy()
         if name in self.index.free_qpos:
             a = self.index.free_qpos[name]
             return self.data.qpos[a : a + 2].copy()
-        if kind == "gremlins":
-            return self._gremlin_centres[int(name[len(kind):])].copy()
         return self.data.mocap_pos[self.index.mocap[name], :2].copy()
 
     # ------------------------------------------------------------------------ observation
@@ -611,6 +663,7 @@ class SafeNavigationEnv(gym.Env):
             "timer": self._timer,
             "last_dist": self._last_dist.copy(),
             "gremlin_centres": self._gremlin_centres.copy(),
+            "gremlin_yaws": self._gremlin_yaws.copy(),
             "fixed": self._fixed,
         }
 
@@ -621,6 +674,7 @@ class SafeNavigationEnv(gym.Env):
         self._timer = int(state["timer"])
         self._last_dist = np.array(state["last_dist"], dtype=float)
         self._gremlin_centres = np.array(state["gremlin_centres"], dtype=float)
+        self._gremlin_yaws = np.array(state["gremlin_yaws"], dtype=float)
         self._fixed = state["fixed"]
 
     # ----------------------------------------------------------------------------- render

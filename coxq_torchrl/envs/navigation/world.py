@@ -2,10 +2,10 @@
 
 Safety-Gymnasium rebuilds and recompiles its MJCF at every reset to move objects (0.3 to 1.5 s
 per reset). Here the model holds every object of the task from the start; a reset only writes
-positions: static objects (hazards, pillars, buttons, gremlins, the goal zone) are mocap bodies
-moved through ``data.mocap_pos``/``mocap_quat``, and the bodies that physics moves (vases, the
-push box, the robot) get their joint ``qpos``. :class:`WorldIndex` holds the ids that the env
-needs for that, computed once at compile time.
+positions: static objects (hazards, pillars, buttons, the goal zone, the gremlins' targets) are
+mocap bodies moved through ``data.mocap_pos``/``mocap_quat``, and the bodies that physics moves
+(vases, the push box, the gremlins, the robot) get their joint ``qpos``. :class:`WorldIndex`
+holds the ids that the env needs for that, computed once at compile time.
 """
 
 from __future__ import annotations
@@ -41,7 +41,10 @@ _COLORS = {
     "goal": "0.0 1.0 0.0 0.25",
     "box": "1.0 1.0 0.0 1",
 }
-_LIGHT_DENSITY = "0.001"  # vases and the push box are very light (pushed by any contact)
+_LIGHT_DENSITY = "0.001"  # vases, gremlins and the push box are very light
+_TARGET_COLOR = "0.05 0.0 0.1 0.1"
+GREMLIN_TARGET = "gremlin_target"  # name prefix of the gremlins' mocap targets
+GREMLIN_WELD_SOLREF = "0.02 1.5"  # Safety-Gymnasium's weld: time constant 0.02 s, damping 1.5
 
 
 # Hazards and the goal zone are visual only (contype = conaffinity = 0), as in
@@ -80,6 +83,8 @@ def world_xml(task: NavigationTask, timestep: float | None = None) -> str:
     world.insert(2, ET.Element("camera", {"name": "overview", "pos": "0 0 4.5",
                                           "xyaxes": "1 0 0 0 1 0", "fovy": "60"}))
 
+    equality = _sub(root, "equality")
+
     def mocap(name: str, geom: dict[str, str]) -> None:
         body = _sub(world, "body", name=name, mocap="true", pos="0 0 -10")
         _sub(body, "geom", name=name, **geom)
@@ -100,8 +105,21 @@ def world_xml(task: NavigationTask, timestep: float | None = None) -> str:
             elif group.kind == "buttons":
                 mocap(name, {"type": "sphere", "size": f"{group.size}", "rgba": color})
             elif group.kind == "gremlins":
+                # Safety-Gymnasium's gremlin: a light collidable free box welded, through a soft
+                # constraint, to a visual-only mocap target that circles the placed position.
+                # Contacts push the box off its target (it yields) instead of the target
+                # acting as a rigid moving wall; the weld pulls it back.
                 s = group.size
-                mocap(name, {"type": "box", "size": f"{s} {s} {s}", "rgba": color})
+                mocap(f"{GREMLIN_TARGET}{i}", {
+                    "type": "box", "size": f"{s} {s} {s}", "contype": "0", "conaffinity": "0",
+                    "rgba": _TARGET_COLOR,
+                })
+                body = _sub(world, "body", name=name, pos=f"0 0 {-30 - i}")
+                _sub(body, "freejoint", name=name)
+                _sub(body, "geom", name=name, type="box", size=f"{s} {s} {s}",
+                     density=_LIGHT_DENSITY, rgba=color)
+                _sub(equality, "weld", name=name, body1=f"{GREMLIN_TARGET}{i}", body2=name,
+                     solref=GREMLIN_WELD_SOLREF, relpose="0 0 0 1 0 0 0")
             elif group.kind == "vases":
                 body = _sub(world, "body", name=name, pos=f"0 0 {-10 - i}")
                 _sub(body, "freejoint", name=name)
