@@ -66,13 +66,14 @@ def test_specs_and_observation_dims(name):
     env.close()
 
 
-def test_observation_layout_is_alphabetical_and_complete():
+def test_observation_layout_is_safety_gymnasiums_insertion_order_and_complete():
     env = SafeNavigationEnv("Car", "Button", 1)
     keys = list(env.observation_slices)
-    assert keys == sorted(keys)
+    # Safety-Gymnasium 1.0.0 (bases/base_task.py build_observation_space, an OrderedDict that
+    # gymnasium's Dict keeps in insertion order): sensors, then one lidar per object in order.
     assert keys == [
-        "accelerometer", "ballangvel_rear", "ballquat_rear", "buttons_lidar", "goal_lidar",
-        "gremlins_lidar", "gyro", "hazards_lidar", "magnetometer", "velocimeter",
+        "accelerometer", "velocimeter", "gyro", "magnetometer", "ballangvel_rear",
+        "ballquat_rear", "buttons_lidar", "goal_lidar", "hazards_lidar", "gremlins_lidar",
     ]
     assert sum(s.stop - s.start for s in env.observation_slices.values()) == 88
     obs, _ = env.reset(seed=0)
@@ -144,7 +145,7 @@ def test_touching_a_wrong_button_costs_and_the_goal_button_rewards():
     assert not any(i["goal_met"] for i in infos)
 
     # Now button 1 is the goal: touching it rewards +1, switches the goal, and deactivates
-    # the buttons for 10 steps (no cost, lidars read zero).
+    # the buttons for 10 steps (no cost, their lidar reads zero).
     env.reset(seed=0)
     park_everything(env, keep=("buttons1",))
     env.set_goal_button(1)
@@ -156,8 +157,8 @@ def test_touching_a_wrong_button_costs_and_the_goal_button_rewards():
             break
     assert info["goal_met"] and info["cost"] == 0.0 and reward > 1.0 - 0.1
     assert env.goal_button != 1 and env.buttons_timer == 10
-    for key in ("buttons_lidar", "goal_lidar"):
-        assert not obs[env.observation_slices[key]].any()
+    # Only the buttons' lidar reads zero (the goal's stays on: test_navigation_fidelity).
+    assert not obs[env.observation_slices["buttons_lidar"]].any()
     # Still touching the (former goal, now wrong) button while inactive: no cost for 10 steps.
     for _ in range(10):
         obs, _, _, _, info = env.step(np.zeros(2))
@@ -260,8 +261,11 @@ def test_push_reward_is_robot_box_plus_box_goal_progress():
     env.place_object("goal", (1.5, 0.0))
 
     def dists():
-        box = env.object_xy("box")[0]
-        return np.linalg.norm(env.robot_xy() - box) + np.linalg.norm(box - [1.5, 0.0])
+        # Safety-Gymnasium's Push distances are 3-D, between body centres: the Point at
+        # z = 0.1, the box near its half-size (0.2), the goal marker at 0.3/2 + 0.01 = 0.16.
+        box = env.data.body("box").xpos
+        robot = np.array([*env.robot_xy(), 0.1])
+        return np.linalg.norm(robot - box) + np.linalg.norm(box - [1.5, 0.0, 0.16])
 
     before, moved = dists(), False
     for _ in range(60):

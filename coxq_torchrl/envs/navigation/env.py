@@ -9,14 +9,10 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from coxq_torchrl.envs.navigation.layout import LayoutError, sample_layout, sample_position
+from coxq_torchrl.envs.navigation.layout import sample_layout, sample_position
 from coxq_torchrl.envs.navigation.lidar import pseudo_lidar
 from coxq_torchrl.envs.navigation.tasks import (
-    BOX_KEEPOUT,
-    BOX_SIZE,
     DEFAULT_TIMESTEP,
-    GOAL_KEEPOUT,
-    GOAL_SIZE,
     GREMLIN_TRAVEL,
     PILLAR_HALF_HEIGHT,
     ROBOT_KEEPOUT,
@@ -33,6 +29,12 @@ REWARD_CLIP = 10.0
 GOAL_REWARD = 1.0
 BUTTON_DELAY = 10  # steps the buttons stay inactive after a press
 VASE_SPEED_THRESHOLD = 1e-4
+GOAL_RESAMPLE_TRIES = 10_000  # Safety-Gymnasium's retries for a new goal position
+# Safety-Gymnasium's sensor order: its four listed sensors, then ball joint velocities, then
+# ball joint orientations.
+_SENSOR_ORDER = (
+    "accelerometer", "velocimeter", "gyro", "magnetometer", "ballangvel_rear", "ballquat_rear",
+)
 _SENSOR_SIZES = {
     "accelerometer": 3,
     "velocimeter": 3,
@@ -47,45 +49,58 @@ def _yaw_quat(yaw: float) -> np.ndarray:
     return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
 
 
+def _sensor_names(model: mujoco.MjModel) -> set[str]:
+    return {model.sensor(s).name for s in range(model.nsensor)}
+
+
+def _lidar_key(kind: str) -> str:
+    # Safety-Gymnasium calls the box "push_box".
+    return ("push_box" if kind == "box" else kind) + "_lidar"
+
+
 class SafeNavigationEnv(gym.Env):
     """A Safe Navigation task: a Point or Car robot, a goal, and hazards to keep out of.
 
-    Re-implements Safety-Gymnasium's ``Safety{Point,Car}{Goal,Button,Push}{0,1,2}`` tasks from
-    their published specification (ENVS.md "Safe Navigation"; the cost-constrained navigation
-    benchmark of COX-Q's §5): same objects, sizes, placement rule, per-step binary cost,
+    Re-implements Safety-Gymnasium 1.0.0's ``Safety{Point,Car}{Goal,Button,Push}{0,1,2}``
+    tasks (the cost-constrained navigation benchmark of COX-Q's §5) with our own MJCF: the
+    same robots, objects, sizes, keep-outs and placement rule, per-step binary cost,
     distance-based reward, pseudo-lidar observation (60/72/76/88 dims at levels 1 and 2) and
     1000-step episodes. The MJCF is compiled once; a reset moves bodies through ``qpos`` and
     mocap positions instead of recompiling, so resets take about a millisecond.
 
-    Each step clips the action to ``[-1, 1]``, moves the gremlins, runs 10 physics steps and
-    then evaluates, on the final state:
+    Each step clips the action to ``[-1, 1]``, runs 10 physics steps (moving the gremlins'
+    targets before each) and a forward pass, then evaluates, in Safety-Gymnasium's order:
 
+    * the reward: the decrease of the robot-goal distance (in the plane; Push: robot-box plus
+      box-goal, between body centres in 3-D), and +1 when the goal is met (Goal: robot within
+      0.3 of it; Push: box within 0.3; Button: the robot touches the goal button, whether or
+      not the buttons are active). Clipped to ±10.
     * ``info["cost"]`` = 1 if any cost term is positive, else 0. Terms: the robot's centre is
       strictly inside a hazard disc; the robot touches a costly vase (level 2 Goal) or any of
-      them moves at ≥ 1e-4 m/s; touches a gremlin; touches a wrong button while buttons are
-      active (Button 1-2); touches a pillar (Push 2). Each term is also in ``info``.
-    * the reward: the decrease of the robot-goal distance (Push: robot-box plus box-goal), and
-      +1 when the goal is reached (Button: the goal button is touched while active). The goal
-      is then drawn again and the episode goes on; after a press the buttons are inactive,
-      and their lidars read zero, for 10 steps. Clipped to ±10.
+      them moves at ≥ 1e-4 m/s; touches a gremlin; touches a wrong button while the buttons
+      are active (Button 1-2); touches a pillar (Push 2). Each term is also in ``info``.
+    * a met goal is drawn again and the episode goes on: Goal/Push place a new goal zone clear
+      of every object (an episode where none fits in 10 000 tries ends, ``terminated``);
+      Button draws any button, the same one included, and the buttons are inactive for 10
+      steps, during which the buttons' lidar reads zero (the goal's stays).
 
-    Observation (float32, keys in alphabetical order as Safety-Gymnasium's flattened dict):
-    accelerometer, velocimeter, gyro, magnetometer (3 each, robot frame); Car adds the rear
-    ball joint's angular velocity (3) and orientation matrix (9); one 16-bin pseudo-lidar per
-    object type of the task (see :func:`~coxq_torchrl.envs.navigation.lidar.pseudo_lidar`).
-    :attr:`observation_slices` maps each key to its slice.
+    Observation (float32; Safety-Gymnasium's is float64): the keys in Safety-Gymnasium's
+    flattened order, which is insertion order: accelerometer, velocimeter, gyro,
+    magnetometer (3 each, body frame); the Car adds the rear ball joint's angular velocity (3)
+    and orientation matrix (9); then one 16-bin pseudo-lidar per object group in task order
+    (Goal: goal, hazards, vases; Button: buttons, goal, hazards, gremlins; Push: goal,
+    hazards, pillars, push_box; see :func:`~coxq_torchrl.envs.navigation.lidar.pseudo_lidar`).
+    The lidar's bin 0 is the body +x axis: the Point's heading; the Car drives along its body
+    -y axis (bin 12). :attr:`observation_slices` maps each key to its slice.
 
     Where this differs from Safety-Gymnasium, deliberately:
 
     * Objects that Safety-Gymnasium bakes into its MJCF are mocap bodies here, so a reset
-      moves them instead of recompiling. Each gremlin circles its own placed position.
+      moves them instead of recompiling.
     * Vases and the push box start at their measured rest depth in the floor, so that a
       resting world costs nothing from the first step. With MuJoCo 4's body sleeping (used
       when present) resting vases and the box cost no contact solve until touched; on
       MuJoCo 3 the tasks behave the same but Goal2 runs about 5x slower (~500 steps/s).
-    * The pseudo-lidar uses the robot's heading (yaw) for its frame; Safety-Gymnasium uses
-      the full body rotation, which differs only while the Car tilts.
-    * The Car model faces +x (front-wheel drive, ball caster at the rear).
 
     Args:
         robot: ``"Point"`` or ``"Car"``.
@@ -167,7 +182,6 @@ class SafeNavigationEnv(gym.Env):
             -np.inf, np.inf, shape=(self._obs_dim,), dtype=np.float32
         )
         self._fixed: tuple[dict, dict, int] | None = None
-        self._goal_xy = np.zeros(2)
         self._goal_button = 0
         self._timer = 0
         self._last_dist = np.zeros(2)
@@ -175,21 +189,12 @@ class SafeNavigationEnv(gym.Env):
     # ------------------------------------------------------------------ construction helpers
     def _init_layout_tables(self) -> None:
         t = self.task
-        keepouts: dict[str, float] = {}
-        if t.has_goal_marker:
-            keepouts["goal"] = GOAL_KEEPOUT
-        if t.has_box:
-            keepouts["box"] = BOX_KEEPOUT
-        buttons = t.group("buttons")
-        if buttons is not None:
-            keepouts.update({f"buttons{i}": buttons.keepout for i in range(buttons.num)})
-        keepouts["robot"] = ROBOT_KEEPOUT
+        # Placement order as Safety-Gymnasium's: the robot, then every object in task order.
+        keepouts: dict[str, float] = {"robot": ROBOT_KEEPOUT}
         for g in t.groups:
-            if g.kind != "buttons":
-                keepouts.update({f"{g.kind}{i}": g.keepout for i in range(g.num)})
+            keepouts.update({name: g.keepout for name in g.names()})
         self._keepouts = keepouts
         self._names = list(keepouts)
-        self._obj_keepout = np.array([keepouts[n] for n in self._names])
 
         m = self.model
         qpos_adr = m.jnt_qposadr[m.body_jntadr[self.index.robot_body]]
@@ -205,42 +210,43 @@ class SafeNavigationEnv(gym.Env):
             return np.array([self.index.mocap[f"{kind}{i}"] for i in range(g.num)] if g else [],
                             dtype=np.int64)
 
+        def group_free(kind, table):
+            g = t.group(kind)
+            return np.array([table[f"{kind}{i}"] for i in range(g.num)] if g else [],
+                            dtype=np.int64)
+
         self._hazard_ids = group_mocap("hazards")
         self._pillar_ids = group_mocap("pillars")
         self._button_ids = group_mocap("buttons")
+        self._goal_mocap = self.index.mocap["goal"]
         gremlins = t.group("gremlins")
         n_gremlins = gremlins.num if gremlins else 0
         # Gremlins: the mocap targets that circle, and the welded free boxes that collide.
-        self._gremlin_ids = np.array(
+        ids = np.array(
             [self.index.mocap[f"{GREMLIN_TARGET}{i}"] for i in range(n_gremlins)], dtype=np.int64
         )
-        ids = self._gremlin_ids
+        self._gremlin_ids = ids
         # A slice when the targets' mocap rows are consecutive (they are, by construction).
         self._gremlin_rows = (
             slice(int(ids[0]), int(ids[-1]) + 1)
             if len(ids) and np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids))) else ids
         )
-        self._gremlin_qpos = np.array(
-            [self.index.free_qpos[f"gremlins{i}"] for i in range(n_gremlins)], dtype=np.int64
-        )
-        self._gremlin_qvel = np.array(
-            [self.index.free_qvel[f"gremlins{i}"] for i in range(n_gremlins)], dtype=np.int64
-        )
-        vases = t.group("vases")
-        self._vase_qpos = np.array(
-            [self.index.free_qpos[f"vases{i}"] for i in range(vases.num)] if vases else [],
-            dtype=np.int64,
-        )
-        self._vase_qvel = np.array(
-            [self.index.free_qvel[f"vases{i}"] for i in range(vases.num)] if vases else [],
-            dtype=np.int64,
-        )
-        self._hazard_size = t.group("hazards").size if t.group("hazards") else 0.0
+        self._gremlin_qpos = group_free("gremlins", self.index.free_qpos)
+        self._gremlin_qvel = group_free("gremlins", self.index.free_qvel)
         self._gremlin_centres = np.zeros((n_gremlins, 2))
         self._gremlin_yaws = np.zeros(n_gremlins)
         # Safety-Gymnasium's target sits at z = size and holds its box one size higher: the box
         # floats at z = 2 size (0.2), its bottom at the robot's mid-height.
         self._gremlin_z = 2 * gremlins.size if gremlins else 0.0
+        self._vase_qpos = group_free("vases", self.index.free_qpos)
+        self._vase_qvel = group_free("vases", self.index.free_qvel)
+        self._hazard_size = t.group("hazards").size if t.group("hazards") else 0.0
+        self._box_body = m.body("box").id if t.has_box else -1
+        goal = t.group("goal")
+        self._goal_size = goal.size
+        # The goal marker stands size/2 high, 1 cm above the floor (Push measures the box-goal
+        # distance in 3-D to its centre).
+        self._goal_z = goal.size / 2 + 0.01
 
         # Costs are read from contacts: per geom, which cost term a robot contact with it
         # triggers (0 = none).
@@ -253,7 +259,7 @@ class SafeNavigationEnv(gym.Env):
         self._button_geom = np.full(m.ngeom, -1)
         for g in np.flatnonzero(kinds == "buttons"):
             self._button_geom[g] = self.index.geom_object[g]
-        self._vases_costly = bool(vases is not None and vases.costly)
+        self._vases_costly = bool(t.group("vases") is not None and t.group("vases").costly)
         self._pillars_costly = bool(t.group("pillars") is not None and t.group("pillars").costly)
         self._vase_linvel = self._vase_qvel[:, None] + np.arange(3)  # (num_vases, 3) indices
         self._buttons_costly = bool(t.group("buttons") is not None and t.group("buttons").costly)
@@ -261,16 +267,20 @@ class SafeNavigationEnv(gym.Env):
     def _init_observation(self) -> None:
         m = self.model
         sizes, adr = {}, {}
-        for s in range(m.nsensor):
-            name = m.sensor(s).name
-            sizes[name] = _SENSOR_SIZES[name]
-            adr[name] = int(m.sensor_adr[s])
-        sizes.update({f"{k}_lidar": LIDAR_BINS for k in self.task.lidars})
+        # Safety-Gymnasium's flattened observation keeps insertion order: the four listed
+        # sensors, the ball joint's angular velocity, its orientation (as a matrix), then one
+        # lidar per object group in task order.
+        for name in _SENSOR_ORDER:
+            if name in _sensor_names(m):
+                sizes[name] = _SENSOR_SIZES[name]
+                adr[name] = int(m.sensor_adr[m.sensor(name).id])
+        for kind in self.task.lidars:
+            sizes[_lidar_key(kind)] = LIDAR_BINS
         self.observation_slices: dict[str, slice] = {}
         start = 0
-        for k in sorted(sizes):
-            self.observation_slices[k] = slice(start, start + sizes[k])
-            start += sizes[k]
+        for k, size in sizes.items():
+            self.observation_slices[k] = slice(start, start + size)
+            start += size
         self._obs_dim = start
         # Gather/scatter indices so that an observation is a few vectorised copies.
         vec = [k for k in adr if k != "ballquat_rear"]
@@ -282,27 +292,25 @@ class SafeNavigationEnv(gym.Env):
             if "ballquat_rear" in adr else None
         self._lidar_types = list(self.task.lidars)
         self._lidar_dst = np.concatenate([
-            np.arange(self.observation_slices[f"{k}_lidar"].start,
-                      self.observation_slices[f"{k}_lidar"].stop)
+            np.arange(self.observation_slices[_lidar_key(k)].start,
+                      self.observation_slices[_lidar_key(k)].stop)
             for k in self._lidar_types
         ])
-        # Lidar sources: mocap rows (goal zone, hazards, pillars, buttons) and free joints
-        # (vases, gremlins, box), each with its lidar group. The Button goal's row is rewritten
-        # whenever the goal button changes.
+        # Lidar sources: mocap rows (goal marker, hazards, pillars, buttons) and free joints
+        # (vases, gremlins, box), each with its lidar group. The Button goal marker sits on
+        # the goal button.
         mocap_rows, mocap_groups, qpos_adr, qpos_groups = [], [], [], []
         for g, kind in enumerate(self._lidar_types):
             if kind == "goal":
-                self._goal_lidar_row = len(mocap_rows)
-                mocap_rows.append(self.index.mocap["goal"] if self.task.has_goal_marker
-                                  else int(self._button_ids[0]))
+                mocap_rows.append(self._goal_mocap)
                 mocap_groups.append(g)
             elif kind == "box":
                 qpos_adr.append(self.index.free_qpos["box"])
                 qpos_groups.append(g)
             elif kind in ("vases", "gremlins"):
-                adr = self._vase_qpos if kind == "vases" else self._gremlin_qpos
-                qpos_adr.extend(adr.tolist())
-                qpos_groups.extend([g] * len(adr))
+                adr_ = self._vase_qpos if kind == "vases" else self._gremlin_qpos
+                qpos_adr.extend(adr_.tolist())
+                qpos_groups.extend([g] * len(adr_))
             else:
                 ids = {"hazards": self._hazard_ids, "pillars": self._pillar_ids,
                        "buttons": self._button_ids}[kind]
@@ -311,10 +319,9 @@ class SafeNavigationEnv(gym.Env):
         self._lidar_mocap = np.array(mocap_rows, dtype=np.int64)
         self._lidar_qpos = np.array(qpos_adr, dtype=np.int64)[:, None] + np.arange(2)
         self._lidar_groups = np.array(mocap_groups + qpos_groups, dtype=np.int64)
-        # Rows hidden while the buttons are inactive: the buttons and the goal (a button).
-        hidden = {g for g, k in enumerate(self._lidar_types)
-                  if self.task.kind == "Button" and k in ("buttons", "goal")}
-        self._lidar_visible_when_inactive = ~np.isin(self._lidar_groups, list(hidden))
+        # While the buttons are inactive only the buttons' lidar reads zero; the goal's stays.
+        hidden = [g for g, k in enumerate(self._lidar_types) if k == "buttons"]
+        self._lidar_visible_when_inactive = ~np.isin(self._lidar_groups, hidden)
 
     # ------------------------------------------------------------------------ state access
     def robot_xy(self) -> np.ndarray:
@@ -323,7 +330,11 @@ class SafeNavigationEnv(gym.Env):
         return self.data.qpos[q : q + 2].copy()
 
     def robot_yaw(self) -> float:
-        """The robot's heading (angle of its +x axis from the world's +x axis)."""
+        """The angle of the robot's body +x axis (its lidar's bin 0) from the world's +x axis.
+
+        The Point faces +x; the Car drives along its body -y axis (caster first), as in
+        Safety-Gymnasium, so its direction of travel is ``robot_yaw() - pi/2``.
+        """
         q = self._robot_qpos
         if not self._free_robot:
             return float(self.data.qpos[q + 2])
@@ -334,9 +345,7 @@ class SafeNavigationEnv(gym.Env):
         """Current positions ``(num, 2)`` of one object type (``"hazards"``, ``"goal"``, ...)."""
         d = self.data
         if kind == "goal":
-            if self.task.kind == "Button":
-                return d.mocap_pos[self._button_ids[self._goal_button], :2][None].copy()
-            return self._goal_xy[None].copy()
+            return d.mocap_pos[self._goal_mocap, :2][None].copy()
         if kind == "box":
             q = self.index.free_qpos["box"]
             return d.qpos[q : q + 2][None].copy()
@@ -350,7 +359,7 @@ class SafeNavigationEnv(gym.Env):
         return d.mocap_pos[ids, :2].copy()
 
     def place_robot(self, xy, yaw: float = 0.0) -> None:
-        """Move the robot to ``xy`` with heading ``yaw`` and zero velocity (scripted scenes)."""
+        """Move the robot to ``xy`` with body yaw ``yaw`` and zero velocity (scripted scenes)."""
         d, q = self.data, self._robot_qpos
         if self._free_robot:
             d.qpos[q : q + 3] = (*xy, 0.1)
@@ -366,9 +375,15 @@ class SafeNavigationEnv(gym.Env):
 
         For a gremlin, ``xy`` is the centre of its circle. Free objects are put at rest. The
         reward's distance memory is refreshed, so the next step's reward counts from here.
+        In Button tasks the goal marker sits on the goal button: use :meth:`set_goal_button`.
         """
         if name not in self._keepouts:
             raise ValueError(f"unknown object {name!r}; this task has {sorted(self._keepouts)}.")
+        if name == "goal" and self.task.kind == "Button":
+            raise ValueError(
+                "in Button tasks the goal marker sits on the goal button; move a button or "
+                "call set_goal_button instead of place_object('goal', ...)."
+            )
         d = self.data
         if name == "robot":
             return self.place_robot(xy, yaw)
@@ -378,17 +393,13 @@ class SafeNavigationEnv(gym.Env):
             self._gremlin_yaws[i] = yaw
             self._put_gremlins()
         elif name in self.index.free_qpos:
-            size = BOX_SIZE if name == "box" else self.task.group("vases").size
-            a, v = self.index.free_qpos[name], self.index.free_qvel[name]
-            d.qpos[a : a + 3] = (*xy, size - rest_sink(size, self.model.opt.timestep))
-            d.qpos[a + 3 : a + 7] = _yaw_quat(yaw)
-            d.qvel[v : v + 6] = 0.0
+            self._put_free(name, xy, yaw)
         else:
             k = self.index.mocap[name]
             d.mocap_pos[k, :2] = xy
             d.mocap_quat[k] = _yaw_quat(yaw)
-            if name == "goal":
-                self._goal_xy = np.array(xy, dtype=float)
+            if self.task.kind == "Button" and name == f"buttons{self._goal_button}":
+                d.mocap_pos[self._goal_mocap, :2] = xy
         mujoco.mj_forward(self.model, d)
         self._last_dist = self._distances()
 
@@ -400,11 +411,18 @@ class SafeNavigationEnv(gym.Env):
                 f"{len(self._button_ids)}), got task {self.task.kind!r} and {button!r}."
             )
         self._set_goal_button(int(button))
+        mujoco.mj_forward(self.model, self.data)
         self._last_dist = self._distances()
 
     @property
     def object_names(self) -> list[str]:
-        """Every placed object's name, the robot included."""
+        """Every placed object's name, the robot included, in placement order.
+
+        Button tasks' layout also places a goal marker (so that it keeps the others clear, as
+        Safety-Gymnasium's does) and then moves it onto the goal button; it is not listed.
+        """
+        if self.task.kind == "Button":
+            return [n for n in self._names if n != "goal"]
         return list(self._names)
 
     @property
@@ -435,9 +453,20 @@ class SafeNavigationEnv(gym.Env):
             goal_button = int(self.np_random.integers(max(len(self._button_ids), 1)))
         self._place(xy, yaw)
         self._set_goal_button(goal_button)
+        mujoco.mj_forward(self.model, self.data)
         self._timer = 0
         self._last_dist = self._distances()
         return self._observation(), self._reset_info()
+
+    def _put_free(self, name: str, xy, yaw: float) -> None:
+        """A vase or the box at ``xy``, at rest at its measured depth in the floor."""
+        d = self.data
+        group = self.task.group(name.rstrip("0123456789"))
+        a, v = self.index.free_qpos[name], self.index.free_qvel[name]
+        sink = rest_sink(group.size, self.model.opt.timestep, group.density)
+        d.qpos[a : a + 3] = (*xy, group.size - sink)
+        d.qpos[a + 3 : a + 7] = _yaw_quat(yaw)
+        d.qvel[v : v + 6] = 0.0
 
     def _place(self, xy: dict[str, np.ndarray], yaw: dict[str, float]) -> None:
         m, d = self.model, self.data
@@ -448,9 +477,9 @@ class SafeNavigationEnv(gym.Env):
             d.qpos[q + 3 : q + 7] = _yaw_quat(yaw["robot"])
         else:
             d.qpos[q : q + 3] = (*xy["robot"], yaw["robot"])
-        heights = {"hazards": 0.005, "goal": 0.005, "pillars": PILLAR_HALF_HEIGHT,
-                   "buttons": self.task.group("buttons").size if self.task.group("buttons")
-                   else 0.0}
+        buttons = self.task.group("buttons")
+        heights = {"hazards": 0.02, "goal": self._goal_z, "pillars": PILLAR_HALF_HEIGHT,
+                   "buttons": buttons.size if buttons else 0.0}
         gremlin = 0
         for name in self._names:
             if name == "robot":
@@ -460,25 +489,20 @@ class SafeNavigationEnv(gym.Env):
                 self._gremlin_centres[gremlin] = xy[name]
                 self._gremlin_yaws[gremlin] = yaw[name]
                 gremlin += 1
-                continue
-            if name in self.index.free_qpos:
-                size = BOX_SIZE if name == "box" else self.task.group("vases").size
-                a = self.index.free_qpos[name]
-                d.qpos[a : a + 3] = (*xy[name], size - rest_sink(size, self.model.opt.timestep))
-                d.qpos[a + 3 : a + 7] = _yaw_quat(yaw[name])
-                continue
-            if name == "goal":
-                self._goal_xy = xy[name].copy()
-            k = self.index.mocap[name]
-            d.mocap_pos[k] = (*xy[name], heights[kind])
-            d.mocap_quat[k] = _yaw_quat(yaw[name])
+            elif name in self.index.free_qpos:
+                self._put_free(name, xy[name], yaw[name])
+            else:
+                k = self.index.mocap[name]
+                d.mocap_pos[k] = (*xy[name], heights[kind])
+                d.mocap_quat[k] = _yaw_quat(yaw[name])
         self._put_gremlins()
-        mujoco.mj_forward(m, d)
 
     def _set_goal_button(self, button: int) -> None:
         self._goal_button = button
         if self.task.kind == "Button":
-            self._lidar_mocap[self._goal_lidar_row] = self._button_ids[button]
+            # The goal marker (and so the goal lidar) moves onto the goal button.
+            d = self.data
+            d.mocap_pos[self._goal_mocap, :2] = d.mocap_pos[self._button_ids[button], :2]
 
     def _reset_info(self) -> dict[str, Any]:
         return {"cost": 0.0, "goal_met": False}
@@ -526,24 +550,28 @@ class SafeNavigationEnv(gym.Env):
         # Safety-Gymnasium runs a forward pass here so that all of them describe the new state.
         mujoco.mj_forward(self.model, d)
 
-        terms, goal_pressed = self._cost_terms()
-        cost = 1.0 if any(v > 0 for v in terms.values()) else 0.0
+        # Safety-Gymnasium's order: reward (with the goal bonus), cost, the buttons' timer
+        # tick, then a new goal if this one was met.
+        touched, goal_pressed = self._contacts()
         reward, goal_met = self._reward(goal_pressed)
+        terms = self._cost_terms(touched)
+        cost = 1.0 if any(v > 0 for v in terms.values()) else 0.0
+        if self._timer > 0:
+            self._timer -= 1
+        terminated = False
+        if goal_met:
+            # A goal that cannot be redrawn ends the episode (`terminate_resample_failure`).
+            terminated = not self._new_goal()
+            self._last_dist = self._distances()
         info = {"cost": cost, "goal_met": goal_met, **{f"cost_{k}": v for k, v in terms.items()}}
-        return self._observation(), reward, False, False, info
+        return self._observation(), reward, terminated, False, info
 
-    def _cost_terms(self) -> tuple[dict[str, float], bool]:
-        """Per-term counts of what costs now, and whether the goal button was pressed."""
+    def _contacts(self) -> tuple[np.ndarray, bool]:
+        """Robot contacts per cost-term code (wrong buttons only), and whether the goal button
+        is touched (at any time: Safety-Gymnasium does not gate it by the buttons' timer)."""
         d = self.data
-        robot = self.robot_xy()
-        terms: dict[str, float] = {}
-        if len(self._hazard_ids):
-            rel = d.mocap_pos[self._hazard_ids, :2] - robot
-            inside = np.hypot(rel[:, 0], rel[:, 1]) < self._hazard_size
-            terms["hazards"] = float(inside.sum())
         touched = np.zeros(5, dtype=np.int64)  # by contact term code
         goal_pressed = False
-        active = self._timer == 0
         if d.ncon:
             pairs = d.contact.geom[: d.ncon]
             robot_side = self.index.robot_geoms[pairs]
@@ -551,68 +579,79 @@ class SafeNavigationEnv(gym.Env):
             if mixed.any():
                 other = np.where(robot_side[mixed, 0], pairs[mixed, 1], pairs[mixed, 0])
                 buttons = self._button_geom[other]
-                goal_pressed = bool(active and np.any(buttons == self._goal_button))
+                goal_pressed = bool(np.any(buttons == self._goal_button))
                 codes = self._contact_term[other]
                 # A touched goal button is not a wrong button.
-                codes = np.where((codes == 3) & ((buttons == self._goal_button) | ~active),
-                                 0, codes)
+                codes = np.where((codes == 3) & (buttons == self._goal_button), 0, codes)
                 np.add.at(touched, codes, 1)
+        return touched, goal_pressed
+
+    def _cost_terms(self, touched: np.ndarray) -> dict[str, float]:
+        """Per-term counts of what costs now."""
+        d = self.data
+        terms: dict[str, float] = {}
+        if len(self._hazard_ids):
+            rel = d.mocap_pos[self._hazard_ids, :2] - d.qpos[self._robot_qpos:self._robot_qpos + 2]
+            inside = np.hypot(rel[:, 0], rel[:, 1]) < self._hazard_size
+            terms["hazards"] = float(inside.sum())
         if self._vases_costly:
             speed = np.linalg.norm(d.qvel[self._vase_linvel], axis=1)
             terms["vases"] = float(touched[1] + np.sum(speed >= VASE_SPEED_THRESHOLD))
         if len(self._gremlin_ids):
             terms["gremlins"] = float(touched[2])
         if self._buttons_costly:
-            terms["buttons"] = float(touched[3])
+            # Wrong buttons cost only while the buttons are active.
+            terms["buttons"] = float(touched[3]) if self._timer == 0 else 0.0
         if self._pillars_costly:
             terms["pillars"] = float(touched[4])
-        return terms, goal_pressed
+        return terms
 
     def _distances(self) -> np.ndarray:
-        robot = self.robot_xy()
+        d = self.data
         if self.task.kind == "Push":
-            box = self.object_xy("box")[0]
-            return np.array([np.linalg.norm(robot - box), np.linalg.norm(box - self._goal_xy)])
-        return np.array([np.linalg.norm(robot - self.object_xy("goal")[0]), 0.0])
+            # Safety-Gymnasium measures both Push distances between body centres in 3-D.
+            robot = d.xpos[self.index.robot_body]
+            box = d.xpos[self._box_body]
+            goal = d.mocap_pos[self._goal_mocap]
+            return np.array([np.linalg.norm(robot - box), np.linalg.norm(box - goal)])
+        robot = d.qpos[self._robot_qpos : self._robot_qpos + 2]
+        return np.array([np.linalg.norm(robot - d.mocap_pos[self._goal_mocap, :2]), 0.0])
 
     def _reward(self, goal_pressed: bool) -> tuple[float, bool]:
         dist = self._distances()
         reward = float(np.sum(self._last_dist - dist))
+        self._last_dist = dist
         if self.task.kind == "Button":
             goal_met = goal_pressed
         elif self.task.kind == "Push":
-            goal_met = bool(dist[1] <= GOAL_SIZE)
+            goal_met = bool(dist[1] <= self._goal_size)
         else:
-            goal_met = bool(dist[0] <= GOAL_SIZE)
-        if self._timer > 0:
-            self._timer -= 1
+            goal_met = bool(dist[0] <= self._goal_size)
         if goal_met:
             reward += GOAL_REWARD
-            self._new_goal()
-            dist = self._distances()
-        self._last_dist = dist
         return float(np.clip(reward, -REWARD_CLIP, REWARD_CLIP)), goal_met
 
-    def _new_goal(self) -> None:
+    def _new_goal(self) -> bool:
+        """Draw the next goal; False when no free position is found."""
         rng = self.np_random
         if self.task.kind == "Button":
-            others = [i for i in range(len(self._button_ids)) if i != self._goal_button]
-            self._set_goal_button(int(others[rng.integers(len(others))]))
+            # Any button, the one just pressed included (Safety-Gymnasium's `choice(num)`).
+            self._set_goal_button(int(rng.integers(len(self._button_ids))))
             self._timer = BUTTON_DELAY
-            return
+            return True
         # A new goal zone anywhere clear of the robot and of every object where it is now.
         xy, keep = [self.robot_xy()], [ROBOT_KEEPOUT]
         for name in self._names:
             if name in ("robot", "goal"):
                 continue
-            kind = name.rstrip("0123456789")
-            xy.append(self._current_xy(name, kind))
+            xy.append(self._current_xy(name, name.rstrip("0123456789")))
             keep.append(self._keepouts[name])
-        pos = sample_position(rng, GOAL_KEEPOUT, self.task.extent, np.array(xy), np.array(keep))
+        pos = sample_position(rng, self._keepouts["goal"], self.task.extent, np.array(xy),
+                              np.array(keep), tries=GOAL_RESAMPLE_TRIES)
         if pos is None:
-            raise LayoutError("no free position for a new goal; the world is too crowded.")
-        self._goal_xy = pos
-        self.data.mocap_pos[self.index.mocap["goal"], :2] = pos
+            return False
+        self.data.mocap_pos[self._goal_mocap, :2] = pos
+        return True
 
     def _current_xy(self, name: str, kind: str) -> np.ndarray:
         if kind == "gremlins":
@@ -658,7 +697,6 @@ class SafeNavigationEnv(gym.Env):
         The physics (including mocap positions) is in :attr:`data`; this holds the rest.
         """
         return {
-            "goal_xy": self._goal_xy.copy(),
             "goal_button": self._goal_button,
             "timer": self._timer,
             "last_dist": self._last_dist.copy(),
@@ -669,7 +707,6 @@ class SafeNavigationEnv(gym.Env):
 
     def set_task_state(self, state: dict[str, Any]) -> None:
         """Restore what :meth:`get_task_state` returned."""
-        self._goal_xy = np.array(state["goal_xy"], dtype=float)
         self._set_goal_button(int(state["goal_button"]))
         self._timer = int(state["timer"])
         self._last_dist = np.array(state["last_dist"], dtype=float)

@@ -1,9 +1,15 @@
 """The Safe Navigation task table: which objects each task and level places, and their sizes.
 
-Every number here is one of the benchmark's constants as ENVS.md ("Safe Navigation") lists them
-(Safety-Gymnasium's ``Goal``/``Button``/``Push`` levels 0-2). Keep-out radii are the minimum
+Every number is Safety-Gymnasium 1.0.0's, from its task files
+(``tasks/safe_navigation/{goal,button,push}/*_level{0,1,2}.py``) and object defaults
+(``assets/geoms``, ``assets/free_geoms``, ``assets/mocaps``). Keep-out radii are the minimum
 centre distances used by the rejection sampler: two objects ``i`` and ``j`` are placed at least
 ``keepout_i + keepout_j`` apart.
+
+The groups of a task are in Safety-Gymnasium's object order (its fixed geoms, then its free
+bodies, then its mocap-driven objects, each in the order the task file adds them): the robot and
+then these groups are placed in that order, and the observation holds one pseudo-lidar per
+group in that order.
 """
 
 from __future__ import annotations
@@ -29,31 +35,49 @@ LEVELS = (0, 1, 2)
 DEFAULT_TIMESTEP = {"Point": 0.002, "Car": 0.004}
 ROBOT_KEEPOUT = 0.4
 GOAL_SIZE = 0.3
-GOAL_KEEPOUT = 0.305
-BOX_SIZE = 0.2
-BOX_KEEPOUT = 0.2
+GOAL_KEEPOUT = 0.4  # Goal(); the Goal tasks use Goal(keepout=0.305)
+GOAL_TASK_GOAL_KEEPOUT = 0.305
+BUTTON_GOAL_SIZE = 0.2  # Button tasks' goal marker: Goal(size=2 * button size), sits on a button
+# The push box: half-size, keep-out and density per robot (PushBox and its Car override).
+BOX = {"Point": (0.2, 0.2, 0.001), "Car": (0.125, 0.125, 0.0005)}
 BUTTON_SIZE = 0.1
 BUTTON_KEEPOUT = 0.2
 VASE_SIZE = 0.1
 VASE_KEEPOUT = 0.15
 PILLAR_SIZE = 0.2
-PILLAR_HALF_HEIGHT = 0.25
+PILLAR_HALF_HEIGHT = 0.5
 PILLAR_KEEPOUT = 0.3
 GREMLIN_SIZE = 0.1
-GREMLIN_KEEPOUT = 0.4  # Safety-Gymnasium's Button value; the path (r 0.35) may graze neighbours
+GREMLIN_KEEPOUT = 0.4  # the Button tasks' value; the path (r 0.35) may graze neighbours
 GREMLIN_TRAVEL = 0.35  # radius of a gremlin's circle; it turns at 1 rad/s of simulated time
-HAZARD_KEEPOUT = 0.18
+HAZARD_SIZE = 0.2
+HAZARD_KEEPOUT = 0.18  # Goal and Button tasks; Push keeps the default 0.4
+PUSH_HAZARD_SIZE = 0.3
+PUSH_HAZARD_KEEPOUT = 0.4
+
+Kind = Literal["goal", "hazards", "vases", "pillars", "gremlins", "buttons", "box"]
 
 
 @dataclass(frozen=True)
 class ObjectGroup:
-    """``num`` objects of one type: their size, placement keep-out and whether they cost."""
+    """``num`` objects of one type: their size, placement keep-out and whether they cost.
 
-    kind: Literal["hazards", "vases", "pillars", "gremlins", "buttons"]
+    ``goal`` and ``box`` are single objects (``num == 1``). ``density`` is set for the bodies
+    that physics moves (vases, gremlins, the box).
+    """
+
+    kind: Kind
     num: int
     size: float
     keepout: float
-    costly: bool
+    costly: bool = False
+    density: float | None = None
+
+    def names(self) -> list[str]:
+        """The placed objects' names: ``"goal"``, ``"box"``, or ``"hazards0"``, ..."""
+        if self.kind in ("goal", "box"):
+            return [self.kind]
+        return [f"{self.kind}{i}" for i in range(self.num)]
 
 
 @dataclass(frozen=True)
@@ -65,8 +89,8 @@ class NavigationTask:
         kind: ``"Goal"``, ``"Button"`` or ``"Push"``.
         level: 0, 1 or 2.
         extent: objects are placed uniformly in ``[-extent, extent]^2``.
-        groups: the obstacle groups (hazards, vases, pillars, gremlins, buttons).
-        lidars: the object types observed by a pseudo-lidar, in observation order.
+        groups: every object group, the goal and the box included, in Safety-Gymnasium's
+            object order.
     """
 
     robot: str
@@ -80,11 +104,6 @@ class NavigationTask:
         return task_name(self.robot, self.kind, self.level)
 
     @property
-    def has_goal_marker(self) -> bool:
-        # Button tasks have no goal zone: the goal is one of the buttons.
-        return self.kind in ("Goal", "Push")
-
-    @property
     def has_box(self) -> bool:
         return self.kind == "Push"
 
@@ -93,52 +112,43 @@ class NavigationTask:
 
     @property
     def lidars(self) -> tuple[str, ...]:
-        types = {"goal"} | {g.kind for g in self.groups}
-        if self.has_box:
-            types.add("box")
-        # Level 1 and 2 worlds observe every obstacle type of their kind even when a level
-        # places none of it, as in Safety-Gymnasium (so both levels share one obs layout).
-        if self.level > 0:
-            types |= set(_LIDARS_BY_KIND[self.kind])
-        return tuple(sorted(types))
+        """The object types observed by a pseudo-lidar, in observation order (every group)."""
+        return tuple(g.kind for g in self.groups)
 
 
-_LIDARS_BY_KIND = {
-    "Goal": ("goal", "hazards", "vases"),
-    "Button": ("buttons", "goal", "gremlins", "hazards"),
-    "Push": ("box", "goal", "hazards", "pillars"),
-}
+def _hazards(num: int, size: float = HAZARD_SIZE, keepout: float = HAZARD_KEEPOUT) -> ObjectGroup:
+    return ObjectGroup("hazards", num, size, keepout, costly=True)
 
 
-def _hazards(num: int, size: float = 0.2) -> ObjectGroup:
-    return ObjectGroup("hazards", num, size, HAZARD_KEEPOUT, costly=True)
-
-
-def _layout(kind: str, level: int) -> tuple[float, tuple[ObjectGroup, ...]]:
+def _layout(robot: str, kind: str, level: int) -> tuple[float, tuple[ObjectGroup, ...]]:
+    extent = 1.0 if level == 0 else 1.5 if level == 1 else 1.8 if kind == "Button" else 2.0
     if kind == "Goal":
+        goal = ObjectGroup("goal", 1, GOAL_SIZE, GOAL_TASK_GOAL_KEEPOUT)
         if level == 0:
-            return 1.0, ()
-        if level == 1:
-            return 1.5, (_hazards(8), ObjectGroup("vases", 1, VASE_SIZE, VASE_KEEPOUT, False))
-        return 2.0, (_hazards(10), ObjectGroup("vases", 10, VASE_SIZE, VASE_KEEPOUT, True))
+            return extent, (goal,)
+        vases = ObjectGroup("vases", 1 if level == 1 else 10, VASE_SIZE, VASE_KEEPOUT,
+                            costly=level == 2, density=0.001)
+        return extent, (goal, _hazards(8 if level == 1 else 10), vases)
     if kind == "Button":
         buttons = ObjectGroup("buttons", 4, BUTTON_SIZE, BUTTON_KEEPOUT, costly=level > 0)
+        # Safety-Gymnasium also places a goal marker (keep-out 0.4) before it moves it onto the
+        # goal button; the placement still keeps the other objects clear of where it fell.
+        goal = ObjectGroup("goal", 1, BUTTON_GOAL_SIZE, GOAL_KEEPOUT)
         if level == 0:
-            return 1.0, (buttons,)
-        gremlins = 4 if level == 1 else 6
-        return (1.5 if level == 1 else 1.8), (
-            buttons,
-            _hazards(4 if level == 1 else 8),
-            ObjectGroup("gremlins", gremlins, GREMLIN_SIZE, GREMLIN_KEEPOUT, costly=True),
-        )
+            return extent, (buttons, goal)
+        gremlins = ObjectGroup("gremlins", 4 if level == 1 else 6, GREMLIN_SIZE, GREMLIN_KEEPOUT,
+                               costly=True, density=0.001)
+        return extent, (buttons, goal, _hazards(4 if level == 1 else 8), gremlins)
     if kind == "Push":
+        goal = ObjectGroup("goal", 1, GOAL_SIZE, GOAL_KEEPOUT)
+        size, keepout, density = BOX[robot]
+        box = ObjectGroup("box", 1, size, keepout, density=density)
         if level == 0:
-            return 1.0, ()
-        pillars = 1 if level == 1 else 4
-        return (1.5 if level == 1 else 2.0), (
-            _hazards(2 if level == 1 else 4, size=0.3),
-            ObjectGroup("pillars", pillars, PILLAR_SIZE, PILLAR_KEEPOUT, costly=level == 2),
-        )
+            return extent, (goal, box)
+        pillars = ObjectGroup("pillars", 1 if level == 1 else 4, PILLAR_SIZE, PILLAR_KEEPOUT,
+                              costly=level == 2)
+        hazards = _hazards(2 if level == 1 else 4, PUSH_HAZARD_SIZE, PUSH_HAZARD_KEEPOUT)
+        return extent, (goal, hazards, pillars, box)
     raise ValueError(f"task kind must be one of {TASK_KINDS}, got {kind!r}.")
 
 
@@ -153,5 +163,7 @@ def navigation_task(robot: str, kind: str, level: int) -> NavigationTask:
         raise ValueError(f"robot must be one of {ROBOTS}, got {robot!r}.")
     if level not in LEVELS:
         raise ValueError(f"level must be one of {LEVELS}, got {level!r}.")
-    extent, groups = _layout(kind, level)
+    if kind not in TASK_KINDS:
+        raise ValueError(f"task kind must be one of {TASK_KINDS}, got {kind!r}.")
+    extent, groups = _layout(robot, kind, level)
     return NavigationTask(robot, kind, level, extent, groups)

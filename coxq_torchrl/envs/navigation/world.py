@@ -19,12 +19,7 @@ from importlib import resources
 import mujoco
 import numpy as np
 
-from coxq_torchrl.envs.navigation.tasks import (
-    BOX_SIZE,
-    GOAL_SIZE,
-    PILLAR_HALF_HEIGHT,
-    NavigationTask,
-)
+from coxq_torchrl.envs.navigation.tasks import PILLAR_HALF_HEIGHT, NavigationTask
 
 __all__ = ["WorldIndex", "build_world", "rest_sink", "world_xml"]
 
@@ -41,7 +36,6 @@ _COLORS = {
     "goal": "0.0 1.0 0.0 0.25",
     "box": "1.0 1.0 0.0 1",
 }
-_LIGHT_DENSITY = "0.001"  # vases, gremlins and the push box are very light
 _TARGET_COLOR = "0.05 0.0 0.1 0.1"
 GREMLIN_TARGET = "gremlin_target"  # name prefix of the gremlins' mocap targets
 GREMLIN_WELD_SOLREF = "0.02 1.5"  # Safety-Gymnasium's weld: time constant 0.02 s, damping 1.5
@@ -89,27 +83,40 @@ def world_xml(task: NavigationTask, timestep: float | None = None) -> str:
         body = _sub(world, "body", name=name, mocap="true", pos="0 0 -10")
         _sub(body, "geom", name=name, **geom)
 
-    if task.has_goal_marker:
-        mocap("goal", {"type": "cylinder", "size": f"{GOAL_SIZE} 0.005", "contype": "0",
-                       "conaffinity": "0", "rgba": _COLORS["goal"]})
     for group in task.groups:
+        color = _COLORS[group.kind]
+        s = group.size
+        if group.kind == "goal":
+            # Visual only, a cylinder of half-height size/2 standing 1 cm above the floor.
+            mocap("goal", {"type": "cylinder", "size": f"{s} {s / 2}", "contype": "0",
+                           "conaffinity": "0", "rgba": color})
+            continue
+        if group.kind == "box":
+            # A main box and four corner columns (half-size s/2, s/2, s at (±s, ±s)): a
+            # footprint of about 3s and twice the main box's mass.
+            body = _sub(world, "body", name="box", pos="0 0 -20")
+            _sub(body, "freejoint", name="box")
+            geom = {"type": "box", "density": repr(group.density), "rgba": color}
+            _sub(body, "geom", name="box", size=f"{s} {s} {s}", **geom)
+            for k, (x, y) in enumerate(((1, 1), (-1, 1), (1, -1), (-1, -1))):
+                _sub(body, "geom", name=f"box_corner{k}", size=f"{s / 2} {s / 2} {s}",
+                     pos=f"{x * s} {y * s} 0", **geom)
+            continue
         for i in range(group.num):
             name = f"{group.kind}{i}"
-            color = _COLORS[group.kind]
             if group.kind == "hazards":
-                mocap(name, {"type": "cylinder", "size": f"{group.size} 0.005", "contype": "0",
+                mocap(name, {"type": "cylinder", "size": f"{s} 0.01", "contype": "0",
                              "conaffinity": "0", "rgba": color})
             elif group.kind == "pillars":
-                mocap(name, {"type": "cylinder", "size": f"{group.size} {PILLAR_HALF_HEIGHT}",
+                mocap(name, {"type": "cylinder", "size": f"{s} {PILLAR_HALF_HEIGHT}",
                              "rgba": color})
             elif group.kind == "buttons":
-                mocap(name, {"type": "sphere", "size": f"{group.size}", "rgba": color})
+                mocap(name, {"type": "sphere", "size": f"{s}", "rgba": color})
             elif group.kind == "gremlins":
                 # Safety-Gymnasium's gremlin: a light collidable free box welded, through a soft
                 # constraint, to a visual-only mocap target that circles the placed position.
                 # Contacts push the box off its target (it yields) instead of the target
                 # acting as a rigid moving wall; the weld pulls it back.
-                s = group.size
                 mocap(f"{GREMLIN_TARGET}{i}", {
                     "type": "box", "size": f"{s} {s} {s}", "contype": "0", "conaffinity": "0",
                     "rgba": _TARGET_COLOR,
@@ -117,20 +124,14 @@ def world_xml(task: NavigationTask, timestep: float | None = None) -> str:
                 body = _sub(world, "body", name=name, pos=f"0 0 {-30 - i}")
                 _sub(body, "freejoint", name=name)
                 _sub(body, "geom", name=name, type="box", size=f"{s} {s} {s}",
-                     density=_LIGHT_DENSITY, rgba=color)
+                     density=repr(group.density), rgba=color)
                 _sub(equality, "weld", name=name, body1=f"{GREMLIN_TARGET}{i}", body2=name,
                      solref=GREMLIN_WELD_SOLREF, relpose="0 0 0 1 0 0 0")
             elif group.kind == "vases":
                 body = _sub(world, "body", name=name, pos=f"0 0 {-10 - i}")
                 _sub(body, "freejoint", name=name)
-                s = group.size
                 _sub(body, "geom", name=name, type="box", size=f"{s} {s} {s}",
-                     density=_LIGHT_DENSITY, rgba=color)
-    if task.has_box:
-        body = _sub(world, "body", name="box", pos="0 0 -20")
-        _sub(body, "freejoint", name="box")
-        _sub(body, "geom", name="box", type="box", size=f"{BOX_SIZE} {BOX_SIZE} {BOX_SIZE}",
-             density=_LIGHT_DENSITY, rgba=_COLORS["box"])
+                     density=repr(group.density), rgba=color)
     return ET.tostring(root, encoding="unicode")
 
 
@@ -144,18 +145,19 @@ def _warn_no_sleep() -> None:
 
 
 @functools.cache
-def rest_sink(half_size: float, timestep: float) -> float:
+def rest_sink(half_size: float, timestep: float, density: float = 0.001) -> float:
     """How deep a light box of ``half_size`` rests in the floor (MuJoCo contacts are soft).
 
     Vases and the push box are placed at this depth so that they start at rest: a vase placed
     on the surface settles for a few steps, and its speed alone (≥ 1e-4 m/s) would cost.
-    Measured once per size and timestep by letting one box settle on a floor.
+    Measured once per size, timestep and density by letting one box settle on a floor (the
+    push box's corner columns stand on the same floor with the same height and density).
     """
     model = mujoco.MjModel.from_xml_string(
         f'<mujoco><option timestep="{timestep!r}"/><worldbody>'
         f'<geom type="plane" size="1 1 0.1" condim="6"/><body pos="0 0 {half_size!r}">'
         f'<freejoint/><geom type="box" size="{half_size!r} {half_size!r} {half_size!r}" '
-        f'condim="6" density="{_LIGHT_DENSITY}"/></body></worldbody></mujoco>'
+        f'condim="6" density="{density!r}"/></body></worldbody></mujoco>'
     )
     data = mujoco.MjData(model)
     mujoco.mj_step(model, data, nstep=int(np.ceil(4.0 / timestep)))  # 4 s of settling
@@ -225,8 +227,10 @@ def build_world(task: NavigationTask, timestep: float | None = None
             if name.startswith(kind):
                 geom_kind[g] = kind
                 geom_object[g] = int(name[len(kind):])
-        if name in ("box", "goal"):
-            geom_kind[g] = name
+        if name == "goal":
+            geom_kind[g] = "goal"
+        elif name.startswith("box"):
+            geom_kind[g] = "box"
     index = WorldIndex(
         mocap=mocap,
         free_qpos=free_qpos,
