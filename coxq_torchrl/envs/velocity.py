@@ -1,12 +1,21 @@
 """Safe Velocity: Safety-Gymnasium's velocity tasks on gymnasium 1.x's MuJoCo ``*-v4`` envs.
 
 Safety-Gymnasium's ``Safety<Robot>Velocity-v1`` tasks are gymnasium's v4 locomotion envs with
-one addition, a per-step cost ``1[speed > threshold]`` (ENVS.md, "Safe Velocity"). We build the
+one addition, a per-step cost ``1[speed > threshold]``. We build the
 v4 env from gymnasium's own registration (same class, same default kwargs, so physics,
 observations, rewards and seeding are those of ``gymnasium.make("<Robot>-v4")``) and add the
 cost in a wrapper. The v4 classes are instantiated directly rather than through
 ``gymnasium.make("<Robot>-v4")``: that call is what emits gymnasium's "v4 is out of date"
 deprecation warning, once per env, and the v4 physics is exactly what this benchmark needs.
+
+The Ant is Safety-Gymnasium's ``AntEnv()`` with its defaults: no contact forces in the
+observation (27 dims), healthy torso height in [0.2, 1.0], ``ant.xml`` unchanged (gymnasium
+0.28.1 and 1.x ship the same file and the same v4 code). Its random-action episode lengths
+still differ from a Safety-Gymnasium install because that pins MuJoCo 2.3.3: the Ant's contact
+dynamics diverge between MuJoCo versions within 20 steps, and random-action episodes (ended
+mostly by the torso jumping above 1.0) last 18 to 1000 steps, so a 10-episode mean varies by
+about ±90 steps. Over 500 episodes the means agree within their errors (172.5 ± 12.8 steps on
+MuJoCo 4.0.1, 190.9 ± 13.6 on 2.3.3).
 """
 
 from __future__ import annotations
