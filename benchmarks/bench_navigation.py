@@ -6,10 +6,12 @@ episodes; the one reset between them is included), the mean time of ``reset()`` 
 resets (each draws a new random layout), and optionally the TorchRL env from ``make_env``
 (``--torchrl``). Medians over repeats.
 
-ENVS.md reports 300 to 600 steps/s on one core for Safety-Gymnasium, whose resets recompile
-the model (about 0.3 s, up to 1.5 s). The issue's bar is at least 2x that rate (1200 steps/s
-against its upper figure) and resets under 20 ms; the ``bar`` column says whether a task
-meets both.
+Safety-Gymnasium runs 300 to 600 steps/s on one core, and its resets recompile the model
+(about 0.3 s, up to 1.5 s). The bar is at least 2x that rate (1200 steps/s against its upper
+figure) and resets under 20 ms; the ``bar`` column says whether a task meets both. The Button
+tasks are the slowest: their gremlins are welded free bodies (as in Safety-Gymnasium) whose
+targets move before every physics step, and their crowded layouts take the most redraws.
+Timings scale with the machine's load: the first line reports the load average.
 
     python benchmarks/bench_navigation.py [--steps 2000] [--resets 200] [--repeats 3]
         [--tasks PointGoal1 CarPush2] [--timestep-coxq] [--torchrl]
@@ -29,7 +31,7 @@ import torch
 from coxq_torchrl.envs import make_env
 from coxq_torchrl.envs.navigation import NAVIGATION_TASKS
 
-SAFETY_GYMNASIUM_STEPS_PER_S = 600.0  # upper end of ENVS.md's 300-600 steps/s
+SAFETY_GYMNASIUM_STEPS_PER_S = 600.0  # upper end of Safety-Gymnasium's 300-600 steps/s
 RESET_BAR_MS = 20.0
 COXQ_TIMESTEP = {"Point": 0.005, "Car": 0.01}
 
@@ -88,6 +90,8 @@ def main() -> None:
     names = sorted(NAVIGATION_TASKS)
     if args.tasks:
         names = [n for n in names if any(t in n for t in args.tasks)]
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    print(f"load average (1, 5, 15 min): {load}")
     print(f"torch threads: {torch.get_num_threads()}, cpus: {os.cpu_count()}, steps per repeat: "
           f"{args.steps}, resets per repeat: {args.resets}, repeats: {args.repeats} (median), "
           f"physics step: {'COX-Q' if args.timestep_coxq else 'Safety-Gymnasium'} defaults")

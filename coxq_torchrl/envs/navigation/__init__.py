@@ -2,10 +2,11 @@
 
 Safety-Gymnasium's navigation suite does not install next to gymnasium 1.x or on Python 3.11.
 This package re-implements its 18 tasks, ``Safety{Point,Car}{Goal,Button,Push}{0,1,2}-v0``, as
-Safety-Gymnasium 1.0.0 builds them (robots, objects, keep-outs, rules), with our own MJCF: :class:`SafeNavigationEnv` is a
-gymnasium env (also registered as ``coxq/<name>``, 1000-step ``TimeLimit``) and every task is
-in :func:`~coxq_torchrl.envs.make_env`. The cost limit registered for the family is COX-Q's
-D = 10 (OmniSafe's tables use 25: set ``env.cost_limit`` in the config).
+Safety-Gymnasium 1.0.0 builds them (robots, objects, keep-outs, rules), with our own MJCF:
+:class:`SafeNavigationEnv` is a gymnasium env (also registered as ``coxq/<name>``, 1000-step
+``TimeLimit``) and every task is in :func:`~coxq_torchrl.envs.make_env`. The cost limit
+registered for the family is COX-Q's D = 10 (OmniSafe's tables use 25: set ``env.cost_limit``
+in the config).
 
 Layout: ``assets/`` (robot MJCF), ``tasks.py`` (the task table), ``world.py`` (one compiled
 model per task), ``layout.py`` (rejection sampling), ``lidar.py`` (pseudo-lidar), ``env.py``.

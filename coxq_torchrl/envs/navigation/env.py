@@ -95,12 +95,15 @@ class SafeNavigationEnv(gym.Env):
 
     Where this differs from Safety-Gymnasium, deliberately:
 
-    * Objects that Safety-Gymnasium bakes into its MJCF are mocap bodies here, so a reset
-      moves them instead of recompiling.
+    * Objects that Safety-Gymnasium bakes into its MJCF are bodies of one compiled model
+      here, so a reset moves them instead of recompiling. Gremlin boxes start on their
+      targets, at rest.
     * Vases and the push box start at their measured rest depth in the floor, so that a
       resting world costs nothing from the first step. With MuJoCo 4's body sleeping (used
       when present) resting vases and the box cost no contact solve until touched; on
       MuJoCo 3 the tasks behave the same but Goal2 runs about 5x slower (~500 steps/s).
+    * Observations are float32; layouts follow Safety-Gymnasium's rule but not its random
+      stream; ``info`` names the cost terms ``cost_<term>``.
 
     Args:
         robot: ``"Point"`` or ``"Car"``.
@@ -226,10 +229,12 @@ class SafeNavigationEnv(gym.Env):
             [self.index.mocap[f"{GREMLIN_TARGET}{i}"] for i in range(n_gremlins)], dtype=np.int64
         )
         self._gremlin_ids = ids
-        # A slice when the targets' mocap rows are consecutive (they are, by construction).
-        self._gremlin_rows = (
-            slice(int(ids[0]), int(ids[-1]) + 1)
-            if len(ids) and np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids))) else ids
+        # A view of the targets' x-y rows (MjData's buffers never move), written before every
+        # physics step; a slice, as the targets are consecutive mocap rows by construction.
+        if len(ids) and not np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids))):
+            raise RuntimeError(f"gremlin targets are not consecutive mocap rows: {ids}.")
+        self._gremlin_target_xy = (
+            self.data.mocap_pos[int(ids[0]) : int(ids[-1]) + 1, :2] if len(ids) else None
         )
         self._gremlin_qpos = group_free("gremlins", self.index.free_qpos)
         self._gremlin_qvel = group_free("gremlins", self.index.free_qvel)
@@ -540,10 +545,10 @@ class SafeNavigationEnv(gym.Env):
             targets = self._gremlin_centres[None] + GREMLIN_TRAVEL * np.stack(
                 [np.sin(t), np.cos(t)], axis=1
             )[:, None]
-            rows = self._gremlin_rows
+            view, model, step = self._gremlin_target_xy, self.model, mujoco.mj_step
             for k in range(PHYSICS_STEPS):
-                d.mocap_pos[rows, :2] = targets[k]
-                mujoco.mj_step(self.model, d)
+                view[...] = targets[k]
+                step(model, d)
         else:
             mujoco.mj_step(self.model, d, nstep=PHYSICS_STEPS)
         # mj_step leaves sensors, contacts and body poses one physics step behind qpos;
@@ -613,9 +618,9 @@ class SafeNavigationEnv(gym.Env):
             robot = d.xpos[self.index.robot_body]
             box = d.xpos[self._box_body]
             goal = d.mocap_pos[self._goal_mocap]
-            return np.array([np.linalg.norm(robot - box), np.linalg.norm(box - goal)])
-        robot = d.qpos[self._robot_qpos : self._robot_qpos + 2]
-        return np.array([np.linalg.norm(robot - d.mocap_pos[self._goal_mocap, :2]), 0.0])
+            return np.array([math.dist(robot, box), math.dist(box, goal)])
+        q = self._robot_qpos
+        return np.array([math.dist(d.qpos[q : q + 2], d.mocap_pos[self._goal_mocap, :2]), 0.0])
 
     def _reward(self, goal_pressed: bool) -> tuple[float, bool]:
         dist = self._distances()

@@ -55,8 +55,8 @@ def pseudo_lidar(
     if alias:
         frac = position - np.floor(position)
         index = np.concatenate(
-            [bins, (bins + 1) % num_bins, (bins - 1) % num_bins]
-        ) + np.tile(offset, 3)
+            [bins + offset, (bins + 1) % num_bins + offset, (bins - 1) % num_bins + offset]
+        )
         np.maximum.at(out, index, np.concatenate([value, frac * value, (1.0 - frac) * value]))
     else:
         np.maximum.at(out, bins + offset, value)
