@@ -42,18 +42,23 @@ def _kwargs(name: str, coxq: bool) -> dict:
     return {"timestep": COXQ_TIMESTEP[NAVIGATION_TASKS[name]["robot"]]}
 
 
-def gym_steps_per_s(name: str, steps: int, seed: int, **kwargs) -> float:
+def gym_steps_per_s(name: str, steps: int, seed: int, **kwargs) -> tuple[float, float]:
+    """Steps per second of wall time and per second of this process's CPU time.
+
+    On a machine shared with other work the CPU-time rate is the one-core figure; the wall
+    rate drops with the load.
+    """
     env = gym.make(f"coxq/{name}", **kwargs)
     env.reset(seed=seed)
     actions = np.random.default_rng(seed).uniform(-1, 1, size=(steps, 2)).astype(np.float32)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for a in actions:
         *_, terminated, truncated, _ = env.step(a)
         if terminated or truncated:
             env.reset()
-    elapsed = time.perf_counter() - start
+    elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
     env.close()
-    return steps / elapsed
+    return steps / elapsed, steps / cpu
 
 
 def reset_ms(name: str, resets: int, seed: int, **kwargs) -> float:
@@ -95,7 +100,8 @@ def main() -> None:
     print(f"torch threads: {torch.get_num_threads()}, cpus: {os.cpu_count()}, steps per repeat: "
           f"{args.steps}, resets per repeat: {args.resets}, repeats: {args.repeats} (median), "
           f"physics step: {'COX-Q' if args.timestep_coxq else 'Safety-Gymnasium'} defaults")
-    header = f"| task | gym steps/s | x SG {SAFETY_GYMNASIUM_STEPS_PER_S:.0f} | reset ms |"
+    header = (f"| task | gym steps/s | x SG {SAFETY_GYMNASIUM_STEPS_PER_S:.0f} | "
+              f"steps per CPU s | reset ms |")
     if args.torchrl:
         header += " make_env steps/s |"
     print(header + " bar |")
@@ -103,15 +109,16 @@ def main() -> None:
     all_ok = True
     for i, name in enumerate(names):
         kw = _kwargs(name, args.timestep_coxq)
-        sps = statistics.median(
-            gym_steps_per_s(name, args.steps, i + r, **kw) for r in range(args.repeats)
-        )
+        rates = [gym_steps_per_s(name, args.steps, i + r, **kw) for r in range(args.repeats)]
+        sps = statistics.median(r[0] for r in rates)
+        cpu_sps = statistics.median(r[1] for r in rates)
         rst = statistics.median(
             reset_ms(name, args.resets, i + r, **kw) for r in range(args.repeats)
         )
         ok = sps >= 2 * SAFETY_GYMNASIUM_STEPS_PER_S and rst < RESET_BAR_MS
         all_ok &= ok
-        row = f"| {name} | {sps:.0f} | {sps / SAFETY_GYMNASIUM_STEPS_PER_S:.1f} | {rst:.2f} |"
+        row = (f"| {name} | {sps:.0f} | {sps / SAFETY_GYMNASIUM_STEPS_PER_S:.1f} | "
+               f"{cpu_sps:.0f} | {rst:.2f} |")
         if args.torchrl:
             trl = statistics.median(
                 torchrl_steps_per_s(name, args.steps, i + r, **kw) for r in range(args.repeats)
