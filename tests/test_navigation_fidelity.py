@@ -172,7 +172,8 @@ def test_keepouts_and_placement_order_are_safety_gymnasiums(robot, kind, level):
 
 
 @pytest.mark.parametrize("robot", ["Point", "Car"])
-@pytest.mark.parametrize("kind", ["Push", "Button"])
+# The crowded Button layouts take about 10 ms each to draw: 1600 of them are a slow test.
+@pytest.mark.parametrize("kind", ["Push", pytest.param("Button", marks=pytest.mark.slow)])
 @pytest.mark.parametrize("level", [1, 2])
 def test_four_hundred_layouts_keep_hazards_off_the_goal_and_the_robot(robot, kind, level):
     env = SafeNavigationEnv(robot, kind, level)
