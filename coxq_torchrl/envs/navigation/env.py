@@ -66,7 +66,8 @@ class SafeNavigationEnv(gym.Env):
     same robots, objects, sizes, keep-outs and placement rule, per-step binary cost,
     distance-based reward, pseudo-lidar observation (60/72/76/88 dims at levels 1 and 2) and
     1000-step episodes. The MJCF is compiled once; a reset moves bodies through ``qpos`` and
-    mocap positions instead of recompiling, so resets take about a millisecond.
+    mocap positions instead of recompiling, so resets take milliseconds (the crowded Button
+    layouts, which Safety-Gymnasium too redraws about 50 times on average, up to about 15).
 
     Each step clips the action to ``[-1, 1]``, runs 10 physics steps (moving the gremlins'
     targets before each) and a forward pass, then evaluates, in Safety-Gymnasium's order:
