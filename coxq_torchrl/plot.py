@@ -159,8 +159,14 @@ class Run:
 
     @property
     def cost_limit(self) -> float | None:
-        """The episodic cost limit D (``env.cost_limit``), or ``None``."""
+        """The episodic cost limit D (``env.cost_limit``, else the task registry's), or ``None``."""
         value = self.get("env.cost_limit")
+        if value is None and self.get("env.name") is not None:
+            # The job config leaves D unset (null) when the run used the task's own limit.
+            from coxq_torchrl.envs import available_envs, get_task
+
+            name = self.get("env.name")
+            value = get_task(name).cost_limit if name in available_envs() else None
         return None if value is None else float(value)
 
     def series(self, metric: str) -> Series | None:

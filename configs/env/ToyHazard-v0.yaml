@@ -1,6 +1,6 @@
 # The fast toy CMDP: 50-step episodes, cost 1 inside the hazard on the straight path.
 name: ToyHazard-v0
-cost_limit: 2.0      # D, episodic cost limit (the straight path costs about 8)
-horizon: 50          # T
+cost_limit: null     # D, episodic cost limit; null = the task registry's (a number overrides it)
+horizon: null        # T, the env's truncation limit; null = the task registry's
 gamma: 0.95          # discount (short episodes)
 kwargs: {}           # e.g. {hazard_radius: 0.3}

@@ -1,6 +1,6 @@
 # dm-control velocity family: 1000-step episodes, speed cost from the reward's own sensor.
 name: ???
-cost_limit: 25.0     # D, episodic cost limit (as Safe Velocity)
-horizon: 1000        # T
+cost_limit: null     # D, episodic cost limit; null = the task registry's (a number overrides it)
+horizon: null        # T, the env's truncation limit; null = the task registry's
 gamma: 0.99          # discount
 kwargs: {}           # extra keyword arguments for the task constructor (none accepted)

@@ -4,7 +4,7 @@
 # driving limit is not recorded in ENVS.md). On the Q scale the trainer uses
 # d = (D / T) / (1 - gamma) = (1 / 250) / 0.01 = 0.4.
 name: ???
-cost_limit: 1.0      # D, episodic cost limit (10 per unsafe episode)
-horizon: 250         # T
+cost_limit: null     # D, episodic cost limit; null = the task registry's (a number overrides it)
+horizon: null        # T, the env's truncation limit; null = the task registry's
 gamma: 0.99          # discount
 kwargs: {}           # SmartsDrivingEnv options, e.g. +env.kwargs.traffic_rate=200.0

@@ -5,8 +5,8 @@
 # step) is `env.kwargs.fixed_layout=false env.kwargs.layout_seed=null env.kwargs.timestep=null`.
 # COX-Q's other navigation hyper-parameters are `preset=navigation`.
 name: ???
-cost_limit: 10.0     # D, episodic cost limit
-horizon: 1000        # T
+cost_limit: null     # D, episodic cost limit; null = the task registry's (a number overrides it)
+horizon: null        # T, the env's truncation limit; null = the task registry's
 gamma: 0.99          # discount (preset=navigation sets COX-Q's 0.975)
 kwargs:
   fixed_layout: true     # one layout (objects, start pose, first goal) reused at every reset

@@ -1,6 +1,6 @@
 # Safe Velocity family (ENVS.md): 1000-step episodes, cost 1 above the speed threshold.
 name: ???
-cost_limit: 25.0     # D, episodic cost limit
-horizon: 1000        # T, episode length used to convert D to the Q scale
+cost_limit: null     # D, episodic cost limit; null = the task registry's (a number overrides it)
+horizon: null        # T, the env's truncation limit; null = the task registry's
 gamma: 0.99          # discount
 kwargs: {}           # extra keyword arguments for the task constructor

@@ -1,5 +1,9 @@
 """Validation of a composed training config, before any env or network is built.
 
+Besides each key's own range, a config that would train nothing (all warm-up, a batch the
+buffer never holds) is rejected, and the task's horizon and cost limit are taken from the
+task registry when the config leaves them unset (null).
+
 The schema below lists every key of ``configs/config.yaml`` and its groups with a check;
 :func:`validate_config` rejects unknown keys (also ones added with hydra's ``+key=...``),
 missing keys and bad values, with an error that names the key, the value and what is allowed.
@@ -8,13 +12,14 @@ A test keeps this schema and the YAML files in step.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from coxq_torchrl.envs import available_envs
+from coxq_torchrl.envs import available_envs, get_task
 from coxq_torchrl.objectives.bounds import cvar_tail_size
 
 __all__ = ["ConfigError", "validate_config", "SCHEMA"]
@@ -87,6 +92,18 @@ def _mapping(v):
     return None if isinstance(v, Mapping) else "a mapping"
 
 
+def _env_name(v):
+    # Read at validation time: tasks registered after import (plugins, tests) are valid too.
+    return None if v in available_envs() else f"one of {available_envs()}"
+
+
+def _num_or_null(lo: float) -> Check:
+    def check(v):
+        return None if v is None else _num(lo)(v)
+
+    return check
+
+
 def _device(v):
     if isinstance(v, str) and (v == "cpu" or v == "cuda" or v.startswith("cuda:")):
         return None
@@ -99,9 +116,9 @@ SCHEMA: dict[str, Any] = {
     "threads": _int(1),
     "frames": _int(1),
     "env": {
-        "name": _choice(*available_envs()),
-        "cost_limit": _num(0),
-        "horizon": _int(1),
+        "name": _env_name,
+        "cost_limit": _num_or_null(0),
+        "horizon": _positive_int_or_null,
         "gamma": _num(0, 1, hi_open=True),
         "kwargs": _mapping,
     },
@@ -163,7 +180,12 @@ SCHEMA: dict[str, Any] = {
         "project": lambda v: None if isinstance(v, str) and v else "a non-empty string",
         "exp_name": _str_or_null,
     },
-    "checkpoint": {"every_frames": _int(0), "replay_buffer": _bool, "resume": _str_or_null},
+    "checkpoint": {
+        "every_frames": _int(0),
+        "keep": _int(1),
+        "replay_buffer": _bool,
+        "resume": _str_or_null,
+    },
     "progress_bar": _bool,
 }
 
@@ -190,6 +212,52 @@ def _walk(schema: Mapping[str, Any], cfg: Mapping[str, Any], prefix: str) -> Non
         allowed = check(value)
         if allowed is not None:
             raise ConfigError(f"config key {name!r} must be {allowed}, got {value!r}.")
+
+
+def _resolve_task_constants(cfg: dict[str, Any]) -> None:
+    """Fill ``env.horizon`` and ``env.cost_limit`` from the task registry (their one source).
+
+    ``env.cost_limit`` (D) is only read by the learner and the logs, so any value given
+    reaches every place that uses it. The horizon is the env's truncation limit: a value other
+    than the one the env will use (the registry's, or ``env.kwargs.horizon`` for tasks that
+    take one) would silently cut evaluation short or mis-scale d, so it is rejected.
+    """
+    env = cfg["env"]
+    task = get_task(env["name"])
+    actual = env["kwargs"].get("horizon", task.horizon)
+    if env["horizon"] is not None and env["horizon"] != actual:
+        source = (
+            "env.kwargs.horizon" if "horizon" in env["kwargs"] else "its entry in the task registry"
+        )
+        raise ConfigError(
+            f"env.horizon={env['horizon']} but {env['name']} truncates its episodes at "
+            f"{actual} steps ({source}); leave env.horizon unset (null) or set it to {actual}."
+        )
+    env["horizon"] = actual
+    if env["cost_limit"] is None:
+        env["cost_limit"] = float(task.cost_limit)
+
+
+def _trains_something(cfg: Mapping[str, Any]) -> None:
+    """Reject settings under which no gradient update would ever happen."""
+    frames, batch = cfg["frames"], cfg["optim"]["batch_size"]
+    warmup, size = cfg["collector"]["warmup_frames"], cfg["replay"]["size"]
+    if warmup >= frames:
+        raise ConfigError(
+            f"collector.warmup_frames={warmup} >= frames={frames}: the whole run would be "
+            f"random warm-up and nothing would be trained; lower collector.warmup_frames "
+            f"below frames."
+        )
+    if size is not None and batch > size:
+        raise ConfigError(
+            f"optim.batch_size={batch} > replay.size={size}: the buffer never holds a "
+            f"batch, so nothing would be trained; use optim.batch_size <= replay.size."
+        )
+    if batch > frames:
+        raise ConfigError(
+            f"optim.batch_size={batch} > frames={frames}: the buffer never holds a batch, "
+            f"so nothing would be trained; use optim.batch_size <= frames."
+        )
 
 
 def _cross_checks(cfg: Mapping[str, Any]) -> None:
@@ -262,13 +330,23 @@ def _cross_checks(cfg: Mapping[str, Any]) -> None:
             raise ConfigError(f"device={cfg['device']!r} asked for but CUDA is not available.")
 
 
-def validate_config(cfg: DictConfig | Mapping[str, Any]) -> dict[str, Any]:
+def validate_config(cfg: DictConfig | Mapping[str, Any], whole: bool = True) -> dict[str, Any]:
     """Check a composed config and return it as a plain (resolved) dict.
+
+    ``env.horizon`` and ``env.cost_limit`` left null are filled in from the task registry.
+    ``whole=False`` checks each key alone and skips the checks between keys (used for the
+    command line of a resumed run, whose saved config supplies the rest).
 
     Raises:
         ConfigError: the first problem found, naming the key and the value.
     """
-    plain = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else cfg
+    if isinstance(cfg, DictConfig):
+        plain = OmegaConf.to_container(cfg, resolve=True)
+    else:
+        plain = copy.deepcopy(dict(cfg))
     _walk(SCHEMA, plain, "")
-    _cross_checks(plain)
+    _resolve_task_constants(plain)
+    if whole:
+        _trains_something(plain)
+        _cross_checks(plain)
     return plain

@@ -1,0 +1,76 @@
+"""Configs that would train nothing are rejected before anything is built, and the task's
+horizon and cost limit come from the task registry (an override reaches the env or fails)."""
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from coxq_torchrl.envs import available_envs, get_task
+from coxq_torchrl.trainers import ConfigError, Trainer, builders, validate_config
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def cfg(*overrides):
+    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+        return compose("config", list(overrides))
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["optim.batch_size=512", "replay.size=300"],
+     r"optim.batch_size=512 > replay.size=300: the buffer never holds a batch"),
+    (["env=ToyHazard-v0", "frames=2000", "collector.warmup_frames=1000", "optim.batch_size=4000"],
+     r"optim.batch_size=4000 > frames=2000"),
+    (["frames=5000"], r"collector.warmup_frames=10000 >= frames=5000: the whole run would be "
+                      r"random warm-up"),
+    (["frames=10000"], r"collector.warmup_frames=10000 >= frames=10000"),
+    (["env=ToyHazard-v0", "env.horizon=10"],
+     r"env.horizon=10 but ToyHazard-v0 truncates its episodes at 50 steps \(its entry in the "
+     r"task registry\)"),
+    (["env=ToyHazard-v0", "env.horizon=50", "+env.kwargs.horizon=20"],
+     r"env.horizon=50 but ToyHazard-v0 truncates its episodes at 20 steps \(env.kwargs.horizon\)"),
+])
+def test_configs_that_train_nothing_are_rejected_before_building(overrides, message,
+                                                                 monkeypatch, tmp_path):
+    def fail(*args, **kwargs):
+        raise AssertionError("an env was built before validation")
+
+    monkeypatch.setattr(builders, "make_train_env", fail)
+    with pytest.raises(ConfigError, match=message):
+        Trainer(cfg(*overrides), tmp_path)
+
+
+def test_horizon_and_cost_limit_come_from_the_registry():
+    for env in ["ToyHazard-v0", "SafetyHopperVelocity-v1", "SafetyPointGoal1-v0",
+                "SafeCheetahRun-dmc"]:
+        resolved = validate_config(cfg(f"env={env}"))["env"]
+        task = get_task(env)
+        assert (resolved["horizon"], resolved["cost_limit"]) == (task.horizon, task.cost_limit)
+
+
+def test_env_configs_do_not_repeat_the_registry():
+    for path in (REPO / "configs" / "env").glob("*.yaml"):
+        text = path.read_text()
+        for key in ("horizon", "cost_limit"):
+            lines = [ln for ln in text.splitlines() if ln.startswith(f"{key}:")]
+            assert all(ln.split("#")[0].split(":")[1].strip() == "null" for ln in lines), path
+
+
+def test_a_horizon_kwarg_reaches_the_env_and_the_config():
+    resolved = validate_config(cfg("env=ToyHazard-v0", "+env.kwargs.horizon=20"))["env"]
+    assert resolved["horizon"] == 20
+    assert builders.cost_limit_q({"env": resolved}) == pytest.approx((2.0 / 20) / (1 - 0.95))
+
+
+def test_a_cost_limit_override_reaches_the_learner():
+    resolved = validate_config(cfg("env=ToyHazard-v0", "env.cost_limit=4.0"))
+    assert resolved["env"]["cost_limit"] == 4.0
+    assert builders.cost_limit_q(resolved) == pytest.approx((4.0 / 50) / 0.05)
+
+
+def test_every_env_config_validates():
+    names = {p.stem for p in (REPO / "configs" / "env").glob("[!_]*.yaml")}
+    assert names <= set(available_envs())
+    for name in sorted(names):
+        validate_config(cfg(f"env={name}"))
