@@ -12,7 +12,13 @@ from dataclasses import dataclass, field
 
 from tensordict import TensorDictBase
 
-__all__ = ["METRICS", "TrainMetrics", "loss_metrics", "metrics_table_markdown"]
+__all__ = [
+    "MAY_BE_UNDEFINED",
+    "METRICS",
+    "TrainMetrics",
+    "loss_metrics",
+    "metrics_table_markdown",
+]
 
 # name -> (when it is logged, formula / meaning)
 METRICS: dict[str, tuple[str, str]] = {
@@ -56,6 +62,19 @@ METRICS: dict[str, tuple[str, str]] = {
     "time/eval_s": ("log", "seconds spent evaluating since the start"),
     "time/updates": ("log", "gradient updates done so far"),
 }
+
+# Metrics that have no value in some log intervals (no training episode ended, no policy step
+# with exploration diagnostics since the last log, an empty budget window in this process):
+# they are not written then, a gap in their CSV. Any other non-finite metric stops training.
+MAY_BE_UNDEFINED = frozenset({
+    "train/episode_return",
+    "train/episode_cost",
+    "cox/cap_violated_frac",
+    "cox/mgda_active_frac",
+    "cox/eta_mean",
+    "cox/shift_norm_mean",
+    "cox/recent_cost",
+})
 
 _LOSS_KEYS = {
     "loss_actor": "loss/actor",

@@ -1,7 +1,17 @@
 """Transforms: the canonical cost entry, episode sums, and the exploration budget."""
 
 from coxq_torchrl.transforms.cost_budget import CostRecentBudget
-from coxq_torchrl.transforms.cost_signal import CostSignal, missing_cost_error
+from coxq_torchrl.transforms.cost_signal import (
+    CostSignal,
+    NonFiniteSignalError,
+    missing_cost_error,
+)
 from coxq_torchrl.transforms.episode_sum import EpisodeSum
 
-__all__ = ["CostRecentBudget", "CostSignal", "EpisodeSum", "missing_cost_error"]
+__all__ = [
+    "CostRecentBudget",
+    "CostSignal",
+    "EpisodeSum",
+    "NonFiniteSignalError",
+    "missing_cost_error",
+]

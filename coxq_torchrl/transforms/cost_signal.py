@@ -8,7 +8,28 @@ from tensordict.utils import NestedKey
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-__all__ = ["CostSignal", "missing_cost_error"]
+__all__ = ["CostSignal", "NonFiniteSignalError", "missing_cost_error"]
+
+
+class NonFiniteSignalError(ValueError):
+    """An env emitted a NaN or infinite reward, cost or observation.
+
+    Attributes:
+        key: the entry that is not finite.
+        env_index: the index (in the env's batch dims) of the first env that emitted it, an
+            ``int`` for one batch dim, a tuple for several, ``None`` for an unbatched env.
+    """
+
+    def __init__(self, message: str, key: NestedKey, env_index) -> None:
+        super().__init__(message)
+        self.key, self.env_index = key, env_index
+
+
+def _first_bad(value: torch.Tensor, batch_dims: int):
+    """Index (over the batch dims) and the value of the first non-finite element."""
+    pos = tuple(int(i) for i in (~torch.isfinite(value)).nonzero()[0])
+    index = pos[:batch_dims]
+    return (None if not index else index[0] if len(index) == 1 else index), value[pos].item()
 
 
 def missing_cost_error(key: NestedKey, where: str) -> KeyError:
@@ -34,6 +55,11 @@ class CostSignal(Transform):
     leading dims. Downstream code (losses, budgets, episode sums) assumes one form, so this
     transform casts the entry to float32 and reshapes it to the reward's shape (trailing dim 1),
     in the step output and at reset (DESIGN.md §3). The observation spec is rewritten to match.
+
+    A non-finite cost, reward or observation is an error too (:class:`NonFiniteSignalError`,
+    naming the key, the env index and its episode step), because one NaN reaching the critics
+    makes every later number NaN while the summed cost looks perfectly safe. It costs one
+    ``isfinite`` reduction per floating-point entry per step.
 
     A missing cost is an error, never a zero: building the transformed spec fails with a
     ``KeyError`` if the parent env does not declare the key, and so does a step or reset whose
@@ -84,14 +110,39 @@ class CostSignal(Transform):
         data.set(self.cost_key, cost.to(torch.float32).reshape(shape))
         return data
 
+    def _check_finite(self, data: TensorDictBase, where: str, step_td=None) -> None:
+        """Raise :class:`NonFiniteSignalError` on the first non-finite floating-point entry."""
+        for key, value in data.items(True, True):
+            if not (isinstance(value, torch.Tensor) and value.is_floating_point()):
+                continue
+            if bool(torch.isfinite(value).all()):
+                continue
+            index, bad = _first_bad(value, data.batch_dims)
+            step = ""
+            if step_td is not None and "step_count" in step_td.keys():
+                count = step_td.get("step_count")
+                count = count if index is None else count[index]
+                step = f", episode step {int(count.reshape(-1)[0]) + 1}"
+            env = "" if index is None else f" at env index {index}"
+            kind = "cost" if key == self.cost_key else (
+                "reward" if key == self.reward_key else "observation")
+            raise NonFiniteSignalError(
+                f"non-finite {kind} {key!r} ({bad}) in {where}{env}{step}: the environment "
+                f"diverged or emitted an invalid value",
+                key,
+                index,
+            )
+
     def _step(
         self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
     ) -> TensorDictBase:
+        self._check_finite(next_tensordict, "the step output", tensordict)
         return self._canonical(next_tensordict, "the step output")
 
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
+        self._check_finite(tensordict_reset, "the reset output")
         return self._canonical(tensordict_reset, "the reset output")
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
