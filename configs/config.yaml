@@ -44,8 +44,14 @@ logger:
   exp_name: null           # run name; null = <algo>_<env>_seed<seed>
 
 checkpoint:
-  every_frames: 50000  # write a checkpoint after this many transitions (0 = never)
+  every_frames: 50000  # also write a checkpoint every this many transitions (0 = only the final)
+  keep: 2              # newest checkpoints kept on disk (a damaged one falls back to the next)
   replay_buffer: true  # include the replay buffer (needed for an exact resume)
-  resume: null         # path of a run dir (or its checkpoint.pt) to continue
+  resume: null         # a run dir (or one of its checkpoints/frames_N dirs) to continue
 
 progress_bar: true     # tqdm bar with return, cost and frames/s
+
+hydra:
+  callbacks:
+    validate_sweep:    # a multirun validates every job's config before the first one starts
+      _target_: coxq_torchrl.trainers.sweep_check.ValidateSweep
