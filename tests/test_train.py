@@ -80,8 +80,8 @@ def test_navigation_preset():
 
 
 def test_command_line_beats_the_preset():
-    cfg = validate_config(compose_cfg(["env=ToyHazard-v0", "preset=toy", "frames=123"]))
-    assert cfg["frames"] == 123 and cfg["collector"]["num_envs"] == 4
+    cfg = validate_config(compose_cfg(["env=ToyHazard-v0", "preset=toy", "frames=1234"]))
+    assert cfg["frames"] == 1234 and cfg["collector"]["num_envs"] == 4
 
 
 def test_schema_matches_the_yaml_keys():
@@ -319,7 +319,9 @@ def test_resume_rejects_a_different_algo(tmp_path):
         trainer.run()
     finally:
         trainer.close()
-    with pytest.raises(ValueError, match="resume with the same algo and env config"):
+    with pytest.raises(ConfigError, match=r"differing keys: .*algo.exploration.mode: checkpoint "
+                                          r"'cox', requested 'optimistic'; algo.name: "
+                                          r"checkpoint 'coxq', requested 'orac'"):
         Trainer(tiny("orac", f"checkpoint.resume={tmp_path}"), tmp_path / "other")
 
 
@@ -368,7 +370,7 @@ def test_driving_exploration_options_validate_and_reach_the_module(tmp_path):
     for algo in ALGOS:
         validate_config(compose_cfg([f"algo={algo}", "preset=driving"]))
     trainer = Trainer(tiny("coxq", "algo.exploration.mgda=always",
-                           "algo.exploration.rising_step=zero", "frames=40",
+                           "algo.exploration.rising_step=zero", "frames=60",
                            "logger.backend=", "eval.every_frames=0"), tmp_path)
     try:
         assert (trainer.policy.mgda, trainer.policy.rising_step) == ("always", "zero")

@@ -21,21 +21,26 @@ from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs.batched_envs import BatchedEnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
 from torchrl.weight_update import SharedMemWeightSyncScheme
-from tqdm.auto import tqdm
 
 from coxq_torchrl.envs.state import UnsupportedEnvState, get_env_state, set_env_state
 from coxq_torchrl.trainers import builders
 from coxq_torchrl.trainers.checkpoint import (
     latest_checkpoint,
     load_checkpoint_state,
+    load_replay,
     save_checkpoint,
 )
 from coxq_torchrl.trainers.config import validate_config
-from coxq_torchrl.trainers.metrics import METRICS, TrainMetrics, loss_metrics
-from coxq_torchrl.transforms import CostRecentBudget
+from coxq_torchrl.trainers.guards import TrainingDiverged, check_update, collection_error
+from coxq_torchrl.trainers.metrics import MAY_BE_UNDEFINED, METRICS, TrainMetrics, loss_metrics
+from coxq_torchrl.trainers.progress import make_progress_bar, restart_rate
+from coxq_torchrl.trainers.resume import resume_config
+from coxq_torchrl.trainers.signals import Interrupted, StopOnSignal
+from coxq_torchrl.transforms import CostRecentBudget, NonFiniteSignalError
 from coxq_torchrl.utils import seed_everything
 
 __all__ = ["Trainer"]
@@ -51,6 +56,11 @@ class Trainer:
             before anything is built.
         run_dir: where logs, checkpoints and (with ``replay.memmap``) the buffer go. With
             ``checkpoint.resume`` set, the resumed run's directory is used instead.
+        overrides: with ``checkpoint.resume``, the command-line overrides of this call
+            (``key=value`` strings): the run continues with its saved config and takes only
+            these keys from ``cfg``, if they are safe to change
+            (:data:`~coxq_torchrl.trainers.resume.SAFE_ON_RESUME`). ``None``: every key of
+            ``cfg`` must match the saved config, except the safe ones.
 
     Examples:
         >>> from hydra import compose, initialize_config_dir  # doctest: +SKIP
@@ -59,13 +69,27 @@ class Trainer:
         >>> Trainer(cfg, run_dir="runs/demo").run()  # doctest: +SKIP
     """
 
-    def __init__(self, cfg: DictConfig | dict[str, Any], run_dir: str | Path) -> None:
-        self.cfg = cfg = validate_config(cfg)
-        resume = cfg["checkpoint"]["resume"]
+    def __init__(
+        self,
+        cfg: DictConfig | dict[str, Any],
+        run_dir: str | Path,
+        overrides: list[str] | None = None,
+    ) -> None:
+        resume = cfg["checkpoint"]["resume"] if "checkpoint" in cfg else None
         self.resume_from = latest_checkpoint(resume) if resume else None
+        self._resume_state = load_checkpoint_state(self.resume_from) if resume else None
+        if self._resume_state is None:
+            cfg = validate_config(cfg)
+        else:
+            requested = validate_config(cfg, whole=False)
+            cfg = validate_config(resume_config(self._resume_state["config"], requested, overrides))
+        self.cfg = cfg
         # A resumed run keeps writing into the run it continues (<run>/checkpoints/frames_N).
         self.run_dir = self.resume_from.parent.parent if self.resume_from else Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        # The newest intact checkpoint on disk: named when training diverges.
+        self.last_checkpoint: Path | None = self.resume_from
+        self.last_eval: dict[str, float] = {}
         torch.set_num_threads(cfg["threads"])
         self.device = torch.device(cfg["device"])
         seed_everything(cfg["seed"])
@@ -75,7 +99,6 @@ class Trainer:
         self.actor, self.loss, self.updater = builders.make_loss(cfg, self.train_env, self.device)
         self.policy = builders.make_policy(cfg, self.actor, self.loss)
         self.optimizers = builders.make_optimizers(cfg, self.loss)
-        self._resume_state = load_checkpoint_state(self.resume_from) if self.resume_from else None
         self.replay = self._make_replay()
         self.cost_limit_q = builders.cost_limit_q(cfg)
         self.frames = 0
@@ -152,6 +175,7 @@ class Trainer:
         cfg, col = self.cfg, self.cfg["collector"]
         remaining = cfg["frames"] - self.frames
         fpb = min(col["frames_per_batch"], max(remaining, col["num_envs"]))
+        self._frames_per_batch = fpb
         common = dict(
             frames_per_batch=fpb,
             total_frames=remaining,
@@ -180,7 +204,11 @@ class Trainer:
     def state_dict(self, collector) -> dict[str, Any]:
         """Everything an exact resume needs, except the replay buffer (saved beside it)."""
         env_state, carrier = None, None
-        if not self.cfg["collector"]["workers"]:
+        base = self.train_env.base_env
+        # The collector closes the env after its last batch; a closed batched env has no
+        # copies left to read (the final checkpoint then resumes with fresh episodes).
+        closed = isinstance(base, BatchedEnvBase) and base.is_closed
+        if not self.cfg["collector"]["workers"] and not closed:
             try:
                 env_state = get_env_state(self.train_env)
                 carrier = getattr(collector, "_carrier", None)
@@ -200,6 +228,12 @@ class Trainer:
             "carrier": carrier,
             "metrics": self.metrics.state_dict(),
             "timers": dict(self.timers),
+            "last_eval": dict(self.last_eval),
+            "actor": {
+                "state_dict": self.actor.state_dict(),
+                "obs_dim": self.train_env.observation_spec["observation"].shape[-1],
+                "action_spec": self.train_env.action_spec_unbatched.cpu(),
+            },
             "rng": {
                 "python": random.getstate(),
                 "numpy": np.random.get_state(),
@@ -210,12 +244,6 @@ class Trainer:
         }
 
     def _load_learner_state(self, state: dict[str, Any]) -> None:
-        if state["config"]["algo"] != self.cfg["algo"] or state["config"]["env"] != self.cfg["env"]:
-            raise ValueError(
-                f"checkpoint.resume: the checkpoint was written by algo "
-                f"{state['config']['algo']['name']!r} on env {state['config']['env']['name']!r} "
-                f"with other settings; resume with the same algo and env config."
-            )
         self.loss.load_state_dict(state["loss"])
         for name, opt in self.optimizers.items():
             opt.load_state_dict(state["optimizers"][name])
@@ -224,10 +252,8 @@ class Trainer:
         self.evals, self.utd_carry = state["evals"], state["utd_carry"]
         self.metrics.load_state_dict(state["metrics"])
         self.timers.update(state["timers"])
-        replay_dir = self.resume_from / "replay"
-        if replay_dir.is_dir():
-            self.replay.loads(replay_dir)
-        else:
+        self.last_eval = dict(state.get("last_eval", {}))
+        if not load_replay(self.replay, self.resume_from):
             log.warning("resuming without a saved replay buffer: the run will not be exact")
 
     def _load_collector_state(self, collector, state: dict[str, Any]) -> None:
@@ -263,6 +289,8 @@ class Trainer:
         for _ in range(n_updates):
             sample = self.replay.sample().to(self.device)
             out = self._grad_step(sample)
+            check_update(out, self.optimizers, frame=self.frames, update=self.updates,
+                         last_checkpoint=self.last_checkpoint)
             for opt in self.optimizers.values():
                 opt.step()
                 opt.zero_grad(set_to_none=True)
@@ -285,17 +313,26 @@ class Trainer:
         first = torch.where(done.any(-1), done.float().argmax(-1), done.shape[-1] - 1)
         rows = torch.arange(k)
         self.evals += 1
-        return {
+        self.last_eval = {
             "eval/return": td.get(("next", "episode_reward"))[rows, first].mean().item(),
             "eval/cost": td.get(("next", "episode_cost"))[rows, first].mean().item(),
             "eval/episode_length": (first + 1).float().mean().item(),
         }
+        return dict(self.last_eval)
 
     def _log(self, values: dict[str, float]) -> None:
-        row = {k: v for k, v in values.items() if not (isinstance(v, float) and math.isnan(v))}
-        unknown = set(row) - set(METRICS)
+        unknown = set(values) - set(METRICS)
         if unknown:
             raise RuntimeError(f"undocumented metrics {sorted(unknown)}; add them to METRICS.")
+        bad = sorted(k for k, v in values.items() if not math.isfinite(v)
+                     and not (math.isnan(v) and k in MAY_BE_UNDEFINED))
+        if bad:
+            raise TrainingDiverged(
+                f"non-finite metrics {bad} at frame {self.frames}; training stopped, the last "
+                f"good checkpoint is {self.last_checkpoint}."
+            )
+        # NaN = not defined in this interval (no episode ended, ...): a gap in the CSV.
+        row = {k: v for k, v in values.items() if not math.isnan(v)}
         self.history.append({"frames": self.frames, **row})
         if self.logger is not None:
             for name, value in row.items():
@@ -319,16 +356,51 @@ class Trainer:
         })
         return values
 
-    def _checkpoint(self, collector) -> None:
+    def _checkpoint(self, collector) -> Path:
         replay = self.replay if self.cfg["checkpoint"]["replay_buffer"] else None
-        save_checkpoint(self.run_dir, self.frames, self.state_dict(collector), replay)
+        self.last_checkpoint = save_checkpoint(
+            self.run_dir, self.frames, self.state_dict(collector), replay,
+            keep=self.cfg["checkpoint"]["keep"],
+        )
+        return self.last_checkpoint
+
+    def _collect(self, collector):
+        """The collector's batches; a non-finite env output stops training with its frame."""
+        it = iter(collector)
+        while True:
+            try:
+                batch = next(it)
+            except StopIteration:
+                return
+            except NonFiniteSignalError as err:
+                raise collection_error(
+                    err, frames_before=self.frames,
+                    frames_per_batch=self._frames_per_batch,
+                    num_envs=self.cfg["collector"]["num_envs"],
+                    last_checkpoint=self.last_checkpoint,
+                ) from None
+            yield batch
 
     # ------------------------------------------------------------------ run
+    @property
+    def finished(self) -> bool:
+        """Whether ``frames`` transitions were collected (a resumed finished run is)."""
+        return self.frames >= self.cfg["frames"]
+
     def run(self) -> list[dict[str, float]]:
-        """Train until ``frames`` transitions were collected; returns the logged rows."""
+        """Train until ``frames`` transitions were collected; returns the logged rows.
+
+        A final checkpoint is written when training ends. On SIGINT or SIGTERM the current
+        step finishes, a checkpoint is written and :class:`Interrupted` is raised.
+
+        Raises:
+            TrainingDiverged: a non-finite env output, loss term, gradient or metric.
+            Interrupted: SIGINT or SIGTERM (after saving).
+        """
         cfg = self.cfg
-        if self.frames >= cfg["frames"]:
+        if self.finished:
             return self.history
+        self._wall_start = time.perf_counter()
         if self._resume_state is not None and self.cfg["logger"]["backend"] == "csv":
             self._truncate_csv_logs()
         collector = self._make_collector()
@@ -340,50 +412,80 @@ class Trainer:
             "ckpt": cfg["checkpoint"]["every_frames"],
         }
         next_at = {k: (self.frames // v + 1) * v if v else math.inf for k, v in every.items()}
-        bar = tqdm(total=cfg["frames"], initial=self.frames, disable=not cfg["progress_bar"],
-                   unit="frames", dynamic_ncols=True)
+        warmup = cfg["collector"]["warmup_frames"]
+        bar = make_progress_bar(cfg["frames"], self.frames, cfg["progress_bar"])
         window_start, window_frames = time.perf_counter(), self.frames
         ret = cost = math.nan
         try:
-            start = time.perf_counter()
-            for batch in collector:
-                self.timers["collect"] += time.perf_counter() - start
-                n = batch.numel()
-                self.frames += n
-                self.metrics.observe_batch(batch)
-                self._store(batch)
-                t0 = time.perf_counter()
-                self._update(n)
-                if cfg["collector"]["workers"]:
-                    collector.update_policy_weights_()
-                self.timers["update"] += time.perf_counter() - t0
-                if self.frames >= next_at["log"]:
-                    now = time.perf_counter()
-                    fps = (self.frames - window_frames) / max(now - window_start, 1e-9)
-                    window_start, window_frames = now, self.frames
-                    values = self._train_metrics(fps)
-                    ret = values.get("train/episode_return", ret)
-                    cost = values.get("train/episode_cost", cost)
-                    self._log(values)
-                    bar.set_postfix(ret=f"{ret:.1f}", cost=f"{cost:.1f}", fps=f"{fps:.0f}")
-                    next_at["log"] += every["log"]
-                if self.eval_env is not None and self.frames >= next_at["eval"]:
-                    t0 = time.perf_counter()
-                    values = self.evaluate()
-                    self.timers["eval"] += time.perf_counter() - t0
-                    self._log(values)
-                    next_at["eval"] += every["eval"]
-                if self.frames >= next_at["ckpt"]:
-                    self._checkpoint(collector)
-                    next_at["ckpt"] += every["ckpt"]
-                bar.update(n)
+            with StopOnSignal() as stop:
                 start = time.perf_counter()
+                for batch in self._collect(collector):
+                    self.timers["collect"] += time.perf_counter() - start
+                    n = batch.numel()
+                    in_warmup = self.frames < warmup
+                    self.frames += n
+                    self.metrics.observe_batch(batch)
+                    self._store(batch)
+                    t0 = time.perf_counter()
+                    self._update(n)
+                    if cfg["collector"]["workers"]:
+                        collector.update_policy_weights_()
+                    self.timers["update"] += time.perf_counter() - t0
+                    if self.frames >= next_at["log"]:
+                        now = time.perf_counter()
+                        fps = (self.frames - window_frames) / max(now - window_start, 1e-9)
+                        window_start, window_frames = now, self.frames
+                        values = self._train_metrics(fps)
+                        ret = values.get("train/episode_return", ret)
+                        cost = values.get("train/episode_cost", cost)
+                        self._log(values)
+                        bar.set_postfix(ret=f"{ret:.1f}", cost=f"{cost:.1f}", fps=f"{fps:.0f}")
+                        next_at["log"] += every["log"]
+                    if self.eval_env is not None and self.frames >= next_at["eval"]:
+                        t0 = time.perf_counter()
+                        values = self.evaluate()
+                        self.timers["eval"] += time.perf_counter() - t0
+                        self._log(values)
+                        next_at["eval"] += every["eval"]
+                    if self.frames >= next_at["ckpt"] or self.finished:  # final one too
+                        self._checkpoint(collector)
+                        next_at["ckpt"] = (self.frames // every["ckpt"] + 1) * every["ckpt"] \
+                            if every["ckpt"] else math.inf
+                    bar.update(n)
+                    if in_warmup and self.frames >= warmup:
+                        restart_rate(bar)
+                    if stop.signum is not None:
+                        if self.last_checkpoint is None or self.last_checkpoint.name != (
+                            f"frames_{self.frames}"
+                        ):
+                            self._checkpoint(collector)
+                        log.warning("stopped by signal %d at frame %d; checkpoint %s",
+                                    stop.signum, self.frames, self.last_checkpoint)
+                        raise Interrupted(stop.signum, self.last_checkpoint)
+                    start = time.perf_counter()
         finally:
             bar.close()
             collector.shutdown()
             if self.logger is not None and hasattr(self.logger, "close"):
                 self.logger.close()
         return self.history
+
+    def summary(self) -> dict[str, Any]:
+        """The end-of-training numbers: last evaluation vs D, collection cost vs the budget."""
+        totals = self.metrics
+        return {
+            "frames": self.frames,
+            "updates": self.updates,
+            "eval_return": self.last_eval.get("eval/return", math.nan),
+            "eval_cost": self.last_eval.get("eval/cost", math.nan),
+            "cost_limit": self.cfg["env"]["cost_limit"],
+            "cumulative_cost": totals.cumulative_cost,
+            "budget_cumulative": self.cfg["env"]["cost_limit"] * totals.episodes,
+            "episodes": totals.episodes,
+            "wall_s": time.perf_counter() - getattr(self, "_wall_start", time.perf_counter()),
+            "run_dir": str(self.run_dir),
+            "checkpoint": None if self.last_checkpoint is None else str(self.last_checkpoint),
+        }
 
     def close(self) -> None:
         """Release the envs (worker processes of batched envs)."""
@@ -400,3 +502,4 @@ class _EnvFactory:
 
     def __call__(self):
         return builders.make_train_env(self.cfg, seed=self.seed)
+

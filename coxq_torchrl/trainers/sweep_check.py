@@ -1,0 +1,63 @@
+"""Validate every job of a hydra multirun before the first one starts.
+
+Without this, a bad value in a sweep (``-m optim.batch_size=256,0``) is found only when its
+job starts, possibly hours into the sweep. ``configs/config.yaml`` registers
+:class:`ValidateSweep` as a hydra callback: at ``on_multirun_start`` it expands the sweep the
+way hydra's basic sweeper does, composes each job's config and runs
+:func:`~coxq_torchrl.trainers.validate_config` on it; if any job is invalid, the sweep stops
+before launching anything, listing every bad job with its overrides and the error.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from hydra.experimental.callback import Callback
+from omegaconf import DictConfig, OmegaConf
+
+__all__ = ["ValidateSweep", "sweep_jobs"]
+
+log = logging.getLogger(__name__)
+
+
+def sweep_jobs(task_overrides: list[str], config_loader) -> list[list[str]]:
+    """The override list of each job of a sweep, in hydra's basic-sweeper order."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parsed = OverridesParser.create(config_loader=config_loader).parse_overrides(task_overrides)
+    return [list(job) for chunk in BasicSweeper.split_arguments(parsed, None) for job in chunk]
+
+
+class ValidateSweep(Callback):
+    """Hydra callback: every job's config is validated before the multirun launches any."""
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        from hydra.core.global_hydra import GlobalHydra
+
+        from coxq_torchrl.trainers.config import ConfigError, validate_config
+
+        loader = GlobalHydra.instance().config_loader()
+        overrides = list(OmegaConf.to_container(config.hydra.overrides.task, resolve=False))
+        jobs = sweep_jobs(overrides, loader)
+        bad = []
+        common = set.intersection(*(set(job) for job in jobs))
+        for num, job in enumerate(jobs):
+            try:
+                cfg = loader.load_sweep_config(config, job)
+                with_hydra = OmegaConf.to_container(cfg, resolve=False)
+                with_hydra.pop("hydra", None)
+                plain = OmegaConf.to_container(OmegaConf.create(with_hydra), resolve=True)
+                resuming = bool(plain.get("checkpoint", {}).get("resume"))
+                # A resumed job is checked against its checkpoint when it starts.
+                validate_config(plain, whole=not resuming)
+            except (ConfigError, ValueError) as err:
+                swept = " ".join(o for o in job if o not in common)
+                bad.append(f"job {num} ({swept}): {err}")
+        if bad:
+            raise SystemExit(
+                f"invalid config in {len(bad)} of {len(jobs)} sweep jobs, none started:\n  "
+                + "\n  ".join(bad)
+            )
+        log.info("validated the configs of all %d sweep jobs", len(jobs))

@@ -1,0 +1,48 @@
+"""The progress bar's ETA uses the rate after the warm-up; the end-of-training summary."""
+
+import io
+import math
+from pathlib import Path
+
+from hydra import compose, initialize_config_dir
+
+from coxq_torchrl.trainers import Trainer
+from coxq_torchrl.trainers import trainer as trainer_module
+from coxq_torchrl.trainers.progress import make_progress_bar, restart_rate
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_restart_rate_forgets_the_warmup():
+    bar = make_progress_bar(1000, 0, enabled=True, file=io.StringIO())
+    bar.update(400)
+    bar.start_t -= 100.0  # pretend the warm-up took 100 s
+    restart_rate(bar)
+    bar.update(10)
+    d = bar.format_dict
+    # tqdm's rate is (n - initial) / elapsed: 10 frames since the warm-up, not 410.
+    assert d["initial"] == 400 and d["n"] == 410 and d["elapsed"] < 5
+    bar.close()
+
+
+def test_trainer_restarts_the_rate_when_the_warmup_ends(tmp_path, monkeypatch):
+    seen = []
+    monkeypatch.setattr(trainer_module, "restart_rate", lambda bar: seen.append(bar.n))
+    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+        cfg = compose("config", [
+            "env=ToyHazard-v0", "frames=80", "collector.warmup_frames=40",
+            "collector.num_envs=2", "collector.frames_per_batch=2", "eval.every_frames=40",
+            "eval.episodes=2", "algo.hidden=[16,16]", "algo.num_qvalue_nets=2",
+            "optim.batch_size=16", "logger.backend=", "checkpoint.every_frames=0"])
+    trainer = Trainer(cfg, tmp_path)
+    try:
+        trainer.run()
+    finally:
+        trainer.close()
+    assert seen == [40]
+    s = trainer.summary()
+    assert s["frames"] == 80 and s["updates"] == 80 - 40 + 2
+    assert math.isfinite(s["eval_return"]) and s["cost_limit"] == 2.0
+    assert s["budget_cumulative"] == 2.0 * s["episodes"]
+    assert s["checkpoint"] == str(tmp_path / "checkpoints" / "frames_80")
+    assert s["run_dir"] == str(tmp_path) and s["wall_s"] > 0

@@ -1,0 +1,136 @@
+"""Resume from the run dir alone (its saved config, safe overrides only), logs that continue
+in the same run dir, finished runs, and SIGINT/SIGTERM: save, say where, exit 130/143."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from coxq_torchrl.trainers import ConfigError, Trainer
+from coxq_torchrl.trainers.checkpoint import latest_checkpoint
+from coxq_torchrl.trainers.resume import resume_config
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPT = REPO / "train_coxq.py"
+TINY = [
+    "env=ToyHazard-v0", "frames=120", "collector.warmup_frames=40", "collector.num_envs=2",
+    "collector.frames_per_batch=2", "eval.every_frames=60", "eval.episodes=2",
+    "logger.log_every_frames=20", "checkpoint.every_frames=0", "algo.hidden=[16,16]",
+    "algo.num_qvalue_nets=2", "optim.batch_size=16", "progress_bar=false",
+    "logger.backend=csv",
+]
+
+
+def script(args, tmp_path, timeout=180):
+    return subprocess.run([sys.executable, str(SCRIPT), *args], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=timeout,
+                          env=dict(os.environ, PYTHONPATH=str(REPO)))
+
+
+def steps(run_dir: Path, metric: str) -> list[int]:
+    csv = next(run_dir.glob(f"logs/*/scalars/{metric}.csv"))
+    return [int(float(r.split(",")[0])) for r in csv.read_text().splitlines() if r]
+
+
+def test_resume_from_the_run_dir_alone(tmp_path):
+    run = tmp_path / "run"
+    proc = script([*TINY, f"hydra.run.dir={run}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = proc.stdout + proc.stderr
+    assert f"run dir {run}" in out
+    assert "final checkpoint" in out and str(run / "checkpoints" / "frames_120") in out
+    # Only the run dir and a longer run: everything else comes from the saved config (a
+    # fresh config would be the 1M-frame Hopper run).
+    proc = script([f"checkpoint.resume={run}", "frames=200",
+                   f"hydra.run.dir={tmp_path / 'call'}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = proc.stdout + proc.stderr
+    assert f"resuming run {run}" in out and "finished 200 frames" in out
+    assert steps(run, "train/cumulative_cost") == list(range(20, 201, 20))
+    assert steps(run, "eval/return") == [60, 120, 180]
+    assert len(list(run.glob("logs/*"))) == 1, "one run, one log folder"
+    assert "finished 200 frames" in (run / "train_coxq.log").read_text()
+    assert latest_checkpoint(run).name == "frames_200"
+
+    proc = script([f"checkpoint.resume={run}", f"hydra.run.dir={tmp_path / 'again'}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = proc.stdout + proc.stderr
+    assert f"run {run} already finished at 200 frames (frames=200); nothing to do" in out
+    assert "nan" not in out
+
+    proc = script([f"checkpoint.resume={run}", "algo=orac", "optim.lr_actor=0.1",
+                   f"hydra.run.dir={tmp_path / 'bad'}"], tmp_path)
+    assert proc.returncode == 1
+    assert "invalid config: checkpoint.resume: the run was trained with another config; " \
+           "differing keys: algo.exploration.budget.enabled: checkpoint True, requested " \
+           "False; algo.exploration.mode: checkpoint 'cox', requested 'optimistic'" \
+           in proc.stderr
+    assert "optim.lr_actor: checkpoint 0.001, requested 0.1" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_resume_config_keeps_the_saved_config_and_takes_safe_keys():
+    saved = {"frames": 100, "seed": 0, "env": {"name": "A", "kwargs": {"x": 1}},
+             "logger": {"log_every_frames": 10}, "checkpoint": {"resume": None, "keep": 2}}
+    requested = {"frames": 500, "seed": 3, "env": {"name": "B", "kwargs": {}},
+                 "logger": {"log_every_frames": 50}, "checkpoint": {"resume": "r", "keep": 2}}
+    out = resume_config(saved, requested, ["frames=500", "logger.log_every_frames=50",
+                                           "checkpoint.resume=r"])
+    assert out == {**saved, "frames": 500, "logger": {"log_every_frames": 50},
+                   "checkpoint": {"resume": "r", "keep": 2}}
+    with pytest.raises(ConfigError, match=r"differing keys: env.kwargs: checkpoint \{'x': 1\}, "
+                                          r"requested \{\}; env.name: .*seed: checkpoint 0"):
+        resume_config(saved, requested, None)
+    with pytest.raises(ConfigError, match=r"the override 'preset=toy' cannot be applied"):
+        resume_config(saved, requested, ["preset=toy"])
+
+
+def _start(tmp_path, run):
+    args = [*TINY, "frames=1000000", "checkpoint.every_frames=0", "eval.every_frames=0",
+            f"hydra.run.dir={run}"]
+    child = subprocess.Popen([sys.executable, str(SCRIPT), *args], cwd=tmp_path,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env=dict(os.environ, PYTHONPATH=str(REPO)))
+    csv = run / "logs"
+    deadline = time.monotonic() + 120
+    # Wait until training (not only the warm-up) runs: a loss has been logged.
+    while time.monotonic() < deadline and child.poll() is None:
+        if list(csv.glob("*/scalars/loss/qvalue.csv")):
+            break
+        time.sleep(0.1)
+    assert child.poll() is None, child.communicate()[1][-3000:]
+    return child
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_saves_and_exits_with_its_code(tmp_path, sig, code):
+    run = tmp_path / "run"
+    child = _start(tmp_path, run)
+    child.send_signal(sig)
+    out, err = child.communicate(timeout=60)
+    assert child.returncode == code, err[-3000:]
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err
+    ckpt = latest_checkpoint(run)
+    frames = int(ckpt.name.split("_")[1])
+    assert 40 < frames < 1_000_000
+    assert f"stopped by {signal.Signals(sig).name}; checkpoint saved at {ckpt}" in out + err
+    assert f"checkpoint.resume={run}" in out + err
+    # The saved state resumes where it stopped.
+    trainer = Trainer(_cfg([*TINY, f"checkpoint.resume={run}", f"frames={frames + 20}"]),
+                      tmp_path / "unused")
+    try:
+        assert trainer.frames == frames
+        trainer.run()
+        assert trainer.frames == frames + 20
+    finally:
+        trainer.close()
+
+
+def _cfg(overrides):
+    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+        return compose("config", [o for o in overrides if not o.startswith("hydra.")])
