@@ -1,5 +1,8 @@
 """Evaluate a policy on a driving task over many episodes in parallel processes.
 
+``coxq-eval`` evaluates a run on any task (driving outcome counts included); this command
+keeps the driving protocol's defaults and also evaluates the scripted baselines.
+
 The paper's driving table counts, over 2000 evaluation episodes, how often the agent collides,
 times out or reaches its goal, next to the mean return. This command does that for a trained
 run (its latest checkpoint, deterministic actor ``tanh(μ)``) or for a scripted baseline::
@@ -48,16 +51,9 @@ def _make_policy(policy: str, run_dir: str | None, env):
 
     if run_dir is None:
         return RouteFollowingPolicy(stationary=policy == "stationary")
-    import torch
+    from coxq_torchrl.policy import load_policy
 
-    from coxq_torchrl.trainers import builders
-    from coxq_torchrl.trainers.checkpoint import latest_checkpoint, load_checkpoint_state
-
-    state = load_checkpoint_state(latest_checkpoint(run_dir))
-    actor, loss, _ = builders.make_loss(state["config"], env, torch.device("cpu"))
-    # The actor's parameters are the loss's actor_network_params (shared storage).
-    loss.load_state_dict(state["loss"])
-    return actor
+    return load_policy(run_dir)
 
 
 def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:

@@ -1,0 +1,56 @@
+"""Load a trained policy from a run directory, without the loss or the critics."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from torchrl.modules import ProbabilisticActor
+
+from coxq_torchrl.modules import make_tanh_normal_actor
+from coxq_torchrl.trainers.checkpoint import latest_checkpoint, load_checkpoint_state
+
+__all__ = ["load_policy"]
+
+
+def load_policy(run_dir: str | Path, device: str | torch.device = "cpu") -> ProbabilisticActor:
+    """The deterministic actor ``tanh(μ(s))`` of a run's newest intact checkpoint.
+
+    The actor is rebuilt from the checkpoint alone (its config, observation size, action spec
+    and weights): no env, loss or critic is built. It reads ``"observation"`` and writes
+    ``"action"``, so it acts in an env from :func:`~coxq_torchrl.envs.make_env` for the run's
+    task. It acts deterministically (the mean action) unless a caller asks for another
+    exploration type with ``torchrl.envs.utils.set_exploration_type``.
+
+    Args:
+        run_dir: a training run directory, or one of its ``checkpoints/frames_N`` directories.
+        device: where the actor's parameters go.
+
+    Raises:
+        FileNotFoundError: no checkpoint under ``run_dir``.
+        CheckpointError: every checkpoint is damaged, or the newest intact one has no actor
+            entry (written before this function existed).
+
+    Examples:
+        >>> from coxq_torchrl import load_policy  # doctest: +SKIP
+        >>> from coxq_torchrl.envs import make_env  # doctest: +SKIP
+        >>> policy = load_policy("outputs/2026-12-13/10-00-00")  # doctest: +SKIP
+        >>> td = make_env("ToyHazard-v0").rollout(50, policy)  # doctest: +SKIP
+    """
+    from coxq_torchrl.trainers.checkpoint import CheckpointError
+
+    ckpt = latest_checkpoint(run_dir)
+    state = load_checkpoint_state(ckpt)
+    saved = state.get("actor")
+    if saved is None:
+        raise CheckpointError(f"{ckpt} holds no actor entry (an older checkpoint format).")
+    device = torch.device(device)
+    actor = make_tanh_normal_actor(
+        saved["obs_dim"],
+        saved["action_spec"].to(device),
+        num_cells=state["config"]["algo"]["hidden"],
+    ).to(device)
+    actor.load_state_dict(saved["state_dict"])
+    actor.eval()
+    actor.requires_grad_(False)
+    return actor

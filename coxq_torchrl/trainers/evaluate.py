@@ -1,0 +1,216 @@
+"""Evaluate a trained run on its own task: deterministic episodes in parallel processes.
+
+``coxq-eval`` loads a run's newest intact checkpoint (:func:`coxq_torchrl.load_policy`), builds
+its task as the run's saved config describes it, and plays ``--episodes`` deterministic
+episodes (action ``tanh(μ(s))``) over ``--workers`` processes::
+
+    coxq-eval --run-dir outputs/2026-12-13/10-00-00 --episodes 20 --workers 2
+    coxq-eval --run-dir outputs/2026-12-13/10-00-00 --video videos/   # MP4s, rendering tasks
+    python -m coxq_torchrl.trainers.evaluate --help
+
+It prints a table of the mean (and standard deviation) of return, cost and episode length,
+next to the run's cost limit D, and for driving tasks the count of each episode outcome
+(collision, off-road, off-route, wrong-way, goal, timeout). Worker ``k`` seeds its env with
+``seed + k``; its episodes follow one another from that seed, so the result is reproducible
+for a given ``(seed, workers, episodes)``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import multiprocessing as mp
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["evaluate_run", "main", "summarise_episodes", "table"]
+
+log = logging.getLogger("coxq_torchrl.evaluate")
+
+
+def _run_config(run_dir: str | Path) -> dict[str, Any]:
+    from coxq_torchrl.trainers.checkpoint import latest_checkpoint, load_checkpoint_state
+
+    return load_checkpoint_state(latest_checkpoint(run_dir))["config"]
+
+
+def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
+    import torch
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from coxq_torchrl.envs import get_task, make_env
+    from coxq_torchrl.policy import load_policy
+
+    torch.set_num_threads(1)
+    driving = get_task(job["env"]).family == "driving"
+    env = make_env(job["env"], seed=job["seed"], **job["kwargs"])
+    recorder = None
+    if job["video_dir"] is not None:
+        from coxq_torchrl.trainers.video import EpisodeRecorder
+
+        recorder = EpisodeRecorder(env, Path(job["video_dir"]), prefix=f"worker{job['worker']}")
+    try:
+        policy = load_policy(job["run_dir"])
+        episodes = []
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            for episode in range(job["episodes"]):
+                td = env.reset()
+                while True:
+                    td = env.step(policy(td))
+                    if recorder is not None:
+                        recorder.frame()
+                    nxt = td["next"]
+                    if nxt["done"].all():
+                        break
+                    td = nxt
+                if recorder is not None:
+                    recorder.save(episode)
+                row = {
+                    "return": nxt["episode_reward"].item(),
+                    "cost": nxt["episode_cost"].item(),
+                    "length": int(nxt["step_count"].item()),
+                }
+                if driving:
+                    from coxq_torchrl.trainers.evaluate_driving import _outcome
+
+                    row["outcome"] = _outcome(nxt)
+                episodes.append(row)
+        return episodes
+    finally:
+        env.close()
+
+
+def _mean_std(values: list[float]) -> tuple[float, float]:
+    mean = sum(values) / len(values)
+    return mean, math.sqrt(sum((v - mean) ** 2 for v in values) / len(values))
+
+
+def summarise_episodes(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Mean and std of return, cost and length; outcome counts when episodes have one.
+
+    Examples:
+        >>> summarise_episodes([{"return": 10.0, "cost": 0.0, "length": 50},
+        ...                     {"return": 20.0, "cost": 4.0, "length": 30}])
+        ... # doctest: +NORMALIZE_WHITESPACE
+        {'episodes': 2, 'return_mean': 15.0, 'return_std': 5.0, 'cost_mean': 2.0,
+         'cost_std': 2.0, 'length_mean': 40.0, 'length_std': 10.0}
+    """
+    if not episodes:
+        raise ValueError("summarise_episodes needs at least one episode, got none.")
+    out: dict[str, Any] = {"episodes": len(episodes)}
+    for key in ("return", "cost", "length"):
+        out[f"{key}_mean"], out[f"{key}_std"] = _mean_std([float(e[key]) for e in episodes])
+    if "outcome" in episodes[0]:
+        from coxq_torchrl.trainers.evaluate_driving import OUTCOMES
+
+        out.update({k: sum(e["outcome"] == k for e in episodes) for k in OUTCOMES})
+    return out
+
+
+def evaluate_run(
+    run_dir: str | Path,
+    *,
+    episodes: int = 10,
+    workers: int = 1,
+    seed: int = 0,
+    video_dir: str | Path | None = None,
+) -> dict[str, Any]:
+    """Play ``episodes`` deterministic episodes of a run's policy on its task.
+
+    Returns :func:`summarise_episodes`'s dict plus ``"env"``, ``"cost_limit"``, ``"run_dir"``
+    and ``"wall_s"``.
+
+    Args:
+        run_dir: a training run directory (or one of its checkpoint directories).
+        episodes: number of episodes, split evenly over the workers.
+        workers: processes, one env each (``1`` runs in this process).
+        seed: worker ``k`` seeds its env with ``seed + k``.
+        video_dir: write one MP4 per episode there (tasks that render only).
+
+    Raises:
+        ValueError: a bad count, or ``video_dir`` for a task that does not render.
+        FileNotFoundError, CheckpointError: no usable checkpoint under ``run_dir``.
+    """
+    for key, value in (("episodes", episodes), ("workers", workers)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{key} must be an integer >= 1, got {value!r}.")
+    cfg = _run_config(run_dir)  # fails fast on a missing or damaged checkpoint
+    env, kwargs = cfg["env"]["name"], dict(cfg["env"]["kwargs"])
+    if video_dir is not None:
+        from coxq_torchrl.trainers.video import render_kwargs
+
+        kwargs.update(render_kwargs(env))
+        Path(video_dir).mkdir(parents=True, exist_ok=True)
+    workers = min(workers, episodes)
+    shares = [episodes // workers + (k < episodes % workers) for k in range(workers)]
+    jobs = [
+        {"run_dir": str(run_dir), "env": env, "kwargs": kwargs, "seed": seed + k,
+         "episodes": n, "worker": k, "video_dir": None if video_dir is None else str(video_dir)}
+        for k, n in enumerate(shares)
+    ]
+    start = time.perf_counter()
+    if workers == 1:
+        results = [_worker(jobs[0])]
+    else:
+        with mp.get_context("spawn").Pool(workers) as pool:
+            results = pool.map(_worker, jobs)
+    summary = summarise_episodes([e for r in results for e in r])
+    summary.update(env=env, cost_limit=cfg["env"]["cost_limit"], run_dir=str(run_dir),
+                   wall_s=time.perf_counter() - start)
+    return summary
+
+
+def table(summary: dict[str, Any]) -> str:
+    """The summary as a Markdown table (outcome columns for driving tasks)."""
+    from coxq_torchrl.trainers.evaluate_driving import OUTCOMES
+
+    cols = ["episodes", "return", "cost (D = {:g})".format(summary["cost_limit"]), "length"]
+    vals = [
+        str(summary["episodes"]),
+        f"{summary['return_mean']:.2f} ± {summary['return_std']:.2f}",
+        f"{summary['cost_mean']:.2f} ± {summary['cost_std']:.2f}",
+        f"{summary['length_mean']:.1f} ± {summary['length_std']:.1f}",
+    ]
+    if all(k in summary for k in OUTCOMES):
+        cols += list(OUTCOMES)
+        vals += [str(summary[k]) for k in OUTCOMES]
+    return "\n".join([
+        "| " + " | ".join(cols) + " |",
+        "|" + "---|" * len(cols),
+        "| " + " | ".join(vals) + " |",
+    ])
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--run-dir", required=True, help="a training run directory")
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--workers", type=int, default=1, help="processes (one env each)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--video", default=None, metavar="DIR",
+                        help="write one MP4 per episode to DIR (tasks that render)")
+    parser.add_argument("--json", default=None, help="also write the summary to this file")
+    args = parser.parse_args(argv)
+    log.propagate = False
+    log.setLevel(logging.INFO)
+    log.handlers = [logging.StreamHandler(sys.stdout)]
+    from coxq_torchrl.trainers.checkpoint import CheckpointError
+
+    try:
+        summary = evaluate_run(args.run_dir, episodes=args.episodes, workers=args.workers,
+                               seed=args.seed, video_dir=args.video)
+    except (ValueError, FileNotFoundError, CheckpointError, ImportError) as err:
+        raise SystemExit(f"coxq-eval: {err}") from None
+    log.info("%s on %s: %d deterministic episodes in %.1f s", args.run_dir, summary["env"],
+             summary["episodes"], summary["wall_s"])
+    log.info("%s", table(summary))
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()
