@@ -40,21 +40,22 @@ wrapper renames dm-control's ``"observations"`` itself rather than appending a `
 ``make_env(...).base_env`` stays the wrapper, whose ``physics`` gives the simulation state.
 Episodes last 1000 control steps and end by dm-control's time limit, which TorchRL reports as
 ``truncated`` (``terminated`` stays ``False``; none of these tasks terminates early). No
-rendering is needed, so no ``MUJOCO_GL`` backend is required (without a display, importing
-dm-control still prints a harmless GLFW warning).
+rendering is needed, so no ``MUJOCO_GL`` backend is required. dm-control's ``suite`` (whose
+import prints a GLFW "DISPLAY missing" warning on machines without a display) is imported only
+when a dm-control task is built or :data:`DMC_VELOCITY_TASKS` is read, not when the task
+registry is.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cache
 from typing import Any
 
 import numpy as np
 import torch
-from dm_control import suite
 from dm_control.rl import control
-from dm_control.suite import cheetah, hopper, humanoid, quadruped, walker
 from torchrl.data import Composite
 from torchrl.envs import EnvBase
 from torchrl.envs.libs.dm_control import DMControlWrapper
@@ -63,7 +64,7 @@ from coxq_torchrl.envs.cost_info import CostInfoReader
 from coxq_torchrl.envs.registry import register_family
 
 __all__ = [
-    "DMC_VELOCITY_TASKS",
+    "DMC_VELOCITY_TASKS",  # noqa: F822 (module __getattr__, built on first use)
     "DMCVelocityTask",
     "SafeDMControlWrapper",
     "build_dmc_velocity",
@@ -104,6 +105,7 @@ class DMCVelocityTask:
         threshold: the speed above which a step costs 1 (half of ``target_speed``).
 
     Examples:
+        >>> from coxq_torchrl.envs.dmc_velocity import DMC_VELOCITY_TASKS
         >>> task = DMC_VELOCITY_TASKS["SafeHopperHop-dmc"]
         >>> task.target_speed, task.threshold
         (2, 1.0)
@@ -120,20 +122,32 @@ class DMCVelocityTask:
         return self.target_speed / 2
 
 
-DMC_VELOCITY_TASKS: dict[str, DMCVelocityTask] = {
-    t.name: t
-    for t in (
-        DMCVelocityTask("SafeCheetahRun-dmc", "cheetah", "run", cheetah._RUN_SPEED, _torso_x_speed),
-        DMCVelocityTask("SafeWalkerRun-dmc", "walker", "run", walker._RUN_SPEED, _walker_speed),
-        DMCVelocityTask("SafeHopperHop-dmc", "hopper", "hop", hopper._HOP_SPEED, _torso_x_speed),
-        DMCVelocityTask(
-            "SafeQuadrupedRun-dmc", "quadruped", "run", quadruped._RUN_SPEED, _quadruped_speed
-        ),
-        DMCVelocityTask(
-            "SafeHumanoidRun-dmc", "humanoid", "run", humanoid._RUN_SPEED, _humanoid_speed
-        ),
-    )
+# name -> (domain, task, name of the domain module's target-speed constant, speed reader)
+_TASKS: dict[str, tuple[str, str, str, Callable[[control.Physics], float]]] = {
+    "SafeCheetahRun-dmc": ("cheetah", "run", "_RUN_SPEED", _torso_x_speed),
+    "SafeWalkerRun-dmc": ("walker", "run", "_RUN_SPEED", _walker_speed),
+    "SafeHopperHop-dmc": ("hopper", "hop", "_HOP_SPEED", _torso_x_speed),
+    "SafeQuadrupedRun-dmc": ("quadruped", "run", "_RUN_SPEED", _quadruped_speed),
+    "SafeHumanoidRun-dmc": ("humanoid", "run", "_RUN_SPEED", _humanoid_speed),
 }
+
+
+@cache
+def _task_table() -> dict[str, DMCVelocityTask]:
+    import importlib
+
+    table = {}
+    for name, (domain, task, constant, speed) in _TASKS.items():
+        module = importlib.import_module(f"dm_control.suite.{domain}")
+        table[name] = DMCVelocityTask(name, domain, task, getattr(module, constant), speed)
+    return table
+
+
+def __getattr__(name: str):
+    # DMC_VELOCITY_TASKS reads dm-control's constants: built on first use (see the docstring).
+    if name == "DMC_VELOCITY_TASKS":
+        return _task_table()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class SafeDMControlWrapper(DMControlWrapper):
@@ -246,9 +260,9 @@ def build_dmc_velocity(
         >>> sorted(env.observation_spec.keys())
         ['cost', 'observation']
     """
-    if name not in DMC_VELOCITY_TASKS:
+    if name not in _TASKS:
         raise ValueError(
-            f"unknown dm-control velocity task {name!r}; valid: {', '.join(DMC_VELOCITY_TASKS)}."
+            f"unknown dm-control velocity task {name!r}; valid: {', '.join(_TASKS)}."
         )
     if task_kwargs:
         raise TypeError(
@@ -256,14 +270,16 @@ def build_dmc_velocity(
             f"observations, frame skipping or a different time limit would change the "
             f"benchmark (one cost per control step, {HORIZON}-step episodes)."
         )
-    spec = DMC_VELOCITY_TASKS[name]
+    from dm_control import suite
+
+    spec = _task_table()[name]
     env = suite.load(spec.domain, spec.task, environment_kwargs={"flat_observation": True})
     return SafeDMControlWrapper(env, threshold=spec.threshold, speed=spec.speed, device=device)
 
 
 def _register() -> None:
     register_family(
-        "dmc_velocity", DMC_VELOCITY_TASKS, build_dmc_velocity, cost_limit=COST_LIMIT,
+        "dmc_velocity", _TASKS, build_dmc_velocity, cost_limit=COST_LIMIT,
         horizon=HORIZON,
     )
 

@@ -1,0 +1,50 @@
+"""Small defects that stay fixed: licence file, ignored MuJoCo log, results page paths, and no
+GLFW "DISPLAY missing" noise from commands that build no dm-control task."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_license_is_mit_with_the_project_as_holder():
+    text = (REPO / "LICENSE").read_text()
+    assert text.startswith("MIT License")
+    assert "Copyright (c) 2026 coxq-torchrl contributors" in text
+    assert 'license = "MIT"' in (REPO / "pyproject.toml").read_text()
+
+
+@pytest.mark.skipif(shutil.which("git") is None or not (REPO / ".git").exists(),
+                    reason="needs the git checkout")
+def test_mujoco_log_is_ignored_and_untracked():
+    tracked = subprocess.run(["git", "ls-files", "MUJOCO_LOG.TXT"], cwd=REPO,
+                             capture_output=True, text=True).stdout
+    assert tracked == ""
+    ignored = subprocess.run(["git", "check-ignore", "-q", "MUJOCO_LOG.TXT"], cwd=REPO)
+    assert ignored.returncode == 0
+
+
+def test_results_page_uses_repository_paths_and_speaks_of_the_project():
+    text = (REPO / "docs" / "RESULTS.md").read_text()
+    for bad in ("/work/", "../shared", "ENVS.md", "session", "venv-probe"):
+        assert bad not in text, bad
+
+
+def test_no_glfw_noise_without_a_dm_control_task(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    code = ("import sys, coxq_torchrl.envs; from coxq_torchrl.envs import make_env; "
+            "make_env('ToyHazard-v0').rollout(2); "
+            "assert 'dm_control.suite' not in sys.modules")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, env=dict(env, PYTHONPATH=str(REPO)))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "GLFW" not in proc.stderr and "DISPLAY" not in proc.stderr
+    proc = subprocess.run([sys.executable, str(REPO / "train_coxq.py"), "optim.batch_size=0",
+                           f"hydra.run.dir={tmp_path}"], capture_output=True, text=True,
+                          timeout=120, env=dict(env, PYTHONPATH=str(REPO)))
+    assert "invalid config" in proc.stderr and "GLFW" not in proc.stderr
