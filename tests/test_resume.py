@@ -70,7 +70,7 @@ def test_resume_from_the_run_dir_alone(tmp_path):
            "differing keys: algo.exploration.budget.enabled: checkpoint True, requested " \
            "False; algo.exploration.mode: checkpoint 'cox', requested 'optimistic'" \
            in proc.stderr
-    assert "optim.lr_actor: checkpoint 0.001, requested 0.1" in proc.stderr
+    assert "optim.lr_actor: checkpoint 0.0003, requested 0.1" in proc.stderr
     assert "Traceback" not in proc.stderr
 
 
