@@ -111,6 +111,21 @@ def test_truncated_replay_file_falls_back_to_the_previous_checkpoint(run, tmp_pa
     assert digest(run / "checkpoints") == before, "loading wrote into the checkpoints"
 
 
+def test_training_on_after_a_fallback_keeps_intact_checkpoints(run, tmp_path):
+    run = _copy(run, tmp_path)
+    _truncate(run / "checkpoints" / "frames_200" / "state.pt")
+    resumed = Trainer(cfg(f"checkpoint.resume={run}", "frames=240"), tmp_path / "unused")
+    try:
+        assert resumed.frames == 160
+        resumed.run()
+    finally:
+        resumed.close()
+    # The damaged frames_200 does not take the place of the intact frames_160.
+    kept = sorted(p.name for p in (run / "checkpoints").glob("frames_*"))
+    assert kept == ["frames_160", "frames_240"]
+    assert all(verify_checkpoint(run / "checkpoints" / k) is None for k in kept)
+
+
 def test_truncated_state_is_named_by_path(run, tmp_path, caplog):
     run = _copy(run, tmp_path)
     for name in ("frames_160", "frames_200"):

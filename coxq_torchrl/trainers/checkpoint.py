@@ -9,7 +9,7 @@ Layout under ``<run_dir>/checkpoints/``::
 
 A checkpoint is written into a temporary directory, its manifest last, then renamed into
 place; ``latest`` is replaced atomically afterwards, so an interrupted write leaves the
-previous checkpoint in force. The newest ``keep`` checkpoints stay on disk.
+previous checkpoint in force. The newest ``keep`` intact checkpoints stay on disk.
 
 Loading verifies every file against the manifest before reading it. A damaged checkpoint
 (missing manifest, missing file, other size or checksum) is reported by path and the next
@@ -140,10 +140,26 @@ def save_checkpoint(
     pointer_tmp = root / ".latest.tmp"
     pointer_tmp.write_text(final.name + "\n")
     os.replace(pointer_tmp, root / "latest")
-    ckpts = sorted(root.glob("frames_*"), key=_frames_of, reverse=True)
-    for old in [c for c in ckpts if c != final][keep - 1 :]:
-        shutil.rmtree(old, ignore_errors=True)
+    # Keep the newest `keep` that look intact; a damaged one (a resumed run fell back past
+    # it) is never kept in place of an intact older one.
+    kept = 1
+    for old in sorted(root.glob("frames_*"), key=_frames_of, reverse=True):
+        if old == final:
+            continue
+        if kept < keep and _sizes_match(old):
+            kept += 1
+        else:
+            shutil.rmtree(old, ignore_errors=True)
     return final
+
+
+def _sizes_match(ckpt: Path) -> bool:
+    """Cheap intactness check (manifest present, every file of the listed size)."""
+    try:
+        files = json.loads((ckpt / MANIFEST).read_text())["files"]
+        return all((ckpt / rel).stat().st_size == meta["size"] for rel, meta in files.items())
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
 
 
 def checkpoint_dirs(run_dir: str | Path) -> list[Path]:
