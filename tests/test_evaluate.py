@@ -1,6 +1,7 @@
 """load_policy (the actor alone, from a run dir) and coxq-eval (any task, N deterministic
 episodes, a table of return, cost and length)."""
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -111,3 +112,29 @@ def test_cli_errors_are_one_line(run, tmp_path):
             env=dict(os.environ, PYTHONPATH=str(REPO)))
         assert proc.returncode == 1 and message in proc.stderr, proc.stderr[-2000:]
         assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.skipif(importlib.util.find_spec("moviepy") is None,
+                    reason="--video writes MP4s with moviepy (pip install moviepy)")
+def test_video_of_a_rendering_task(tmp_path):
+    run_dir = tmp_path / "hopper"
+    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+        cfg = compose("config", [
+            "env=SafetyHopperVelocity-v1", "frames=48", "collector.warmup_frames=16",
+            "eval.every_frames=0", "algo.num_qvalue_nets=2", "algo.hidden=[16,16]",
+            "optim.batch_size=8", "logger.backend=", "progress_bar=false"])
+    trainer = Trainer(cfg, run_dir)
+    try:
+        trainer.run()
+    finally:
+        trainer.close()
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), *sys.path[1:]]))
+    env.setdefault("MUJOCO_GL", "egl")
+    proc = subprocess.run(
+        [sys.executable, "-m", "coxq_torchrl.trainers.evaluate", "--run-dir", str(run_dir),
+         "--episodes", "2", "--video", str(tmp_path / "video")],
+        capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    videos = sorted(p.name for p in (tmp_path / "video").glob("*.mp4"))
+    assert videos == ["worker0-episode-0.mp4", "worker0-episode-1.mp4"]
+    assert all((tmp_path / "video" / v).stat().st_size > 1000 for v in videos)
