@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
@@ -115,7 +117,9 @@ class CostSignal(Transform):
         for key, value in data.items(True, True):
             if not (isinstance(value, torch.Tensor) and value.is_floating_point()):
                 continue
-            if bool(torch.isfinite(value).all()):
+            # A sum is NaN or infinite when an element is (the cheapest check: one op). A sum
+            # that overflows from finite elements only leads to the exact check below.
+            if math.isfinite(value.sum().item()) or bool(torch.isfinite(value).all()):
                 continue
             index, bad = _first_bad(value, data.batch_dims)
             step = ""
