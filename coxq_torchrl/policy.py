@@ -13,7 +13,9 @@ from coxq_torchrl.trainers.checkpoint import latest_checkpoint, load_checkpoint_
 __all__ = ["load_policy"]
 
 
-def load_policy(run_dir: str | Path, device: str | torch.device = "cpu") -> ProbabilisticActor:
+def load_policy(
+    run_dir: str | Path, device: str | torch.device = "cpu", env=None
+) -> ProbabilisticActor:
     """The deterministic actor ``tanh(μ(s))`` of a run's newest intact checkpoint.
 
     The actor is rebuilt from the checkpoint alone (its config, observation size, action spec
@@ -25,11 +27,13 @@ def load_policy(run_dir: str | Path, device: str | torch.device = "cpu") -> Prob
     Args:
         run_dir: a training run directory, or one of its ``checkpoints/frames_N`` directories.
         device: where the actor's parameters go.
+        env: only for checkpoints without an ``actor`` entry (an older format, which keeps
+            the actor inside the loss's state): an env of the run's task whose specs rebuild
+            the loss; built from the saved config when not given.
 
     Raises:
         FileNotFoundError: no checkpoint under ``run_dir``.
-        CheckpointError: every checkpoint is damaged, or the newest intact one has no actor
-            entry (written before this function existed).
+        CheckpointError: every checkpoint is damaged.
 
     Examples:
         >>> from coxq_torchrl import load_policy  # doctest: +SKIP
@@ -37,14 +41,12 @@ def load_policy(run_dir: str | Path, device: str | torch.device = "cpu") -> Prob
         >>> policy = load_policy("outputs/2026-12-13/10-00-00")  # doctest: +SKIP
         >>> td = make_env("ToyHazard-v0").rollout(50, policy)  # doctest: +SKIP
     """
-    from coxq_torchrl.trainers.checkpoint import CheckpointError
-
     ckpt = latest_checkpoint(run_dir)
     state = load_checkpoint_state(ckpt)
     saved = state.get("actor")
-    if saved is None:
-        raise CheckpointError(f"{ckpt} holds no actor entry (an older checkpoint format).")
     device = torch.device(device)
+    if saved is None:
+        return _actor_from_loss_state(state, ckpt, device, env)
     actor = make_tanh_normal_actor(
         saved["obs_dim"],
         saved["action_spec"].to(device),
@@ -54,3 +56,25 @@ def load_policy(run_dir: str | Path, device: str | torch.device = "cpu") -> Prob
     actor.eval()
     actor.requires_grad_(False)
     return actor
+
+
+def _actor_from_loss_state(state, ckpt: Path, device: torch.device, env) -> ProbabilisticActor:
+    from coxq_torchrl.trainers import builders
+
+    cfg = state["config"]
+    own_env = env is None
+    if own_env:
+        from coxq_torchrl.envs import make_env
+
+        env = make_env(cfg["env"]["name"], **cfg["env"]["kwargs"])
+    try:
+        actor, loss, _ = builders.make_loss(cfg, env, device)
+    finally:
+        if own_env:
+            env.close()
+    # The actor's parameters are the loss's actor_network_params (shared storage).
+    loss.load_state_dict(state["loss"])
+    actor.eval()
+    actor.requires_grad_(False)
+    return actor
+

@@ -53,7 +53,7 @@ def _make_policy(policy: str, run_dir: str | None, env):
         return RouteFollowingPolicy(stationary=policy == "stationary")
     from coxq_torchrl.policy import load_policy
 
-    return load_policy(run_dir)
+    return load_policy(run_dir, env=env)
 
 
 def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
