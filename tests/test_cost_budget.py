@@ -1,4 +1,4 @@
-"""CostRecentBudget: the δ macro-adaptation of DESIGN.md §4 ("Macro-adaptation of δ")."""
+"""CostRecentBudget: the δ macro-adaptation (docs/ALGORITHM.md, "Macro-adaptation of δ")."""
 
 import math
 
@@ -62,7 +62,7 @@ class ScriptedCostEnv(EnvBase):
 
 
 def scripted(costs, batch_size=(), **budget_kwargs):
-    kwargs = {"cost_limit": 2.5, "gamma": 0.99, "window": 2560, "lr": LR}
+    kwargs = {"cost_limit": 2.5, "gamma": 0.99, "window": 2560, "lr": LR, "frozen": False}
     kwargs.update(budget_kwargs)
     budget = CostRecentBudget(**kwargs)
     env = TransformedEnv(ScriptedCostEnv(costs, batch_size), budget)
@@ -313,7 +313,7 @@ def test_outer_transform_of_batched_copies(parallel):
     env = make_env("SafetyHopperVelocity-v1", num_envs=2, parallel=parallel, seed=0)
     try:
         assert isinstance(env.base_env, ParallelEnv if parallel else SerialEnv)
-        budget = CostRecentBudget(cost_limit=2.5, gamma=0.99)
+        budget = CostRecentBudget(cost_limit=2.5, gamma=0.99, frozen=False)
         env.append_transform(budget)
         td = env.reset()
         assert td["cox_delta"].shape == (2, 1)
@@ -333,7 +333,7 @@ def test_outer_transform_of_batched_copies(parallel):
 
 def test_inside_a_collector():
     env = make_env("ToyHazard-v0", num_envs=4, seed=0)
-    budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=20)
+    budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=20, frozen=False)
     env.append_transform(budget)
     collector = Collector(env, None, frames_per_batch=8, total_frames=24)
     frames = 0
@@ -350,3 +350,118 @@ def test_inside_a_collector():
         collector.shutdown()
     assert frames == 24
     assert budget.delta != pytest.approx(math.e, abs=1e-6)
+
+
+# ----------------------------------------------------------------------- frozen outside training
+def test_created_frozen_spec_check_and_rollout_do_not_move_delta():
+    env = make_env("ToyHazard-v0", num_envs=2, seed=0)
+    budget = CostRecentBudget(cost_limit=0.0, gamma=0.99, window=16)  # every cost is over d
+    env.append_transform(budget)
+    check_env_specs(env)
+    env.rollout(20)
+    assert budget.frozen and budget.delta == math.e and budget._adam_t.item() == 0
+    assert budget.window_fill == 16  # the window still records the costs
+
+
+def test_unfreeze_after_keeps_delta_at_init_through_the_warmup():
+    # 5 "warm-up" transitions of 2 envs (10), then adaptation from transition 11 on.
+    env, budget = scripted([[0.0, 0.0]], batch_size=[2], frozen=True, unfreeze_after=10)
+    td = env.rand_action(env.reset())
+    for _ in range(5):
+        td = env.step(td)
+        assert budget.delta == math.e and td["next", "cox_delta"].eq(
+            torch.tensor(math.e, dtype=torch.float32)).all()
+    assert budget.frozen and budget.collected == 10 and budget._adam_t.item() == 0
+    td = env.step(td)  # transitions 11 and 12: two Adam steps, as an unfrozen budget would take
+    assert not budget.frozen and budget._adam_t.item() == 2
+    assert math.log(budget.delta) == pytest.approx(
+        reference_adam(1.0, [0.0, 0.0], 2.5)[-1], abs=1e-12)
+
+
+def test_unfreeze_after_inside_a_batch_counts_only_the_transitions_after_it():
+    env, budget = scripted([[0.0, 0.0, 0.0]], batch_size=[3], frozen=True, unfreeze_after=4)
+    td = env.rand_action(env.reset())
+    env.step(td)  # transitions 1-3
+    assert budget._adam_t.item() == 0
+    env.step(td)  # transitions 4-6: 5 and 6 are adapted
+    assert budget._adam_t.item() == 2
+
+
+def test_unfreeze_after_survives_a_checkpoint():
+    env, budget = scripted([[0.0]], frozen=True, unfreeze_after=3)
+    td = env.rand_action(env.reset())
+    for _ in range(2):
+        td = env.step(td)
+    env2, restored = scripted([[0.0]], frozen=True, unfreeze_after=3)
+    restored.load_state_dict(budget.state_dict())
+    td2 = env2.rand_action(env2.reset())
+    for _ in range(3):
+        td, td2 = env.step(td), env2.step(td2)
+        assert restored.delta == budget.delta
+    assert restored._adam_t.item() == budget._adam_t.item() == 2
+
+
+def test_freeze_cancels_unfreeze_after():
+    env, budget = scripted([[0.0]], frozen=True, unfreeze_after=1)
+    budget.freeze()
+    td = env.rand_action(env.reset())
+    for _ in range(3):
+        td = env.step(td)
+    assert budget.delta == math.e and budget.unfreeze_after is None
+
+
+def test_step_every_takes_one_step_per_k_transitions():
+    env, budget = scripted([[0.0]], step_every=2)
+    td = env.rand_action(env.reset())
+    for _ in range(5):
+        td = env.step(td)
+    assert budget._adam_t.item() == 2  # transitions 2 and 4
+    assert math.log(budget.delta) == pytest.approx(
+        reference_adam(1.0, [0.0, 0.0], 2.5)[-1], abs=1e-12)
+
+
+def test_linear_parametrization_with_its_own_target_matches_torch_adam():
+    # The navigation setting: Adam on δ itself, loss δ (c̄ − 2.5), clamp [0.05, 6], init 4.
+    gamma, lr, target = 0.975, 5e-4, 2.5
+    env, budget = scripted(
+        [[0.1]], gamma=gamma, lr=lr, cost_limit=1.0, target=target, parametrization="linear",
+        delta_init=4.0, delta_min=0.05, delta_max=6.0)
+    td = env.rand_action(env.reset())
+    param = torch.tensor(4.0, dtype=torch.float64, requires_grad=True)
+    opt = torch.optim.Adam([param], lr=lr, betas=(B1, B2), eps=EPS)
+    cbar = 0.1 / (1 - gamma)  # = 40 x the mean cost, as the authors' recent cost
+    for _ in range(10):
+        td = env.step(td)
+        opt.zero_grad()
+        (param * (cbar - target)).backward()
+        opt.step()
+        with torch.no_grad():
+            param.clamp_(0.05, 6.0)
+        assert budget.delta == pytest.approx(param.item(), rel=1e-12)
+    assert budget.delta < 4.0  # c̄ = 4 > 2.5: δ shrinks
+
+
+def test_linear_delta_clamps_at_delta_min():
+    env, budget = scripted([[1.0]], lr=0.5, parametrization="linear", delta_init=0.2,
+                           delta_min=0.05, delta_max=6.0)
+    td = env.rand_action(env.reset())
+    for _ in range(5):
+        td = env.step(td)
+    assert budget.delta == pytest.approx(0.05, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        ({"parametrization": "exp"}, "parametrization"),
+        ({"parametrization": "linear", "delta_min": 0.0}, "delta_min"),
+        ({"delta_min": 6.0}, "delta_min"),
+        ({"delta_min": 3.0, "delta_init": 2.0}, "delta_init"),
+        ({"target": -1.0}, "target"),
+        ({"step_every": 0}, "step_every"),
+        ({"unfreeze_after": -1}, "unfreeze_after"),
+    ],
+)
+def test_bad_new_arguments(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        CostRecentBudget(cost_limit=1.0, gamma=0.99, **kwargs)

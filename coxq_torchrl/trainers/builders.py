@@ -43,6 +43,9 @@ def make_train_env(cfg: dict[str, Any], seed: int | None = None) -> TransformedE
     )
     budget = cfg["algo"]["exploration"]["budget"]
     if budget["enabled"]:
+        # δ stays at its init through the uniform-random warm-up (no δ step before learning
+        # starts); each collector worker sees its share of the warm-up frames.
+        warmup = -(-col["warmup_frames"] // max(1, col["workers"]))
         # Outermost, so that its window spans every env of the batch.
         env.append_transform(
             CostRecentBudget(
@@ -52,6 +55,8 @@ def make_train_env(cfg: dict[str, Any], seed: int | None = None) -> TransformedE
                 lr=budget["lr"],
                 delta_init=budget["delta_init"],
                 delta_max=budget["delta_max"],
+                frozen=True,
+                unfreeze_after=warmup,
             )
         )
     return env

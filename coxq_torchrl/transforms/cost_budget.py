@@ -37,29 +37,50 @@ class CostRecentBudget(Transform):
     """Adapt the exploration radius δ to the cost of the most recently collected transitions.
 
     COX-Q's exploration shifts the policy mean within a Mahalanobis ball of radius δ
-    (DESIGN.md §4, "Macro-adaptation of δ (CostRecentBudget)"). This transform sets that
-    radius from the agent's recent behaviour: it keeps the costs of the last ``window``
-    transitions collected from the env it is attached to (all members of a batch together),
-    turns their mean into a recent cost on the Q scale,
+    (docs/ALGORITHM.md, "Macro-adaptation of δ"). This transform sets that radius from the
+    agent's recent behaviour: it keeps the costs of the last ``window`` transitions collected
+    from the env it is attached to (all members of a batch together), turns their mean into a
+    recent cost on the Q scale,
 
         c̄ = mean(costs in the window) / (1 − γ),
 
-    and after every collected transition takes one Adam step on log δ that minimises
+    and takes Adam steps that minimise
 
-        L(log δ) = δ · (c̄ − d),   ∂L/∂log δ = δ · (c̄ − d),
+        L = δ · (c̄ − d*),   d* = ``target`` (default: ``cost_limit``),
 
-    with ``d = cost_limit`` (also on the Q scale). So δ grows while recent collection is under
-    budget (c̄ < d: the agent may explore further) and shrinks when it is over (c̄ > d). After
-    each step log δ is clamped to ``log(delta_max)``. Note the sign: the paper's text writes this
-    objective with the opposite sign, but the authors' code and the behaviour the paper
-    describes ("safe zones use the full budget, unsafe zones stay conservative") follow the one
-    used here.
+    either on log δ (``parametrization="log"``, the velocity setting: ∂L/∂log δ = δ (c̄ − d*))
+    or on δ itself (``"linear"``, the navigation setting: ∂L/∂δ = c̄ − d*). So δ grows while
+    recent collection is under budget (c̄ < d*: the agent may explore further) and shrinks when it
+    is over. After each step δ is clamped to ``[delta_min, delta_max]``. Note the sign: the
+    paper's text writes this objective with the opposite sign, but the authors' code and the
+    behaviour the paper describes ("safe zones use the full budget, unsafe zones stay
+    conservative") follow the one used here.
 
     Each env step of a batch of ``B`` envs collects ``B`` transitions: their ``B`` costs are
-    pushed into the window first (in the flattened batch order), then ``B`` sequential Adam steps
-    are taken, all with the same c̄ (the gradient still changes between them, since δ does). A
-    step whose input carries a partial-step mask (``"_step"``) only counts the envs that moved.
-    Before any cost has been seen c̄ is undefined and δ is left alone.
+    pushed into the window first (in the flattened batch order), then one Adam step per
+    ``step_every`` collected transitions is taken (by default one per transition), all with the
+    same c̄. A step whose input carries a partial-step mask (``"_step"``) only counts the envs
+    that moved. Before any cost has been seen c̄ is undefined and δ is left alone.
+
+    **δ moves only while collecting for training.** The transform is created ``frozen``: δ and
+    the Adam state stay put (the window still records costs, so :attr:`recent_cost` stays a
+    live diagnostic and adaptation resumes from an up-to-date window), so a rollout for a spec
+    check or a demo does not move δ. :meth:`unfreeze` starts the adaptation; with
+    ``unfreeze_after=N`` the transform unfreezes itself and adapts δ for every collected
+    transition after the ``N``-th, which is how the trainer keeps δ at ``delta_init`` during
+    its ``N`` uniform-random warm-up transitions (the authors take no δ step before learning
+    starts). The count of collected transitions is state (checkpointed), so a resumed run
+    unfreezes at the same transition. :meth:`freeze` stops adapting and cancels
+    ``unfreeze_after``.
+
+    **How the defaults scale with the run.** While the sign of ``c̄ − d*`` stays put, Adam moves
+    log δ by about ``lr`` per step, i.e. δ by a factor ``exp(lr · n)`` over ``n`` steps: with
+    the default ``lr = 1e-4`` going from ``e`` to the cap 6 takes about 7.9k transitions and
+    halving δ about 6.9k. The default ``window = 2560`` is about 2.5 episodes of a 1000-step
+    task. Both are the authors' velocity settings for 1M-frame runs; for a run ``k`` times
+    shorter, scale ``lr`` by about ``k`` (the same number of e-folds over the run) and keep the
+    window at a few episodes of all env copies (e.g. the toy preset: ``lr = 3e-3``,
+    ``window = 500`` for 4000 frames).
 
     The current δ is written as ``delta_key`` (float32, shaped like the cost, i.e. like the
     reward: ``batch + (1,)``) into every reset output (the current value) and every step output
@@ -68,12 +89,8 @@ class CostRecentBudget(Transform):
 
     State (registered buffers, so ``state_dict()``/``load_state_dict()`` checkpoint it whole): the
     ring buffer of costs, its fill count and next write position, log δ, Adam's first and second
-    moments and step count. :meth:`clone` gives an independent copy of that state.
-
-    **Frozen mode.** When ``frozen`` (or after :meth:`freeze`), δ and the Adam state do not
-    change, but the window keeps recording costs, so :attr:`recent_cost` stays a live
-    diagnostic and :meth:`unfreeze` resumes from an up-to-date window. ``frozen`` is a mode, not
-    state: it is not part of the ``state_dict``.
+    moments and step count, and the number of transitions collected. :meth:`clone` gives an
+    independent copy of that state. ``frozen`` is a mode, not state.
 
     **Where to put it.** On the *training* env only (an evaluation env would mix evaluation
     costs into the budget, or, with a separate instance, adapt a δ nobody uses), after
@@ -88,10 +105,18 @@ class CostRecentBudget(Transform):
         gamma: the discount γ used for the Q scale, in ``[0, 1)``.
         window: ``W``, how many of the latest transitions the recent cost averages, ``>= 1``.
             Defaults to 2560.
-        lr: Adam's learning rate on log δ, ``> 0``. Defaults to ``1e-4``.
-        delta_init: the initial δ, in ``(0, delta_max]``. Defaults to ``e``.
+        lr: Adam's learning rate on log δ (or δ), ``> 0``. Defaults to ``1e-4``.
+        delta_init: the initial δ, in ``[delta_min, delta_max]`` and ``> 0``. Defaults to ``e``.
         delta_max: the cap δ̄, ``> 0``. Defaults to 6.
-        frozen: start frozen (see above). Defaults to ``False``.
+        delta_min: the lower clamp, in ``[0, delta_max)``; ``> 0`` for ``"linear"``.
+            Defaults to 0 (no lower clamp on log δ).
+        parametrization: ``"log"`` (default: Adam on log δ) or ``"linear"`` (Adam on δ).
+        target: ``d*``, what c̄ is compared with, ``>= 0``; ``None`` (default) uses
+            ``cost_limit``.
+        step_every: one Adam step per this many collected transitions, ``>= 1``. Defaults to 1.
+        frozen: start frozen (see above). Defaults to ``True``.
+        unfreeze_after: unfreeze by itself after this many collected transitions (``>= 0``);
+            ``None`` (default) waits for :meth:`unfreeze`.
         cost_key: the per-step cost entry read from the step output. Defaults to ``"cost"``.
         delta_key: where δ is written. Defaults to ``"cox_delta"``.
         betas: Adam's ``(β1, β2)``, each in ``[0, 1)``. Defaults to ``(0.9, 0.999)``.
@@ -109,10 +134,12 @@ class CostRecentBudget(Transform):
         >>> td = env.rollout(3)
         >>> td["next", "cox_delta"].shape, td["next", "cox_delta"].dtype
         (torch.Size([4, 3, 1]), torch.float32)
-        >>> budget.window_fill  # 3 steps of 4 envs, capped at the window
-        8
+        >>> budget.delta == math.e, budget.window_fill  # frozen: the window fills, δ stays
+        (True, 8)
         >>> budget.recent_cost  # the start is far from the hazard: no cost yet
         0.0
+        >>> budget = budget.unfreeze()  # what a training loop does once learning starts
+        >>> td = env.rollout(3)
         >>> budget.delta > math.e  # 12 transitions under budget: δ grew by about 12 * lr
         True
     """
@@ -126,7 +153,12 @@ class CostRecentBudget(Transform):
         lr: float = 1e-4,
         delta_init: float = math.e,
         delta_max: float = 6.0,
-        frozen: bool = False,
+        delta_min: float = 0.0,
+        parametrization: str = "log",
+        target: float | None = None,
+        step_every: int = 1,
+        frozen: bool = True,
+        unfreeze_after: int | None = None,
         cost_key: NestedKey = "cost",
         delta_key: NestedKey = "cox_delta",
         betas: tuple[float, float] = ADAM_BETAS,
@@ -138,14 +170,46 @@ class CostRecentBudget(Transform):
             raise ValueError(f"window must be an integer in [1, inf), got {window!r}.")
         self.lr = _check("lr", lr, "(0, inf)", lambda x: 0 < x < math.inf)
         self.delta_max = _check("delta_max", delta_max, "(0, inf)", lambda x: 0 < x < math.inf)
+        if parametrization not in ("log", "linear"):
+            raise ValueError(
+                f"parametrization must be 'log' or 'linear', got {parametrization!r}."
+            )
+        self.parametrization = parametrization
+        if parametrization == "linear":
+            self.delta_min = _check(
+                "delta_min", delta_min, f"(0, delta_max={self.delta_max}) with 'linear'",
+                lambda x: 0 < x < self.delta_max,
+            )
+        else:
+            self.delta_min = _check(
+                "delta_min", delta_min, f"[0, delta_max={self.delta_max})",
+                lambda x: 0 <= x < self.delta_max,
+            )
         delta_init = _check(
             "delta_init",
             delta_init,
-            f"(0, delta_max={self.delta_max}]",
-            lambda x: 0 < x <= self.delta_max,
+            f"[delta_min={self.delta_min}, delta_max={self.delta_max}] and > 0",
+            lambda x: 0 < x and self.delta_min <= x <= self.delta_max,
         )
+        self.target = (
+            self.cost_limit
+            if target is None
+            else _check("target", target, "[0, inf) or None", lambda x: 0 <= x < math.inf)
+        )
+        if isinstance(step_every, bool) or not isinstance(step_every, int) or step_every < 1:
+            raise ValueError(f"step_every must be an integer in [1, inf), got {step_every!r}.")
+        self.step_every = step_every
         if not isinstance(frozen, bool):
             raise ValueError(f"frozen must be a bool, got {frozen!r}.")
+        if unfreeze_after is not None and (
+            isinstance(unfreeze_after, bool)
+            or not isinstance(unfreeze_after, int)
+            or unfreeze_after < 0
+        ):
+            raise ValueError(
+                f"unfreeze_after must be None or an integer in [0, inf), got {unfreeze_after!r}."
+            )
+        self.unfreeze_after = unfreeze_after
         if not isinstance(betas, (tuple, list)) or len(betas) != 2:
             raise ValueError(f"betas must be a pair (beta1, beta2) in [0, 1), got {betas!r}.")
         beta1 = _check("betas[0]", betas[0], "[0, 1)", lambda x: 0 <= x < 1)
@@ -158,7 +222,6 @@ class CostRecentBudget(Transform):
         self.window = window
         self.betas = (beta1, beta2)
         self.frozen = frozen
-        self._log_delta_max = math.log(self.delta_max)
         self._event_shape_cache: torch.Size | None = None
 
         f64 = torch.float64
@@ -169,6 +232,7 @@ class CostRecentBudget(Transform):
         self.register_buffer("_adam_m", torch.zeros((), dtype=f64))
         self.register_buffer("_adam_v", torch.zeros((), dtype=f64))
         self.register_buffer("_adam_t", torch.zeros((), dtype=torch.int64))
+        self.register_buffer("_collected", torch.zeros((), dtype=torch.int64))
 
     # ----------------------------------------------------------------------------- read-only
     @property
@@ -182,6 +246,11 @@ class CostRecentBudget(Transform):
         return int(self._fill.item())
 
     @property
+    def collected(self) -> int:
+        """How many transitions this transform has seen collected."""
+        return int(self._collected.item())
+
+    @property
     def recent_cost(self) -> float:
         """c̄: the mean cost in the window on the Q scale (``/ (1 − γ)``); NaN while empty."""
         fill = self.window_fill
@@ -191,8 +260,12 @@ class CostRecentBudget(Transform):
 
     # ------------------------------------------------------------------------------- control
     def freeze(self) -> CostRecentBudget:
-        """Stop adapting δ (the window keeps recording costs). Returns ``self``."""
+        """Stop adapting δ (the window keeps recording costs; cancels ``unfreeze_after``).
+
+        Returns ``self``.
+        """
         self.frozen = True
+        self.unfreeze_after = None
         return self
 
     def unfreeze(self) -> CostRecentBudget:
@@ -225,30 +298,52 @@ class CostRecentBudget(Transform):
         self._next.fill_((self._next.item() + n) % size)
         self._fill.fill_(min(size, self._fill.item() + n))
 
+    def _steps_for(self, n: int) -> int:
+        """Adam steps owed for ``n`` newly collected transitions (advances the count)."""
+        before = self._collected.item()
+        self._collected.fill_(before + n)
+        first = before + 1
+        if self.frozen:
+            if self.unfreeze_after is None or before + n <= self.unfreeze_after:
+                return 0
+            # The transitions after the unfreeze_after-th are the first adapted ones.
+            first = max(first, self.unfreeze_after + 1)
+            self.frozen = False
+        last = before + n
+        every = self.step_every
+        # Transition k (1-based) triggers a step when k is a multiple of step_every.
+        return last // every - (first - 1) // every
+
     def _adam_steps(self, n: int) -> None:
-        """``n`` sequential Adam steps on log δ for L = δ (c̄ − d), c̄ fixed, then the cap."""
+        """``n`` sequential Adam steps for L = δ (c̄ − d*), c̄ fixed, each followed by the clamp."""
         fill = self._fill.item()
         if n == 0 or fill == 0:
             return
-        excess = self._costs[:fill].mean().item() / (1.0 - self.gamma) - self.cost_limit
+        excess = self._costs[:fill].mean().item() / (1.0 - self.gamma) - self.target
         beta1, beta2 = self.betas
-        lr, eps, cap = self.lr, self.eps, self._log_delta_max
-        log_delta = self._log_delta.item()
+        lr, eps = self.lr, self.eps
+        linear = self.parametrization == "linear"
+        lo, hi = self.delta_min, self.delta_max
+        if linear:
+            x = math.exp(self._log_delta.item())
+        else:
+            x = self._log_delta.item()
+            lo = math.log(lo) if lo > 0 else -math.inf
+            hi = math.log(hi)
         m = self._adam_m.item()
         v = self._adam_v.item()
         t = self._adam_t.item()
         for _ in range(n):
-            grad = math.exp(log_delta) * excess
+            grad = excess if linear else math.exp(x) * excess
             t += 1
             m = beta1 * m + (1.0 - beta1) * grad
             v = beta2 * v + (1.0 - beta2) * grad * grad
             # torch.optim.Adam's arithmetic: lr / bc1 * m / (sqrt(v) / sqrt(bc2) + eps).
             bias1 = 1.0 - beta1**t
             bias2 = 1.0 - beta2**t
-            log_delta -= (lr / bias1) * m / (math.sqrt(v) / math.sqrt(bias2) + eps)
-            if log_delta > cap:
-                log_delta = cap
-        self._log_delta.fill_(log_delta)
+            x -= (lr / bias1) * m / (math.sqrt(v) / math.sqrt(bias2) + eps)
+            x = min(max(x, lo), hi)
+        self._log_delta.fill_(math.log(x) if linear else x)
         self._adam_m.fill_(m)
         self._adam_v.fill_(v)
         self._adam_t.fill_(t)
@@ -291,8 +386,7 @@ class CostRecentBudget(Transform):
             collected = collected[stepped.reshape(-1).to(collected.device)]
         if collected.numel():
             self._push(collected.detach())
-            if not self.frozen:
-                self._adam_steps(collected.numel())
+            self._adam_steps(self._steps_for(collected.numel()))
         return self._write_delta(next_tensordict, cost.shape)
 
     def _reset(
@@ -326,5 +420,8 @@ class CostRecentBudget(Transform):
         return (
             f"{type(self).__name__}(cost_limit={self.cost_limit}, gamma={self.gamma}, "
             f"window={self.window}, lr={self.lr}, delta={self.delta:.4g}, "
-            f"delta_max={self.delta_max}, fill={self.window_fill}, frozen={self.frozen})"
+            f"delta_min={self.delta_min}, delta_max={self.delta_max}, "
+            f"parametrization={self.parametrization!r}, target={self.target}, "
+            f"step_every={self.step_every}, fill={self.window_fill}, frozen={self.frozen}, "
+            f"unfreeze_after={self.unfreeze_after})"
         )
