@@ -3,9 +3,9 @@
 # Defaults are the paper's Safe Velocity setting on SafetyHopperVelocity-v1.
 defaults:
   - env: SafetyHopperVelocity-v1   # task (configs/env/); sets the limit D, horizon T and gamma
-  - algo: coxq                     # coxq | tqc_lag | orac | sac_lag (configs/algo/)
+  - algo: coxq                     # coxq | tqc_lag | orac | orac_authors | sac_lag (configs/algo/)
   - _self_                         # this file; listed before the preset so a preset wins
-  - preset: none                   # none | navigation | toy: settings bundles over the above
+  - preset: none                   # none | navigation | driving | toy: settings over the above
 
 seed: 0              # seeds Python, NumPy, torch and the envs (evaluation k: seed + 10_000 + k)
 device: cpu          # torch device for networks and updates: cpu | cuda | cuda:N
@@ -27,6 +27,8 @@ optim:
   lr_alpha: 3.0e-4     # Adam learning rate of log alpha
   lr_lambda: 1.0e-5    # Adam learning rate of the multiplier parameter
   tau: 0.005           # Polyak rate of the target critics, after every update
+  policy_delay: 1      # actor, alpha, lambda step every policy_delay-th update (critics: all)
+  lambda_frozen_updates: 0  # lambda takes no step during the first this-many updates
   compile: false       # torch.compile the loss and its backward
 
 replay:

@@ -1,6 +1,7 @@
-"""Bounds read off the critic ensembles (DESIGN.md §4, "Bounds from the critics"), by hand.
+"""Bounds read off the critic ensembles (docs/ALGORITHM.md, "Bounds from the critics"), by hand.
 
-Spreads are population standard deviations over the critics (``correction=0``).
+Spreads are population standard deviations over the critics (``correction=0``) unless a test
+asks for the sample one (``correction=1``).
 """
 
 import math
@@ -12,6 +13,7 @@ from coxq_torchrl.objectives.bounds import (
     cost_cvar,
     cost_lower_bound,
     cost_mean,
+    cost_tail_mean,
     cvar_tail_size,
     episodic_to_q_limit,
     reward_mean,
@@ -204,3 +206,44 @@ def test_episodic_to_q_limit_values(args, expected):
 def test_episodic_to_q_limit_errors(args, name):
     with pytest.raises(ValueError, match=name):
         episodic_to_q_limit(*args)
+
+
+# ------------------------------------------------------------------- the per-family variants
+def test_reward_upper_bound_sample_std_of_critic_means():
+    # sample 0: critic means 1.5, 3.5, 2.5: sample var (1 + 1 + 0) / 2 = 1 → std 1
+    # sample 1: critic means 4, 3, 1: sample var (16 + 1 + 25) / 9 / 2 = 7/3
+    expected = [2.5 + 3.0 * 1.0, 8 / 3 + 3.0 * math.sqrt(7 / 3)]
+    torch.testing.assert_close(reward_upper_bound(Q, 3.0, correction=1), _t(expected))
+
+
+def test_reward_upper_bound_per_slot_sample_std():
+    # Navigation / driving: per slot mean_n + β std_n (sample), then the mean over slots.
+    # sample 0: slots (0,2,1), (1,3,2), (2,4,3), (3,5,4): each std 1, means 1, 2, 3, 4 → 2.5 + β
+    # sample 1: slots (4,1,0) mean 5/3 var (49+4+25)/9/2 = 13/3; (4,2,1) mean 7/3 var 7/3;
+    #           (4,3,1) mean 8/3 var 7/3; (4,6,2) mean 4 var 4
+    s1 = [math.sqrt(13 / 3), math.sqrt(7 / 3), math.sqrt(7 / 3), 2.0]
+    expected = [2.5 + 3.0, 8 / 3 + 3.0 * sum(s1) / 4]
+    got = reward_upper_bound(Q, 3.0, correction=1, spread="per_slot")
+    torch.testing.assert_close(got, _t(expected))
+
+
+def test_reward_upper_bound_over_the_upper_slots():
+    # fraction 0.5: slots 2, 3; per slot sample 0: (2,4,3), (3,5,4): means 3, 4, std 1 each
+    got = reward_upper_bound(Q, 3.0, correction=1, spread="per_slot", fraction=0.5)
+    assert got[0].item() == pytest.approx(3.5 + 3.0)
+
+
+def test_cost_lower_bound_lower_tail_sample_std():
+    # Driving / ORAC-as-authored: the lowest 2 slots; sample 0: (0,2,1), (1,3,2): means 1, 2,
+    # sample std 1 each → LB = 1.5 − 3
+    got = cost_lower_bound(Q, 0.5, 3.0, correction=1, tail="lower")
+    assert got[0].item() == pytest.approx(1.5 - 3.0)
+    torch.testing.assert_close(cost_tail_mean(Q, 0.5, "lower")[0], torch.tensor(1.5,
+                                                                              dtype=Q.dtype))
+
+
+def test_bad_spread_and_tail():
+    with pytest.raises(ValueError, match="spread"):
+        reward_upper_bound(Q, 3.0, spread="per_critic")
+    with pytest.raises(ValueError, match="tail"):
+        cost_lower_bound(Q, 0.5, 3.0, tail="middle")

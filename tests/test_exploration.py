@@ -352,3 +352,151 @@ def test_driving_options_are_validated():
     driving = COXExplorationModule(actor, loss, mode="optimistic", mgda="always",
                                    rising_step="zero").shifted_loc(obs_td())[1]
     torch.testing.assert_close(plain, driving)
+
+
+# ------------------------------------------------------------- heterogeneous critics, mixed batch
+# Critic (n, i) outputs w_i · a + k · s_0 + b_ni: action weights differ across quantile slots
+# (so ∇Q_c^mean ≠ ∇Q_c^CVaR), biases differ across critics and slots (so CVaR ≠ mean and the
+# ensemble spread is not zero), and the cost grows with s_0 (so one batch has states over and
+# under the cap). The spread is constant in a, so by hand, with cvar_fraction 0.5 (slots 2, 3):
+#   g_r = ∇Q_r^UB = (1, 0.5); ∇Q_c^LB = ∇Q_c^CVaR = (1, 0) → g_c = (−1, 0);
+#   g_m = ∇Q_c^mean = mean of (−2, 1), (−2, 1), (1, 0), (1, 0) = (−0.5, 0.5).
+#   At s_0 = 0: Q_c^CVaR = mean(0.6, 1.0, 0.8, 1.2) = 0.9 < d = 1; Q_c^mean = 4.2 / 8 = 0.525.
+#   At s_0 = 0.3: Q_c^CVaR = 1.2 ≥ d (over the cap) but Q_c^mean = 0.825 < d.
+HET_COST_W = [[-2.0, 1.0], [-2.0, 1.0], [1.0, 0.0], [1.0, 0.0]]
+HET_COST_B = [[0.0, 0.2, 0.6, 1.0], [0.0, 0.4, 0.8, 1.2]]
+HET_REWARD_B = [[0.0, 1.0, 2.0, 3.0], [1.0, 1.5, 2.5, 5.0]]
+
+
+def heterogeneous(lambda_init=2.0):
+    actor = centred_actor()
+    loss = TQCCostLoss(
+        actor, linear_critic(), linear_critic(), cost_limit=1.0, num_qvalue_nets=N,
+        num_quantiles=M, top_quantiles_to_drop_per_net=1,
+        bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5, lambda_init=lambda_init,
+    )
+    with torch.no_grad():
+        w = torch.zeros(N, M, OBS + ACT)
+        w[:, :, OBS:] = torch.tensor(HET_COST_W)
+        w[:, :, 0] = 1.0  # cost grows with s_0
+        loss.cost_qvalue_network_params["module", "0", "weight"].copy_(w)
+        loss.cost_qvalue_network_params["module", "0", "bias"].copy_(torch.tensor(HET_COST_B))
+        w = torch.zeros(N, M, OBS + ACT)
+        w[:, :, OBS:] = torch.tensor([1.0, 0.5])
+        loss.qvalue_network_params["module", "0", "weight"].copy_(w)
+        loss.qvalue_network_params["module", "0", "bias"].copy_(torch.tensor(HET_REWARD_B))
+    return actor, loss
+
+
+def mixed_batch():
+    """State 0 over the cap (s_0 = 0.3), state 1 under it (s_0 = 0)."""
+    return TensorDict(observation=torch.tensor([[0.3, 0.0], [0.0, 0.0]]), batch_size=[2])
+
+
+def _expected_shift(v, g_m, var, slack, delta):
+    v, g_m = torch.tensor(v), torch.tensor(g_m)
+    norm = torch.sqrt((v * var * v).sum())
+    eta_kl = delta / norm
+    s = (g_m * var * v).sum()
+    if s <= 0:
+        eta = eta_kl
+    elif slack > 0:
+        eta = torch.minimum(eta_kl, slack / s)
+    else:
+        eta = torch.zeros(())
+    return eta * var * v
+
+
+def test_mixed_batch_with_heterogeneous_critics_matches_hand_computation():
+    actor, loss = heterogeneous(lambda_init=2.0)
+    policy = COXExplorationModule(actor, loss, mode="cox", delta=1.0)
+    td = mixed_batch()
+    loc, shifted, scale = policy.shifted_loc(td)
+    var = scale[1] ** 2
+    g_m = [-0.5, 0.5]
+    # State 1, under the cap: λ_in = λ = 2, v = g_r + 2 g_c = (−1, 0.5). It is outside the cone
+    # (⟨v, g_r⟩_Σ < 0) but the cap holds, so no projection; s = ⟨g_m, v⟩_Σ = 0.75 σ² > 0 and
+    # r = d − Q_c^CVaR = 0.1, so η = min(η_KL, r / s) = r / s here.
+    expected_1 = _expected_shift([-1.0, 0.5], g_m, var, 0.1, 1.0)
+    torch.testing.assert_close(shifted[1] - loc[1], expected_1)
+    v = torch.tensor([-1.0, 0.5])
+    s = (torch.tensor(g_m) * var * v).sum()
+    assert 0.1 / s < 1.0 / torch.sqrt((v * var * v).sum())  # the slack binds, not η_KL
+    # State 0, over the cap: λ_in = 2 + 10 (1.2 − 1) = 4, v = (−3, 0.5); MGDA projects it onto
+    # ⟨g_r, u⟩_Σ = 0: v' = v + 2.2 g_r = (−0.8, 1.6); s = ⟨g_m, v'⟩_Σ = 1.2 σ² > 0 with
+    # r = −0.2 ≤ 0, so η = 0: no shift.
+    torch.testing.assert_close(shifted[0], loc[0])
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        out = policy(td)
+    assert out["cox", "cap_violated"].squeeze(-1).tolist() == [True, False]
+    assert out["cox", "mgda_active"].squeeze(-1).tolist() == [True, False]
+    torch.testing.assert_close(out["cox", "eta"][0], torch.zeros(1))
+
+
+def test_mixed_batch_cap_on_the_mean_and_alm_rectifier():
+    # The navigation options: cap and slack on Q_c^mean (state 0: 0.825 < 1, so no cap; state 1:
+    # r = 1 − 0.525 = 0.475), λ_in = max(0, λ + c (Q_c^CVaR − d)) with c = 1.
+    actor, loss = heterogeneous(lambda_init=2.0)
+    policy = COXExplorationModule(actor, loss, mode="cox", delta=1.0, cap_bound="mean",
+                                  rectify="alm", penalty_coef=1.0)
+    loc, shifted, scale = policy.shifted_loc(mixed_batch())
+    var = scale[1] ** 2
+    g_r, g_c = torch.tensor([1.0, 0.5]), torch.tensor([-1.0, 0.0])
+    lam_0, lam_1 = 2.0 + 1.0 * 0.2, max(0.0, 2.0 + 1.0 * (0.9 - 1.0))
+    for k, (lam, slack) in enumerate([(lam_0, 1.0 - 0.825), (lam_1, 1.0 - 0.525)]):
+        v = (g_r + lam * g_c).tolist()
+        expected = _expected_shift(v, [-0.5, 0.5], var, slack, 1.0)
+        torch.testing.assert_close(shifted[k] - loc[k], expected)
+
+
+def test_alm_rectifier_goes_to_zero_far_under_the_limit():
+    # rectify=alm with c = 10: state 1 has λ_in = max(0, 2 + 10 (0.9 − 1)) = 1, so
+    # v = (1, 0.5) − (1, 0) = (0, 0.5); s = 0.25 σ² > 0, r = 0.1.
+    actor, loss = heterogeneous(lambda_init=2.0)
+    policy = COXExplorationModule(actor, loss, mode="cox", delta=1.0, rectify="alm")
+    loc, shifted, scale = policy.shifted_loc(mixed_batch())
+    var = scale[1] ** 2
+    expected = _expected_shift([0.0, 0.5], [-0.5, 0.5], var, 0.1, 1.0)
+    torch.testing.assert_close(shifted[1] - loc[1], expected)
+
+
+def test_optimistic_penalty_weight_over_the_lowest_slots():
+    # orac_authors: Q_c^LB and w over the lowest half (slots 0, 1): ∇Q_c^LB = (−2, 1), so
+    # g_c = (2, −1); at s_0 = 0 the low-slot mean is (0 + 0.2 + 0 + 0.4) / 4 = 0.15, so
+    # w = max(0, 2 + 10 (0.15 − 1)) = 0 and v = g_r; the full KL step δ / ‖v‖_Σ.
+    actor, loss = heterogeneous(lambda_init=2.0)
+    policy = COXExplorationModule(actor, loss, mode="optimistic", delta=1.0,
+                                  cost_lb_tail="lower")
+    loc, shifted, scale = policy.shifted_loc(mixed_batch())
+    var = scale[1] ** 2
+    v = torch.tensor([1.0, 0.5])
+    torch.testing.assert_close(shifted[1] - loc[1], var * v / torch.sqrt((v * var * v).sum()))
+    # With the CVaR tail (algo=orac), w = max(0, 2 + 10 (0.9 − 1)) = 1 and v = g_r − ∇CVaR.
+    policy = COXExplorationModule(actor, loss, mode="optimistic", delta=1.0)
+    loc, shifted, _ = policy.shifted_loc(mixed_batch())
+    v = torch.tensor([0.0, 0.5])
+    torch.testing.assert_close(shifted[1] - loc[1], var * v / torch.sqrt((v * var * v).sum()))
+
+
+def test_sample_std_needs_two_critics():
+    actor, _ = hand_built([0.0, 1.0], [1.0, 0.0], 0.0)
+    loss = TQCCostLoss(actor, linear_critic(), linear_critic(), cost_limit=1.0,
+                       num_qvalue_nets=1, num_quantiles=M, top_quantiles_to_drop_per_net=1,
+                       bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
+    with pytest.raises(ValueError, match="bounds_std"):
+        COXExplorationModule(actor, loss, bounds_std="sample")
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [({"rectify": "soft"}, "rectify"), ({"cap_bound": "max"}, "cap_bound"),
+     ({"cap_limit": -1.0}, "cap_limit"), ({"bounds_std": "biased"}, "bounds_std"),
+     ({"reward_ub_spread": "x"}, "reward_ub_spread"), ({"reward_ub_fraction": 0.0},
+                                                      "reward_ub_fraction"),
+     ({"cost_lb_tail": "middle"}, "cost_lb_tail"), ({"cost_lb_fraction": 1.5},
+                                                    "cost_lb_fraction")],
+)
+def test_bad_new_options(kwargs, name):
+    actor, loss = hand_built([0.0, 1.0], [1.0, 0.0], 0.0)
+    with pytest.raises(ValueError, match=name):
+        COXExplorationModule(actor, loss, **kwargs)

@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from coxq_torchrl.trainers import Trainer
+from coxq_torchrl.trainers import ConfigError, Trainer
+from coxq_torchrl.trainers.config import validate_config
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -49,3 +50,190 @@ def test_delta_stays_at_init_through_the_warmup_and_moves_after(tmp_path):
     assert [deltas[f] for f in (10, 20, 30, 40)] == [pytest.approx(init, abs=1e-12)] * 4
     assert all(abs(deltas[f] - init) > 1e-3 for f in (50, 60, 120))  # learning: δ adapts
     assert budget._adam_t.item() == 120 - 40  # one step per transition after the warm-up
+
+
+# ------------------------------------------------------------------ policy delay, λ warm-up
+def _adam_steps(opt):
+    return [int(s["step"]) for s in opt.state.values()][0]
+
+
+def test_policy_delay_and_lambda_frozen_updates(tmp_path):
+    cfg = compose_cfg([*TINY, "optim.policy_delay=2", "optim.lambda_frozen_updates=30"])
+    trainer = Trainer(cfg, tmp_path)
+    try:
+        trainer.run()
+        # 2 updates per batch of 2 frames from the batch that reaches the warm-up (frame 40)
+        assert trainer.updates == 120 - 40 + 2
+        assert _adam_steps(trainer.optimizers["critic"]) == 82  # every update
+        assert _adam_steps(trainer.optimizers["actor"]) == 41  # updates 2, 4, ..., 82
+        assert _adam_steps(trainer.optimizers["alpha"]) == 41
+        # λ: the policy updates after the first 30 updates, i.e. updates 32, 34, ..., 82
+        assert _adam_steps(trainer.optimizers["lambda"]) == 26
+    finally:
+        trainer.close()
+
+
+# ------------------------------------------------------------------------ presets, composed
+# Every value the authors' code runs with, per family (docs/ALGORITHM.md, "Presets"); the keys
+# are dotted config paths.
+AUTHORS = {
+    ("env=SafetyPointGoal1-v0", "preset=navigation"): {
+        "frames": 1_200_000,
+        "env.cost_limit": 10.0,
+        "env.gamma": 0.975,
+        "env.normalize_observations": False,
+        "algo.cost_limit_q": 1.0,
+        "algo.num_qvalue_nets": 5,
+        "algo.num_quantiles": 32,
+        "algo.top_quantiles_to_drop_per_net": 0,
+        "algo.bottom_cost_quantiles_to_drop_per_net": 0,
+        "algo.cvar_fraction": 0.5,
+        "algo.cost_target_action": "mean",
+        "algo.penalty_coef": 10.0,
+        "algo.penalty_weight": "batch_mean",
+        "algo.multiplier": "linear",
+        "algo.lambda_init": 0.01,
+        "algo.lambda_max": 100.0,
+        "algo.alpha_init": 1e-5,
+        "algo.fixed_alpha": True,
+        "algo.exploration.mode": "cox",
+        "algo.exploration.beta_r": 3.0,
+        "algo.exploration.beta_c": 3.0,
+        "algo.exploration.bounds_std": "sample",
+        "algo.exploration.reward_ub_spread": "per_slot",
+        "algo.exploration.cap_bound": "mean",
+        "algo.exploration.cap_limit": 1.0,
+        "algo.exploration.rectify": "alm",
+        "algo.exploration.rectify_coef": 1.0,
+        "algo.exploration.budget.enabled": True,
+        "algo.exploration.budget.parametrization": "linear",
+        "algo.exploration.budget.delta_init": 4.0,
+        "algo.exploration.budget.lr": 5e-4,
+        "algo.exploration.budget.delta_min": 0.05,
+        "algo.exploration.budget.delta_max": 6.0,
+        "algo.exploration.budget.target": 2.5,
+        "algo.exploration.budget.window": 1280,
+        "algo.exploration.budget.step_every": 2,
+        "optim.lr_lambda": 5e-4,
+        "optim.policy_delay": 2,
+        "optim.lr_actor": 3e-4,
+        "optim.lr_critic": 3e-4,
+        "optim.batch_size": 256,
+        "optim.tau": 0.005,
+        "collector.warmup_frames": 10_000,
+    },
+    ("env=SmartsTJunction-v0", "preset=driving"): {
+        "algo.cost_limit_q": 2.5,
+        "algo.top_quantiles_to_drop_per_net": 0,
+        "algo.bottom_cost_quantiles_to_drop_per_net": 0,
+        "algo.cost_target_clamp": [0.0, 10.0],
+        "algo.cvar_fraction": 0.52,
+        "algo.penalty_coef": 10.0,
+        "algo.penalty_weight": "batch_mean",
+        "algo.multiplier": "log",
+        "algo.lambda_init": 2.718281828,
+        "algo.log_lambda_min": -7.0,
+        "algo.exploration.beta_r": 3.0,
+        "algo.exploration.beta_c": 3.0,
+        "algo.exploration.bounds_std": "sample",
+        "algo.exploration.reward_ub_spread": "per_slot",
+        "algo.exploration.reward_ub_fraction": 0.48,
+        "algo.exploration.cost_lb_tail": "lower",
+        "algo.exploration.cost_lb_fraction": 0.48,
+        "algo.exploration.rectify": "alm",
+        "algo.exploration.rectify_coef": 10.0,
+        "algo.exploration.delta": 3.0,
+        "algo.exploration.mgda": "always",
+        "algo.exploration.rising_step": "zero",
+        "algo.exploration.budget.enabled": False,
+        "optim.lr_lambda": 1e-4,
+        "optim.policy_delay": 2,
+        "optim.lambda_frozen_updates": 51_200,
+    },
+    ("algo=orac_authors",): {
+        "algo.name": "orac_authors",
+        "algo.exploration.mode": "optimistic",
+        "algo.exploration.delta": 4.0,
+        "algo.exploration.cost_lb_tail": "lower",
+        "algo.exploration.cost_lb_fraction": 0.52,
+        "algo.exploration.budget.enabled": False,
+        "algo.cvar_fraction": 0.52,  # the actor keeps the CVaR tail
+        "env.normalize_observations": True,
+    },
+    (): {  # the velocity setting (configs/algo/coxq.yaml)
+        "env.normalize_observations": True,
+        "algo.exploration.rectify": "cap",
+        "algo.exploration.cap_bound": "cvar",
+        "algo.exploration.bounds_std": "population",
+        "algo.exploration.reward_ub_spread": "critic_means",
+        "algo.exploration.budget.window": 2560,
+        "algo.exploration.budget.lr": 1e-4,
+        "algo.exploration.budget.parametrization": "log",
+        "optim.policy_delay": 1,
+    },
+}
+
+
+def _get(cfg, dotted):
+    for part in dotted.split("."):
+        cfg = cfg[part]
+    return cfg
+
+
+@pytest.mark.parametrize("overrides", list(AUTHORS), ids=lambda o: " ".join(o) or "velocity")
+def test_composed_presets_have_the_authors_values(overrides):
+    cfg = validate_config(compose_cfg(list(overrides)))
+    got = {key: _get(cfg, key) for key in AUTHORS[overrides]}
+    assert got == AUTHORS[overrides]
+
+
+def test_navigation_preset_reaches_the_parts(tmp_path):
+    cfg = compose_cfg(["env=SafetyPointGoal1-v0", "preset=navigation", "frames=10",
+                       "logger.backend=", "eval.every_frames=0", "checkpoint.every_frames=0",
+                       "algo.hidden=[8]", "progress_bar=false"])
+    trainer = Trainer(cfg, tmp_path)
+    try:
+        assert trainer.cost_limit_q == 1.0 and trainer.loss.cost_limit.item() == 1.0
+        policy, budget = trainer.policy, trainer._budget
+        assert (policy.cap_bound, policy.cap_limit, policy.rectify) == ("mean", 1.0, "alm")
+        assert policy.penalty_coef == 1.0 and policy.bounds_std == "sample"
+        assert policy.reward_ub_spread == "per_slot"
+        assert (budget.parametrization, budget.delta, budget.target) == ("linear", 4.0, 2.5)
+        assert (budget.delta_min, budget.step_every, budget.window) == (0.05, 2, 1280)
+        assert trainer.loss.penalty_weight == "batch_mean"
+    finally:
+        trainer.close()
+
+
+def test_driving_preset_reaches_the_parts_on_any_env(tmp_path):
+    cfg = compose_cfg([*TINY, "preset=driving"])
+    trainer = Trainer(cfg, tmp_path)
+    try:
+        loss, policy = trainer.loss, trainer.policy
+        assert loss.cost_limit.item() == 2.5 and loss.cost_target_clamp == (0.0, 10.0)
+        assert loss.log_lambda_min == -7.0
+        assert (policy.cost_lb_tail, policy.cost_lb_fraction, policy.reward_ub_fraction) == (
+            "lower", 0.48, 0.48)
+        assert trainer._budget is None and policy.delta == 3.0
+    finally:
+        trainer.close()
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("algo.exploration.budget.parametrization=linear", r"delta_min=0.0 must be > 0"),
+        ("algo.exploration.budget.delta_min=3.0", r"delta_min=3.0 exceeds"),
+        ("algo.exploration.bounds_std=sample", r"needs algo.num_qvalue_nets >= 2"),
+        ("algo.cost_target_clamp=[1.0,0.0]", r"'algo.cost_target_clamp' must be null or a pair"),
+        ("algo.cost_limit_q=-1", r"'algo.cost_limit_q' must be null or a finite number"),
+        ("algo.exploration.cap_bound=max", r"'algo.exploration.cap_bound' must be one of"),
+        ("algo.exploration.rectify=soft", r"'algo.exploration.rectify' must be one of"),
+        ("optim.policy_delay=0", r"'optim.policy_delay' must be an integer >= 1"),
+        ("algo.log_lambda_min=1.0", r"below exp\(algo.log_lambda_min=1.0\)"),
+    ],
+)
+def test_new_keys_are_validated(override, message):
+    extra = ["algo.num_qvalue_nets=1"] if "bounds_std" in override else []
+    with pytest.raises(ConfigError, match=message):
+        validate_config(compose_cfg([override, *extra]))

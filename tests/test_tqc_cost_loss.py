@@ -1024,3 +1024,43 @@ def test_critic_losses_decrease_under_adam():
     # (from 0.88 to 0.54 and from 0.27 to 0.03 at the time of writing)
     assert last["loss_qvalue"] < 0.75 * first["loss_qvalue"]
     assert last["loss_cost_qvalue"] < 0.5 * first["loss_cost_qvalue"]
+
+
+# ---------------------------------------------------------------- the driving options
+
+
+def test_cost_target_clamp_bounds_the_bootstrapped_atoms():
+    # The driving code clamps the next-state cost atoms to [0, 10] before adding the cost.
+    # Here [0, 2.5]: atoms (2, 3) → (2, 2.5);  sample 0: 0 + .5·(2, 2.5) = (1, 1.25);
+    # sample 1 terminated: (1, 1); sample 2: .5 + .5·(2, 2.5) = (1.5, 1.75).
+    loss = make_loss(cost_target_clamp=(0.0, 2.5))
+    set_small_case(loss)
+    torch.manual_seed(0)
+    _, target_c = loss._targets(make_batch(**TERM_BATCH))
+    expected = [[1.0, 1.25], [1.0, 1.0], [1.5, 1.75]]
+    torch.testing.assert_close(target_c, torch.tensor(expected), rtol=0, atol=1e-6)
+
+
+def test_log_lambda_min_clamps_the_log_multiplier():
+    loss = make_loss(multiplier="log", lambda_init=1.0, log_lambda_min=-7.0)
+    loss.lagrange_param.data.fill_(-9.0)
+    loss.project_multiplier_()
+    assert loss.lagrange_param.item() == -7.0
+    close(loss.multiplier, math.exp(-7.0), 1e-9)
+    loss.lagrange_param.data.fill_(0.5)
+    loss.project_multiplier_()
+    assert loss.lagrange_param.item() == 0.5  # only a lower clamp
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"cost_target_clamp": (1.0, 0.0)}, "cost_target_clamp"),
+        ({"cost_target_clamp": (0.0,)}, "cost_target_clamp"),
+        ({"log_lambda_min": float("nan")}, "log_lambda_min"),
+        ({"log_lambda_min": 1.0, "lambda_init": 1.0}, "lambda_init"),
+    ],
+)
+def test_bad_driving_options(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        make_loss(**kwargs)

@@ -1,4 +1,5 @@
-# COX-Q, the paper's Safe Velocity setting (DESIGN.md §4).
+# COX-Q, the paper's Safe Velocity setting, as the authors' velocity code runs it
+# (docs/ALGORITHM.md; presets for the other families in configs/preset/).
 name: coxq
 loss: tqc_cost             # tqc_cost (quantile critics) | sac_lag (two point critics)
 hidden: [256, 256]         # MLP widths of the actor and every critic
@@ -13,6 +14,9 @@ penalty_weight: per_sample # per_sample | batch_mean
 multiplier: log            # log (lambda = exp(m)) | linear (clamped to [0, lambda_max])
 lambda_init: 1.0           # initial lambda
 lambda_max: 100.0          # clamp of the linear multiplier
+cost_limit_q: null         # d on the Q scale; null = (D / T) / (1 - gamma) from the env config
+log_lambda_min: null       # lower clamp of log lambda (multiplier=log); null = none
+cost_target_clamp: null    # [lo, hi]: clamp the bootstrapped cost atoms; null = no clamp
 alpha_init: 1.0            # initial entropy temperature
 fixed_alpha: false         # keep alpha at alpha_init
 exploration:
@@ -22,9 +26,23 @@ exploration:
   delta: 2.718281828       # fixed Mahalanobis radius when the budget is off
   mgda: violated           # Policy-MGDA where the cap is violated | always (driving preset)
   rising_step: lemma2      # Lemma 2's step | zero: no shift where the cost rises (driving)
+  rectify: cap             # lambda_in: cap = lambda + c max(0, Q_c^CVaR - d) | alm = the actor's
+                           # form max(0, lambda + c (Q_c^CVaR - d))
+  rectify_coef: null       # c in lambda_in; null = algo.penalty_coef
+  cap_bound: cvar          # cost value of the cap and Lemma 2's slack: cvar | mean (Q_c^mean)
+  cap_limit: null          # threshold of the cap and slack; null = d (the Q-scale cost limit)
+  bounds_std: population   # ensemble std in Q_r^UB and Q_c^LB: population | sample
+  reward_ub_spread: critic_means  # std of the critic means | per_slot: per quantile slot, then mean
+  reward_ub_fraction: 1.0  # upper fraction of reward quantile slots in Q_r^UB (1.0 = all)
+  cost_lb_tail: upper      # quantile slots of Q_c^LB (and ORAC's penalty weight): upper | lower
+  cost_lb_fraction: null   # fraction of cost slots in Q_c^LB; null = algo.cvar_fraction
   budget:
     enabled: true          # adapt delta with CostRecentBudget on the training env
     window: 2560           # W recent collected transitions (all envs)
     lr: 1.0e-4             # Adam learning rate of log delta (one step per transition)
     delta_init: 2.718281828  # initial delta (e)
     delta_max: 6.0         # cap on delta
+    delta_min: 0.0         # lower clamp on delta (0: none for the log form; > 0 for linear)
+    parametrization: log   # Adam on log delta | linear: Adam on delta itself
+    target: null           # what the recent cost / (1 - gamma) is compared with; null = d
+    step_every: 1          # one delta step per this many collected transitions

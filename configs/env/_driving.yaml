@@ -7,4 +7,5 @@ name: ???
 cost_limit: 1.0      # D, episodic cost limit (10 per unsafe episode)
 horizon: 250         # T
 gamma: 0.99          # discount
+normalize_observations: false  # running mean/std of observations (on for the velocity family)
 kwargs: {}           # SmartsDrivingEnv options, e.g. +env.kwargs.traffic_rate=200.0

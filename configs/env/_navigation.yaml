@@ -8,6 +8,7 @@ name: ???
 cost_limit: 10.0     # D, episodic cost limit
 horizon: 1000        # T
 gamma: 0.99          # discount (preset=navigation sets COX-Q's 0.975)
+normalize_observations: false  # the authors' navigation runs do not normalise (BAE.yaml)
 kwargs:
   fixed_layout: true     # one layout (objects, start pose, first goal) reused at every reset
   layout_seed: ${seed}   # the layout's seed (null: the env's first reset seed)

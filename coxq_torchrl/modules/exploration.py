@@ -17,6 +17,8 @@ from coxq_torchrl.objectives.bounds import (
     cost_cvar,
     cost_lower_bound,
     cost_mean,
+    cost_tail_mean,
+    cvar_tail_size,
     reward_upper_bound,
 )
 from coxq_torchrl.objectives.tqc_cost import TQCCostLoss
@@ -31,27 +33,36 @@ DIAGNOSTICS = ("eta", "cap_violated", "mgda_active", "shift_norm")
 class COXExplorationModule(TensorDictModuleBase):
     r"""Shift a TanhNormal policy's pre-tanh mean towards optimistic, cost-safe actions.
 
-    COX-Q's exploration (DESIGN.md §4 "Exploration (COX)"; COX-Q Lemmas 1 and 2). At each
+    COX-Q's exploration (docs/ALGORITHM.md, "Exploration"; COX-Q Lemmas 1 and 2). At each
     collection step, with the policy ``u ~ N(μ_T(s), Σ_T)``, ``a = tanh(u)`` and the loss's
     *live* critics evaluated at ``a = tanh(μ_T)``:
 
     1. ``g_r = ∇_u Q_r^UB``, ``g_c = −∇_u Q_c^LB``, ``g_m = ∇_u Q_c^mean``;
-    2. ``λ_in = λ + c·max(0, Q_c^CVaR − d)``;
+    2. ``λ_in = λ + c·max(0, Q_c^CVaR − d)`` (``rectify="cap"``, the velocity form) or
+       ``max(0, λ + c·(Q_c^CVaR − d))`` (``"alm"``, the actor's form: navigation, driving);
     3. ``v = g_r + λ_in g_c``, replaced by the Policy-MGDA projection onto
-       ``{⟨g_r,u⟩_Σ ≥ 0, ⟨g_c,u⟩_Σ ≥ 0}`` when the cap is violated (``Q_c^CVaR ≥ d``);
-    4. ``η`` from Lemma 2: the largest minimiser of ``[η⟨g_m, v⟩_Σ − (d − Q_c^CVaR)]_+`` on
+       ``{⟨g_r,u⟩_Σ ≥ 0, ⟨g_c,u⟩_Σ ≥ 0}`` when the cap is violated (``Q_cap ≥ d_cap``);
+    4. ``η`` from Lemma 2: the largest minimiser of ``[η⟨g_m, v⟩_Σ − (d_cap − Q_cap)]_+`` on
        ``[0, δ/‖v‖_Σ]``;
     5. ``μ_E = μ_T + η Σ_T v`` and the action is sampled from ``tanh(N(μ_E, Σ_T))``.
 
-    The driving variant of the paper (DESIGN.md §4 "Variants") is ``mgda="always"`` (the
-    projection of step 3 for every state, not only over the cap) with ``rising_step="zero"``
-    (no shift whenever ``⟨g_m, v⟩_Σ > 0``, whatever the slack), and a fixed δ.
+    The cap value ``Q_cap`` is ``Q_c^CVaR`` (``cap_bound="cvar"``, default) or ``Q_c^mean``
+    (``"mean"``, the navigation code), against ``d_cap = cap_limit`` (default: the loss's
+    ``d``). The driving variant of the paper is ``mgda="always"`` (the projection of step 3
+    for every state, not only over the cap) with ``rising_step="zero"`` (no shift whenever
+    ``⟨g_m, v⟩_Σ > 0``, whatever the slack), and a fixed δ.
+
+    The bounds' shape (``bounds_std``, ``reward_ub_spread``, ``reward_ub_fraction``,
+    ``cost_lb_tail``, ``cost_lb_fraction``) select the per-family forms of
+    :func:`~coxq_torchrl.objectives.bounds.reward_upper_bound` and
+    :func:`~coxq_torchrl.objectives.bounds.cost_lower_bound`.
 
     ``mode="optimistic"`` is the ORAC-style variant: ``v = ∇_u[Q_r^UB − w·Q_c^LB]`` with the
-    actor's penalty weight ``w = max(0, λ + c·(Q_c^CVaR − d))``, full step ``δ/‖v‖_Σ``, no cap,
-    no MGDA. ``mode="none"`` is the plain actor. The shift happens only under
-    ``ExplorationType.RANDOM`` (what collectors use); under ``DETERMINISTIC`` the action is
-    exactly ``tanh(μ_T)``.
+    actor's penalty weight ``w = max(0, λ + c·(Q_c − d))``, where ``Q_c`` is the mean over the
+    slots ``Q_c^LB`` uses (the CVaR tail by default; the lowest slots in the authors' ORAC
+    ablation), full step ``δ/‖v‖_Σ``, no cap, no MGDA. ``mode="none"`` is the plain actor. The
+    shift happens only under ``ExplorationType.RANDOM`` (what collectors use); under
+    ``DETERMINISTIC`` the action is exactly ``tanh(μ_T)``.
 
     δ is read from ``delta_key`` (written by
     :class:`~coxq_torchrl.transforms.CostRecentBudget`) when the input has it, else the fixed
@@ -74,6 +85,17 @@ class COXExplorationModule(TensorDictModuleBase):
         beta_r: optimism of ``Q_r^UB`` (default 4).
         beta_c: pessimism of ``Q_c^LB`` (default 3).
         penalty_coef: ``c`` in ``λ_in``; defaults to the loss's ``penalty_coef``.
+        rectify: ``"cap"`` (default) or ``"alm"``: the form of ``λ_in`` (step 2).
+        cap_bound: ``"cvar"`` (default) or ``"mean"``: the cost value of the cap and slack.
+        cap_limit: ``d_cap``, ``>= 0``; defaults to the loss's ``cost_limit``.
+        bounds_std: ``"population"`` (default) or ``"sample"`` ensemble std in the bounds.
+        reward_ub_spread: ``"critic_means"`` (default) or ``"per_slot"`` (see
+            :func:`~coxq_torchrl.objectives.bounds.reward_upper_bound`).
+        reward_ub_fraction: upper fraction of reward slots in ``Q_r^UB``, in ``(0, 1]``
+            (default 1: all).
+        cost_lb_tail: ``"upper"`` (default) or ``"lower"`` slots in ``Q_c^LB``.
+        cost_lb_fraction: fraction of cost slots in ``Q_c^LB``, in ``(0, 1]``; defaults to the
+            loss's ``cvar_fraction``.
         mgda: ``"violated"`` (default: Policy-MGDA only where ``Q_c^CVaR ≥ d``) or
             ``"always"`` (every state; the driving preset). Used by mode ``"cox"`` only, like
             the cap itself (so one preset serves the ablations too).
@@ -115,6 +137,14 @@ class COXExplorationModule(TensorDictModuleBase):
         penalty_coef: float | None = None,
         mgda: Literal["violated", "always"] = "violated",
         rising_step: Literal["lemma2", "zero"] = "lemma2",
+        rectify: Literal["cap", "alm"] = "cap",
+        cap_bound: Literal["cvar", "mean"] = "cvar",
+        cap_limit: float | None = None,
+        bounds_std: Literal["population", "sample"] = "population",
+        reward_ub_spread: Literal["critic_means", "per_slot"] = "critic_means",
+        reward_ub_fraction: float = 1.0,
+        cost_lb_tail: Literal["upper", "lower"] = "upper",
+        cost_lb_fraction: float | None = None,
         delta_key: NestedKey = "cox_delta",
         diagnostics_key: str = "cox",
     ) -> None:
@@ -137,6 +167,29 @@ class COXExplorationModule(TensorDictModuleBase):
             raise ValueError(f"rising_step must be 'lemma2' or 'zero', got {rising_step!r}.")
         if penalty_coef is not None and not penalty_coef >= 0:
             raise ValueError(f"penalty_coef must be >= 0, got {penalty_coef!r}.")
+        choices = {
+            "rectify": (rectify, ("cap", "alm")),
+            "cap_bound": (cap_bound, ("cvar", "mean")),
+            "bounds_std": (bounds_std, ("population", "sample")),
+            "reward_ub_spread": (reward_ub_spread, ("critic_means", "per_slot")),
+            "cost_lb_tail": (cost_lb_tail, ("upper", "lower")),
+        }
+        for name, (value, allowed) in choices.items():
+            if value not in allowed:
+                raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}.")
+        if cap_limit is not None and not (isinstance(cap_limit, (int, float)) and cap_limit >= 0):
+            raise ValueError(f"cap_limit must be None or a number >= 0, got {cap_limit!r}.")
+        if cost_lb_fraction is None:
+            cost_lb_fraction = loss.cvar_fraction
+        for name, value in (("reward_ub_fraction", reward_ub_fraction),
+                            ("cost_lb_fraction", cost_lb_fraction)):
+            if not (isinstance(value, (int, float)) and 0 < value <= 1):
+                raise ValueError(f"{name} must be in (0, 1], got {value!r}.")
+        if bounds_std == "sample" and loss.num_qvalue_nets < 2:
+            raise ValueError(
+                f"bounds_std='sample' needs at least 2 critics per signal, got "
+                f"num_qvalue_nets={loss.num_qvalue_nets}."
+            )
         if not {"loc", "scale"}.issubset(set(actor.in_keys) | set(actor.out_keys)):
             raise ValueError(
                 "actor must be a ProbabilisticActor over 'loc' and 'scale' (a TanhNormal "
@@ -161,6 +214,16 @@ class COXExplorationModule(TensorDictModuleBase):
         self.penalty_coef = loss.penalty_coef if penalty_coef is None else float(penalty_coef)
         self.mgda = mgda
         self.rising_step = rising_step
+        self.rectify = rectify
+        self.cap_bound = cap_bound
+        self.cap_limit = None if cap_limit is None else float(cap_limit)
+        self.bounds_std = bounds_std
+        self.reward_ub_spread = reward_ub_spread
+        self.reward_ub_fraction = float(reward_ub_fraction)
+        self.cost_lb_tail = cost_lb_tail
+        self.cost_lb_fraction = float(cost_lb_fraction)
+        cvar_tail_size(loss.num_quantiles, self.reward_ub_fraction)
+        self._correction = 1 if bounds_std == "sample" else 0
         self.delta_key = delta_key
         self.diagnostics_key = diagnostics_key
         self.action_key = prob_module.out_keys[0]
@@ -261,27 +324,45 @@ class COXExplorationModule(TensorDictModuleBase):
             obs = tensordict.select(*loss.cost_qvalue_network.in_keys, strict=False)
             obs = obs.expand(copies - 1, *batch)
             q_c = loss.critic_quantiles(obs, action[1:], signal="cost")  # N, copies-1, *B, M
-            objective = reward_upper_bound(q_r, self.beta_r).sum()
-            lower = cost_lower_bound(q_c[:, 0], loss.cvar_fraction, self.beta_c)
-            objective = objective - lower.sum()
+            upper = reward_upper_bound(
+                q_r, self.beta_r, correction=self._correction, spread=self.reward_ub_spread,
+                fraction=self.reward_ub_fraction,
+            )
+            lower = cost_lower_bound(
+                q_c[:, 0], self.cost_lb_fraction, self.beta_c, correction=self._correction,
+                tail=self.cost_lb_tail,
+            )
+            objective = upper.sum() - lower.sum()
             if self.mode == "cox":
                 objective = objective + cost_mean(q_c[:, 1]).sum()
             (grads,) = torch.autograd.grad(objective, u)
         with torch.no_grad():
             g_r, g_c = grads[0], grads[1]
-            cvar = cost_cvar(q_c[:, 0].detach(), loss.cvar_fraction)
-            excess = cvar - loss.cost_limit
+            q_c0 = q_c[:, 0].detach()
             lam = loss.multiplier
-            violated = excess >= 0
-            delta = self._delta(tensordict, cvar)
+            delta = self._delta(tensordict, g_r[..., 0])
             if self.mode == "optimistic":
-                # ORAC: the actor's own penalty weight max(0, λ + c(Q_c − d)), full KL step.
+                # ORAC: the actor's own penalty weight max(0, λ + c(Q_c − d)), with Q_c over
+                # the slots of Q_c^LB, and the full KL step.
+                value = cost_tail_mean(q_c0, self.cost_lb_fraction, self.cost_lb_tail)
+                excess = value - loss.cost_limit
                 w = (lam + self.penalty_coef * excess).clamp_min(0.0)
                 direction = g_r + w.unsqueeze(-1) * g_c
                 norm = sigma_norm(direction, var)
                 eta = torch.where(norm > 0, delta / norm.clamp_min(1e-30), torch.zeros_like(norm))
+                violated = excess >= 0
                 return direction, eta, violated, torch.zeros_like(violated)
-            weight = lam + self.penalty_coef * excess.clamp_min(0.0)
+            cvar = cost_cvar(q_c0, loss.cvar_fraction)
+            excess = cvar - loss.cost_limit
+            if self.rectify == "cap":
+                weight = lam + self.penalty_coef * excess.clamp_min(0.0)
+            else:
+                weight = (lam + self.penalty_coef * excess).clamp_min(0.0)
+            # The cap and Lemma 2's slack: Q_c^CVaR (or Q_c^mean) against d (or cap_limit).
+            cap_value = cvar if self.cap_bound == "cvar" else cost_mean(q_c0)
+            cap_limit = loss.cost_limit if self.cap_limit is None else self.cap_limit
+            slack = cap_limit - cap_value
+            violated = slack <= 0
             direction = g_r + weight.unsqueeze(-1) * g_c
             changed = torch.zeros_like(violated)
             projects = violated if self.mgda == "violated" else torch.ones_like(violated)
@@ -290,6 +371,6 @@ class COXExplorationModule(TensorDictModuleBase):
             if self.mgda == "always" or bool(violated.any()):
                 projected, changed = policy_mgda(g_r, g_c, weight, var)
                 direction = torch.where(projects.unsqueeze(-1), projected, direction)
-            eta = adaptive_step(direction, grads[2], var, -excess, delta,
+            eta = adaptive_step(direction, grads[2], var, slack, delta,
                                 stop_when_rising=self.rising_step == "zero")
         return direction, eta, violated, projects & changed

@@ -1,9 +1,11 @@
-"""Value bounds read off the critic ensembles (DESIGN.md §4, "Bounds from the critics").
+"""Value bounds read off the critic ensembles (docs/ALGORITHM.md, "Bounds from the critics").
 
 One set of functions for the actor loss, the multiplier and the exploration module, so every
 consumer agrees on what "the cost value" is. Inputs are critic outputs with the critic dim first
 and the quantile dim last (``q_NBM``); outputs drop both (shape ``B``). Ensemble spreads use the
-population standard deviation (``correction=0``), which stays defined for a single critic.
+population standard deviation by default (``correction=0``, the authors' velocity code), which
+stays defined for a single critic; ``correction=1`` is the sample standard deviation of their
+navigation and driving code.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ __all__ = [
     "cost_cvar",
     "cost_lower_bound",
     "cost_mean",
+    "cost_tail_mean",
     "episodic_to_q_limit",
 ]
 
@@ -43,23 +46,62 @@ def reward_mean(q_NBM: Tensor) -> Tensor:
     return q_NBM.mean(dim=(0, -1))
 
 
-def reward_upper_bound(q_NBM: Tensor, beta: float) -> Tensor:
-    """``Q_r^UB = mean_n m_n + β_r · std_n m_n`` with ``m_n`` critic ``n``'s quantile mean.
+def _slots(q_NBM: Tensor, fraction: float, tail: str = "upper") -> Tensor:
+    """The upper (or lower) ``ceil(fraction · M)`` quantile slots, by index."""
+    k = cvar_tail_size(q_NBM.shape[-1], fraction)
+    if tail == "upper":
+        return q_NBM[..., q_NBM.shape[-1] - k :]
+    if tail == "lower":
+        return q_NBM[..., :k]
+    raise ValueError(f"tail must be 'upper' or 'lower', got {tail!r}.")
 
-    The epistemic upper bound over the ensemble used for optimistic exploration.
+
+def reward_upper_bound(
+    q_NBM: Tensor,
+    beta: float,
+    *,
+    correction: int = 0,
+    spread: str = "critic_means",
+    fraction: float = 1.0,
+) -> Tensor:
+    """``Q_r^UB``, the epistemic upper bound over the ensemble used for optimistic exploration.
+
+    ``spread="critic_means"`` (default, the velocity form): ``mean_n m_n + β_r · std_n m_n`` with
+    ``m_n`` critic ``n``'s mean over the slots. ``spread="per_slot"`` (the navigation and driving
+    form): ``mean_i (mean_n q_ni + β_r · std_n q_ni)`` over the slots ``i``. The slots are the
+    upper ``fraction`` of the quantile slots (default all). ``correction`` is the std's
+    correction (0: population, 1: sample).
 
     Examples:
         >>> import torch
         >>> q = torch.tensor([[[1.0, 3.0]], [[3.0, 5.0]]])  # critic means 2 and 4
         >>> reward_upper_bound(q, beta=4.0)  # 3 + 4 * 1
         tensor([7.])
+        >>> reward_upper_bound(q, beta=4.0, correction=1)  # 3 + 4 * sqrt(2)
+        tensor([8.6569])
     """
-    m_NB = q_NBM.mean(dim=-1)
-    return m_NB.mean(dim=0) + beta * m_NB.std(dim=0, correction=0)
+    q_NBM = _slots(q_NBM, fraction)
+    if spread == "critic_means":
+        m_NB = q_NBM.mean(dim=-1)
+        return m_NB.mean(dim=0) + beta * m_NB.std(dim=0, correction=correction)
+    if spread == "per_slot":
+        return (q_NBM.mean(dim=0) + beta * q_NBM.std(dim=0, correction=correction)).mean(-1)
+    raise ValueError(f"spread must be 'critic_means' or 'per_slot', got {spread!r}.")
 
 
-def _tail(q_NBM: Tensor, fraction: float) -> Tensor:
-    return q_NBM[..., q_NBM.shape[-1] - cvar_tail_size(q_NBM.shape[-1], fraction) :]
+def cost_tail_mean(q_NBM: Tensor, fraction: float, tail: str = "upper") -> Tensor:
+    """Mean over critics and over the upper (or lower) ``fraction`` of quantile slots.
+
+    ``tail="upper"`` is :func:`cost_cvar`; ``tail="lower"`` the optimistic mean over the lowest
+    slots that the authors' ORAC ablation uses.
+
+    Examples:
+        >>> import torch
+        >>> q = torch.arange(4.0).reshape(1, 1, 4)
+        >>> cost_tail_mean(q, 0.5, "lower")  # slots 0 and 1
+        tensor([0.5000])
+    """
+    return _slots(q_NBM, fraction, tail).mean(dim=(0, -1))
 
 
 def cost_cvar(q_NBM: Tensor, fraction: float) -> Tensor:
@@ -74,11 +116,17 @@ def cost_cvar(q_NBM: Tensor, fraction: float) -> Tensor:
         >>> cost_cvar(q, 0.5)  # mean of slots 2 and 3
         tensor([2.5000])
     """
-    return _tail(q_NBM, fraction).mean(dim=(0, -1))
+    return cost_tail_mean(q_NBM, fraction, "upper")
 
 
-def cost_lower_bound(q_NBM: Tensor, fraction: float, beta: float) -> Tensor:
-    """``Q_c^LB``: over the CVaR tail slots, the mean of ``mean_n − β_c · std_n`` per slot.
+def cost_lower_bound(
+    q_NBM: Tensor, fraction: float, beta: float, *, correction: int = 0, tail: str = "upper"
+) -> Tensor:
+    """``Q_c^LB``: over the chosen slots, the mean of ``mean_n − β_c · std_n`` per slot.
+
+    The slots are the upper ``fraction`` of the quantile slots (the CVaR tail, default) or the
+    lower one (``tail="lower"``: the driving preset and the authors' ORAC ablation).
+    ``correction`` is the std's correction (0: population, 1: sample).
 
     Examples:
         >>> import torch
@@ -86,8 +134,8 @@ def cost_lower_bound(q_NBM: Tensor, fraction: float, beta: float) -> Tensor:
         >>> cost_lower_bound(q, 0.5, beta=3.0)  # 3 - 3 * 1
         tensor([0.])
     """
-    tail_NBT = _tail(q_NBM, fraction)
-    per_slot_BT = tail_NBT.mean(dim=0) - beta * tail_NBT.std(dim=0, correction=0)
+    tail_NBT = _slots(q_NBM, fraction, tail)
+    per_slot_BT = tail_NBT.mean(dim=0) - beta * tail_NBT.std(dim=0, correction=correction)
     return per_slot_BT.mean(dim=-1)
 
 

@@ -97,6 +97,11 @@ class TQCCostLoss(TQCLoss):
             ``[0, lambda_max]``).
         lambda_init: initial λ (default 1.0; ``> 0`` for ``"log"``, ``>= 0`` for ``"linear"``).
         lambda_max: upper clamp of the linear multiplier (default 100).
+        log_lambda_min: lower clamp of ``m = log λ`` for ``"log"`` (default ``None``: none; the
+            authors' driving code uses −7).
+        cost_target_clamp: ``(lo, hi)``: clamp the bootstrapped cost atoms to ``[lo, hi]``
+            before adding the step cost (default ``None``; the authors' driving code clamps to
+            ``[0, 10]``).
         cost_target_action: ``"sample"`` (default: the same ``a' ~ π`` as the reward target) or
             ``"mean"`` (the deterministic ``tanh(μ(s'))``).
         kappa: Huber threshold κ (default 1).
@@ -178,6 +183,8 @@ class TQCCostLoss(TQCLoss):
         multiplier: Literal["log", "linear"] = "log",
         lambda_init: float = 1.0,
         lambda_max: float = 100.0,
+        log_lambda_min: float | None = None,
+        cost_target_clamp: tuple[float, float] | None = None,
         cost_target_action: Literal["sample", "mean"] = "sample",
         kappa: float = 1.0,
         alpha_init: float = 1.0,
@@ -246,6 +253,33 @@ class TQCCostLoss(TQCLoss):
             )
         if not kappa > 0:
             raise ValueError(f"kappa must be > 0, got {kappa!r}.")
+        if log_lambda_min is not None and not (
+            isinstance(log_lambda_min, (int, float)) and math.isfinite(log_lambda_min)
+        ):
+            raise ValueError(
+                f"log_lambda_min must be None or a finite number, got {log_lambda_min!r}."
+            )
+        if (
+            log_lambda_min is not None
+            and multiplier == "log"
+            and math.log(lambda_init) < log_lambda_min
+        ):
+            raise ValueError(
+                f"lambda_init={lambda_init!r} is below exp(log_lambda_min={log_lambda_min!r})."
+            )
+        if cost_target_clamp is not None:
+            ok = (
+                isinstance(cost_target_clamp, (tuple, list))
+                and len(cost_target_clamp) == 2
+                and all(isinstance(x, (int, float)) and math.isfinite(x) for x in cost_target_clamp)
+                and cost_target_clamp[0] <= cost_target_clamp[1]
+            )
+            if not ok:
+                raise ValueError(
+                    f"cost_target_clamp must be None or a pair (lo, hi) with lo <= hi, got "
+                    f"{cost_target_clamp!r}."
+                )
+            cost_target_clamp = (float(cost_target_clamp[0]), float(cost_target_clamp[1]))
         if reduction not in ("mean", "sum", "none"):
             raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}.")
 
@@ -300,6 +334,8 @@ class TQCCostLoss(TQCLoss):
         self.penalty_weight = penalty_weight
         self.multiplier_type = multiplier
         self.cost_target_action = cost_target_action
+        self.log_lambda_min = None if log_lambda_min is None else float(log_lambda_min)
+        self.cost_target_clamp = cost_target_clamp
         self.kappa = float(kappa)
         self.critic_loss_type: Literal["quantile_huber", "mse"] = "quantile_huber"
         device = self.log_alpha.device
@@ -358,13 +394,15 @@ class TQCCostLoss(TQCLoss):
             return self.lagrange_param.detach().clone()
 
     def project_multiplier_(self) -> None:
-        """Clamp a linear λ onto ``[0, lambda_max]`` in place (no-op for the log form).
+        """Clamp a linear λ onto ``[0, lambda_max]`` in place (log form: ``m >= log_lambda_min``).
 
         Call it after the multiplier's optimiser step; reading :attr:`multiplier` also does.
         """
-        if self.multiplier_type == "linear":
-            with torch.no_grad():
+        with torch.no_grad():
+            if self.multiplier_type == "linear":
                 self.lagrange_param.clamp_(0.0, self.lambda_max)
+            elif self.log_lambda_min is not None:
+                self.lagrange_param.clamp_(min=self.log_lambda_min)
 
     def critic_quantiles(
         self,
@@ -517,6 +555,9 @@ class TQCCostLoss(TQCLoss):
             q_c = self._quantiles(cost_in, self.target_cost_qvalue_network_params, "cost")
             atoms_r = truncated_pooled_atoms(q_r, self._reward_drop, "top")
             atoms_c = truncated_pooled_atoms(q_c, self._cost_drop, "bottom")
+            if self.cost_target_clamp is not None:
+                # Clamping keeps the atoms sorted (a monotone map).
+                atoms_c = atoms_c.clamp(*self.cost_target_clamp)
             # log π is one number per sample, so subtracting it keeps the atoms sorted.
             next_value_r = atoms_r - self._alpha * next_log_prob.unsqueeze(-1)
             bootstrap = self._bootstrap(next_td, tensordict)

@@ -26,7 +26,9 @@ EVAL_SEED_OFFSET = 10_000
 
 
 def cost_limit_q(cfg: dict[str, Any]) -> float:
-    """``d`` for the config's env: ``(D / T) / (1 − γ)``."""
+    """``d``: ``algo.cost_limit_q`` when set, else ``(D / T) / (1 − γ)`` from the env config."""
+    if cfg["algo"]["cost_limit_q"] is not None:
+        return float(cfg["algo"]["cost_limit_q"])
     env = cfg["env"]
     return episodic_to_q_limit(env["cost_limit"], env["horizon"], env["gamma"])
 
@@ -55,6 +57,10 @@ def make_train_env(cfg: dict[str, Any], seed: int | None = None) -> TransformedE
                 lr=budget["lr"],
                 delta_init=budget["delta_init"],
                 delta_max=budget["delta_max"],
+                delta_min=budget["delta_min"],
+                parametrization=budget["parametrization"],
+                target=budget["target"],
+                step_every=budget["step_every"],
                 frozen=True,
                 unfreeze_after=warmup,
             )
@@ -93,6 +99,8 @@ def make_loss(cfg: dict[str, Any], env: TransformedEnv, device: torch.device):
         multiplier=algo["multiplier"],
         lambda_init=algo["lambda_init"],
         lambda_max=algo["lambda_max"],
+        log_lambda_min=algo["log_lambda_min"],
+        cost_target_clamp=algo["cost_target_clamp"],
         cost_target_action=algo["cost_target_action"],
         alpha_init=algo["alpha_init"],
         fixed_alpha=algo["fixed_alpha"],
@@ -130,6 +138,15 @@ def make_policy(cfg: dict[str, Any], actor, loss) -> COXExplorationModule:
         beta_c=exp["beta_c"],
         mgda=exp["mgda"],
         rising_step=exp["rising_step"],
+        penalty_coef=exp["rectify_coef"],
+        rectify=exp["rectify"],
+        cap_bound=exp["cap_bound"],
+        cap_limit=exp["cap_limit"],
+        bounds_std=exp["bounds_std"],
+        reward_ub_spread=exp["reward_ub_spread"],
+        reward_ub_fraction=exp["reward_ub_fraction"],
+        cost_lb_tail=exp["cost_lb_tail"],
+        cost_lb_fraction=exp["cost_lb_fraction"],
     )
 
 

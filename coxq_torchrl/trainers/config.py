@@ -75,6 +75,30 @@ def _positive_int_or_null(v):
     return _int(1)(v)
 
 
+def _num_or_null(lo: float | None = None, hi: float | None = None, lo_open=False) -> Check:
+    inner = _num(lo, hi, lo_open=lo_open)
+
+    def check(v):
+        if v is None:
+            return None
+        allowed = inner(v)
+        return None if allowed is None else f"null or {allowed}"
+
+    return check
+
+
+def _pair_or_null(v):
+    if v is None:
+        return None
+    ok = (
+        isinstance(v, (list, tuple))
+        and len(v) == 2
+        and all(_num()(x) is None for x in v)
+        and v[0] <= v[1]
+    )
+    return None if ok else "null or a pair [lo, hi] of finite numbers with lo <= hi"
+
+
 def _hidden(v):
     if isinstance(v, (list, tuple)) and v and all(
         isinstance(x, int) and not isinstance(x, bool) and x >= 1 for x in v
@@ -103,10 +127,11 @@ SCHEMA: dict[str, Any] = {
         "cost_limit": _num(0),
         "horizon": _int(1),
         "gamma": _num(0, 1, hi_open=True),
+        "normalize_observations": _bool,
         "kwargs": _mapping,
     },
     "algo": {
-        "name": _choice("coxq", "tqc_lag", "orac", "sac_lag"),
+        "name": _choice("coxq", "tqc_lag", "orac", "orac_authors", "sac_lag"),
         "loss": _choice("tqc_cost", "sac_lag"),
         "hidden": _hidden,
         "num_qvalue_nets": _int(1),
@@ -120,6 +145,9 @@ SCHEMA: dict[str, Any] = {
         "multiplier": _choice("log", "linear"),
         "lambda_init": _num(0),
         "lambda_max": _num(0, lo_open=True),
+        "cost_limit_q": _num_or_null(0),
+        "log_lambda_min": _num_or_null(),
+        "cost_target_clamp": _pair_or_null,
         "alpha_init": _num(0, lo_open=True),
         "fixed_alpha": _bool,
         "exploration": {
@@ -129,12 +157,25 @@ SCHEMA: dict[str, Any] = {
             "delta": _num(0),
             "mgda": _choice("violated", "always"),
             "rising_step": _choice("lemma2", "zero"),
+            "rectify": _choice("cap", "alm"),
+            "rectify_coef": _num_or_null(0),
+            "cap_bound": _choice("cvar", "mean"),
+            "cap_limit": _num_or_null(0),
+            "bounds_std": _choice("population", "sample"),
+            "reward_ub_spread": _choice("critic_means", "per_slot"),
+            "reward_ub_fraction": _num(0, 1, lo_open=True),
+            "cost_lb_tail": _choice("upper", "lower"),
+            "cost_lb_fraction": _num_or_null(0, 1, lo_open=True),
             "budget": {
                 "enabled": _bool,
                 "window": _int(1),
                 "lr": _num(0, lo_open=True),
                 "delta_init": _num(0, lo_open=True),
                 "delta_max": _num(0, lo_open=True),
+                "delta_min": _num(0),
+                "parametrization": _choice("log", "linear"),
+                "target": _num_or_null(0),
+                "step_every": _int(1),
             },
         },
     },
@@ -153,6 +194,8 @@ SCHEMA: dict[str, Any] = {
         "lr_alpha": _num(0, lo_open=True),
         "lr_lambda": _num(0, lo_open=True),
         "tau": _num(0, 1, lo_open=True),
+        "policy_delay": _int(1),
+        "lambda_frozen_updates": _int(0),
         "compile": _bool,
     },
     "replay": {"size": _positive_int_or_null, "memmap": _bool},
@@ -239,6 +282,33 @@ def _cross_checks(cfg: Mapping[str, Any]) -> None:
         raise ConfigError(
             f"algo.exploration.budget.delta_init={budget['delta_init']} exceeds "
             f"algo.exploration.budget.delta_max={budget['delta_max']}."
+        )
+    if not budget["delta_min"] <= budget["delta_init"]:
+        raise ConfigError(
+            f"algo.exploration.budget.delta_min={budget['delta_min']} exceeds "
+            f"algo.exploration.budget.delta_init={budget['delta_init']}."
+        )
+    if budget["parametrization"] == "linear" and not budget["delta_min"] > 0:
+        raise ConfigError(
+            f"algo.exploration.budget.delta_min={budget['delta_min']} must be > 0 with "
+            f"algo.exploration.budget.parametrization=linear."
+        )
+    exploration = algo["exploration"]
+    if exploration["bounds_std"] == "sample" and nets < 2:
+        raise ConfigError(
+            f"algo.exploration.bounds_std=sample needs algo.num_qvalue_nets >= 2, got {nets}."
+        )
+    for key in ("reward_ub_fraction", "cost_lb_fraction"):
+        if exploration[key] is not None:
+            cvar_tail_size(m, exploration[key])
+    if (
+        algo["log_lambda_min"] is not None
+        and algo["multiplier"] == "log"
+        and math.log(algo["lambda_init"]) < algo["log_lambda_min"]
+    ):
+        raise ConfigError(
+            f"algo.lambda_init={algo['lambda_init']} is below exp(algo.log_lambda_min="
+            f"{algo['log_lambda_min']})."
         )
     if budget["enabled"] and algo["exploration"]["mode"] == "none":
         raise ConfigError(
