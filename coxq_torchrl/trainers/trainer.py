@@ -260,11 +260,19 @@ class Trainer:
             return
         self.utd_carry += self.cfg["optim"]["utd"] * n_frames
         n_updates, self.utd_carry = int(self.utd_carry), self.utd_carry - int(self.utd_carry)
+        delay = self.cfg["optim"]["policy_delay"]
+        lambda_frozen = self.cfg["optim"]["lambda_frozen_updates"]
         for _ in range(n_updates):
             sample = self.replay.sample().to(self.device)
             out = self._grad_step(sample)
-            for opt in self.optimizers.values():
-                opt.step()
+            # Critics step every update; actor, α and λ every policy_delay-th (λ not at all
+            # during the first lambda_frozen_updates); unused gradients are dropped.
+            policy_step = (self.updates + 1) % delay == 0
+            for name, opt in self.optimizers.items():
+                if name == "critic" or (
+                    policy_step and not (name == "lambda" and self.updates < lambda_frozen)
+                ):
+                    opt.step()
                 opt.zero_grad(set_to_none=True)
             self.updater.step()
             self.updates += 1
