@@ -237,3 +237,105 @@ def test_new_keys_are_validated(override, message):
     extra = ["algo.num_qvalue_nets=1"] if "bounds_std" in override else []
     with pytest.raises(ConfigError, match=message):
         validate_config(compose_cfg([override, *extra]))
+
+
+# ------------------------------------------------------------------ observation normalisation
+NORM = [*TINY, "env.normalize_observations=true", "replay.size=200"]
+
+
+def test_train_env_statistics_are_the_hand_computed_running_moments():
+    import torch
+
+    from coxq_torchrl.trainers import builders
+    from coxq_torchrl.transforms.observation_norm import find_observation_norm
+
+    cfg = validate_config(compose_cfg(NORM))
+    env = builders.make_train_env(cfg)
+    norm = find_observation_norm(env)
+    td = env.rollout(7, break_when_any_done=False)  # 2 copies: 2 resets + 7 steps each
+    raw = torch.cat([td["observation_raw"][:, 0], td["next", "observation_raw"].reshape(-1, 6)])
+    raw = raw.double()
+    assert int(norm._count["observation"]) == raw.shape[0] == 16
+    mean = raw.sum(0) / 16
+    std = ((raw - mean) ** 2).sum(0).div(16).sqrt()
+    torch.testing.assert_close(norm.loc["observation"].double(), mean, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(norm.scale["observation"].double(), std.clamp_min(1e-6),
+                               rtol=1e-4, atol=1e-5)
+    # what the policy sees is the raw observation under the statistics of that step
+    last = td["next"][:, -1]
+    torch.testing.assert_close(
+        last["observation"], (last["observation_raw"] - norm.loc["observation"])
+        / norm.scale["observation"], rtol=1e-5, atol=1e-5)
+    env.close()
+
+
+def test_one_normalisation_for_collection_replay_evaluation(tmp_path):
+    import torch
+
+    from coxq_torchrl.transforms.observation_norm import find_observation_norm
+
+    trainer = Trainer(compose_cfg([*NORM, "eval.every_frames=60", "eval.episodes=2"]), tmp_path)
+    try:
+        trainer.run()
+        norm = find_observation_norm(trainer.train_env)
+        loc, scale = norm.loc["observation"], norm.scale["observation"]
+        # The buffer keeps raw observations and renormalises each sample with today's stats.
+        stored = trainer.replay.storage.get(torch.arange(len(trainer.replay)))
+        assert "observation" not in stored.keys() and "observation_raw" in stored.keys()
+        sample = trainer.replay.sample()
+        for prefix in ((), ("next",)):
+            torch.testing.assert_close(
+                sample[(*prefix, "observation")],
+                (sample[(*prefix, "observation_raw")] - loc) / scale)
+        # The evaluation env: frozen, with the training statistics.
+        trainer.evaluate()
+        eval_norm = find_observation_norm(trainer.eval_env)
+        assert eval_norm.frozen
+        torch.testing.assert_close(eval_norm.loc["observation"], loc)
+        torch.testing.assert_close(eval_norm.scale["observation"], scale)
+        count = int(norm._count["observation"])
+        trainer.evaluate()
+        assert int(norm._count["observation"]) == count  # evaluation never updates them
+    finally:
+        trainer.close()
+
+
+def _stats(trainer):
+    from coxq_torchrl.transforms.observation_norm import find_observation_norm
+
+    norm = find_observation_norm(trainer.train_env)
+    return norm._loc.clone(), norm._var.clone(), norm._count.clone()
+
+
+def test_resumed_run_continues_with_identical_statistics(tmp_path):
+    full = Trainer(compose_cfg([*NORM]), tmp_path / "full")
+    try:
+        full.run()
+        expected = _stats(full)
+        expected_losses = [r["loss/qvalue"] for r in full.history if "loss/qvalue" in r]
+    finally:
+        full.close()
+    first = Trainer(compose_cfg([*NORM, "frames=60", "checkpoint.every_frames=60"]),
+                    tmp_path / "cut")
+    try:
+        first.run()
+        at_cut = _stats(first)
+    finally:
+        first.close()
+    resumed = Trainer(compose_cfg([*NORM, f"checkpoint.resume={tmp_path / 'cut'}"]),
+                      tmp_path / "unused")
+    try:
+        for got, want in zip(_stats(resumed), at_cut, strict=True):
+            assert (got == want).all()  # restored exactly from the checkpoint
+        resumed.run()
+        for got, want in zip(_stats(resumed), expected, strict=True):
+            assert (got == want).all()  # and it continues as the uninterrupted run
+        losses = [r["loss/qvalue"] for r in resumed.history if "loss/qvalue" in r]
+        assert len(losses) == 6 and losses == expected_losses[-len(losses):]
+    finally:
+        resumed.close()
+
+
+def test_normalisation_with_collector_workers_is_a_config_error():
+    with pytest.raises(ConfigError, match="env.normalize_observations=true with collector"):
+        validate_config(compose_cfg([*NORM, "collector.workers=2"]))

@@ -12,6 +12,13 @@ from coxq_torchrl.envs import make_env
 from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
 from coxq_torchrl.objectives import SACLagLoss, TQCCostLoss, episodic_to_q_limit
 from coxq_torchrl.transforms import CostRecentBudget
+from coxq_torchrl.transforms.observation_norm import (
+    RenormalizeObservation,
+    add_observation_norm,
+    find_observation_norm,
+    stored_keys,
+    sync_observation_norm,
+)
 
 __all__ = [
     "cost_limit_q",
@@ -20,6 +27,9 @@ __all__ = [
     "make_loss",
     "make_policy",
     "make_optimizers",
+    "replay_transform",
+    "stored_keys",
+    "sync_observation_norm",
 ]
 
 EVAL_SEED_OFFSET = 10_000
@@ -34,7 +44,8 @@ def cost_limit_q(cfg: dict[str, Any]) -> float:
 
 
 def make_train_env(cfg: dict[str, Any], seed: int | None = None) -> TransformedEnv:
-    """The collection env: ``num_envs`` copies, plus ``CostRecentBudget`` when enabled."""
+    """The collection env: ``num_envs`` copies, the running observation normalisation when
+    ``env.normalize_observations``, and ``CostRecentBudget`` when enabled."""
     env_cfg, col = cfg["env"], cfg["collector"]
     env = make_env(
         env_cfg["name"],
@@ -43,6 +54,8 @@ def make_train_env(cfg: dict[str, Any], seed: int | None = None) -> TransformedE
         parallel=col["parallel_envs"],
         **env_cfg["kwargs"],
     )
+    if env_cfg["normalize_observations"]:
+        add_observation_norm(env)
     budget = cfg["algo"]["exploration"]["budget"]
     if budget["enabled"]:
         # δ stays at its init through the uniform-random warm-up (no δ step before learning
@@ -69,14 +82,27 @@ def make_train_env(cfg: dict[str, Any], seed: int | None = None) -> TransformedE
 
 
 def make_eval_env(cfg: dict[str, Any]) -> TransformedEnv:
-    """A separate env for deterministic evaluation, one copy per evaluation episode."""
+    """A separate env for deterministic evaluation, one copy per evaluation episode.
+
+    With ``env.normalize_observations`` it carries a frozen normalisation; call
+    :func:`sync_observation_norm` (training env → this env) before each evaluation.
+    """
     env_cfg = cfg["env"]
-    return make_env(
+    env = make_env(
         env_cfg["name"],
         seed=cfg["seed"] + EVAL_SEED_OFFSET,
         num_envs=cfg["eval"]["episodes"],
         **env_cfg["kwargs"],
     )
+    if env_cfg["normalize_observations"]:
+        add_observation_norm(env, frozen=True)
+    return env
+
+
+def replay_transform(train_env: TransformedEnv) -> RenormalizeObservation | None:
+    """The replay buffer's sample transform: observations renormalised with the live stats."""
+    norm = find_observation_norm(train_env)
+    return None if norm is None else RenormalizeObservation(norm)
 
 
 def make_loss(cfg: dict[str, Any], env: TransformedEnv, device: torch.device):

@@ -293,6 +293,12 @@ def _cross_checks(cfg: Mapping[str, Any]) -> None:
             f"algo.exploration.budget.delta_min={budget['delta_min']} must be > 0 with "
             f"algo.exploration.budget.parametrization=linear."
         )
+    if cfg["env"]["normalize_observations"] and collector["workers"]:
+        raise ConfigError(
+            f"env.normalize_observations=true with collector.workers={collector['workers']}: "
+            f"the running statistics live in the main process's training env; use "
+            f"collector.workers=0 (batched envs via collector.num_envs are fine)."
+        )
     exploration = algo["exploration"]
     if exploration["bounds_std"] == "sample" and nets < 2:
         raise ConfigError(
