@@ -7,6 +7,7 @@ term, the exploration module shifts actions, ``CostRecentBudget`` adapts δ, Tor
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import random
@@ -115,7 +116,11 @@ class Trainer:
             storage = LazyMemmapStorage(size, scratch_dir=scratch)
         else:
             storage = LazyTensorStorage(size)
-        return TensorDictReplayBuffer(storage=storage, batch_size=self.cfg["optim"]["batch_size"])
+        return TensorDictReplayBuffer(
+            storage=storage,
+            batch_size=self.cfg["optim"]["batch_size"],
+            transform=builders.replay_transform(self.train_env),
+        )
 
     def _find_budget(self) -> CostRecentBudget | None:
         for t in self.train_env.transform:
@@ -219,7 +224,8 @@ class Trainer:
         self.loss.load_state_dict(state["loss"])
         for name, opt in self.optimizers.items():
             opt.load_state_dict(state["optimizers"][name])
-        self.train_env.transform.load_state_dict(state["env_transform"])
+        # A copy: VecNormV2 adopts the loaded tensors and updates them in place.
+        self.train_env.transform.load_state_dict(copy.deepcopy(state["env_transform"]))
         self.frames, self.updates = state["frames"], state["updates"]
         self.evals, self.utd_carry = state["evals"], state["utd_carry"]
         self.metrics.load_state_dict(state["metrics"])
@@ -235,6 +241,9 @@ class Trainer:
         if state["env_state"] is not None and state["carrier"] is not None:
             set_env_state(self.train_env, state["env_state"])
             collector._carrier = state["carrier"]
+            # The collector's reset went through the transforms (the observation statistics
+            # count reset observations): put their checkpointed state back.
+            self.train_env.transform.load_state_dict(copy.deepcopy(state["env_transform"]))
         rng = state["rng"]
         random.setstate(rng["python"])
         np.random.set_state(rng["numpy"])
@@ -252,7 +261,9 @@ class Trainer:
     # ------------------------------------------------------------------ loop pieces
     def _store(self, batch: TensorDictBase) -> None:
         # Only what the loss reads: no exploration diagnostics, no (shifted) loc/scale.
-        self.replay.extend(batch.reshape(-1).select(*self.loss.in_keys).to("cpu"))
+        # (raw observations when they are normalised: the buffer renormalises on sampling)
+        keys = builders.stored_keys(self.loss.in_keys, self.train_env)
+        self.replay.extend(batch.reshape(-1).select(*keys).to("cpu"))
 
     def _update(self, n_frames: int) -> None:
         batch_size = self.cfg["optim"]["batch_size"]
@@ -284,6 +295,7 @@ class Trainer:
     def evaluate(self) -> dict[str, float]:
         """``eval.episodes`` deterministic episodes (one per eval-env copy), from fresh resets."""
         env, k = self.eval_env, self.cfg["eval"]["episodes"]
+        builders.sync_observation_norm(self.train_env, env)  # frozen copy of the train stats
         env.set_seed(self.cfg["seed"] + builders.EVAL_SEED_OFFSET + self.evals)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             td = env.rollout(self.cfg["env"]["horizon"], self.actor, break_when_any_done=False)
