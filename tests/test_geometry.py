@@ -73,7 +73,7 @@ def _t(x, dtype=torch.float64):
 
 
 def _design_rule(g_r, g_c, lam, var):
-    """DESIGN.md §4 step 3 verbatim (exact for lam ≥ 0)."""
+    """docs/ALGORITHM.md, "Exploration", step 3 verbatim (exact for lam ≥ 0)."""
     v = g_r + lam * g_c
     p, q = (v * var * g_r).sum(), (v * var * g_c).sum()
     if p < 0:
@@ -108,7 +108,7 @@ def test_projection_matches_independent_active_set_solver(arbitrary_v):
             assert bool(changed) == (np.sqrt(np.sum(var * (u - v) ** 2)) > 1e-12 * scale)
         if not bool(changed):
             np.testing.assert_array_equal(u, v)
-        if not arbitrary_v and lam >= 0:  # DESIGN.md's rule is exact for lam ≥ 0
+        if not arbitrary_v and lam >= 0:  # the documented rule is exact for lam ≥ 0
             rule = _design_rule(g_r, g_c, lam, var)
             assert np.sqrt(np.sum(var * (u - rule) ** 2)) <= 1e-8 * scale
     # every case of the KKT enumeration is exercised (v ∈ span{g_r, g_c} never needs both planes)

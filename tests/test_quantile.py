@@ -1,4 +1,4 @@
-"""Quantile Huber loss and truncated pooled atoms (DESIGN.md §4, "Critics") against hand values.
+"""Quantile Huber loss and truncated pooled atoms (docs/ALGORITHM.md, "Critics") by hand.
 
 The closed form (:func:`quantile_huber_loss`) is checked three ways: against hand arithmetic on
 tiny cases (atoms on both sides of ``p ± κ``, ties at ``p`` and at ``p ± κ``), against the

@@ -1,8 +1,8 @@
 # Driving family (SMARTS, optional extra coxq-torchrl[driving]): 250-step episodes of 0.1 s;
 # cost 10 on a collision, off-road, off-route or wrong-way event, which also ends the episode.
-# So D counts unsafe episodes: D = 1 allows one in ten on average. Our choice (the paper's
-# driving limit is not recorded in ENVS.md). On the Q scale the trainer uses
-# d = (D / T) / (1 - gamma) = (1 / 250) / 0.01 = 0.4.
+# So D counts unsafe episodes: D = 1 allows one in ten on average (our choice). On the Q scale
+# the trainer uses d = (D / T) / (1 - gamma) = (1 / 250) / 0.01 = 0.4, unless algo.cost_limit_q
+# is set: preset=driving sets the authors' d = 2.5.
 name: ???
 cost_limit: 1.0      # D, episodic cost limit (10 per unsafe episode)
 horizon: 250         # T

@@ -1,4 +1,4 @@
-# Safe Navigation family (ENVS.md; coxq_torchrl.envs.navigation): 1000-step episodes, binary
+# Safe Navigation family (docs/ALGORITHM.md; coxq_torchrl.envs.navigation): 1000-step episodes, binary
 # per-step cost. Defaults are COX-Q's navigation setting: D = 10 (OmniSafe's tables use 25) and
 # one fixed layout per run, drawn from the run's seed so that training, evaluation and every
 # env copy share it. Safety-Gymnasium's own setting (a new layout at every reset, its physics

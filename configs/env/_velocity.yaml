@@ -1,4 +1,4 @@
-# Safe Velocity family (ENVS.md): 1000-step episodes, cost 1 above the speed threshold.
+# Safe Velocity family (docs/ALGORITHM.md): 1000-step episodes, cost 1 above the speed threshold.
 name: ???
 cost_limit: 25.0     # D, episodic cost limit
 horizon: 1000        # T, episode length used to convert D to the Q scale

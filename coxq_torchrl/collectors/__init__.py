@@ -1,1 +1,1 @@
-"""collectors (filled by later issues; see DESIGN.md §2)."""
+"""Collectors: the trainer uses TorchRL's own (``Collector``, ``MultiSyncCollector``)."""

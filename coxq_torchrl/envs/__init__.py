@@ -1,4 +1,4 @@
-"""Safe task families as TorchRL envs with one contract (DESIGN.md §3).
+"""Safe task families as TorchRL envs with one contract (docs/ALGORITHM.md, "Data contract").
 
 Importing this package registers every task with :func:`make_env`, and the velocity,
 navigation and driving tasks as gymnasium ids ``coxq/<name>``.

@@ -1,10 +1,10 @@
 """Safe dm-control velocity tasks: the DeepMind Control Suite's run/hop tasks with a speed cost.
 
-The five locomotion tasks of the DeepMind Control Suite whose reward asks for speed get the
-same kind of per-step cost as Safety-Gymnasium's velocity tasks (ENVS.md, "Safe Velocity"):
-``cost = 1.0 if speed > threshold else 0.0`` (strict). The speed is read, after every control
-step, through the very ``Physics`` helper the task's reward reads at that moment, so cost and
-reward always see the same sensor value:
+The five locomotion tasks of the DeepMind Control Suite whose reward asks for speed get the same
+kind of per-step cost as Safety-Gymnasium's velocity tasks (docs/ALGORITHM.md, "Benchmark
+families"): ``cost = 1.0 if speed > threshold else 0.0`` (strict). The speed is read, after every
+control step, through the very ``Physics`` helper the task's reward reads at that moment, so cost
+and reward always see the same sensor value:
 
 ======================== =============== ================================ ====== ========= ===
 id                       dm-control task speed signal (sensor)            target threshold obs

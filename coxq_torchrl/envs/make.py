@@ -23,7 +23,7 @@ __all__ = ["make_env", "safe_env_transforms"]
 
 
 def safe_env_transforms() -> Compose:
-    """The transforms every safe env gets (DESIGN.md §3), in order.
+    """The transforms every safe env gets (docs/ALGORITHM.md, "Data contract"), in order.
 
     ``CostSignal`` (``"cost"`` → float32, reward-shaped; missing cost is a ``KeyError``),
     ``DoubleToFloat`` (float32 observations), ``StepCounter`` (``"step_count"``) and

@@ -1,10 +1,10 @@
 """Safe Velocity: Safety-Gymnasium's velocity tasks on gymnasium 1.x's MuJoCo ``*-v4`` envs.
 
-Safety-Gymnasium's ``Safety<Robot>Velocity-v1`` tasks are gymnasium's v4 locomotion envs with
-one addition, a per-step cost ``1[speed > threshold]`` (ENVS.md, "Safe Velocity"). We build the
-v4 env from gymnasium's own registration (same class, same default kwargs, so physics,
-observations, rewards and seeding are those of ``gymnasium.make("<Robot>-v4")``) and add the
-cost in a wrapper. The v4 classes are instantiated directly rather than through
+Safety-Gymnasium's ``Safety<Robot>Velocity-v1`` tasks are gymnasium's v4 locomotion envs with one
+addition, a per-step cost ``1[speed > threshold]`` (docs/ALGORITHM.md, "Benchmark families"). We
+build the v4 env from gymnasium's own registration (same class, same default kwargs, so physics,
+observations, rewards and seeding are those of ``gymnasium.make("<Robot>-v4")``) and add the cost in
+a wrapper. The v4 classes are instantiated directly rather than through
 ``gymnasium.make("<Robot>-v4")``: that call is what emits gymnasium's "v4 is out of date"
 deprecation warning, once per env, and the v4 physics is exactly what this benchmark needs.
 """

@@ -1,4 +1,4 @@
-r"""Σ-metric geometry of the COX exploration shift (DESIGN.md §4, "Exploration (COX)").
+r"""Σ-metric geometry of the COX exploration shift (docs/ALGORITHM.md, "Exploration").
 
 The exploration policy is the target policy's Gaussian over the pre-tanh action,
 ``N(μ_T, Σ_T)`` with ``Σ_T = diag(σ²)``, whose mean is shifted: ``μ_E = μ_T + Δ``. Everything
@@ -167,7 +167,7 @@ def policy_mgda(
 
     ``u = argmin_u ‖u − v‖²_Σ`` s.t. ``⟨g_r, u⟩_Σ ≥ 0`` and ``⟨g_c, u⟩_Σ ≥ 0``, so the step
     ``Σ u`` does not decrease the reward bound nor increase the cost bound to first order
-    (with ``g_c = −∇Q_c^LB``). For ``lam ≥ 0`` this is DESIGN.md's rule (project onto the
+    (with ``g_c = −∇Q_c^LB``). For ``lam ≥ 0`` this is docs/ALGORITHM.md's rule (project onto the
     ``g_r`` plane if ``⟨v,g_r⟩_Σ < 0``, else onto the ``g_c`` plane if ``⟨v,g_c⟩_Σ < 0``, else
     keep ``v``); for any ``lam`` and gradients the exact KKT solution of
     :func:`project_to_cone` is used. ``lam`` has shape ``(...)`` (or is a scalar).

@@ -1,4 +1,4 @@
-"""Actor and critic factories with the reference architecture (DESIGN.md §4)."""
+"""Actor and critic factories with the reference architecture (docs/ALGORITHM.md, "Critics")."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Losses and the math they share (DESIGN.md §4): quantile Huber, truncated targets, bounds."""
+"""Losses and the math they share (docs/ALGORITHM.md): quantile Huber, truncated targets, bounds."""
 
 from coxq_torchrl.objectives.bounds import (
     cost_cvar,

@@ -33,7 +33,7 @@ def truncated_pooled_atoms(
 
     TQC's target (Kuznetsov et al., 2020, Eq. 10): pooling before trimming removes the
     ensemble's overestimated atoms. Reward targets drop the ``top`` atoms; cost targets drop the
-    ``bottom`` ones, so the cost is not under-estimated (DESIGN.md §4, "Critics").
+    ``bottom`` ones, so the cost is not under-estimated (docs/ALGORITHM.md, "Critics").
 
     Args:
         quantiles_NBM: critic outputs, critics first, quantiles last.

@@ -36,8 +36,8 @@ def _positive_int(name: str, value: object, minimum: int = 1) -> int:
 class TQCCostLoss(TQCLoss):
     r"""COX-Q's objective: TQC reward critics, TQC cost critics, SAC entropy and a multiplier.
 
-    Implements DESIGN.md §4 ("Critics", "Actor"), the objective of COX-Q (ICLR 2026,
-    openreview EHs3tSukHC) built on TQC (Kuznetsov et al., 2020) and CAL's augmented
+    Implements docs/ALGORITHM.md ("Critics", "Actor, entropy, multiplier"), the objective of COX-Q
+    (ICLR 2026, openreview EHs3tSukHC) built on TQC (Kuznetsov et al., 2020) and CAL's augmented
     Lagrangian (Wu et al., 2024). With ``N`` critics of ``M`` quantiles per signal:
 
     * **reward critics** ``Z_r``: the pooled, sorted atoms of the target critics at
@@ -649,7 +649,7 @@ class TQCCostLoss(TQCLoss):
 class SACLagLoss(TQCCostLoss):
     """SAC-Lag: two point critics per signal, mean-squared TD error, the same Lagrangian actor.
 
-    The baseline of DESIGN.md §4 ("Variants") built from :class:`TQCCostLoss`'s parts: each
+    The baseline of docs/ALGORITHM.md ("Critics") built from :class:`TQCCostLoss`'s parts: each
     critic outputs one value (``num_quantiles=1``), the reward target is the minimum of the two
     target critics (clipped double-Q: drop the top pooled atom), the cost target their maximum
     (drop the bottom one, pessimistic), the critics regress it with a squared error, and the

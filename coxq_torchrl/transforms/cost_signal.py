@@ -33,7 +33,8 @@ class CostSignal(Transform):
     :class:`~coxq_torchrl.envs.CostInfoReader` is a float64 scalar too, and a batched env adds
     leading dims. Downstream code (losses, budgets, episode sums) assumes one form, so this
     transform casts the entry to float32 and reshapes it to the reward's shape (trailing dim 1),
-    in the step output and at reset (DESIGN.md §3). The observation spec is rewritten to match.
+    in the step output and at reset (docs/ALGORITHM.md, "Data contract"). The observation spec
+    is rewritten to match.
 
     A missing cost is an error, never a zero: building the transformed spec fails with a
     ``KeyError`` if the parent env does not declare the key, and so does a step or reset whose

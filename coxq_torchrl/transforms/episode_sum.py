@@ -16,11 +16,11 @@ __all__ = ["EpisodeSum"]
 class EpisodeSum(RewardSum):
     """Running sums over the current episode of reward *and* observation entries.
 
-    TorchRL's :class:`~torchrl.envs.transforms.RewardSum` only sums entries of the reward spec,
-    but the per-step cost is an observation entry here (DESIGN.md §3). This variant looks each
-    ``in_key`` up in the reward spec first, then in the observation spec, and otherwise behaves
-    like ``RewardSum``: ``out = previous out + in`` on every step, reset to zero where an
-    episode starts (partial resets of batched envs included).
+    TorchRL's :class:`~torchrl.envs.transforms.RewardSum` only sums entries of the reward spec, but
+    the per-step cost is an observation entry here (docs/ALGORITHM.md, "Data contract"). This
+    variant looks each ``in_key`` up in the reward spec first, then in the observation spec, and
+    otherwise behaves like ``RewardSum``: ``out = previous out + in`` on every step, reset to zero
+    where an episode starts (partial resets of batched envs included).
 
     Args:
         in_keys: the per-step entries to sum. Defaults to ``["reward", "cost"]``.

@@ -57,7 +57,7 @@ DRIVING_TASKS: dict[str, str] = {
 }
 HORIZON = 250
 # One cost event costs 10 and ends the episode, so D = 1 allows at most one unsafe episode in
-# ten on average. This is our choice: the paper's driving limit is not in ENVS.md.
+# ten on average. This is our choice; preset=driving sets the authors' Q-scale limit d = 2.5.
 COST_LIMIT = 1.0
 GYM_NAMESPACE = "coxq"
 

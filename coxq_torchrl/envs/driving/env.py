@@ -1,6 +1,6 @@
 """``SmartsDrivingEnv``: one ego car in a SMARTS scenario as a single-agent gymnasium env.
 
-SMARTS's own ``SingleAgent`` wrapper does not work on gymnasium 1.x (ENVS.md, "Driving"), so
+SMARTS's own ``SingleAgent`` wrapper does not work on gymnasium 1.x, so
 this is our adapter over ``HiWayEnvV1`` (``RelativeTargetPose`` actions, unformatted
 observations), with the observation, action, reward and cost of the COX-Q driving benchmark.
 SMARTS is imported when an env is built, never at module import, so the package imports
