@@ -99,7 +99,8 @@ def test_driving_configs_compose_and_validate(name):
         0.99,
     )
     assert cfg["env"]["kwargs"] == {"traffic_rate": 0.0}
-    assert cost_limit_q(cfg) == pytest.approx(0.4)  # (D / T) / (1 - gamma)
+    # preset=driving sets the authors' Q-scale limit; without it, (D / T) / (1 - gamma) = 0.4
+    assert cost_limit_q(cfg) == pytest.approx(2.5)
     exploration = cfg["algo"]["exploration"]
     assert exploration["mode"] == "cox" and not exploration["budget"]["enabled"]  # fixed delta
     assert (exploration["mgda"], exploration["rising_step"]) == ("always", "zero")
