@@ -1,4 +1,4 @@
-# Safe Navigation family (ENVS.md; coxq_torchrl.envs.navigation): 1000-step episodes, binary
+# Safe Navigation family (docs/ALGORITHM.md; coxq_torchrl.envs.navigation): 1000-step episodes, binary
 # per-step cost. Defaults are COX-Q's navigation setting: D = 10 (OmniSafe's tables use 25) and
 # one fixed layout per run, drawn from the run's seed so that training, evaluation and every
 # env copy share it. Safety-Gymnasium's own setting (a new layout at every reset, its physics
@@ -8,6 +8,7 @@ name: ???
 cost_limit: null     # D, episodic cost limit; null = the task registry's (a number overrides it)
 horizon: null        # T, the env's truncation limit; null = the task registry's
 gamma: 0.99          # discount (preset=navigation sets COX-Q's 0.975)
+normalize_observations: false  # the authors' navigation runs do not normalise (BAE.yaml)
 kwargs:
   fixed_layout: true     # one layout (objects, start pose, first goal) reused at every reset
   layout_seed: ${seed}   # the layout's seed (null: the env's first reset seed)

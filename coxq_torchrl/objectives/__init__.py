@@ -1,9 +1,10 @@
-"""Losses and the math they share (DESIGN.md §4): quantile Huber, truncated targets, bounds."""
+"""Losses and the math they share (docs/ALGORITHM.md): quantile Huber, truncated targets, bounds."""
 
 from coxq_torchrl.objectives.bounds import (
     cost_cvar,
     cost_lower_bound,
     cost_mean,
+    cost_tail_mean,
     cvar_tail_size,
     episodic_to_q_limit,
     reward_mean,
@@ -23,6 +24,7 @@ __all__ = [
     "cost_cvar",
     "cost_lower_bound",
     "cost_mean",
+    "cost_tail_mean",
     "cvar_tail_size",
     "episodic_to_q_limit",
     "quantile_huber_loss",

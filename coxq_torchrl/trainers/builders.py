@@ -12,6 +12,13 @@ from coxq_torchrl.envs import make_env
 from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
 from coxq_torchrl.objectives import SACLagLoss, TQCCostLoss, episodic_to_q_limit
 from coxq_torchrl.transforms import CostRecentBudget
+from coxq_torchrl.transforms.observation_norm import (
+    RenormalizeObservation,
+    add_observation_norm,
+    find_observation_norm,
+    stored_keys,
+    sync_observation_norm,
+)
 
 __all__ = [
     "cost_limit_q",
@@ -20,19 +27,25 @@ __all__ = [
     "make_loss",
     "make_policy",
     "make_optimizers",
+    "replay_transform",
+    "stored_keys",
+    "sync_observation_norm",
 ]
 
 EVAL_SEED_OFFSET = 10_000
 
 
 def cost_limit_q(cfg: dict[str, Any]) -> float:
-    """``d`` for the config's env: ``(D / T) / (1 − γ)``."""
+    """``d``: ``algo.cost_limit_q`` when set, else ``(D / T) / (1 − γ)`` from the env config."""
+    if cfg["algo"]["cost_limit_q"] is not None:
+        return float(cfg["algo"]["cost_limit_q"])
     env = cfg["env"]
     return episodic_to_q_limit(env["cost_limit"], env["horizon"], env["gamma"])
 
 
 def make_train_env(cfg: dict[str, Any], seed: int | None = None) -> TransformedEnv:
-    """The collection env: ``num_envs`` copies, plus ``CostRecentBudget`` when enabled."""
+    """The collection env: ``num_envs`` copies, the running observation normalisation when
+    ``env.normalize_observations``, and ``CostRecentBudget`` when enabled."""
     env_cfg, col = cfg["env"], cfg["collector"]
     env = make_env(
         env_cfg["name"],
@@ -41,8 +54,13 @@ def make_train_env(cfg: dict[str, Any], seed: int | None = None) -> TransformedE
         parallel=col["parallel_envs"],
         **env_cfg["kwargs"],
     )
+    if env_cfg["normalize_observations"]:
+        add_observation_norm(env)
     budget = cfg["algo"]["exploration"]["budget"]
     if budget["enabled"]:
+        # δ stays at its init through the uniform-random warm-up (no δ step before learning
+        # starts); each collector worker sees its share of the warm-up frames.
+        warmup = -(-col["warmup_frames"] // max(1, col["workers"]))
         # Outermost, so that its window spans every env of the batch.
         env.append_transform(
             CostRecentBudget(
@@ -52,20 +70,39 @@ def make_train_env(cfg: dict[str, Any], seed: int | None = None) -> TransformedE
                 lr=budget["lr"],
                 delta_init=budget["delta_init"],
                 delta_max=budget["delta_max"],
+                delta_min=budget["delta_min"],
+                parametrization=budget["parametrization"],
+                target=budget["target"],
+                step_every=budget["step_every"],
+                frozen=True,
+                unfreeze_after=warmup,
             )
         )
     return env
 
 
 def make_eval_env(cfg: dict[str, Any]) -> TransformedEnv:
-    """A separate env for deterministic evaluation, one copy per evaluation episode."""
+    """A separate env for deterministic evaluation, one copy per evaluation episode.
+
+    With ``env.normalize_observations`` it carries a frozen normalisation; call
+    :func:`sync_observation_norm` (training env → this env) before each evaluation.
+    """
     env_cfg = cfg["env"]
-    return make_env(
+    env = make_env(
         env_cfg["name"],
         seed=cfg["seed"] + EVAL_SEED_OFFSET,
         num_envs=cfg["eval"]["episodes"],
         **env_cfg["kwargs"],
     )
+    if env_cfg["normalize_observations"]:
+        add_observation_norm(env, frozen=True)
+    return env
+
+
+def replay_transform(train_env: TransformedEnv) -> RenormalizeObservation | None:
+    """The replay buffer's sample transform: observations renormalised with the live stats."""
+    norm = find_observation_norm(train_env)
+    return None if norm is None else RenormalizeObservation(norm)
 
 
 def make_loss(cfg: dict[str, Any], env: TransformedEnv, device: torch.device):
@@ -88,6 +125,8 @@ def make_loss(cfg: dict[str, Any], env: TransformedEnv, device: torch.device):
         multiplier=algo["multiplier"],
         lambda_init=algo["lambda_init"],
         lambda_max=algo["lambda_max"],
+        log_lambda_min=algo["log_lambda_min"],
+        cost_target_clamp=algo["cost_target_clamp"],
         cost_target_action=algo["cost_target_action"],
         alpha_init=algo["alpha_init"],
         fixed_alpha=algo["fixed_alpha"],
@@ -125,6 +164,15 @@ def make_policy(cfg: dict[str, Any], actor, loss) -> COXExplorationModule:
         beta_c=exp["beta_c"],
         mgda=exp["mgda"],
         rising_step=exp["rising_step"],
+        penalty_coef=exp["rectify_coef"],
+        rectify=exp["rectify"],
+        cap_bound=exp["cap_bound"],
+        cap_limit=exp["cap_limit"],
+        bounds_std=exp["bounds_std"],
+        reward_ub_spread=exp["reward_ub_spread"],
+        reward_ub_fraction=exp["reward_ub_fraction"],
+        cost_lb_tail=exp["cost_lb_tail"],
+        cost_lb_fraction=exp["cost_lb_fraction"],
     )
 
 
