@@ -1,0 +1,254 @@
+"""CALLoss: SAC with a cost-critic ensemble, its upper confidence bound, and the augmented
+Lagrangian actor of CAL (Wu et al., ICLR 2024, "Off-Policy Primal-Dual Safe RL")."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
+from torch import Tensor
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives.sac import compute_rsample_log_prob
+
+from coxq_torchrl.objectives.tqc_cost import TQCCostLoss, _positive_int
+from coxq_torchrl.transforms.cost_signal import missing_cost_error
+
+__all__ = ["CALLoss", "cost_upper_bound"]
+
+
+def cost_upper_bound(q_NBM: Tensor, k: float) -> Tensor:
+    """CAL's conservative cost value ``Q_c^UCB = mean_n Q_n + k · std_n Q_n``.
+
+    ``Q_n`` is critic ``n``'s value (its quantile mean; CAL's critics are point critics, ``M = 1``).
+    The spread is the *sample* standard deviation over the ensemble (``correction=1``, as
+    ``torch.std_mean`` in the CAL authors' code), and zero for a single critic.
+
+    Examples:
+        >>> import torch
+        >>> q = torch.tensor([[[1.0]], [[3.0]]])  # two critics: mean 2, sample std sqrt(2)
+        >>> cost_upper_bound(q, k=0.5)  # 2 + 0.5 * sqrt(2)
+        tensor([2.7071])
+    """
+    m_NB = q_NBM.mean(dim=-1)
+    mean = m_NB.mean(dim=0)
+    if m_NB.shape[0] == 1:
+        return mean
+    return mean + k * m_NB.std(dim=0, correction=1)
+
+
+class CALLoss(TQCCostLoss):
+    r"""CAL: two reward critics, an ensemble of cost critics and the augmented-Lagrangian actor.
+
+    The conservative augmented Lagrangian of Wu et al. (ICLR 2024, openreview vy42bYs1Wo),
+    assembled from :class:`TQCCostLoss`'s parts with point critics (``num_quantiles=1``):
+
+    * **reward critics**: two, SAC's clipped double-Q target
+      ``y_r = r + γ(1 − term)(min_i Q̄_r,i(s', a') − α log π(a'|s'))``, squared error summed
+      over the two critics.
+    * **cost critics**: ``E`` critics, each regressing *its own* target critic,
+      ``y_c,j = c + γ(1 − term) Q̄_c,j(s', a')`` (no entropy term, no pooling across the
+      ensemble), squared error averaged over the ensemble as ``F.mse_loss`` does in CAL's code.
+    * **conservative cost value**: ``Q_c^UCB = mean_j Q_c,j + k · std_j Q_c,j``,
+      see :func:`cost_upper_bound`.
+    * **actor** (CAL's convexified Lagrangian): with ``ã ~ π(·|s)`` reparameterised and the
+      buffer action ``a``,
+      ``L_π = α log π(ã|s) − min_i Q_r,i(s, ã) + w · Q_c^UCB(s, ã)`` with
+      ``w = sg(λ − min(c · mean_B(d − Q_c^UCB(s, a)), λ))``, that is
+      ``w = max(0, λ + c·(mean_B Q_c^UCB(s, a) − d))``
+      (``penalty_weight="batch_mean"``, the authors' form; ``"per_sample"`` is available).
+    * **multiplier**: ``λ = exp(m)``, ``L_λ = λ · sg(d − mean_B Q_c^UCB(s, a))``.
+    * **entropy**: TorchRL's SAC temperature loss.
+
+    Outputs are those of :class:`TQCCostLoss`; ``q_cost_cvar`` carries the constraint's cost
+    value, here ``mean_B Q_c^UCB(s, a)`` at the buffer actions.
+
+    Args:
+        actor_network: a ``ProbabilisticActor`` with a ``TanhNormal`` distribution.
+        qvalue_network: reward critic, ``(obs, action) → 1`` value under
+            ``"state_action_value"``; copied twice.
+        cost_qvalue_network: cost critic, same contract; copied ``num_cost_qvalue_nets`` times.
+
+    Keyword Args:
+        cost_limit: ``d`` on the Q scale (``>= 0``).
+        num_cost_qvalue_nets: ``E``, the cost ensemble size (default 4, CAL's Safety-Gym value;
+            8 for its MuJoCo tasks).
+        ucb_k: ``k``, the conservatism of ``Q_c^UCB`` (default 0.5, ``>= 0``).
+        penalty_coef: ``c``, the convexity coefficient (default 10).
+        penalty_weight: ``"batch_mean"`` (default, CAL) or ``"per_sample"``.
+        lambda_init: initial λ (default 0.6931, CAL's ``log_lam = log(0.6931)``).
+        **kwargs: the remaining keyword arguments of :class:`TQCCostLoss` except the
+            critic-shape ones, which are fixed.
+
+    Examples:
+        >>> import torch
+        >>> from torch import nn
+        >>> from tensordict import TensorDict
+        >>> from tensordict.nn import NormalParamExtractor, TensorDictModule
+        >>> from torchrl.data import Bounded
+        >>> from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+        >>> actor = ProbabilisticActor(
+        ...     TensorDictModule(nn.Sequential(nn.Linear(3, 4), NormalParamExtractor()),
+        ...                      in_keys=["observation"], out_keys=["loc", "scale"]),
+        ...     in_keys=["loc", "scale"], spec=Bounded(-1, 1, (2,)), distribution_class=TanhNormal)
+        >>> critic = lambda: ValueOperator(MLP(in_features=5, out_features=1, num_cells=[8]),
+        ...                                in_keys=["observation", "action"])
+        >>> loss = CALLoss(actor, critic(), critic(), cost_limit=2.5, num_cost_qvalue_nets=4)
+        >>> loss.make_value_estimator(gamma=0.99)
+        >>> batch = TensorDict({
+        ...     "observation": torch.randn(8, 3), "action": torch.rand(8, 2) * 2 - 1,
+        ...     "next": {"observation": torch.randn(8, 3), "reward": torch.randn(8, 1),
+        ...              "cost": torch.ones(8, 1), "done": torch.zeros(8, 1, dtype=torch.bool),
+        ...              "terminated": torch.zeros(8, 1, dtype=torch.bool)}}, batch_size=[8])
+        >>> out = loss(batch)
+        >>> sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+        >>> loss.num_qvalue_nets, loss.num_cost_qvalue_nets, loss.critic_loss_type
+        (2, 4, 'mse')
+    """
+
+    _actor_reward_reduction = "min"
+
+    def __init__(
+        self,
+        actor_network: ProbabilisticTensorDictSequential,
+        qvalue_network: TensorDictModule,
+        cost_qvalue_network: TensorDictModule,
+        *,
+        cost_limit: float,
+        num_cost_qvalue_nets: int = 4,
+        ucb_k: float = 0.5,
+        penalty_coef: float = 10.0,
+        penalty_weight: str = "batch_mean",
+        lambda_init: float = 0.6931,
+        **kwargs,
+    ) -> None:
+        fixed = {
+            "num_qvalue_nets",
+            "num_quantiles",
+            "top_quantiles_to_drop_per_net",
+            "bottom_cost_quantiles_to_drop_per_net",
+            "cvar_fraction",
+            "kappa",
+            "cost_target_action",
+        }
+        bad = sorted(fixed.intersection(kwargs))
+        if bad:
+            raise ValueError(
+                f"CALLoss fixes {bad} (two reward critics, an ensemble of point cost critics); "
+                f"use TQCCostLoss to choose them."
+            )
+        _positive_int("num_cost_qvalue_nets", num_cost_qvalue_nets)
+        if isinstance(ucb_k, bool) or not isinstance(ucb_k, (int, float)) or not ucb_k >= 0:
+            raise ValueError(f"ucb_k must be a number >= 0, got {ucb_k!r}.")
+        super().__init__(
+            actor_network,
+            qvalue_network,
+            cost_qvalue_network,
+            cost_limit=cost_limit,
+            num_qvalue_nets=2,
+            num_cost_qvalue_nets=num_cost_qvalue_nets,
+            num_quantiles=1,
+            top_quantiles_to_drop_per_net=0,
+            bottom_cost_quantiles_to_drop_per_net=0,
+            cvar_fraction=1.0,
+            penalty_coef=penalty_coef,
+            penalty_weight=penalty_weight,
+            lambda_init=lambda_init,
+            **kwargs,
+        )
+        self._reward_drop = 1  # min of the two target reward critics
+        self.critic_loss_type = "mse"
+        self.ucb_k = float(ucb_k)
+
+    def _targets(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
+        """Reward target ``(*B, 1)`` and per-critic cost targets ``(E, *B, 1)``."""
+        next_td = tensordict.get("next")
+        cost_key = self.tensor_keys.cost
+        cost = next_td.get(cost_key, None)
+        if cost is None:
+            raise missing_cost_error(("next", cost_key), "the loss's input tensordict")
+        reward = next_td.get(self.tensor_keys.reward)
+        if cost.shape != reward.shape:
+            raise ValueError(
+                f"('next', {cost_key!r}) has shape {tuple(cost.shape)} but the reward has "
+                f"{tuple(reward.shape)}; the cost must be shaped like the reward (see "
+                f"coxq_torchrl.transforms.CostSignal)."
+            )
+        with torch.no_grad():
+            with (
+                set_exploration_type(ExplorationType.RANDOM),
+                self.actor_network_params.to_module(self.actor_network),
+            ):
+                dist = self.actor_network.get_dist(next_td)
+                next_action, next_log_prob = compute_rsample_log_prob(dist)
+            reward_in = next_td.select(*self.qvalue_network.in_keys, strict=False)
+            reward_in.set(self.tensor_keys.action, next_action)
+            q_r = self._quantiles(reward_in, self.target_qvalue_network_params, "reward")
+            cost_in = next_td.select(*self.cost_qvalue_network.in_keys, strict=False)
+            cost_in.set(self.tensor_keys.action, next_action)
+            q_c = self._quantiles(cost_in, self.target_cost_qvalue_network_params, "cost")
+            bootstrap = self._bootstrap(next_td, tensordict)
+            next_value_r = q_r.min(dim=0).values - self._alpha * next_log_prob.unsqueeze(-1)
+            target_r = reward + bootstrap * next_value_r
+            target_c = cost.unsqueeze(0) + bootstrap.unsqueeze(0) * q_c
+        return target_r, target_c
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """All five losses and the logging scalars for one batch (the input is not modified)."""
+        tensordict = tensordict.copy()
+        target_r, target_c = self._targets(tensordict)
+
+        q_r = self._quantiles(
+            tensordict.select(*self.qvalue_network.in_keys, strict=False),
+            self.qvalue_network_params,
+            "reward",
+        )
+        q_c = self._quantiles(
+            tensordict.select(*self.cost_qvalue_network.in_keys, strict=False),
+            self.cost_qvalue_network_params,
+            "cost",
+        )
+        loss_qvalue = (target_r.unsqueeze(0) - q_r).pow(2).mean(-1).sum(0)
+        loss_cost_qvalue = (target_c - q_c).pow(2).mean(-1).mean(0)
+        ucb_buffer = cost_upper_bound(q_c.detach(), self.ucb_k)
+
+        with (
+            set_exploration_type(ExplorationType.RANDOM),
+            self.actor_network_params.to_module(self.actor_network),
+        ):
+            dist = self.actor_network.get_dist(tensordict)
+            new_action, log_prob = compute_rsample_log_prob(dist)
+        value_r = self.critic_quantiles(tensordict, new_action, signal="reward").mean(-1)
+        value_r = value_r.min(dim=0).values
+        value_c = cost_upper_bound(
+            self.critic_quantiles(tensordict, new_action, signal="cost"), self.ucb_k
+        )
+        if log_prob.shape != value_r.shape:
+            raise ValueError(
+                f"actor log-prob shape {tuple(log_prob.shape)} does not match the critic "
+                f"value shape {tuple(value_r.shape)}; the critics must output (*batch, 1)."
+            )
+        lam = self.multiplier
+        weight = self._penalty_weight(ucb_buffer, lam)
+        alpha = self._alpha
+        loss_actor = alpha * log_prob - value_r + weight * value_c
+        loss_alpha = self._alpha_loss(log_prob.detach())
+        loss_lagrangian = self._lagrangian_loss(ucb_buffer)
+
+        out = {
+            "loss_actor": self._reduce(loss_actor),
+            "loss_qvalue": self._reduce(loss_qvalue),
+            "loss_cost_qvalue": self._reduce(loss_cost_qvalue),
+            "loss_alpha": self._reduce(loss_alpha),
+            "loss_lagrangian": self._reduce(loss_lagrangian),
+        }
+        if self.reduction == "none":
+            return TensorDict(out, batch_size=tensordict.batch_size)
+        out.update(
+            alpha=alpha.detach(),
+            entropy=-log_prob.detach().mean(),
+            **{"lambda": lam},
+            q_reward=q_r.detach().mean(),
+            q_cost_cvar=ucb_buffer.mean(),
+            penalty_weight=weight.mean(),
+        )
+        return TensorDict(out, batch_size=[])
