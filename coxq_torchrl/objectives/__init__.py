@@ -9,6 +9,7 @@ from coxq_torchrl.objectives.bounds import (
     reward_mean,
     reward_upper_bound,
 )
+from coxq_torchrl.objectives.cal import CALLoss, cost_upper_bound
 from coxq_torchrl.objectives.quantile import (
     quantile_huber_loss,
     quantile_huber_loss_pairwise,
@@ -18,11 +19,13 @@ from coxq_torchrl.objectives.quantile import (
 from coxq_torchrl.objectives.tqc_cost import SACLagLoss, TQCCostLoss
 
 __all__ = [
+    "CALLoss",
     "SACLagLoss",
     "TQCCostLoss",
     "cost_cvar",
     "cost_lower_bound",
     "cost_mean",
+    "cost_upper_bound",
     "cvar_tail_size",
     "episodic_to_q_limit",
     "quantile_huber_loss",
