@@ -17,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from coxq_torchrl.envs import available_envs
 from coxq_torchrl.objectives.bounds import cvar_tail_size
 
-__all__ = ["ConfigError", "validate_config", "SCHEMA"]
+__all__ = ["ConfigError", "validate_config", "schema_for", "SCHEMA", "LOSS_SECTIONS"]
 
 
 class ConfigError(ValueError):
@@ -106,8 +106,8 @@ SCHEMA: dict[str, Any] = {
         "kwargs": _mapping,
     },
     "algo": {
-        "name": _choice("coxq", "tqc_lag", "orac", "sac_lag"),
-        "loss": _choice("tqc_cost", "sac_lag"),
+        "name": _choice("coxq", "tqc_lag", "orac", "sac_lag", "cal", "cppo_pid"),
+        "loss": _choice("tqc_cost", "sac_lag", "cal", "cppo_pid"),
         "hidden": _hidden,
         "num_qvalue_nets": _int(1),
         "num_quantiles": _int(1),
@@ -136,6 +136,33 @@ SCHEMA: dict[str, Any] = {
                 "delta_init": _num(0, lo_open=True),
                 "delta_max": _num(0, lo_open=True),
             },
+        },
+        # Sections of one loss only (LOSS_SECTIONS): CAL's ensemble, CPPO-PID's PPO and PID.
+        "cal": {"num_cost_qvalue_nets": _int(1), "ucb_k": _num(0)},
+        "ppo": {
+            "epochs": _int(1),
+            "clip_epsilon": _num(0, 1, lo_open=True, hi_open=True),
+            "target_kl": _num(0, lo_open=True),
+            "entropy_coef": _num(0),
+            "gae_lambda": _num(0, 1),
+            "cost_gae_lambda": _num(0, 1),
+            "max_grad_norm": _num(0, lo_open=True),
+            "critic_l2": _num(0),
+            "normalize_observations": _bool,
+            "lr_decay": _bool,
+            "log_std_init": _num(),
+        },
+        "pid": {
+            "kp": _num(0),
+            "ki": _num(0),
+            "kd": _num(0),
+            "d_delay": _int(1),
+            "p_ema": _num(0, 1, hi_open=True),
+            "d_ema": _num(0, 1, hi_open=True),
+            "norm": _choice("sum", "diff", "none"),
+            "lambda_init": _num(0),
+            "lambda_max": _num(0, lo_open=True),
+            "cost_window": _int(1),
         },
     },
     "collector": {
@@ -166,6 +193,30 @@ SCHEMA: dict[str, Any] = {
     "checkpoint": {"every_frames": _int(0), "replay_buffer": _bool, "resume": _str_or_null},
     "progress_bar": _bool,
 }
+
+
+# algo sub-sections read by one loss only: required with it, rejected with any other.
+LOSS_SECTIONS: dict[str, str] = {"cal": "cal", "ppo": "cppo_pid", "pid": "cppo_pid"}
+
+
+def schema_for(loss: str) -> dict[str, Any]:
+    """:data:`SCHEMA` without the ``algo`` sections that ``algo.loss=loss`` does not read."""
+    algo = {k: v for k, v in SCHEMA["algo"].items() if LOSS_SECTIONS.get(k, loss) == loss}
+    return {**SCHEMA, "algo": algo}
+
+
+def _check_loss_sections(cfg: Mapping[str, Any]) -> str | None:
+    algo = cfg.get("algo")
+    if not isinstance(algo, Mapping):
+        return None
+    loss = algo.get("loss")
+    for section, owner in LOSS_SECTIONS.items():
+        if section in algo and loss != owner:
+            raise ConfigError(
+                f"config key 'algo.{section}' is read only by algo.loss={owner}, but "
+                f"algo.loss={loss!r}; remove it or choose algo={owner}."
+            )
+    return loss
 
 
 def _walk(schema: Mapping[str, Any], cfg: Mapping[str, Any], prefix: str) -> None:
@@ -205,7 +256,7 @@ def _cross_checks(cfg: Mapping[str, Any]) -> None:
             f"collector.frames_per_batch={collector['frames_per_batch']} must be a multiple of "
             f"collector.workers={collector['workers']}."
         )
-    if algo["loss"] == "sac_lag":
+    if algo["loss"] in ("sac_lag", "cal"):
         fixed = {
             "num_qvalue_nets": 2,
             "num_quantiles": 1,
@@ -213,12 +264,36 @@ def _cross_checks(cfg: Mapping[str, Any]) -> None:
             "bottom_cost_quantiles_to_drop_per_net": 0,
             "cvar_fraction": 1.0,
         }
+        if algo["loss"] == "cal":
+            fixed["cost_target_action"] = "sample"  # one a' ~ π(s') for both targets
         for key, expected in fixed.items():
             if algo[key] != expected:
                 raise ConfigError(
-                    f"algo.{key}={algo[key]!r} is fixed to {expected!r} by algo.loss=sac_lag "
-                    f"(two point critics per signal)."
+                    f"algo.{key}={algo[key]!r} is fixed to {expected!r} by "
+                    f"algo.loss={algo['loss']} (point critics, two for the reward)."
                 )
+    if algo["loss"] in ("cal", "cppo_pid") and algo["exploration"]["mode"] != "none":
+        raise ConfigError(
+            f"algo.exploration.mode={algo['exploration']['mode']!r}: algo.loss={algo['loss']} "
+            f"acts with its own policy; use algo.exploration.mode=none."
+        )
+    if algo["loss"] == "cppo_pid":
+        if collector["warmup_frames"]:
+            raise ConfigError(
+                f"collector.warmup_frames={collector['warmup_frames']} must be 0 with "
+                f"algo.loss=cppo_pid (on-policy: every rollout comes from the current policy)."
+            )
+        if cfg["optim"]["batch_size"] > collector["frames_per_batch"]:
+            raise ConfigError(
+                f"optim.batch_size={cfg['optim']['batch_size']} (the PPO minibatch) exceeds "
+                f"collector.frames_per_batch={collector['frames_per_batch']} (the rollout) with "
+                f"algo.loss=cppo_pid."
+            )
+        if collector["workers"]:
+            raise ConfigError(
+                f"collector.workers={collector['workers']}: algo.loss=cppo_pid collects with "
+                f"one Collector; use collector.workers=0 (and collector.num_envs for batching)."
+            )
     nets, m = algo["num_qvalue_nets"], algo["num_quantiles"]
     for key in ("top_quantiles_to_drop_per_net", "bottom_cost_quantiles_to_drop_per_net"):
         if algo["loss"] == "tqc_cost" and algo[key] * nets >= nets * m:
@@ -269,6 +344,7 @@ def validate_config(cfg: DictConfig | Mapping[str, Any]) -> dict[str, Any]:
         ConfigError: the first problem found, naming the key and the value.
     """
     plain = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else cfg
-    _walk(SCHEMA, plain, "")
+    loss = _check_loss_sections(plain)
+    _walk(schema_for(loss) if isinstance(loss, str) else SCHEMA, plain, "")
     _cross_checks(plain)
     return plain
