@@ -3,8 +3,9 @@
 # Defaults are the paper's Safe Velocity setting on SafetyHopperVelocity-v1.
 defaults:
   - env: SafetyHopperVelocity-v1   # task (configs/env/); sets the limit D, horizon T and gamma
-  - algo: coxq                     # coxq | tqc_lag | orac | sac_lag (configs/algo/)
+  - algo: coxq                     # coxq | tqc_lag | orac | sac_lag | cal | cppo_pid (configs/algo/)
   - _self_                         # this file; listed before the preset so a preset wins
+  - optional algo_run: ${algo}     # an algo's own optim/collector defaults (configs/algo_run/)
   - preset: none                   # none | navigation | toy: settings bundles over the above
 
 seed: 0              # seeds Python, NumPy, torch and the envs (evaluation k: seed + 10_000 + k)
