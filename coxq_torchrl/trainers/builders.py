@@ -10,7 +10,7 @@ from torchrl.objectives import SoftUpdate
 
 from coxq_torchrl.envs import make_env
 from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
-from coxq_torchrl.objectives import SACLagLoss, TQCCostLoss, episodic_to_q_limit
+from coxq_torchrl.objectives import CALLoss, SACLagLoss, TQCCostLoss, episodic_to_q_limit
 from coxq_torchrl.transforms import CostRecentBudget
 
 __all__ = [
@@ -95,6 +95,16 @@ def make_loss(cfg: dict[str, Any], env: TransformedEnv, device: torch.device):
     )
     if algo["loss"] == "sac_lag":
         loss = SACLagLoss(actor, critic(), critic(), **common)
+    elif algo["loss"] == "cal":
+        common.pop("cost_target_action")  # CAL's cost target uses the reward target's a'
+        loss = CALLoss(
+            actor,
+            critic(),
+            critic(),
+            num_cost_qvalue_nets=algo["cal"]["num_cost_qvalue_nets"],
+            ucb_k=algo["cal"]["ucb_k"],
+            **common,
+        )
     else:
         loss = TQCCostLoss(
             actor,
