@@ -10,9 +10,11 @@ next-state action first, current action second). The small case, γ = 0.5:
 """
 
 import math
+from pathlib import Path
 
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
 from test_tqc_cost_loss import (
     close,
     make_actor,
@@ -24,7 +26,10 @@ from test_tqc_cost_loss import (
 )
 from torchrl.objectives import SoftUpdate
 
+from coxq_torchrl.envs import make_env
 from coxq_torchrl.objectives import CALLoss, cost_upper_bound
+from coxq_torchrl.trainers import builders
+from coxq_torchrl.trainers.config import ConfigError, validate_config
 
 pytestmark = [
     pytest.mark.filterwarnings("ignore:No target network updater"),
@@ -201,3 +206,44 @@ def test_missing_cost_is_a_key_error():
 def test_constructor_errors_name_the_parameter(kwargs, name):
     with pytest.raises(ValueError, match=name):
         make_cal(**kwargs)
+
+
+# ---------------------------------------------------------------- config and builders
+
+
+def _compose(overrides):
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    with initialize_config_dir(str(configs), version_base="1.3"):
+        return compose("config", list(overrides))
+
+
+def test_algo_cal_config_has_the_authors_defaults_and_builds_the_loss():
+    cfg = validate_config(_compose(["algo=cal"]))
+    algo, optim = cfg["algo"], cfg["optim"]
+    assert (algo["cal"]["num_cost_qvalue_nets"], algo["cal"]["ucb_k"]) == (8, 0.5)
+    assert (algo["penalty_coef"], algo["penalty_weight"], algo["lambda_init"]) == (
+        10.0, "batch_mean", 0.6931)
+    assert (optim["utd"], optim["batch_size"], optim["lr_lambda"]) == (10.0, 12, 3e-4)
+    assert cfg["collector"]["warmup_frames"] == 5000
+    cfg = validate_config(_compose(["algo=cal", "env=ToyHazard-v0", "algo.hidden=[8]"]))
+    env = make_env("ToyHazard-v0", seed=0)
+    _, loss, _ = builders.make_loss(cfg, env, torch.device("cpu"))
+    assert isinstance(loss, CALLoss)
+    assert (loss.num_qvalue_nets, loss.num_cost_qvalue_nets, loss.ucb_k) == (2, 8, 0.5)
+    assert loss.penalty_weight == "batch_mean"
+    close(loss.multiplier, 0.6931, 1e-6)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["algo=coxq", "+algo.cal.ucb_k=1"], r"'algo.cal' is read only by algo.loss=cal"),
+        (["algo=cal", "algo.num_quantiles=5"], r"algo.num_quantiles=5 is fixed to 1"),
+        (["algo=cal", "algo.cost_target_action=mean"], r"cost_target_action='mean' is fixed"),
+        (["algo=cal", "algo.exploration.mode=cox"], r"use algo.exploration.mode=none"),
+        (["algo=cal", "algo.cal.num_cost_qvalue_nets=0"], r"'algo.cal.num_cost_qvalue_nets'"),
+    ],
+)
+def test_bad_cal_config_is_rejected(overrides, message):
+    with pytest.raises(ConfigError, match=message):
+        validate_config(_compose(overrides))

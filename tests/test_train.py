@@ -14,12 +14,12 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from coxq_torchrl.trainers import METRICS, ConfigError, Trainer, builders, metrics_table_markdown
-from coxq_torchrl.trainers.config import SCHEMA, validate_config
+from coxq_torchrl.trainers.config import schema_for, validate_config
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "configs"
 SCRIPT = REPO / "train_coxq.py"
-ALGOS = ["coxq", "tqc_lag", "orac", "sac_lag"]
+ALGOS = ["coxq", "tqc_lag", "orac", "sac_lag", "cal"]
 
 # A toy run that takes a few seconds: small networks, short warm-up, frequent logs.
 TINY = [
@@ -84,8 +84,9 @@ def test_command_line_beats_the_preset():
     assert cfg["frames"] == 123 and cfg["collector"]["num_envs"] == 4
 
 
-def test_schema_matches_the_yaml_keys():
-    composed = OmegaConf.to_container(compose_cfg(), resolve=True)
+@pytest.mark.parametrize("algo", [*ALGOS, "cppo_pid"])
+def test_schema_matches_the_yaml_keys(algo):
+    composed = OmegaConf.to_container(compose_cfg([f"algo={algo}"]), resolve=True)
 
     def keys(tree, prefix=""):
         out = set()
@@ -96,7 +97,7 @@ def test_schema_matches_the_yaml_keys():
                 out.add(prefix + k)
         return out
 
-    assert keys(composed) == keys(SCHEMA)
+    assert keys(composed) == keys(schema_for(composed["algo"]["loss"]))
 
 
 @pytest.mark.parametrize(
