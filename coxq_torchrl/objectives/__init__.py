@@ -10,6 +10,7 @@ from coxq_torchrl.objectives.bounds import (
     reward_upper_bound,
 )
 from coxq_torchrl.objectives.cal import CALLoss, cost_upper_bound
+from coxq_torchrl.objectives.pid_lagrangian import PIDLagrangian
 from coxq_torchrl.objectives.quantile import (
     quantile_huber_loss,
     quantile_huber_loss_pairwise,
@@ -20,6 +21,7 @@ from coxq_torchrl.objectives.tqc_cost import SACLagLoss, TQCCostLoss
 
 __all__ = [
     "CALLoss",
+    "PIDLagrangian",
     "SACLagLoss",
     "TQCCostLoss",
     "cost_cvar",
