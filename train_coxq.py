@@ -6,6 +6,7 @@ Every knob is a key of ``configs/config.yaml`` (and its groups ``env/``, ``algo/
     python train_coxq.py                                  # COX-Q on SafetyHopperVelocity-v1
     python train_coxq.py env=ToyHazard-v0 frames=20000    # the fast toy CMDP
     python train_coxq.py algo=orac seed=1 collector.num_envs=8 collector.frames_per_batch=8
+    python train_coxq.py algo=cppo_pid                    # the on-policy baseline (own loop)
     python train_coxq.py -m seed=0,1,2 algo=coxq,tqc_lag  # a sweep (hydra multirun)
     python train_coxq.py checkpoint.resume=outputs/2026-12-13/10-00-00   # continue a run
 
@@ -20,7 +21,8 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from coxq_torchrl.trainers import ConfigError, Trainer
+from coxq_torchrl.trainers import ConfigError
+from coxq_torchrl.trainers.on_policy import make_trainer
 
 log = logging.getLogger("train_coxq")
 
@@ -29,7 +31,7 @@ log = logging.getLogger("train_coxq")
 def main(cfg: DictConfig) -> float:
     """Run one training job; returns the last evaluation return (for sweepers)."""
     try:
-        trainer = Trainer(cfg, run_dir=HydraConfig.get().runtime.output_dir)
+        trainer = make_trainer(cfg, run_dir=HydraConfig.get().runtime.output_dir)
     except ConfigError as err:
         raise SystemExit(f"invalid config: {err}") from None
     try:
