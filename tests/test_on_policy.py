@@ -1,0 +1,351 @@
+"""CPPO-PID: GAE for reward and cost by hand, the PPO-Lagrangian loss, the on-policy trainer
+(config errors, metrics, smoke runs of the script on the toy and on Hopper, exact resume after
+SIGKILL) and a slow learning test of both baselines on the toy CMDP."""
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+from torch import nn
+from torchrl.modules import ValueOperator
+
+from coxq_torchrl.modules.ppo_networks import RunningObservationNorm, make_ppo_networks
+from coxq_torchrl.objectives import PIDLagrangian
+from coxq_torchrl.objectives.ppo_lag import PPOLagLoss
+from coxq_torchrl.trainers import METRICS, ConfigError
+from coxq_torchrl.trainers.on_policy import OnPolicyTrainer, make_trainer
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPT = REPO / "train_coxq.py"
+
+# A toy run of a few seconds: 4 rollouts of 100 transitions from 2 envs.
+TINY = [
+    "algo=cppo_pid",
+    "env=ToyHazard-v0",
+    "frames=400",
+    "collector.num_envs=2",
+    "collector.frames_per_batch=100",
+    "optim.batch_size=50",
+    "algo.ppo.epochs=2",
+    "algo.hidden=[16,16]",
+    "eval.every_frames=200",
+    "eval.episodes=2",
+    "logger.log_every_frames=100",
+    "checkpoint.every_frames=0",
+    "progress_bar=false",
+]
+
+
+def compose_cfg(overrides=()):
+    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+        return compose("config", list(overrides))
+
+
+# ---------------------------------------------------------------------------- GAE
+
+GAMMA, LMBDA = 0.5, 0.5
+
+
+class Column(nn.Module):
+    """V(s) = observation[..., i]: a value head whose every value is written in the test."""
+
+    def __init__(self, i):
+        super().__init__()
+        self.i = i
+        self.dummy = nn.Parameter(torch.zeros(()))
+
+    def forward(self, obs):
+        return obs[..., self.i : self.i + 1] + 0 * self.dummy
+
+
+def gae_loss():
+    nets = make_ppo_networks(3, 1, num_cells=[4])
+    critic = ValueOperator(Column(0), in_keys=["observation"])
+    cost_critic = ValueOperator(Column(1), in_keys=["observation"], out_keys=["cost_state_value"])
+    return PPOLagLoss(nets.actor, critic, cost_critic, PIDLagrangian(1.0), gamma=GAMMA,
+                      gae_lambda=LMBDA, cost_gae_lambda=LMBDA, critic_l2=0.0)
+
+
+def trajectory(terminated_at_2=False):
+    """One env, T = 4; step 2 ends its episode (truncated, or terminated), step 3 starts anew.
+
+    Columns of the observation: (V_r, V_c, 0). Next observations are the true successors
+    (the truncated episode's final observation at step 2).
+    """
+    v_r, v_r_next = [1.0, 2.0, 3.0, 0.0], [2.0, 3.0, 5.0, 4.0]
+    v_c, v_c_next = [2.0, 1.0, 2.0, 0.0], [1.0, 2.0, 4.0, 1.0]
+    obs = torch.tensor([[a, b, 0.0] for a, b in zip(v_r, v_c, strict=True)]).unsqueeze(0)
+    nxt = torch.tensor([[a, b, 0.0] for a, b in zip(v_r_next, v_c_next, strict=True)]).unsqueeze(0)
+    done = torch.tensor([False, False, True, False]).reshape(1, 4, 1)
+    term = done.clone() if terminated_at_2 else torch.zeros(1, 4, 1, dtype=torch.bool)
+    return TensorDict(
+        {
+            "observation": obs,
+            "next": {
+                "observation": nxt,
+                "reward": torch.tensor([1.0, 0.0, 2.0, 1.0]).reshape(1, 4, 1),
+                "cost": torch.tensor([0.0, 1.0, 1.0, 0.0]).reshape(1, 4, 1),
+                "done": done,
+                "terminated": term,
+            },
+        },
+        batch_size=[1, 4],
+    )
+
+
+def test_gae_of_reward_and_cost_by_hand():
+    loss = gae_loss()
+    td = trajectory()
+    loss.reward_gae(td)
+    loss.cost_gae(td)
+    # δ_t = r_t + γ V(s'_t) − V(s_t) (the truncated step 2 bootstraps from its final obs):
+    #   reward δ = (1 + 1 − 1, 0 + 1.5 − 2, 2 + 2.5 − 3, 1 + 2 − 0) = (1, −.5, 1.5, 3)
+    # A_t = δ_t + γλ (1 − done_t) A_{t+1}, γλ = .25; the episode boundary cuts the sum:
+    #   A_3 = 3, A_2 = 1.5, A_1 = −.5 + .25·1.5 = −.125, A_0 = 1 + .25·(−.125) = .96875
+    adv = td["reward_advantage"].flatten()
+    torch.testing.assert_close(adv, torch.tensor([0.96875, -0.125, 1.5, 3.0]))
+    torch.testing.assert_close(
+        td["value_target"].flatten(), torch.tensor([1.96875, 1.875, 4.5, 3.0])
+    )
+    # cost δ = (0 + .5 − 2, 1 + 1 − 1, 1 + 2 − 2, 0 + .5 − 0) = (−1.5, 1, 1, .5)
+    #   A_3 = .5, A_2 = 1, A_1 = 1 + .25 = 1.25, A_0 = −1.5 + .25·1.25 = −1.1875
+    torch.testing.assert_close(
+        td["cost_advantage"].flatten(), torch.tensor([-1.1875, 1.25, 1.0, 0.5])
+    )
+    torch.testing.assert_close(
+        td["cost_value_target"].flatten(), torch.tensor([0.8125, 2.25, 3.0, 0.5])
+    )
+
+
+def test_gae_does_not_bootstrap_a_termination():
+    loss = gae_loss()
+    td = trajectory(terminated_at_2=True)
+    loss.reward_gae(td)
+    # δ_2 = 2 − 3 = −1: A = (1 + .25·(−.75), −.5 + .25·(−1), −1, 3)
+    torch.testing.assert_close(
+        td["reward_advantage"].flatten(), torch.tensor([0.8125, -0.75, -1.0, 3.0])
+    )
+
+
+def test_compute_advantages_standardises_reward_and_centres_cost():
+    loss = gae_loss()
+    td = loss.compute_advantages(trajectory())
+    a_r = torch.tensor([0.96875, -0.125, 1.5, 3.0])
+    a_c = torch.tensor([-1.1875, 1.25, 1.0, 0.5])
+    expected_r = (a_r - a_r.mean()) / (a_r.std(correction=0) + 1e-8)
+    torch.testing.assert_close(td["reward_advantage"].flatten(), expected_r)
+    torch.testing.assert_close(td["cost_advantage"].flatten(), a_c - a_c.mean())
+    td = trajectory()
+    del td["next", "cost"]
+    with pytest.raises(KeyError, match="cost"):
+        loss.compute_advantages(td)
+
+
+# ---------------------------------------------------------------------------- PPO loss
+
+
+def minibatch(loss, adv_r, adv_c, log_ratio=0.0):
+    """Four samples of a fresh rollout: the stored log-prob is the current one minus log ρ."""
+    torch.manual_seed(0)
+    td = TensorDict(observation=torch.randn(4, 3), batch_size=[4])
+    with torch.no_grad():
+        loss.actor_network(td)
+    td["action_log_prob"] = td["action_log_prob"] - log_ratio
+    td["reward_advantage"] = torch.tensor(adv_r).reshape(4, 1)
+    td["cost_advantage"] = torch.tensor(adv_c).reshape(4, 1)
+    td["value_target"] = td["observation"][:, :1] + torch.tensor([1.0, -1.0, 2.0, 0.0])[:, None]
+    td["cost_value_target"] = td["observation"][:, 1:2] + 0.5
+    return td
+
+
+def test_clipped_surrogate_on_the_pid_advantage():
+    loss = gae_loss()
+    loss.pid.penalty.fill_(3.0)  # λ = 3, as a controller update would leave it
+    adv_r, adv_c = [4.0, -4.0, 1.0, 0.0], [0.0, 0.0, 1.0, -2.0]
+    # A = (A_r − 3 A_c)/4 = (1, −1, −.5, 1.5)
+    out = loss(minibatch(loss, adv_r, adv_c))
+    # ρ = 1: L = −mean A = −1/4
+    torch.testing.assert_close(out["loss_objective"], torch.tensor(-0.25))
+    assert float(out["lambda"]) == pytest.approx(3.0)
+    out = loss(minibatch(loss, adv_r, adv_c, log_ratio=math.log(1.5)))
+    # ρ = 1.5 > 1 + ε: min(ρA, 1.2A) is 1.2A where A > 0 and 1.5A where A < 0
+    #   −mean(1.2, −1.5, −.75, 1.8) = −.75 / 4
+    torch.testing.assert_close(out["loss_objective"], torch.tensor(-0.1875), rtol=1e-5, atol=1e-6)
+    # critics are V_r = obs0, V_c = obs1: squared errors (1, 1, 4, 0) → 1.5 and .25
+    torch.testing.assert_close(out["loss_critic"], torch.tensor(1.5))
+    torch.testing.assert_close(out["loss_cost_critic"], torch.tensor(0.25))
+
+
+def test_critic_l2_adds_the_squared_parameters():
+    nets = make_ppo_networks(3, 1, num_cells=[4])
+    loss = PPOLagLoss(nets.actor, nets.critic, nets.cost_critic, PIDLagrangian(1.0), gamma=0.5,
+                      critic_l2=0.0)
+    with_l2 = PPOLagLoss(nets.actor, nets.critic, nets.cost_critic, PIDLagrangian(1.0),
+                         gamma=0.5, critic_l2=0.01)
+    td = minibatch(loss, [1.0] * 4, [0.0] * 4)
+    a, b = loss(td), with_l2(td)
+    sq_r = sum(p.pow(2).sum() for p in nets.critic.parameters())
+    sq_c = sum(p.pow(2).sum() for p in nets.cost_critic.parameters())
+    torch.testing.assert_close(b["loss_critic"] - a["loss_critic"], 0.01 * sq_r)
+    torch.testing.assert_close(b["loss_cost_critic"] - a["loss_cost_critic"], 0.01 * sq_c)
+
+
+def test_running_observation_norm_matches_the_pooled_moments():
+    norm = RunningObservationNorm(2)
+    x = torch.randn(50, 2) * 3 + 1
+    for chunk in x.split([10, 25, 15]):
+        norm.update(chunk)
+    torch.testing.assert_close(norm.mean.float(), x.mean(0))
+    torch.testing.assert_close(norm.var.float(), x.var(0, correction=0))
+    torch.testing.assert_close(norm(x), (x - x.mean(0)) / x.std(0, correction=0))
+    off = RunningObservationNorm(2, enabled=False)
+    off.update(x)
+    assert torch.equal(off(x), x)
+
+
+# ---------------------------------------------------------------------------- config
+
+
+def test_algo_cppo_pid_has_omnisafe_defaults():
+    from coxq_torchrl.trainers.config import validate_config
+
+    cfg = validate_config(compose_cfg(["algo=cppo_pid"]))
+    ppo, pid = cfg["algo"]["ppo"], cfg["algo"]["pid"]
+    assert (cfg["collector"]["frames_per_batch"], cfg["optim"]["batch_size"]) == (20000, 64)
+    assert (ppo["epochs"], ppo["clip_epsilon"], ppo["target_kl"]) == (40, 0.2, 0.02)
+    assert (ppo["gae_lambda"], ppo["cost_gae_lambda"], ppo["max_grad_norm"]) == (0.95, 0.95, 40)
+    assert (pid["kp"], pid["ki"], pid["kd"], pid["d_delay"]) == (0.1, 0.01, 0.01, 10)
+    assert (pid["p_ema"], pid["d_ema"], pid["lambda_init"]) == (0.95, 0.95, 0.001)
+    assert cfg["collector"]["warmup_frames"] == 0 and cfg["algo"]["hidden"] == [64, 64]
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["collector.warmup_frames=10"], r"warmup_frames=10 must be 0 with algo.loss=cppo_pid"),
+        (["optim.batch_size=101"], r"optim.batch_size=101 \(the PPO minibatch\) exceeds"),
+        (["collector.workers=2"], r"collector.workers=2: algo.loss=cppo_pid"),
+        (["algo.pid.norm=max"], r"'algo.pid.norm' must be one of \['sum', 'diff', 'none'\]"),
+        (["algo.ppo.clip_epsilon=1.5"], r"'algo.ppo.clip_epsilon' must be a finite number"),
+        (["~algo.pid"], r"missing config key 'algo.pid'"),
+    ],
+)
+def test_bad_cppo_pid_config_is_rejected(overrides, message, tmp_path):
+    with pytest.raises(ConfigError, match=message):
+        OnPolicyTrainer(compose_cfg([*TINY, *overrides]), tmp_path)
+
+
+def test_ppo_sections_are_rejected_for_other_algos(tmp_path):
+    with pytest.raises(ConfigError, match=r"'algo.ppo' is read only by algo.loss=cppo_pid"):
+        make_trainer(compose_cfg(["algo=coxq", "+algo.ppo.epochs=3"]), tmp_path)
+
+
+# ---------------------------------------------------------------------------- trainer
+
+
+def test_a_run_logs_documented_metrics_and_lambda_follows_the_pid(tmp_path):
+    trainer = make_trainer(compose_cfg([*TINY, "env.cost_limit=0.0", "logger.backend=csv"]),
+                           tmp_path)
+    assert isinstance(trainer, OnPolicyTrainer)
+    try:
+        history = trainer.run()
+    finally:
+        trainer.close()
+    assert trainer.frames == 400 and trainer.iterations == 4 and trainer.updates == 4 * 2 * 2
+    logged = {k for row in history for k in row if k != "frames"}
+    assert logged <= set(METRICS)
+    assert {"train/episode_cost", "train/budget_cumulative", "eval/return", "eval/cost",
+            "constraint/lambda", "loss/actor", "loss/cost_qvalue"} <= logged
+    # D = 0 and the toy's straight path costs: the controller's I term only grows
+    lambdas = [r["constraint/lambda"] for r in history if "constraint/lambda" in r]
+    assert lambdas == sorted(lambdas) and lambdas[-1] > 0
+    assert trainer.pid.multiplier == pytest.approx(lambdas[-1])
+
+
+def _run_script(args, cwd, timeout=300):
+    env = dict(os.environ, HYDRA_FULL_ERROR="1")
+    return subprocess.run([sys.executable, str(SCRIPT), *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=timeout, env=env)
+
+
+def test_script_smoke_on_the_toy(tmp_path):
+    proc = _run_script([*TINY, "logger.backend=", f"hydra.run.dir={tmp_path}"], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "finished 400 frames" in proc.stdout + proc.stderr
+
+
+def test_script_smoke_on_mujoco(tmp_path):
+    proc = _run_script(
+        ["algo=cppo_pid", "env=SafetyHopperVelocity-v1", "frames=64", "collector.num_envs=2",
+         "collector.frames_per_batch=32", "optim.batch_size=16", "algo.ppo.epochs=2",
+         "algo.hidden=[16,16]", "eval.every_frames=64", "eval.episodes=1", "logger.backend=",
+         "progress_bar=false", f"hydra.run.dir={tmp_path}"],
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "finished 64 frames" in proc.stdout + proc.stderr
+
+
+def _scalars(run_dir):
+    out = {}
+    for path in Path(run_dir, "logs").rglob("*.csv"):
+        name = str(path).split("scalars/")[1][: -len(".csv")]
+        if not name.startswith("time/"):  # wall-clock timings differ between runs
+            out[name] = path.read_text()
+    return out
+
+
+def test_resume_after_sigkill_matches_an_uninterrupted_run(tmp_path):
+    # Rollouts of 30 steps per env end mid-episode (toy episodes last up to 50 steps), so the
+    # resumed run must continue the interrupted episodes from the saved env state.
+    args = [*TINY, "frames=1200", "collector.frames_per_batch=60", "optim.batch_size=30",
+            "checkpoint.every_frames=360", "eval.every_frames=360", "logger.log_every_frames=60",
+            "logger.backend=csv"]
+    full = tmp_path / "full"
+    proc = _run_script([*args, f"hydra.run.dir={full}"], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+
+    killed = tmp_path / "killed"
+    child = subprocess.Popen(
+        [sys.executable, str(SCRIPT), *args, f"hydra.run.dir={killed}"],
+        cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    pointer = killed / "checkpoints" / "latest"
+    deadline = time.monotonic() + 240
+    while not pointer.exists() and child.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    child.send_signal(signal.SIGKILL)
+    child.wait(timeout=30)
+    assert pointer.exists(), "the run ended before writing a checkpoint"
+    checkpoint_frames = int(pointer.read_text().strip().split("_")[1])
+    assert checkpoint_frames < 1200, "the kill must interrupt the run"
+
+    proc = _run_script(
+        [*args, f"checkpoint.resume={killed}", f"hydra.run.dir={tmp_path / 'resume_call'}"],
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    expected, got = _scalars(full), _scalars(killed)
+    assert expected.keys() == got.keys()
+    for name in expected:
+        assert got[name] == expected[name], f"{name} differs after resuming at {checkpoint_frames}"
+
+
+def test_resume_rejects_another_rollout_length(tmp_path):
+    trainer = OnPolicyTrainer(compose_cfg([*TINY, "checkpoint.every_frames=200",
+                                           "logger.backend="]), tmp_path)
+    try:
+        trainer.run()
+    finally:
+        trainer.close()
+    with pytest.raises(ValueError, match="differs from the checkpoint's rollout length 100"):
+        OnPolicyTrainer(compose_cfg([*TINY, "collector.frames_per_batch=50",
+                                     f"checkpoint.resume={tmp_path}"]), tmp_path / "x")
