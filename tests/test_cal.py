@@ -10,6 +10,9 @@ next-state action first, current action second). The small case, γ = 0.5:
 """
 
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -247,3 +250,18 @@ def test_algo_cal_config_has_the_authors_defaults_and_builds_the_loss():
 def test_bad_cal_config_is_rejected(overrides, message):
     with pytest.raises(ConfigError, match=message):
         validate_config(_compose(overrides))
+
+
+def test_script_smoke_on_mujoco(tmp_path):
+    script = Path(__file__).resolve().parents[1] / "train_coxq.py"
+    proc = subprocess.run(
+        [sys.executable, str(script), "algo=cal", "env=SafetyHopperVelocity-v1", "frames=48",
+         "collector.warmup_frames=16", "collector.num_envs=2", "collector.frames_per_batch=2",
+         "eval.every_frames=48", "eval.episodes=1", "algo.hidden=[16,16]",
+         "algo.cal.num_cost_qvalue_nets=2", "optim.utd=2", "optim.batch_size=8",
+         "logger.backend=", "progress_bar=false", f"hydra.run.dir={tmp_path}"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300,
+        env=dict(os.environ, HYDRA_FULL_ERROR="1"),
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "finished 48 frames" in proc.stdout + proc.stderr
