@@ -6,6 +6,7 @@ Every knob is a key of ``configs/config.yaml`` (and its groups ``env/``, ``algo/
     python train_coxq.py                                  # COX-Q on SafetyHopperVelocity-v1
     python train_coxq.py env=ToyHazard-v0 frames=20000    # the fast toy CMDP
     python train_coxq.py algo=orac seed=1 collector.num_envs=8 collector.frames_per_batch=8
+    python train_coxq.py algo=cppo_pid                    # the on-policy baseline (own loop)
     python train_coxq.py -m seed=0,1,2 algo=coxq,tqc_lag  # a sweep (hydra multirun)
     python train_coxq.py checkpoint.resume=outputs/2026-12-13/10-00-00   # continue a run
 
@@ -29,6 +30,7 @@ from omegaconf import DictConfig
 from coxq_torchrl.trainers import ConfigError, Trainer
 from coxq_torchrl.trainers.checkpoint import CheckpointError
 from coxq_torchrl.trainers.guards import TrainingDiverged
+from coxq_torchrl.trainers.on_policy import make_trainer
 from coxq_torchrl.trainers.signals import Interrupted
 
 log = logging.getLogger("train_coxq")
@@ -57,8 +59,8 @@ def main(cfg: DictConfig) -> float:
     """Run one training job; returns the last evaluation return (for sweepers)."""
     hydra_cfg = HydraConfig.get()
     try:
-        trainer = Trainer(cfg, run_dir=hydra_cfg.runtime.output_dir,
-                          overrides=list(hydra_cfg.overrides.task))
+        trainer = make_trainer(cfg, run_dir=hydra_cfg.runtime.output_dir,
+                               overrides=list(hydra_cfg.overrides.task))
     except ConfigError as err:
         raise SystemExit(f"invalid config: {err}") from None
     except (CheckpointError, FileNotFoundError) as err:

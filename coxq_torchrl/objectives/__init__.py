@@ -10,6 +10,8 @@ from coxq_torchrl.objectives.bounds import (
     reward_mean,
     reward_upper_bound,
 )
+from coxq_torchrl.objectives.cal import CALLoss, cost_upper_bound
+from coxq_torchrl.objectives.pid_lagrangian import PIDLagrangian
 from coxq_torchrl.objectives.quantile import (
     quantile_huber_loss,
     quantile_huber_loss_pairwise,
@@ -19,12 +21,15 @@ from coxq_torchrl.objectives.quantile import (
 from coxq_torchrl.objectives.tqc_cost import SACLagLoss, TQCCostLoss
 
 __all__ = [
+    "CALLoss",
+    "PIDLagrangian",
     "SACLagLoss",
     "TQCCostLoss",
     "cost_cvar",
     "cost_lower_bound",
     "cost_mean",
     "cost_tail_mean",
+    "cost_upper_bound",
     "cvar_tail_size",
     "episodic_to_q_limit",
     "quantile_huber_loss",
