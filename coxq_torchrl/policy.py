@@ -45,6 +45,8 @@ def load_policy(
     state = load_checkpoint_state(ckpt)
     saved = state.get("actor")
     device = torch.device(device)
+    if "nets" in state:  # the on-policy trainer's PPO networks (CPPO-PID)
+        return _actor_from_ppo_nets(state, device)
     if saved is None:
         return _actor_from_loss_state(state, ckpt, device, env)
     actor = make_tanh_normal_actor(
@@ -53,6 +55,25 @@ def load_policy(
         num_cells=state["config"]["algo"]["hidden"],
     ).to(device)
     actor.load_state_dict(saved["state_dict"])
+    actor.eval()
+    actor.requires_grad_(False)
+    return actor
+
+
+def _actor_from_ppo_nets(state, device: torch.device) -> TensorDictModuleBase:
+    from coxq_torchrl.modules.ppo_networks import make_ppo_networks
+
+    cfg, nets_state = state["config"], state["nets"]
+    # The sizes are read off the saved weights (the normaliser's mean, the actor's log-std).
+    obs_dim = nets_state["obs_norm.mean"].shape[-1]
+    act_dim = nets_state["actor.module.0.module.log_std"].shape[-1]
+    ppo = cfg["algo"]["ppo"]
+    nets = make_ppo_networks(
+        obs_dim, act_dim, num_cells=cfg["algo"]["hidden"], log_std_init=ppo["log_std_init"],
+        normalize_observations=ppo["normalize_observations"],
+    )
+    nets.load_state_dict(nets_state)
+    actor = nets.actor.to(device)
     actor.eval()
     actor.requires_grad_(False)
     return actor

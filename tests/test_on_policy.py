@@ -346,6 +346,25 @@ def test_resume_rejects_another_rollout_length(tmp_path):
         trainer.run()
     finally:
         trainer.close()
-    with pytest.raises(ValueError, match="differs from the checkpoint's rollout length 100"):
+    with pytest.raises(ValueError, match="collector.frames_per_batch: checkpoint 100, requested 50"):
         OnPolicyTrainer(compose_cfg([*TINY, "collector.frames_per_batch=50",
                                      f"checkpoint.resume={tmp_path}"]), tmp_path / "x")
+
+
+def test_load_policy_of_a_cppo_pid_run_is_its_actor(tmp_path):
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    import coxq_torchrl
+    from coxq_torchrl.envs import make_env
+    from coxq_torchrl.trainers.on_policy import OnPolicyTrainer
+
+    trainer = OnPolicyTrainer(compose_cfg([*TINY, "logger.backend="]), tmp_path)
+    try:
+        trainer.run()
+    finally:
+        trainer.close()
+    policy = coxq_torchrl.load_policy(tmp_path)
+    td = make_env("ToyHazard-v0", seed=1).reset()
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        expected = trainer.actor(td.clone())["action"]
+        torch.testing.assert_close(policy(td.clone())["action"], expected)

@@ -16,36 +16,28 @@ step saved, a resumed run continues the interrupted episodes and collects the sa
 from __future__ import annotations
 
 import collections
+import copy
 import logging
 import math
-import random
-import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType
 from torchrl.modules import IndependentNormal
-from tqdm.auto import tqdm
 
-from coxq_torchrl.envs.state import UnsupportedEnvState, get_env_state
 from coxq_torchrl.modules.ppo_networks import make_ppo_networks
 from coxq_torchrl.objectives.pid_lagrangian import PIDLagrangian
 from coxq_torchrl.objectives.ppo_lag import PPOLagLoss
-from coxq_torchrl.trainers import builders
 from coxq_torchrl.trainers.checkpoint import (
     latest_checkpoint,
     load_checkpoint_state,
-    save_checkpoint,
 )
-from coxq_torchrl.trainers.config import validate_config
-from coxq_torchrl.trainers.metrics import TrainMetrics
+from coxq_torchrl.trainers.guards import check_update
 from coxq_torchrl.trainers.trainer import Trainer
-from coxq_torchrl.utils import seed_everything
 
 __all__ = ["OnPolicyTrainer", "make_trainer"]
 
@@ -54,54 +46,57 @@ log = logging.getLogger(__name__)
 ON_POLICY_LOSSES = ("cppo_pid",)
 
 
-def make_trainer(cfg: DictConfig | dict[str, Any], run_dir: str | Path):
+def make_trainer(
+    cfg: DictConfig | dict[str, Any], run_dir: str | Path, overrides: list[str] | None = None
+) -> Trainer:
     """The trainer ``algo.loss`` needs: :class:`OnPolicyTrainer` for CPPO-PID, else
-    :class:`~coxq_torchrl.trainers.Trainer`."""
-    loss = cfg["algo"]["loss"] if "algo" in cfg and "loss" in cfg["algo"] else None
-    return (OnPolicyTrainer if loss in ON_POLICY_LOSSES else Trainer)(cfg, run_dir)
+    :class:`~coxq_torchrl.trainers.Trainer` (with ``checkpoint.resume``, the saved run's)."""
+    loss = cfg["algo"]["loss"]
+    resume = cfg["checkpoint"]["resume"] if "checkpoint" in cfg else None
+    if resume:
+        loss = load_checkpoint_state(latest_checkpoint(resume))["config"]["algo"]["loss"]
+    cls = OnPolicyTrainer if loss in ON_POLICY_LOSSES else Trainer
+    return cls(cfg, run_dir, overrides=overrides)
 
 
-class OnPolicyTrainer:
+class OnPolicyTrainer(Trainer):
     """Train CPPO-PID as one config describes it (``algo=cppo_pid``).
 
+    The off-policy :class:`~coxq_torchrl.trainers.Trainer`'s loop, config checks, guards,
+    signals, checkpoints, resume, metrics and evaluation, with the learner replaced: PPO
+    networks, the PID Lagrangian and PPO epochs on each rollout instead of a replay buffer.
+
     Args:
-        cfg: a composed config; validated here, before anything is built.
-        run_dir: where logs and checkpoints go (a resumed run keeps its own).
+        cfg: a composed config with ``algo.loss=cppo_pid``.
+        run_dir: where logs and checkpoints go (a resumed run's own directory instead).
+        overrides: as for :class:`~coxq_torchrl.trainers.Trainer`.
 
     Examples:
         >>> from hydra import compose, initialize_config_dir  # doctest: +SKIP
         >>> with initialize_config_dir("/path/to/configs", version_base="1.3"):  # doctest: +SKIP
-        ...     cfg = compose("config", ["algo=cppo_pid", "env=ToyHazard-v0", "frames=20000",
-        ...                              "collector.frames_per_batch=2000"])
+        ...     cfg = compose("config", ["algo=cppo_pid", "env=ToyHazard-v0"])
         >>> OnPolicyTrainer(cfg, run_dir="runs/ppo").run()  # doctest: +SKIP
     """
 
-    # The off-policy trainer's logging, evaluation and resume plumbing, shared as-is: they
-    # read only cfg, run_dir, frames, evals, history, logger, actor and the envs.
-    _make_logger = Trainer._make_logger
-    _log = Trainer._log
-    _truncate_csv_logs = Trainer._truncate_csv_logs
-    _load_collector_state = Trainer._load_collector_state
-    evaluate = Trainer.evaluate
-
-    def __init__(self, cfg: DictConfig | dict[str, Any], run_dir: str | Path) -> None:
-        self.cfg = cfg = validate_config(cfg)
-        if cfg["algo"]["loss"] not in ON_POLICY_LOSSES:
+    def __init__(
+        self,
+        cfg: DictConfig | dict[str, Any],
+        run_dir: str | Path,
+        overrides: list[str] | None = None,
+    ) -> None:
+        resume = cfg["checkpoint"]["resume"] if "checkpoint" in cfg else None
+        loss = cfg["algo"]["loss"]
+        if loss not in ON_POLICY_LOSSES and not resume:  # a resume checks the saved config
             raise ValueError(
                 f"OnPolicyTrainer trains algo.loss in {list(ON_POLICY_LOSSES)}, got "
-                f"{cfg['algo']['loss']!r}; use Trainer (or make_trainer)."
+                f"{loss!r}; use Trainer (or make_trainer)."
             )
-        resume = cfg["checkpoint"]["resume"]
-        self.resume_from = latest_checkpoint(resume) if resume else None
-        self.run_dir = self.resume_from.parent.parent if self.resume_from else Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        torch.set_num_threads(cfg["threads"])
-        self.device = torch.device(cfg["device"])
-        seed_everything(cfg["seed"])
+        super().__init__(cfg, run_dir, overrides=overrides)
 
+    # ------------------------------------------------------------------ construction
+    def _build_learner(self) -> None:
+        cfg = self.cfg
         algo, ppo, pid = cfg["algo"], cfg["algo"]["ppo"], cfg["algo"]["pid"]
-        self.train_env = builders.make_train_env(cfg)
-        self.eval_env = builders.make_eval_env(cfg) if cfg["eval"]["every_frames"] else None
         obs_dim = self.train_env.observation_spec["observation"].shape[-1]
         act_dim = self.train_env.action_spec_unbatched.shape[-1]
         self.nets = make_ppo_networks(
@@ -111,7 +106,7 @@ class OnPolicyTrainer:
             log_std_init=ppo["log_std_init"],
             normalize_observations=ppo["normalize_observations"],
         ).to(self.device)
-        self.actor = self.nets.actor
+        self.actor = self.policy = self.nets.actor
         self.pid = PIDLagrangian(
             cfg["env"]["cost_limit"],
             kp=pid["kp"], ki=pid["ki"], kd=pid["kd"], d_delay=pid["d_delay"],
@@ -150,64 +145,27 @@ class OnPolicyTrainer:
             if ppo["lr_decay"]
             else None
         )
-        self.frames = self.updates = self.iterations = self.evals = 0
+        self.replay = None  # on-policy: each rollout is used once, then dropped
+        self.utd_carry = 0.0  # (unused: one PPO update per rollout)
+        self.iterations = 0
         self.recent_costs: collections.deque[float] = collections.deque(maxlen=pid["cost_window"])
-        self.metrics = TrainMetrics()
-        self.timers = {"collect": 0.0, "update": 0.0, "eval": 0.0}
-        self.history: list[dict[str, float]] = []
-        self._last_loss: dict[str, float] = {}
-        self._resume_state = load_checkpoint_state(self.resume_from) if self.resume_from else None
-        if self._resume_state is not None:
-            self._load_learner_state(self._resume_state)
-        self.logger = self._make_logger()
 
     # ------------------------------------------------------------------ state
     def state_dict(self, collector) -> dict[str, Any]:
         """Everything an exact resume needs (the rollout is consumed when this is called)."""
-        env_state = carrier = None
-        try:
-            env_state = get_env_state(self.train_env)
-            carrier = getattr(collector, "_carrier", None)
-            carrier = None if carrier is None else carrier.clone()
-        except UnsupportedEnvState as err:
-            log.warning("checkpoint without env state (episodes restart on resume): %s", err)
-        return {
-            "frames": self.frames,
-            "updates": self.updates,
+        state = super().state_dict(collector)
+        for key in ("loss", "actor", "replay_capacity"):
+            state.pop(key, None)
+        state.update({
             "iterations": self.iterations,
-            "evals": self.evals,
             "nets": self.nets.state_dict(),
             "pid": self.pid.state_dict(),
-            "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
             "scheduler": None if self.scheduler is None else self.scheduler.state_dict(),
             "recent_costs": list(self.recent_costs),
-            "env_transform": self.train_env.transform.state_dict(),
-            "env_state": env_state,
-            "carrier": carrier,
-            "metrics": self.metrics.state_dict(),
-            "timers": dict(self.timers),
-            "rng": {
-                "python": random.getstate(),
-                "numpy": np.random.get_state(),
-                "torch": torch.get_rng_state(),
-                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
-            },
-            "config": self.cfg,
-        }
+        })
+        return state
 
     def _load_learner_state(self, state: dict[str, Any]) -> None:
-        if state["config"]["algo"] != self.cfg["algo"] or state["config"]["env"] != self.cfg["env"]:
-            raise ValueError(
-                f"checkpoint.resume: the checkpoint was written by algo "
-                f"{state['config']['algo']['name']!r} on env {state['config']['env']['name']!r} "
-                f"with other settings; resume with the same algo and env config."
-            )
-        saved_fpb = state["config"]["collector"]["frames_per_batch"]
-        if saved_fpb != self.cfg["collector"]["frames_per_batch"]:
-            raise ValueError(
-                f"collector.frames_per_batch={self.cfg['collector']['frames_per_batch']} differs "
-                f"from the checkpoint's rollout length {saved_fpb}; resume with {saved_fpb}."
-            )
         self.nets.load_state_dict(state["nets"])
         self.pid.load_state_dict(state["pid"])
         for name, opt in self.optimizers.items():
@@ -215,15 +173,17 @@ class OnPolicyTrainer:
         if self.scheduler is not None:
             self.scheduler.load_state_dict(state["scheduler"])
         self.recent_costs.extend(state["recent_costs"])
-        self.train_env.transform.load_state_dict(state["env_transform"])
+        self.train_env.transform.load_state_dict(copy.deepcopy(state["env_transform"]))
         self.frames, self.updates = state["frames"], state["updates"]
         self.iterations, self.evals = state["iterations"], state["evals"]
         self.metrics.load_state_dict(state["metrics"])
         self.timers.update(state["timers"])
+        self.last_eval = dict(state.get("last_eval", {}))
 
     # ------------------------------------------------------------------ loop pieces
     def _make_collector(self) -> Collector:
         cfg = self.cfg
+        self._frames_per_batch = cfg["collector"]["frames_per_batch"]
         return Collector(
             self.train_env,
             self.actor,
@@ -235,6 +195,12 @@ class OnPolicyTrainer:
             env_device="cpu",
             auto_register_policy_transforms=False,
         )
+
+    def _learn(self, batch: TensorDictBase, collector) -> None:
+        """One iteration: the episodes' costs for the PID controller, then PPO on the rollout."""
+        self._observe_episode_costs(batch)
+        self._update(batch)
+        self.iterations += 1
 
     def _observe_episode_costs(self, batch: TensorDictBase) -> None:
         done = batch.get(("next", "done")).squeeze(-1)
@@ -260,6 +226,8 @@ class OnPolicyTrainer:
                     + out["loss_cost_critic"]
                 )
                 total.backward()
+                check_update(out, self.optimizers, frame=self.frames, update=self.updates,
+                             last_checkpoint=self.last_checkpoint)
                 for params in self._groups.values():
                     torch.nn.utils.clip_grad_norm_(params, ppo["max_grad_norm"])
                 for opt in self.optimizers.values():
@@ -296,71 +264,3 @@ class OnPolicyTrainer:
             "time/updates": float(self.updates),
         })
         return values
-
-    def _checkpoint(self, collector) -> None:
-        save_checkpoint(self.run_dir, self.frames, self.state_dict(collector))
-
-    # ------------------------------------------------------------------ run
-    def run(self) -> list[dict[str, float]]:
-        """Train until ``frames`` transitions were collected; returns the logged rows."""
-        cfg = self.cfg
-        if self.frames >= cfg["frames"]:
-            return self.history
-        if self._resume_state is not None and cfg["logger"]["backend"] == "csv":
-            self._truncate_csv_logs()
-        collector = self._make_collector()
-        if self._resume_state is not None:
-            self._load_collector_state(collector, self._resume_state)
-        every = {
-            "log": cfg["logger"]["log_every_frames"],
-            "eval": cfg["eval"]["every_frames"],
-            "ckpt": cfg["checkpoint"]["every_frames"],
-        }
-        next_at = {k: (self.frames // v + 1) * v if v else math.inf for k, v in every.items()}
-        bar = tqdm(total=cfg["frames"], initial=self.frames, disable=not cfg["progress_bar"],
-                   unit="frames", dynamic_ncols=True)
-        window_start, window_frames = time.perf_counter(), self.frames
-        try:
-            start = time.perf_counter()
-            for batch in collector:
-                self.timers["collect"] += time.perf_counter() - start
-                n = batch.numel()
-                self.frames += n
-                self.metrics.observe_batch(batch)
-                self._observe_episode_costs(batch)
-                t0 = time.perf_counter()
-                self._update(batch)
-                self.iterations += 1
-                self.timers["update"] += time.perf_counter() - t0
-                if self.frames >= next_at["log"]:
-                    now = time.perf_counter()
-                    fps = (self.frames - window_frames) / max(now - window_start, 1e-9)
-                    window_start, window_frames = now, self.frames
-                    self._log(self._train_metrics(fps))
-                    while next_at["log"] <= self.frames:
-                        next_at["log"] += every["log"]
-                if self.eval_env is not None and self.frames >= next_at["eval"]:
-                    t0 = time.perf_counter()
-                    values = self.evaluate()
-                    self.timers["eval"] += time.perf_counter() - t0
-                    self._log(values)
-                    while next_at["eval"] <= self.frames:
-                        next_at["eval"] += every["eval"]
-                if self.frames >= next_at["ckpt"]:
-                    self._checkpoint(collector)
-                    while next_at["ckpt"] <= self.frames:
-                        next_at["ckpt"] += every["ckpt"]
-                bar.update(n)
-                start = time.perf_counter()
-        finally:
-            bar.close()
-            collector.shutdown()
-            if self.logger is not None and hasattr(self.logger, "close"):
-                self.logger.close()
-        return self.history
-
-    def close(self) -> None:
-        """Release the envs."""
-        for env in (self.train_env, self.eval_env):
-            if env is not None and not env.is_closed:
-                env.close()

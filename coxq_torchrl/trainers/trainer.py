@@ -97,26 +97,32 @@ class Trainer:
 
         self.train_env = builders.make_train_env(cfg)
         self.eval_env = builders.make_eval_env(cfg) if cfg["eval"]["every_frames"] else None
-        self.actor, self.loss, self.updater = builders.make_loss(cfg, self.train_env, self.device)
-        self.policy = builders.make_policy(cfg, self.actor, self.loss)
-        self.optimizers = builders.make_optimizers(cfg, self.loss)
-        self.replay = self._make_replay()
-        self.cost_limit_q = builders.cost_limit_q(cfg)
         self.frames = 0
         self.updates = 0
         self.evals = 0
-        self.utd_carry = 0.0
         self.metrics = TrainMetrics()
         self.timers = {"collect": 0.0, "update": 0.0, "eval": 0.0}
         self.history: list[dict[str, float]] = []
         self._last_loss: dict[str, float] = {}
-        self._grad_step = self._make_grad_step()
-        self._budget = self._find_budget()
+        self._build_learner()
         if self._resume_state is not None:
             self._load_learner_state(self._resume_state)
         self.logger = self._make_logger()
 
     # ------------------------------------------------------------------ construction
+    def _build_learner(self) -> None:
+        """The algorithm's parts (a subclass for another family of algorithms overrides this,
+        :meth:`_learn`, :meth:`state_dict` and :meth:`_load_learner_state`)."""
+        cfg = self.cfg
+        self.actor, self.loss, self.updater = builders.make_loss(cfg, self.train_env, self.device)
+        self.policy = builders.make_policy(cfg, self.actor, self.loss)
+        self.optimizers = builders.make_optimizers(cfg, self.loss)
+        self.replay = self._make_replay()
+        self.cost_limit_q = builders.cost_limit_q(cfg)
+        self.utd_carry = 0.0
+        self._grad_step = self._make_grad_step()
+        self._budget = self._find_budget()
+
     def _make_replay(self) -> TensorDictReplayBuffer:
         size = self.cfg["replay"]["size"] or self.cfg["frames"]
         if self._resume_state is not None:
@@ -225,7 +231,7 @@ class Trainer:
             "updates": self.updates,
             "evals": self.evals,
             "utd_carry": self.utd_carry,
-            "replay_capacity": self.replay.storage.max_size,
+            "replay_capacity": None if self.replay is None else self.replay.storage.max_size,
             "loss": self.loss.state_dict(),
             "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
             "env_transform": self.train_env.transform.state_dict(),
@@ -285,6 +291,13 @@ class Trainer:
             csv.write_text("".join(r + "\n" for r in rows))
 
     # ------------------------------------------------------------------ loop pieces
+    def _learn(self, batch: TensorDictBase, collector) -> None:
+        """What a collected batch is used for: store it, update, sync the workers' weights."""
+        self._store(batch)
+        self._update(batch.numel())
+        if self.cfg["collector"]["workers"]:
+            collector.update_policy_weights_()
+
     def _store(self, batch: TensorDictBase) -> None:
         # Only what the loss reads: no exploration diagnostics, no (shifted) loc/scale.
         # (raw observations when they are normalised: the buffer renormalises on sampling)
@@ -377,7 +390,8 @@ class Trainer:
         return values
 
     def _checkpoint(self, collector) -> Path:
-        replay = self.replay if self.cfg["checkpoint"]["replay_buffer"] else None
+        keep_replay = self.replay is not None and self.cfg["checkpoint"]["replay_buffer"]
+        replay = self.replay if keep_replay else None
         self.last_checkpoint = save_checkpoint(
             self.run_dir, self.frames, self.state_dict(collector), replay,
             keep=self.cfg["checkpoint"]["keep"],
@@ -431,7 +445,7 @@ class Trainer:
             "eval": cfg["eval"]["every_frames"],
             "ckpt": cfg["checkpoint"]["every_frames"],
         }
-        next_at = {k: (self.frames // v + 1) * v if v else math.inf for k, v in every.items()}
+        next_at = {k: _next_multiple(self.frames, v) for k, v in every.items()}
         warmup = cfg["collector"]["warmup_frames"]
         bar = make_progress_bar(cfg["frames"], self.frames, cfg["progress_bar"])
         window_start, window_frames = time.perf_counter(), self.frames
@@ -445,11 +459,8 @@ class Trainer:
                     in_warmup = self.frames < warmup
                     self.frames += n
                     self.metrics.observe_batch(batch)
-                    self._store(batch)
                     t0 = time.perf_counter()
-                    self._update(n)
-                    if cfg["collector"]["workers"]:
-                        collector.update_policy_weights_()
+                    self._learn(batch, collector)
                     self.timers["update"] += time.perf_counter() - t0
                     if self.frames >= next_at["log"]:
                         now = time.perf_counter()
@@ -460,17 +471,16 @@ class Trainer:
                         cost = values.get("train/episode_cost", cost)
                         self._log(values)
                         bar.set_postfix(ret=f"{ret:.1f}", cost=f"{cost:.1f}", fps=f"{fps:.0f}")
-                        next_at["log"] += every["log"]
+                        next_at["log"] = _next_multiple(self.frames, every["log"])
                     if self.eval_env is not None and self.frames >= next_at["eval"]:
                         t0 = time.perf_counter()
                         values = self.evaluate()
                         self.timers["eval"] += time.perf_counter() - t0
                         self._log(values)
-                        next_at["eval"] += every["eval"]
+                        next_at["eval"] = _next_multiple(self.frames, every["eval"])
                     if self.frames >= next_at["ckpt"] or self.finished:  # final one too
                         self._checkpoint(collector)
-                        next_at["ckpt"] = (self.frames // every["ckpt"] + 1) * every["ckpt"] \
-                            if every["ckpt"] else math.inf
+                        next_at["ckpt"] = _next_multiple(self.frames, every["ckpt"])
                     bar.update(n)
                     if in_warmup and self.frames >= warmup:
                         restart_rate(bar)
@@ -512,6 +522,11 @@ class Trainer:
         for env in (self.train_env, self.eval_env):
             if env is not None and not env.is_closed:
                 env.close()
+
+
+def _next_multiple(frames: int, every: int) -> float:
+    """The first multiple of ``every`` after ``frames`` (``inf`` for ``every == 0``: never)."""
+    return (frames // every + 1) * every if every else math.inf
 
 
 class _EnvFactory:
