@@ -5,24 +5,76 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torchrl.modules import ProbabilisticActor
 
 from coxq_torchrl.modules import make_tanh_normal_actor
 from coxq_torchrl.trainers.checkpoint import latest_checkpoint, load_checkpoint_state
 
-__all__ = ["load_policy"]
+__all__ = ["NormalizedObservationPolicy", "load_policy"]
+
+
+class NormalizedObservationPolicy(TensorDictModuleBase):
+    """An actor applied to ``(observation − loc) / scale``, leaving ``"observation"`` as it is.
+
+    A run with ``env.normalize_observations`` trains its actor on normalised observations;
+    this wrapper gives that actor the same (frozen) normalisation in an env that emits raw
+    observations, such as one from :func:`~coxq_torchrl.envs.make_env`. The rollout keeps the
+    env's raw observation; only the actor's outputs (``action``, ``loc``, ``scale``) are written.
+
+    Args:
+        actor: the trained actor (reads ``"observation"``).
+        loc: the mean of the observation statistics, shaped like one observation.
+        scale: their standard deviation (already floored), same shape.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> from coxq_torchrl.modules import make_tanh_normal_actor
+        >>> actor = make_tanh_normal_actor(2, Bounded(-1.0, 1.0, (1,)), num_cells=[8])
+        >>> loc, scale = torch.tensor([1.0, 2.0]), torch.tensor([2.0, 4.0])
+        >>> policy = NormalizedObservationPolicy(actor, loc, scale)
+        >>> td = policy(TensorDict({"observation": torch.tensor([3.0, 6.0])}, []))
+        >>> td["observation"].tolist(), td["action"].shape
+        ([3.0, 6.0], torch.Size([1]))
+    """
+
+    def __init__(self, actor: TensorDictModuleBase, loc: torch.Tensor, scale: torch.Tensor) -> None:
+        super().__init__()
+        if loc.shape != scale.shape:
+            raise ValueError(
+                f"loc and scale must have one shape, got {loc.shape} and {scale.shape}."
+            )
+        self.actor = actor
+        self.register_buffer("loc", loc.clone())
+        self.register_buffer("scale", scale.clone())
+        self.in_keys = list(actor.in_keys)
+        self.out_keys = list(actor.out_keys)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        inner = tensordict.select(*self.in_keys).copy()
+        obs = tensordict.get("observation")
+        inner.set("observation", (obs - self.loc.to(obs)) / self.scale.to(obs))
+        out = self.actor(inner)
+        for key in self.out_keys:
+            tensordict.set(key, out.get(key))
+        return tensordict
 
 
 def load_policy(
     run_dir: str | Path, device: str | torch.device = "cpu", env=None
-) -> ProbabilisticActor:
+) -> TensorDictModuleBase:
     """The deterministic actor ``tanh(μ(s))`` of a run's newest intact checkpoint.
 
     The actor is rebuilt from the checkpoint alone (its config, observation size, action spec
     and weights): no env, loss or critic is built. It reads ``"observation"`` and writes
     ``"action"``, so it acts in an env from :func:`~coxq_torchrl.envs.make_env` for the run's
-    task. It acts deterministically (the mean action) unless a caller asks for another
-    exploration type with ``torchrl.envs.utils.set_exploration_type``.
+    task; a run trained with ``env.normalize_observations`` gets its checkpointed statistics
+    applied by :class:`NormalizedObservationPolicy`. It acts deterministically (the mean
+    action) unless a caller asks for another exploration type with
+    ``torchrl.envs.utils.set_exploration_type``.
 
     Args:
         run_dir: a training run directory, or one of its ``checkpoints/frames_N`` directories.
@@ -55,6 +107,15 @@ def load_policy(
     actor.load_state_dict(saved["state_dict"])
     actor.eval()
     actor.requires_grad_(False)
+    stats = saved.get("obs_norm")
+    if stats is not None:
+        return NormalizedObservationPolicy(actor, stats["loc"], stats["scale"]).to(device)
+    if state["config"]["env"].get("normalize_observations"):
+        raise ValueError(
+            f"load_policy: {ckpt} was trained with env.normalize_observations=true but holds no "
+            f"observation statistics in its 'actor' entry; resume the run once with the current "
+            f"version to write them."
+        )
     return actor
 
 

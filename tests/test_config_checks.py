@@ -58,9 +58,10 @@ def test_env_configs_do_not_repeat_the_registry():
 
 
 def test_a_horizon_kwarg_reaches_the_env_and_the_config():
-    resolved = validate_config(cfg("env=ToyHazard-v0", "+env.kwargs.horizon=20"))["env"]
+    full = validate_config(cfg("env=ToyHazard-v0", "+env.kwargs.horizon=20"))
+    resolved = full["env"]
     assert resolved["horizon"] == 20
-    assert builders.cost_limit_q({"env": resolved}) == pytest.approx((2.0 / 20) / (1 - 0.95))
+    assert builders.cost_limit_q(full) == pytest.approx((2.0 / 20) / (1 - 0.95))
 
 
 def test_a_cost_limit_override_reaches_the_learner():

@@ -56,6 +56,31 @@ def test_load_policy_is_the_trained_actor_without_loss_or_critics(run, monkeypat
     assert not any(p.requires_grad for p in policy.parameters())
 
 
+def test_load_policy_applies_the_runs_observation_normalisation(tmp_path):
+    # The actor was trained on normalised observations: the loaded policy, given the raw
+    # observation of a plain make_env env, must act as the trainer's actor on the
+    # normalised one, and leave the rollout's observation raw.
+    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+        cfg = compose("config", [*TINY, "env.normalize_observations=true"])
+    trainer = Trainer(cfg, tmp_path)
+    try:
+        trainer.run()
+        norm = builders.find_observation_norm(trainer.train_env)
+        loc = norm.loc["observation"].clone()
+        scale = norm.scale["observation"].clone()
+    finally:
+        trainer.close()
+    assert not torch.allclose(loc, torch.zeros_like(loc))  # statistics were really collected
+    policy = coxq_torchrl.load_policy(tmp_path)
+    td = make_env("ToyHazard-v0", seed=3).reset()
+    raw = td["observation"].clone()
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        expected = trainer.actor(td.clone().set("observation", (raw - loc) / scale))["action"]
+    out = policy(td)
+    torch.testing.assert_close(out["action"], expected)
+    assert torch.equal(out["observation"], raw)
+
+
 def test_evaluate_run_matches_direct_rollouts(run):
     run_dir, _ = run
     summary = evaluate_run(run_dir, episodes=3, seed=5)

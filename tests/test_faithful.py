@@ -188,7 +188,8 @@ def test_composed_presets_have_the_authors_values(overrides):
 
 
 def test_navigation_preset_reaches_the_parts(tmp_path):
-    cfg = compose_cfg(["env=SafetyPointGoal1-v0", "preset=navigation", "frames=10",
+    cfg = compose_cfg(["env=SafetyPointGoal1-v0", "preset=navigation", "frames=20",
+                       "collector.warmup_frames=10", "optim.batch_size=8",
                        "logger.backend=", "eval.every_frames=0", "checkpoint.every_frames=0",
                        "algo.hidden=[8]", "progress_bar=false"])
     trainer = Trainer(cfg, tmp_path)

@@ -4,4 +4,5 @@ name: ???
 cost_limit: null     # D, episodic cost limit; null = the task registry's 5 (2.5 % of the steps)
 horizon: null        # T; null = the task registry's 200
 gamma: 0.99          # discount
+normalize_observations: false  # running mean/std of observations (off: the states are O(1))
 kwargs: {}           # e.g. {speed_limit: 0.8}; SpeedLimit2D-v0 also {wind_scale: 0.1}

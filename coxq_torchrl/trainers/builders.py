@@ -99,6 +99,17 @@ def make_eval_env(cfg: dict[str, Any]) -> TransformedEnv:
     return env
 
 
+def observation_norm_stats(env: TransformedEnv) -> dict[str, torch.Tensor] | None:
+    """``{"loc", "scale"}`` of the env's observation normalisation now (CPU copies), or ``None``."""
+    norm = find_observation_norm(env)
+    if norm is None:
+        return None
+    return {
+        "loc": norm.loc["observation"].detach().cpu().clone(),
+        "scale": norm.scale["observation"].detach().cpu().clone(),
+    }
+
+
 def replay_transform(train_env: TransformedEnv) -> RenormalizeObservation | None:
     """The replay buffer's sample transform: observations renormalised with the live stats."""
     norm = find_observation_norm(train_env)

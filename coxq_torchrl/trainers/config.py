@@ -121,13 +121,6 @@ def _env_name(v):
     return None if v in available_envs() else f"one of {available_envs()}"
 
 
-def _num_or_null(lo: float) -> Check:
-    def check(v):
-        return None if v is None else _num(lo)(v)
-
-    return check
-
-
 def _device(v):
     if isinstance(v, str) and (v == "cpu" or v == "cuda" or v.startswith("cuda:")):
         return None

@@ -238,6 +238,8 @@ class Trainer:
                 "state_dict": self.actor.state_dict(),
                 "obs_dim": self.train_env.observation_spec["observation"].shape[-1],
                 "action_spec": self.train_env.action_spec_unbatched.cpu(),
+                # The actor acts on normalised observations: load_policy applies the same map.
+                "obs_norm": builders.observation_norm_stats(self.train_env),
             },
             "rng": {
                 "python": random.getstate(),
