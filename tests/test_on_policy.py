@@ -346,7 +346,8 @@ def test_resume_rejects_another_rollout_length(tmp_path):
         trainer.run()
     finally:
         trainer.close()
-    with pytest.raises(ValueError, match="collector.frames_per_batch: checkpoint 100, requested 50"):
+    with pytest.raises(ValueError,
+                       match="collector.frames_per_batch: checkpoint 100, requested 50"):
         OnPolicyTrainer(compose_cfg([*TINY, "collector.frames_per_batch=50",
                                      f"checkpoint.resume={tmp_path}"]), tmp_path / "x")
 
