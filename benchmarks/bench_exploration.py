@@ -1,10 +1,10 @@
 """Per-step cost of COX exploration against the plain actor, in the same process.
 
-Reference sizes (DESIGN.md §4): obs 17, act 6, 5 reward + 5 cost critics x 25 quantiles,
-256x256 MLPs. For each batch size (envs per collection step) it times one policy call under
-``ExplorationType.RANDOM`` and ``torch.no_grad()`` (as a collector runs it): the plain
-TanhNormal actor, then ``COXExplorationModule`` in modes ``none``, ``optimistic`` and ``cox``.
-Prints medians and the ratio to the plain actor.
+Reference sizes (the velocity preset, docs/ALGORITHM.md): obs 17, act 6, 5 reward + 5 cost
+critics x 25 quantiles, 256x256 MLPs. For each batch size (envs per collection step) it times
+one policy call under ``ExplorationType.RANDOM`` and ``torch.no_grad()`` (as a collector runs
+it): the plain TanhNormal actor, then ``COXExplorationModule`` in modes ``none``,
+``optimistic`` and ``cox``. Prints medians and the ratio to the plain actor.
 
     python benchmarks/bench_exploration.py [--batch 1 16] [--iters 200] [--threads 1]
 """

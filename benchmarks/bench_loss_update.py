@@ -1,8 +1,9 @@
 """Time one full COX-Q update against TorchRL's TQCLoss and the bare matrix-multiply floor.
 
 One update = targets + critic losses + actor + α + λ, backward, four Adam steps and the Polyak
-target update, at the reference size (DESIGN.md §4): 5 reward + 5 cost critics x 25 quantiles,
-256x256 MLPs, batch 256, obs 17, act 6. In the same process, for each thread count:
+target update, at the reference size (the velocity preset, docs/ALGORITHM.md): 5 reward + 5
+cost critics x 25 quantiles, 256x256 MLPs, batch 256, obs 17, act 6. In the same process, for
+each thread count:
 
 * ``coxq``: TQCCostLoss (eager, and ``torch.compile``d when ``--compile``);
 * ``tqc``: TorchRL's plain TQCLoss with 5 critics (the same update without the cost half);

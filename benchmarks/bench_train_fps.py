@@ -19,7 +19,7 @@ from hydra import compose, initialize_config_dir
 
 from coxq_torchrl.trainers import Trainer
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
 
 
 def measure(env: str, warmup: int, frames: int, threads: int, compile_: bool, extra) -> float:

@@ -215,7 +215,7 @@ def test_constructor_errors_name_the_parameter(kwargs, name):
 
 
 def _compose(overrides):
-    configs = Path(__file__).resolve().parents[1] / "configs"
+    configs = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
     with initialize_config_dir(str(configs), version_base="1.3"):
         return compose("config", list(overrides))
 

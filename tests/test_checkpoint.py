@@ -27,7 +27,7 @@ TINY = [
 
 
 def cfg(*extra):
-    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
         return compose("config", [*TINY, *extra])
 
 

@@ -13,7 +13,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def cfg(*overrides):
-    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
         return compose("config", list(overrides))
 
 
@@ -50,7 +50,7 @@ def test_horizon_and_cost_limit_come_from_the_registry():
 
 
 def test_env_configs_do_not_repeat_the_registry():
-    for path in (REPO / "configs" / "env").glob("*.yaml"):
+    for path in (REPO / "coxq_torchrl" / "configs" / "env").glob("*.yaml"):
         text = path.read_text()
         for key in ("horizon", "cost_limit"):
             lines = [ln for ln in text.splitlines() if ln.startswith(f"{key}:")]
@@ -71,7 +71,7 @@ def test_a_cost_limit_override_reaches_the_learner():
 
 
 def test_every_env_config_validates():
-    names = {p.stem for p in (REPO / "configs" / "env").glob("[!_]*.yaml")}
+    names = {p.stem for p in (REPO / "coxq_torchrl" / "configs" / "env").glob("[!_]*.yaml")}
     assert names <= set(available_envs())
     for name in sorted(names):
         validate_config(cfg(f"env={name}"))

@@ -151,7 +151,7 @@ def test_evaluation_loads_the_checkpointed_actor(tmp_path):
     from coxq_torchrl.trainers.config import validate_config
     from coxq_torchrl.trainers.evaluate_driving import _make_policy
 
-    configs = Path(__file__).resolve().parents[1] / "configs"
+    configs = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
     overrides = ["env=SmartsTJunction-v0", "preset=driving", "algo.hidden=[8,8]"]
     with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
         cfg = validate_config(compose("config", overrides=overrides))

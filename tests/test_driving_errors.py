@@ -89,7 +89,7 @@ def test_driving_configs_compose_and_validate(name):
     from coxq_torchrl.trainers.builders import cost_limit_q
     from coxq_torchrl.trainers.config import validate_config
 
-    configs = Path(__file__).resolve().parents[1] / "configs"
+    configs = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
     overrides = [f"env={name}", "preset=driving", "+env.kwargs.traffic_rate=0.0"]
     with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
         cfg = validate_config(compose("config", overrides=overrides))

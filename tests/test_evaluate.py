@@ -30,7 +30,7 @@ TINY = [
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("run")
-    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
         cfg = compose("config", TINY)
     trainer = Trainer(cfg, run_dir)
     try:
@@ -60,7 +60,7 @@ def test_load_policy_applies_the_runs_observation_normalisation(tmp_path):
     # The actor was trained on normalised observations: the loaded policy, given the raw
     # observation of a plain make_env env, must act as the trainer's actor on the
     # normalised one, and leave the rollout's observation raw.
-    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
         cfg = compose("config", [*TINY, "env.normalize_observations=true"])
     trainer = Trainer(cfg, tmp_path)
     try:
@@ -143,7 +143,7 @@ def test_cli_errors_are_one_line(run, tmp_path):
                     reason="--video writes MP4s with moviepy (pip install moviepy)")
 def test_video_of_a_rendering_task(tmp_path):
     run_dir = tmp_path / "hopper"
-    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
         cfg = compose("config", [
             "env=SafetyHopperVelocity-v1", "frames=48", "collector.warmup_frames=16",
             "eval.every_frames=0", "algo.num_qvalue_nets=2", "algo.hidden=[16,16]",

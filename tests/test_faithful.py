@@ -10,7 +10,7 @@ from hydra import compose, initialize_config_dir
 from coxq_torchrl.trainers import ConfigError, Trainer
 from coxq_torchrl.trainers.config import validate_config
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
 
 TINY = [
     "env=ToyHazard-v0",
@@ -160,7 +160,7 @@ AUTHORS = {
         "algo.cvar_fraction": 0.52,  # the actor keeps the CVaR tail
         "env.normalize_observations": True,
     },
-    (): {  # the velocity setting (configs/algo/coxq.yaml)
+    (): {  # the velocity setting (coxq_torchrl/configs/algo/coxq.yaml)
         "env.normalize_observations": True,
         "algo.exploration.rectify": "cap",
         "algo.exploration.cap_bound": "cvar",

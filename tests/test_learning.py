@@ -1,5 +1,5 @@
 """It learns: every algorithm variant, trained by the real Trainer on ``ToyHazard-v0`` with
-``preset=toy`` (configs/preset/toy.yaml: 4000 frames, ~25-40 s per run at threads=1).
+``preset=toy`` (coxq_torchrl/configs/preset/toy.yaml: 4000 frames, ~25-40 s per run at threads=1).
 
 One test per variant, so that a failure of one cannot hide another. The COX-Q runs are
 shared (cached in this module) by the COX-Q test and the ORAC comparison.
@@ -58,17 +58,17 @@ from hydra import compose, initialize_config_dir
 from coxq_torchrl.trainers import Trainer, validate_config
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIGS = REPO / "configs"
+CONFIGS = REPO / "coxq_torchrl" / "configs"
 
 SEEDS = (0, 1, 2, 3, 4)  # COX-Q and ORAC, the same seeds
 BASELINE_SEED = 0  # TQC-Lag and SAC-Lag: one seed each, cheaper
-COST_LIMIT = 2.0  # D of ToyHazard-v0 (configs/env/ToyHazard-v0.yaml)
+COST_LIMIT = 2.0  # D of ToyHazard-v0 (coxq_torchrl/configs/env/ToyHazard-v0.yaml)
 GOAL_RETURN = 45.0  # see the module docstring: >= 45 means the goal is reached
 # The baselines: "learns something sensible" is a mean return far above the random policy's
 # 0.6 (and the untrained actor's -3..3). 40 is the goal-reaching level with margin for a
 # slower seed; they measured 49.6-50.3.
 BASELINE_RETURN = 40.0
-PRESET_FRAMES = 4000  # configs/preset/toy.yaml
+PRESET_FRAMES = 4000  # coxq_torchrl/configs/preset/toy.yaml
 
 pytestmark = pytest.mark.slow
 
@@ -112,7 +112,7 @@ def _train(algo: str, seed: int, run_dir: Path) -> Run:
         with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
             cfg = compose("config", overrides)
         # Fail fast rather than train for hours if the preset's keys did not reach the config
-        # (configs/config.yaml must list `preset` after `_self_` in its defaults).
+        # (coxq_torchrl/configs/config.yaml must list `preset` after `_self_` in its defaults).
         assert cfg.frames == PRESET_FRAMES, f"preset=toy did not apply: frames={cfg.frames}"
         start = time.perf_counter()
         trainer = Trainer(cfg, run_dir=run_dir)

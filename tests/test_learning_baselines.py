@@ -57,7 +57,7 @@ pytestmark = pytest.mark.slow
 
 
 def _final_eval(overrides, seed, tmp_path):
-    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
         cfg = compose("config", ["env=ToyHazard-v0", *overrides, f"seed={seed}",
                                  "checkpoint.every_frames=0", "logger.backend=",
                                  "progress_bar=false"])

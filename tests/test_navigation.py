@@ -494,7 +494,7 @@ def test_task_table_matches_the_specification():
 def _compose(overrides):
     from hydra import compose, initialize_config_dir
 
-    configs = os.path.join(os.path.dirname(__file__), "..", "configs")
+    configs = os.path.join(os.path.dirname(__file__), "..", "coxq_torchrl", "configs")
     with initialize_config_dir(os.path.abspath(configs), version_base="1.3"):
         return compose("config", list(overrides))
 

@@ -45,7 +45,7 @@ TINY = [
 
 
 def compose_cfg(overrides=()):
-    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
         return compose("config", list(overrides))
 
 

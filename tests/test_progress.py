@@ -28,7 +28,7 @@ def test_restart_rate_forgets_the_warmup():
 def test_trainer_restarts_the_rate_when_the_warmup_ends(tmp_path, monkeypatch):
     seen = []
     monkeypatch.setattr(trainer_module, "restart_rate", lambda bar: seen.append(bar.n))
-    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
         cfg = compose("config", [
             "env=ToyHazard-v0", "frames=80", "collector.warmup_frames=40",
             "collector.num_envs=2", "collector.frames_per_batch=2", "eval.every_frames=40",

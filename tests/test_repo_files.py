@@ -48,3 +48,29 @@ def test_no_glfw_noise_without_a_dm_control_task(tmp_path):
                            f"hydra.run.dir={tmp_path}"], capture_output=True, text=True,
                           timeout=120, env=dict(env, PYTHONPATH=str(REPO)))
     assert "invalid config" in proc.stderr and "GLFW" not in proc.stderr
+
+
+CFG_JOB = ["env=ToyHazard-v0", "algo=orac", "--cfg", "job"]
+
+
+def _check_composed(proc):
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "name: ToyHazard-v0" in proc.stdout and "name: orac" in proc.stdout
+
+
+def test_console_script_finds_its_configs_from_any_directory(tmp_path):
+    # The installed entry point (pip install -e . / make), run where there is no configs folder.
+    script = Path(sys.executable).parent / "train_coxq"
+    assert script.is_file(), f"{script} is missing: reinstall the package (make setup)"
+    proc = subprocess.run([str(script), *CFG_JOB], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=120)
+    _check_composed(proc)
+
+
+def test_module_and_root_script_find_the_configs_from_any_directory(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    for argv in ([sys.executable, "-m", "coxq_torchrl.train"],
+                 [sys.executable, str(REPO / "train_coxq.py")]):
+        proc = subprocess.run([*argv, *CFG_JOB], cwd=tmp_path, capture_output=True, text=True,
+                              timeout=120, env=env)
+        _check_composed(proc)

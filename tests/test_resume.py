@@ -132,5 +132,5 @@ def test_signal_saves_and_exits_with_its_code(tmp_path, sig, code):
 
 
 def _cfg(overrides):
-    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
         return compose("config", [o for o in overrides if not o.startswith("hydra.")])

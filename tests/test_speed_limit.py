@@ -541,7 +541,7 @@ def test_task_kwargs_reach_the_env():
 
 
 def _compose(overrides):
-    with initialize_config_dir(str(REPO / "configs"), version_base="1.3"):
+    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
         return validate_config(compose("config", overrides))
 
 

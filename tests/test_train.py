@@ -17,7 +17,7 @@ from coxq_torchrl.trainers import METRICS, ConfigError, Trainer, builders, metri
 from coxq_torchrl.trainers.config import schema_for, validate_config
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIGS = REPO / "configs"
+CONFIGS = REPO / "coxq_torchrl" / "configs"
 SCRIPT = REPO / "train_coxq.py"
 ALGOS = ["coxq", "tqc_lag", "orac", "sac_lag", "cal"]
 

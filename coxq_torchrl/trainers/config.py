@@ -4,8 +4,8 @@ Besides each key's own range, a config that would train nothing (all warm-up, a 
 buffer never holds) is rejected, and the task's horizon and cost limit are taken from the
 task registry when the config leaves them unset (null).
 
-The schema below lists every key of ``configs/config.yaml`` and its groups with a check;
-:func:`validate_config` rejects unknown keys (also ones added with hydra's ``+key=...``),
+The schema below lists every key of ``coxq_torchrl/configs/config.yaml`` and its groups with a
+check; :func:`validate_config` rejects unknown keys (also ones added with hydra's ``+key=...``),
 missing keys and bad values, with an error that names the key, the value and what is allowed.
 A test keeps this schema and the YAML files in step.
 """

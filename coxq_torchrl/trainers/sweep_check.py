@@ -1,7 +1,7 @@
 """Validate every job of a hydra multirun before the first one starts.
 
 Without this, a bad value in a sweep (``-m optim.batch_size=256,0``) is found only when its
-job starts, possibly hours into the sweep. ``configs/config.yaml`` registers
+job starts, possibly hours into the sweep. ``coxq_torchrl/configs/config.yaml`` registers
 :class:`ValidateSweep` as a hydra callback: at ``on_multirun_start`` it expands the sweep the
 way hydra's basic sweeper does, composes each job's config and runs
 :func:`~coxq_torchrl.trainers.validate_config` on it; if any job is invalid, the sweep stops

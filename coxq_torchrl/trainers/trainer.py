@@ -53,8 +53,8 @@ class Trainer:
     """Train COX-Q (or a variant) as one config describes it.
 
     Args:
-        cfg: a composed config (``configs/config.yaml`` and its groups); validated here,
-            before anything is built.
+        cfg: a composed config (``coxq_torchrl/configs/config.yaml`` and its groups);
+            validated here, before anything is built.
         run_dir: where logs, checkpoints and (with ``replay.memmap``) the buffer go. With
             ``checkpoint.resume`` set, the resumed run's directory is used instead.
         overrides: with ``checkpoint.resume``, the command-line overrides of this call

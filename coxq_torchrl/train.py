@@ -1,0 +1,102 @@
+"""Train COX-Q or a variant: ``python train_coxq.py [hydra overrides]``.
+
+Also the ``train_coxq`` console script and ``python -m coxq_torchrl.train``, from any
+directory: the configs ship in the package. Every knob is a key of
+``coxq_torchrl/configs/config.yaml`` (and its groups ``env/``, ``algo/``,
+``preset/``). Examples::
+
+    python train_coxq.py                                  # COX-Q on SafetyHopperVelocity-v1
+    python train_coxq.py env=ToyHazard-v0 frames=20000    # the fast toy CMDP
+    python train_coxq.py algo=orac seed=1 collector.num_envs=8 collector.frames_per_batch=8
+    python train_coxq.py algo=cppo_pid                    # the on-policy baseline (own loop)
+    python train_coxq.py -m seed=0,1,2 algo=coxq,tqc_lag  # a sweep (hydra multirun)
+    python train_coxq.py checkpoint.resume=outputs/2026-12-13/10-00-00   # continue a run
+
+Outputs (logs, checkpoints) go to hydra's run directory, printed at the start. A resumed run
+uses its own saved config (only safe keys such as ``frames`` may be overridden) and keeps
+writing into its own directory. Exit codes: 0 done (or already finished), 1 invalid config,
+unusable checkpoint or diverged training, 130/143 stopped by SIGINT/SIGTERM after saving.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
+from omegaconf import DictConfig
+
+from coxq_torchrl.trainers import ConfigError, Trainer
+from coxq_torchrl.trainers.checkpoint import CheckpointError
+from coxq_torchrl.trainers.guards import TrainingDiverged
+from coxq_torchrl.trainers.on_policy import make_trainer
+from coxq_torchrl.trainers.signals import Interrupted
+
+log = logging.getLogger("train_coxq")
+
+
+def _summary(trainer: Trainer) -> None:
+    s = trainer.summary()
+    log.info("finished %d frames (%d updates) in %.0f s of wall time", s["frames"],
+             s["updates"], s["wall_s"])
+    log.info("last evaluation: return %.3f, cost %.3f (limit D = %g per episode)",
+             s["eval_return"], s["eval_cost"], s["cost_limit"])
+    log.info("collection cost %.1f over %d episodes (budget line D x episodes = %.1f)",
+             s["cumulative_cost"], s["episodes"], s["budget_cumulative"])
+    log.info("run dir %s; final checkpoint %s", s["run_dir"], s["checkpoint"])
+
+
+def _continue_log_in(run_dir: Path) -> None:
+    """A resumed run's log lines go on in the run's own train_coxq.log too."""
+    handler = logging.FileHandler(run_dir / "train_coxq.log")
+    handler.setFormatter(logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"))
+    logging.getLogger().addHandler(handler)
+
+
+@hydra.main(config_path="configs", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> float:
+    """Run one training job; returns the last evaluation return (for sweepers)."""
+    hydra_cfg = HydraConfig.get()
+    try:
+        trainer = make_trainer(cfg, run_dir=hydra_cfg.runtime.output_dir,
+                               overrides=list(hydra_cfg.overrides.task))
+    except ConfigError as err:
+        raise SystemExit(f"invalid config: {err}") from None
+    except (CheckpointError, FileNotFoundError) as err:
+        raise SystemExit(f"cannot resume: {err}") from None
+    if trainer.resume_from is not None:
+        if trainer.run_dir.resolve() != Path(hydra_cfg.runtime.output_dir).resolve():
+            _continue_log_in(trainer.run_dir)
+        log.info("resuming run %s from %s (frame %d)", trainer.run_dir, trainer.resume_from,
+                 trainer.frames)
+    else:
+        log.info("run dir %s", trainer.run_dir)
+    if trainer.finished:
+        trainer.close()
+        log.info("run %s already finished at %d frames (frames=%d); nothing to do",
+                 trainer.run_dir, trainer.frames, trainer.cfg["frames"])
+        return trainer.last_eval.get("eval/return", math.nan)
+    try:
+        trainer.run()
+    except TrainingDiverged as err:
+        if hydra_cfg.mode == RunMode.MULTIRUN:
+            # An exception (not an exit) lets hydra record this job as failed, run the sweep's
+            # other jobs, then fail the sweep.
+            log.error("training diverged: %s", err)
+            raise
+        raise SystemExit(f"training diverged: {err}") from None
+    except Interrupted as err:
+        log.warning("%s; resume with: python train_coxq.py checkpoint.resume=%s", err,
+                    trainer.run_dir)
+        raise SystemExit(err.exit_code) from None
+    finally:
+        trainer.close()
+    _summary(trainer)
+    return trainer.last_eval.get("eval/return", math.nan)
+
+
+if __name__ == "__main__":
+    main()
