@@ -55,6 +55,8 @@ checkpoint:
 progress_bar: true     # tqdm bar with return, cost and frames/s
 
 hydra:
+  job:
+    name: train_coxq   # the log file is <run dir>/train_coxq.log whichever entry point runs
   callbacks:
     validate_sweep:    # a multirun validates every job's config before the first one starts
       _target_: coxq_torchrl.trainers.sweep_check.ValidateSweep
