@@ -2,11 +2,11 @@
 #   python train_coxq.py env=ToyHazard-v0 algo=orac frames=20000 seed=3
 # Defaults are the paper's Safe Velocity setting on SafetyHopperVelocity-v1.
 defaults:
-  - env: SafetyHopperVelocity-v1   # task (coxq_torchrl/configs/env/); sets the limit D, horizon T and gamma
+  - env: SafetyHopperVelocity-v1   # task (env/); sets the limit D, horizon T and gamma
   - algo: coxq                     # coxq | tqc_lag | orac | orac_authors | sac_lag | cal | cppo_pid
   - _self_                         # this file; listed before the preset so a preset wins
-  - optional algo_run: ${algo}     # an algo's own optim/collector defaults (coxq_torchrl/configs/algo_run/)
-  - preset: none                   # none | navigation | driving | toy | speed_limit (coxq_torchrl/configs/preset/)
+  - optional algo_run: ${algo}     # an algo's own optim/collector defaults (algo_run/)
+  - preset: none                   # none | navigation | driving | toy | speed_limit (preset/)
 
 seed: 0              # seeds Python, NumPy, torch and the envs (evaluation k: seed + 10_000 + k)
 device: cpu          # torch device for networks and updates: cpu | cuda | cuda:N

@@ -1,7 +1,7 @@
 # CAL (Wu et al., ICLR 2024, "Off-Policy Primal-Dual Safe Reinforcement Learning"): SAC with two
 # reward critics, an ensemble of cost critics whose UCB mean + k·std is the cost value, and the
 # augmented-Lagrangian actor. Defaults are the authors' (github ZifanWu/CAL) for their MuJoCo
-# tasks; its optimiser and replay ratio are in coxq_torchrl/configs/algo_run/cal.yaml.
+# tasks; its optimiser and replay ratio are in algo_run/cal.yaml.
 defaults:
   - coxq
   - _self_

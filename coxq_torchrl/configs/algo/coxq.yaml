@@ -1,5 +1,5 @@
 # COX-Q, the paper's Safe Velocity setting, as the authors' velocity code runs it
-# (docs/ALGORITHM.md; presets for the other families in coxq_torchrl/configs/preset/).
+# (docs/ALGORITHM.md; presets for the other families in preset/).
 name: coxq
 loss: tqc_cost             # tqc_cost (quantile critics) | sac_lag (two point critics)
 hidden: [256, 256]         # MLP widths of the actor and every critic

@@ -2,7 +2,7 @@
 # reward and a cost value head, the clipped surrogate on the PID-Lagrangian advantage, and λ from
 # a PID controller on the episodic cost. Defaults are OmniSafe 0.5's
 # (omnisafe/configs/on-policy/CPPOPID.yaml); its rollout and minibatch are in
-# coxq_torchrl/configs/algo_run/cppo_pid.yaml. The off-policy keys inherited from coxq.yaml are not read.
+# algo_run/cppo_pid.yaml. The off-policy keys inherited from coxq.yaml are not read.
 defaults:
   - coxq
   - _self_

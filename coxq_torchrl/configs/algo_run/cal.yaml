@@ -1,5 +1,5 @@
 # @package _global_
-# CAL's optimiser and replay ratio (coxq_torchrl/configs/algo/cal.yaml is the algorithm). Loaded when
+# CAL's optimiser and replay ratio (algo/cal.yaml is the algorithm). Loaded when
 # algo=cal, after config.yaml and before the preset; the command line still wins.
 collector:
   warmup_frames: 5000  # CAL arguments.py: --init_exploration_steps 5000

@@ -1,5 +1,5 @@
 # @package _global_
-# CPPO-PID's rollout and optimiser (coxq_torchrl/configs/algo/cppo_pid.yaml is the algorithm). Loaded when
+# CPPO-PID's rollout and optimiser (algo/cppo_pid.yaml is the algorithm). Loaded when
 # algo=cppo_pid, after config.yaml and before the preset; the command line still wins.
 collector:
   frames_per_batch: 20000  # CPPOPID.yaml algo_cfgs.steps_per_epoch: one rollout per update

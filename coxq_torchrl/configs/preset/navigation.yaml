@@ -2,7 +2,7 @@
 # The authors' Safe Navigation settings (docs/ALGORITHM.md, "Presets"), e.g.
 #   python train_coxq.py env=SafetyPointGoal1-v0 preset=navigation
 # Read from their SafeNavigation code: algorithms/off_policy/bae.py (BAE, their COX-Q),
-# common/lagrange.py, adapter/offpolicy_adapter.py, coxq_torchrl/configs/off-policy/BAE.yaml and the grid in
+# common/lagrange.py, adapter/offpolicy_adapter.py, off-policy/BAE.yaml and the grid in
 # offpolicy_benchmark.py. The env side (D = 10, fixed layout, physics step) is in the navigation
 # env configs; the preset applies to any env.
 frames: 1200000              # offpolicy_benchmark.py: total_steps = 2000 x 600

@@ -1,7 +1,7 @@
 # @package _global_
 # A short run on the speed-limit CMDPs, e.g.
 # `python train_coxq.py env=SpeedLimit1D-v0 preset=speed_limit`. Sized for one CPU core
-# (threads=1): 100 episodes of 200 steps. The paper's Safe Velocity values (coxq_torchrl/configs/algo/coxq.yaml,
+# (threads=1): 100 episodes of 200 steps. The paper's Safe Velocity values (algo/coxq.yaml,
 # config.yaml) are for 1M-frame MuJoCo runs; what changes here is scale, not the algorithm.
 frames: 20000
 collector:

@@ -1,10 +1,11 @@
 # @package _global_
 # A short run on the toy CMDP: `python train_coxq.py env=ToyHazard-v0 preset=toy`.
 # Sized for one CPU core (threads=1): by 4000 frames 39 of the 40 runs in docs/RESULTS.md
-# (4 variants x 10 seeds) reach the goal (TQC-Lag seed 5 does not), and a run takes 20-40 s. tests/test_learning.py trains with exactly this preset; its docstring has the
-# measured numbers (the per-key numbers below were measured while tuning, on an earlier
-# build; docs/RESULTS.md has the current ones). The paper's Safe Velocity values (coxq_torchrl/configs/algo/coxq.yaml, config.yaml) are
-# for 1M-frame MuJoCo runs; what changes here is scale, not the algorithm.
+# (4 variants x 10 seeds) reach the goal (TQC-Lag seed 5 does not), and a run takes 20-40 s.
+# tests/test_learning.py trains with exactly this preset; its docstring has the measured
+# numbers (the per-key numbers below were measured while tuning, on an earlier build;
+# docs/RESULTS.md has the current ones). The paper's Safe Velocity values (algo/coxq.yaml,
+# config.yaml) are for 1M-frame MuJoCo runs; what changes here is scale, not the algorithm.
 frames: 4000                 # COX-Q's eval return is >= 48.9 at 3000 frames (seeds 0-2), the
                              # baselines' 40-49; at 4000 all are 49.2-50.4
 collector:
