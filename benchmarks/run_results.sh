@@ -4,7 +4,9 @@
 #   PYTHON=...  the interpreter (default .venv/bin/python)
 #   JOBS=N      jobs at a time (default 1; each uses threads=1, i.e. one core)
 #   SKIP_COMPUTE=1  skip step 4 (the throughput benchmark; run it on an otherwise idle machine)
-# With JOBS=1 this takes about 3 h on one core: Hopper 12 runs x 10-15 min, toy 40 runs x 20-40 s.
+# With JOBS=1 this takes about 4 h on one core: Hopper 12 runs x 10-15 min, toy 40 runs x 20-40 s,
+# and step 5's six-algorithm toy comparison (20 runs x 20-60 s, CAL and CPPO-PID 5 runs each of
+# several minutes, docs/RESULTS.md §6).
 # Runs are seeded (python, numpy, torch, envs): the CSVs should not depend on JOBS or on the
 # order of the jobs (checked on toy seed 0 and Hopper, docs/RESULTS.md §5); time/* always differ.
 set -euo pipefail
@@ -47,3 +49,26 @@ COMMON=(checkpoint.every_frames=0 progress_bar=false threads=1)
 if [ -z "${SKIP_COMPUTE:-}" ]; then
     "$PY" benchmarks/bench_train_fps.py --frames 300 --torchrl-tqc | tee docs/results/compute.txt
 fi
+
+# 5. Six algorithms on the toy CMDP, seeds 0-4 (docs/RESULTS.md §6). The four COX-Q-family
+#    algos with the toy preset (4000 frames); CAL and CPPO-PID with the settings of
+#    tests/test_learning_baselines.py: CAL at the toy preset with a replay ratio of 2 (its own 10
+#    takes five times as long) and the authors' 4 cost critics; CPPO-PID, on-policy, at 80,000
+#    frames (rollouts of 2000 over 8 envs, constant lr, initial log std -1).
+"$PY" train_coxq.py -m "${LAUNCH[@]}" \
+    env=ToyHazard-v0 preset=toy algo=coxq,orac,tqc_lag,sac_lag seed=0,1,2,3,4 \
+    "${COMMON[@]}" hydra.sweep.dir="$OUT/toy6_offpolicy"
+"$PY" train_coxq.py -m "${LAUNCH[@]}" \
+    env=ToyHazard-v0 algo=cal preset=toy optim.utd=2 algo.cal.num_cost_qvalue_nets=4 \
+    seed=0,1,2,3,4 "${COMMON[@]}" hydra.sweep.dir="$OUT/toy6_cal"
+"$PY" train_coxq.py -m "${LAUNCH[@]}" \
+    env=ToyHazard-v0 algo=cppo_pid frames=80000 collector.num_envs=8 \
+    collector.frames_per_batch=2000 algo.ppo.lr_decay=false algo.ppo.log_std_init=-1.0 \
+    eval.every_frames=20000 logger.log_every_frames=2000 \
+    seed=0,1,2,3,4 "${COMMON[@]}" hydra.sweep.dir="$OUT/toy6_cppo_pid"
+"$PY" -m coxq_torchrl.plot "$OUT/toy6_offpolicy" "$OUT/toy6_cal" "$OUT/toy6_cppo_pid" \
+    --group-by algo.name --out docs/results/toy_baselines
+"$PY" -m coxq_torchrl.plot "$OUT/toy6_offpolicy" "$OUT/toy6_cal" \
+    --group-by algo.name --out docs/results/toy_baselines/off_policy
+"$PY" benchmarks/results_tables.py docs/results/toy_baselines --per-run \
+    > docs/results/toy_baselines/tables.md
