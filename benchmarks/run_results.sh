@@ -5,9 +5,8 @@
 #   JOBS=N      jobs at a time (default 1; each uses threads=1, i.e. one core)
 #   SKIP_COMPUTE=1  skip step 4 (the throughput benchmark; run it on an otherwise idle machine)
 # With JOBS=1 this takes about 3.5 h on one core: Hopper 12 runs x 10-15 min, toy 40 runs x
-# 20-40 s,
-# and step 5's six-algorithm toy comparison (20 runs x 25-95 s, CAL and CPPO-PID 10 runs x
-# 30-60 s, docs/RESULTS.md §6).
+# 20-40 s, and step 5's six-algorithm toy comparison (20 runs x 25-95 s, CAL and CPPO-PID 10
+# runs x 30-60 s, docs/RESULTS.md §6).
 # Runs are seeded (python, numpy, torch, envs): the CSVs should not depend on JOBS or on the
 # order of the jobs (checked on toy seed 0 and Hopper, docs/RESULTS.md §5); time/* always differ.
 set -euo pipefail
