@@ -808,9 +808,14 @@ def summarize(groups: Sequence[Group]) -> list[dict[str, Any]]:
             "final_budget_cumulative_mean": _mean(_finals(group, _budget_series)),
             "peak_train_episode_cost_mean": _mean(_finals(group, _peak_episode_cost)),
             "loop_time_s_mean": _mean(_finals(group, _loop_time)),
-            "runs": ";".join(str(r.path) for r in group.runs),
+            "runs": ";".join(_run_name(r) for r in group.runs),
         })
     return rows
+
+
+def _run_name(run: Run) -> str:
+    """The sweep folder and job of a run (e.g. ``toy/3``): published tables hold no machine path."""
+    return "/".join(run.path.parts[-2:])
 
 
 def per_run(groups: Sequence[Group]) -> list[dict[str, Any]]:
@@ -832,7 +837,7 @@ def per_run(groups: Sequence[Group]) -> list[dict[str, Any]]:
                 "final_budget_cumulative": _final(run, _budget_series),
                 "peak_train_episode_cost": _final(run, _peak_episode_cost),
                 "loop_time_s": _final(run, _loop_time),
-                "run": str(run.path),
+                "run": _run_name(run),
             })
     return rows
 

@@ -29,6 +29,14 @@ def test_mujoco_log_is_ignored_and_untracked():
     assert ignored.returncode == 0
 
 
+def test_published_results_hold_no_machine_paths():
+    for path in (REPO / "docs").rglob("*"):
+        if path.suffix in (".md", ".csv", ".txt"):
+            text = path.read_text()
+            for bad in ("/work/", "/tmp/", "/root/"):
+                assert bad not in text, f"{path.relative_to(REPO)} holds {bad!r}"
+
+
 def test_results_page_uses_repository_paths_and_speaks_of_the_project():
     text = (REPO / "docs" / "RESULTS.md").read_text()
     for bad in ("/work/", "../shared", "ENVS.md", "session", "venv-probe"):
