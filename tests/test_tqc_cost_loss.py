@@ -1064,3 +1064,17 @@ def test_log_lambda_min_clamps_the_log_multiplier():
 def test_bad_driving_options(kwargs, name):
     with pytest.raises(ValueError, match=name):
         make_loss(**kwargs)
+
+
+@pytest.mark.parametrize("method", ["actor_loss", "compute_target", "qvalue_v2_loss"])
+def test_reward_only_per_term_methods_refuse_instead_of_ignoring_the_cost(method):
+    # TQCLoss's own terms would give an actor loss without the penalty (an unconstrained
+    # agent for a user who splits the update term by term): they must not run silently.
+    from coxq_torchrl.objectives import CALLoss, SACLagLoss
+
+    for cls in (TQCCostLoss, SACLagLoss, CALLoss):
+        assert method in TQCCostLoss.__dict__ and getattr(cls, method) is getattr(
+            TQCCostLoss, method)
+    loss = make_loss()
+    with pytest.raises(NotImplementedError, match=rf"{method}\(\) is TQCLoss's reward-only"):
+        getattr(loss, method)(None)

@@ -578,6 +578,27 @@ class TQCCostLoss(TQCLoss):
         # Linear λ: the gradient is the slack even at the clamp; `multiplier` projects the value.
         return self.lagrange_param * slack
 
+    # ------------------------------------------------ TQCLoss's per-term methods
+    # TQCLoss's public per-term methods know nothing of the cost: an actor loss without the
+    # penalty, a target without the cost critics. Inherited as they are they would silently
+    # train an unconstrained agent, so they refuse and point at ``forward``.
+    def _no_cost_aware_term(self, name: str):
+        raise NotImplementedError(
+            f"{type(self).__name__}.{name}() is TQCLoss's reward-only term, which ignores the "
+            f"cost (no penalty, no cost critics); call the loss itself, loss(tensordict), which "
+            f"returns every term (loss_actor with the penalty, loss_qvalue, loss_cost_qvalue, "
+            f"loss_alpha, loss_lagrangian) from one forward pass."
+        )
+
+    def actor_loss(self, tensordict: TensorDictBase):  # noqa: D102 (see _no_cost_aware_term)
+        self._no_cost_aware_term("actor_loss")
+
+    def compute_target(self, tensordict: TensorDictBase):  # noqa: D102
+        self._no_cost_aware_term("compute_target")
+
+    def qvalue_v2_loss(self, tensordict: TensorDictBase):  # noqa: D102
+        self._no_cost_aware_term("qvalue_v2_loss")
+
     # ---------------------------------------------------------------- forward
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """All five losses and the logging scalars for one batch (the input is not modified)."""
