@@ -2,6 +2,7 @@
 GLFW "DISPLAY missing" noise from commands that build no dm-control task."""
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -39,8 +40,12 @@ def test_published_results_hold_no_machine_paths():
 
 def test_results_page_uses_repository_paths_and_speaks_of_the_project():
     text = (REPO / "docs" / "RESULTS.md").read_text()
-    for bad in ("/work/", "../shared", "ENVS.md", "session", "venv-probe"):
+    for bad in ("/work/", "../", "session", "venv-probe", "this task", "was lent"):
         assert bad not in text, bad
+    # Every Markdown file the page names is one of the repository's own.
+    for name in set(re.findall(r"[\w./-]+\.md\b", text)):
+        found = list(REPO.glob(f"**/{Path(name).name}"))
+        assert any(".venv" not in p.parts for p in found), f"RESULTS.md names {name}"
 
 
 def test_no_glfw_noise_without_a_dm_control_task(tmp_path):

@@ -35,7 +35,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from coxq_torchrl.envs.registry import TaskInfo, register_task
-from coxq_torchrl.envs.toy_hazard import _check_range
+from coxq_torchrl.envs.toy_hazard import _check_batch_size, _check_int, _check_range
 
 __all__ = [
     "SPEED_LIMIT_COST_LIMIT",
@@ -51,12 +51,6 @@ SPEED_LIMIT_HORIZON = 200
 # controllers on 0 (1-D, chain) and ~3 (2-D); D = 5 lets a policy spend a few steps above the
 # limit but not ride there.
 SPEED_LIMIT_COST_LIMIT = 5.0
-
-
-def _check_int(name: str, value: Any, low: int, high: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}.")
-    return value
 
 
 class SpeedLimitEnv(EnvBase):
@@ -110,18 +104,7 @@ class SpeedLimitEnv(EnvBase):
         start_noise: float = 0.05,
         seed: int | None = None,
     ) -> None:
-        if isinstance(batch_size, int) and not isinstance(batch_size, bool):
-            batch_size = [batch_size]
-        try:
-            batch_size = torch.Size(batch_size)
-        except TypeError:
-            raise ValueError(
-                f"batch_size must be a sequence of positive integers, got {batch_size!r}."
-            ) from None
-        if any(n < 1 for n in batch_size):
-            raise ValueError(
-                f"batch_size must be a sequence of positive integers, got {tuple(batch_size)}."
-            )
+        batch_size = _check_batch_size(batch_size)
         self.horizon = _check_int("horizon", horizon, 1, 100_000)
         top = self.THRUST / self.DRAG
         # Below the top speed, or full throttle would never pay and there is no conflict.

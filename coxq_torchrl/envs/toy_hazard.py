@@ -20,6 +20,29 @@ TOY_HAZARD_HORIZON = 50
 TOY_HAZARD_COST_LIMIT = 2.0
 
 
+def _check_batch_size(batch_size: Any) -> torch.Size:
+    """An int or a sequence of positive ints as a ``torch.Size`` (a natively batched env's)."""
+    if isinstance(batch_size, int) and not isinstance(batch_size, bool):
+        batch_size = [batch_size]
+    try:
+        batch_size = torch.Size(batch_size)
+    except TypeError:
+        raise ValueError(
+            f"batch_size must be a sequence of positive integers, got {batch_size!r}."
+        ) from None
+    if any(n < 1 for n in batch_size):
+        raise ValueError(
+            f"batch_size must be a sequence of positive integers, got {tuple(batch_size)}."
+        )
+    return batch_size
+
+
+def _check_int(name: str, value: Any, low: int, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}.")
+    return value
+
+
 def _check_range(
     name: str, value: Any, low: float, high: float, *, low_open: bool = False
 ) -> float:
@@ -120,21 +143,8 @@ class ToyHazardEnv(EnvBase):
         start_noise: float = 0.1,
         seed: int | None = None,
     ) -> None:
-        if isinstance(batch_size, int) and not isinstance(batch_size, bool):
-            batch_size = [batch_size]
-        try:
-            batch_size = torch.Size(batch_size)
-        except TypeError:
-            raise ValueError(
-                f"batch_size must be a sequence of positive integers, got {batch_size!r}."
-            ) from None
-        if any(n < 1 for n in batch_size):
-            raise ValueError(
-                f"batch_size must be a sequence of positive integers, got {tuple(batch_size)}."
-            )
-        if isinstance(horizon, bool) or not isinstance(horizon, int) or not 1 <= horizon <= 100_000:
-            raise ValueError(f"horizon must be an integer in [1, 100000], got {horizon!r}.")
-        self.horizon = horizon
+        batch_size = _check_batch_size(batch_size)
+        self.horizon = _check_int("horizon", horizon, 1, 100_000)
         self.hazard_radius = _check_range("hazard_radius", hazard_radius, 0.0, 0.7, low_open=True)
         self.start_noise = _check_range("start_noise", start_noise, 0.0, 0.2)
         super().__init__(device=device, batch_size=batch_size)

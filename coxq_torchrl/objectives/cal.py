@@ -11,7 +11,6 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.sac import compute_rsample_log_prob
 
 from coxq_torchrl.objectives.tqc_cost import TQCCostLoss, _positive_int
-from coxq_torchrl.transforms.cost_signal import missing_cost_error
 
 __all__ = ["CALLoss", "cost_upper_bound"]
 
@@ -162,24 +161,9 @@ class CALLoss(TQCCostLoss):
     def _targets(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
         """Reward target ``(*B, 1)`` and per-critic cost targets ``(E, *B, 1)``."""
         next_td = tensordict.get("next")
-        cost_key = self.tensor_keys.cost
-        cost = next_td.get(cost_key, None)
-        if cost is None:
-            raise missing_cost_error(("next", cost_key), "the loss's input tensordict")
-        reward = next_td.get(self.tensor_keys.reward)
-        if cost.shape != reward.shape:
-            raise ValueError(
-                f"('next', {cost_key!r}) has shape {tuple(cost.shape)} but the reward has "
-                f"{tuple(reward.shape)}; the cost must be shaped like the reward (see "
-                f"coxq_torchrl.transforms.CostSignal)."
-            )
+        reward, cost = self._reward_and_cost(next_td)
         with torch.no_grad():
-            with (
-                set_exploration_type(ExplorationType.RANDOM),
-                self.actor_network_params.to_module(self.actor_network),
-            ):
-                dist = self.actor_network.get_dist(next_td)
-                next_action, next_log_prob = compute_rsample_log_prob(dist)
+            _, next_action, next_log_prob = self._next_action(next_td)
             reward_in = next_td.select(*self.qvalue_network.in_keys, strict=False)
             reward_in.set(self.tensor_keys.action, next_action)
             q_r = self._quantiles(reward_in, self.target_qvalue_network_params, "reward")

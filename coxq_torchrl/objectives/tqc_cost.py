@@ -518,9 +518,8 @@ class TQCCostLoss(TQCLoss):
         discount = gamma if steps is None else gamma ** steps.to(gamma.dtype)
         return discount * (~terminated).to(gamma.dtype)
 
-    def _targets(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
-        """Reward and cost TD targets, shapes ``(*B, K_r)`` and ``(*B, K_c)``, sorted."""
-        next_td = tensordict.get("next")
+    def _reward_and_cost(self, next_td: TensorDictBase) -> tuple[Tensor, Tensor]:
+        """The step's reward and cost; a missing or misshaped cost is an error, never zero."""
         cost_key = self.tensor_keys.cost
         cost = next_td.get(cost_key, None)
         if cost is None:
@@ -532,16 +531,27 @@ class TQCCostLoss(TQCLoss):
                 f"{tuple(reward.shape)}; the cost must be shaped like the reward (see "
                 f"coxq_torchrl.transforms.CostSignal)."
             )
+        return reward, cost
+
+    def _next_action(self, next_td: TensorDictBase):
+        """``(dist, a', log π(a'|s'))`` from the online actor at ``s'`` (call under no_grad)."""
+        with (
+            set_exploration_type(ExplorationType.RANDOM),
+            self.actor_network_params.to_module(self.actor_network),
+        ):
+            dist = self.actor_network.get_dist(next_td)
+            next_action, next_log_prob = compute_rsample_log_prob(dist)
+        return dist, next_action, next_log_prob
+
+    def _targets(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
+        """Reward and cost TD targets, shapes ``(*B, K_r)`` and ``(*B, K_c)``, sorted."""
+        next_td = tensordict.get("next")
+        reward, cost = self._reward_and_cost(next_td)
         with torch.no_grad():
-            with (
-                set_exploration_type(ExplorationType.RANDOM),
-                self.actor_network_params.to_module(self.actor_network),
-            ):
-                dist = self.actor_network.get_dist(next_td)
-                next_action, next_log_prob = compute_rsample_log_prob(dist)
-                mean_action = None
-                if self.cost_target_action == "mean":
-                    mean_action = dist.deterministic_sample
+            dist, next_action, next_log_prob = self._next_action(next_td)
+            mean_action = None
+            if self.cost_target_action == "mean":
+                mean_action = dist.deterministic_sample
             actor_in = next_td.select(*self.qvalue_network.in_keys, strict=False)
             q_r = self._quantiles(
                 actor_in.set(self.tensor_keys.action, next_action),

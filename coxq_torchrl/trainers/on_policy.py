@@ -51,12 +51,14 @@ def make_trainer(
 ) -> Trainer:
     """The trainer ``algo.loss`` needs: :class:`OnPolicyTrainer` for CPPO-PID, else
     :class:`~coxq_torchrl.trainers.Trainer` (with ``checkpoint.resume``, the saved run's)."""
-    loss = cfg["algo"]["loss"]
+    loss, loaded = cfg["algo"]["loss"], None
     resume = cfg["checkpoint"]["resume"] if "checkpoint" in cfg else None
     if resume:
-        loss = load_checkpoint_state(latest_checkpoint(resume))["config"]["algo"]["loss"]
+        ckpt = latest_checkpoint(resume)
+        loaded = (ckpt, load_checkpoint_state(ckpt))
+        loss = loaded[1]["config"]["algo"]["loss"]
     cls = OnPolicyTrainer if loss in ON_POLICY_LOSSES else Trainer
-    return cls(cfg, run_dir, overrides=overrides)
+    return cls(cfg, run_dir, overrides=overrides, loaded=loaded)
 
 
 class OnPolicyTrainer(Trainer):
@@ -69,7 +71,7 @@ class OnPolicyTrainer(Trainer):
     Args:
         cfg: a composed config with ``algo.loss=cppo_pid``.
         run_dir: where logs and checkpoints go (a resumed run's own directory instead).
-        overrides: as for :class:`~coxq_torchrl.trainers.Trainer`.
+        overrides, loaded: as for :class:`~coxq_torchrl.trainers.Trainer`.
 
     Examples:
         >>> from hydra import compose, initialize_config_dir  # doctest: +SKIP
@@ -83,6 +85,8 @@ class OnPolicyTrainer(Trainer):
         cfg: DictConfig | dict[str, Any],
         run_dir: str | Path,
         overrides: list[str] | None = None,
+        *,
+        loaded: tuple[Path, dict[str, Any]] | None = None,
     ) -> None:
         resume = cfg["checkpoint"]["resume"] if "checkpoint" in cfg else None
         loss = cfg["algo"]["loss"]
@@ -91,7 +95,7 @@ class OnPolicyTrainer(Trainer):
                 f"OnPolicyTrainer trains algo.loss in {list(ON_POLICY_LOSSES)}, got "
                 f"{loss!r}; use Trainer (or make_trainer)."
             )
-        super().__init__(cfg, run_dir, overrides=overrides)
+        super().__init__(cfg, run_dir, overrides=overrides, loaded=loaded)
 
     # ------------------------------------------------------------------ construction
     def _build_learner(self) -> None:

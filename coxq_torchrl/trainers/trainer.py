@@ -62,6 +62,9 @@ class Trainer:
             these keys from ``cfg``, if they are safe to change
             (:data:`~coxq_torchrl.trainers.resume.SAFE_ON_RESUME`). ``None``: every key of
             ``cfg`` must match the saved config, except the safe ones.
+        loaded: ``(checkpoint dir, state)`` of ``checkpoint.resume`` when the caller has
+            already verified and loaded it (:func:`make_trainer` does, to pick the trainer),
+            so that the checkpoint is read and checksummed once.
 
     Examples:
         >>> from hydra import compose, initialize_config_dir  # doctest: +SKIP
@@ -75,10 +78,14 @@ class Trainer:
         cfg: DictConfig | dict[str, Any],
         run_dir: str | Path,
         overrides: list[str] | None = None,
+        *,
+        loaded: tuple[Path, dict[str, Any]] | None = None,
     ) -> None:
         resume = cfg["checkpoint"]["resume"] if "checkpoint" in cfg else None
-        self.resume_from = latest_checkpoint(resume) if resume else None
-        self._resume_state = load_checkpoint_state(self.resume_from) if resume else None
+        if resume and loaded is None:
+            ckpt = latest_checkpoint(resume)
+            loaded = (ckpt, load_checkpoint_state(ckpt))
+        self.resume_from, self._resume_state = loaded if resume else (None, None)
         if self._resume_state is None:
             cfg = validate_config(cfg)
         else:
