@@ -1,4 +1,5 @@
-"""coxq-plot on synthetic run dirs: discovery, loading, grouping, aggregation, figures, CLI."""
+"""coxq-plot (coxq_torchrl.analysis) on synthetic run dirs: discovery, loading, grouping,
+aggregation, figures, tables, CLI."""
 
 from __future__ import annotations
 
@@ -12,8 +13,8 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from coxq_torchrl import plot
-from coxq_torchrl.plot import (
+from coxq_torchrl import analysis
+from coxq_torchrl.analysis import (
     aggregate,
     find_runs,
     group_runs,
@@ -43,7 +44,7 @@ SEED1 = {
 
 def make_run(run_dir: Path, metrics: dict, *, seed: int = 0, algo: str = "coxq",
              cost_limit: float = 2.0, **top) -> Path:
-    """A run dir as train_coxq.py writes it: .hydra/config.yaml and CSVLogger scalars."""
+    """A run dir as train_coxq.py writes it: .hydra/config.yaml and metrics.csv."""
     cfg = {
         "env": {"name": "ToyHazard-v0", "cost_limit": cost_limit, "horizon": 50, "kwargs": {}},
         "algo": {"name": algo, "loss": "tqc_cost" if algo == "coxq" else "tqc",
@@ -56,11 +57,9 @@ def make_run(run_dir: Path, metrics: dict, *, seed: int = 0, algo: str = "coxq",
     }
     (run_dir / ".hydra").mkdir(parents=True)
     OmegaConf.save(OmegaConf.create(cfg), run_dir / ".hydra" / "config.yaml")
-    scalars = run_dir / "logs" / f"{algo}_ToyHazard-v0_seed{seed}" / "scalars"
-    for name, rows in metrics.items():
-        path = scalars / f"{name}.csv"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text("".join(f"{s},{v}\n" for s, v in rows))
+    rows = sorted((s, name, v) for name, series in metrics.items() for s, v in series)
+    (run_dir / "metrics.csv").write_text(
+        "frames,metric,value\n" + "".join(f"{s},{name},{v}\n" for s, name, v in rows))
     return run_dir
 
 
@@ -82,7 +81,7 @@ def test_find_runs_multirun_and_nested_layouts(tmp_path):
     for job in range(11):
         make_run(sweep / str(job), SEED0, seed=job)
     single = make_run(tmp_path / "outputs" / "2026-12-14" / "09-30-00", SEED0)
-    # the hydra dir of a resume call: config but no logs/ -> not a run
+    # the hydra dir of a resume call: config but no metrics.csv -> not a run
     (tmp_path / "outputs" / "2026-12-15" / "08-00-00" / ".hydra").mkdir(parents=True)
     (tmp_path / "outputs" / "2026-12-15" / "08-00-00" / ".hydra" / "config.yaml").write_text("a: 1")
     make_run(tmp_path / ".hidden" / "run", SEED0)  # hidden dirs are not searched
@@ -106,7 +105,7 @@ def test_find_runs_errors(tmp_path):
     cfg_only = tmp_path / "cfg_only"
     (cfg_only / ".hydra").mkdir(parents=True)
     (cfg_only / ".hydra" / "config.yaml").write_text("seed: 0\n")
-    with pytest.raises(ValueError, match=r"1 dir\(s\) have .hydra/config.yaml but no logs/"):
+    with pytest.raises(ValueError, match=r"1 dir\(s\) have .hydra/config.yaml but no metrics.csv"):
         find_runs([cfg_only])
     # one good path does not hide a bad one
     make_run(tmp_path / "run", SEED0)
@@ -119,11 +118,11 @@ def test_find_runs_errors(tmp_path):
 
 # ---------------------------------------------------------------------------- loading
 def test_load_run_reads_config_and_slash_named_metrics(two_seeds, caplog):
-    csv_path = two_seeds / "0" / "logs" / "coxq_ToyHazard-v0_seed0" / "scalars" / "loss" / "x.csv"
-    csv_path.parent.mkdir()
+    csv_path = two_seeds / "0" / "metrics.csv"
     # repeated step (keep the last), a NaN (dropped), a torn last line (warned, dropped)
-    csv_path.write_text("2,5.0\n1,1.0\n2,6.0\n3,nan\n4,")
-    with caplog.at_level(logging.WARNING, logger="coxq_torchrl.plot"):
+    with csv_path.open("a") as fh:
+        fh.write("2,loss/x,5.0\n1,loss/x,1.0\n2,loss/x,6.0\n3,loss/x,nan\n4,loss/x")
+    with caplog.at_level(logging.WARNING, logger="coxq_torchrl.analysis"):
         run = load_run(two_seeds / "0")
     assert "malformed" in caplog.text
     assert run.seed == 0 and run.cost_limit == 2.0 and run.get("algo.name") == "coxq"
@@ -140,14 +139,18 @@ def test_load_run_errors(tmp_path):
     with pytest.raises(ValueError, match="not a run dir"):
         load_run(tmp_path)
     run = make_run(tmp_path / "run", {})
-    (run / "logs" / "coxq_ToyHazard-v0_seed0" / "scalars").mkdir(parents=True)
-    with pytest.raises(ValueError, match="no logged scalar"):
+    with pytest.raises(ValueError, match="no logged scalar in metrics.csv"):
         load_run(run)
-    (tmp_path / "tb" / ".hydra").mkdir(parents=True)
-    (tmp_path / "tb" / ".hydra" / "config.yaml").write_text("logger: {backend: tensorboard}\n")
-    (tmp_path / "tb" / "logs" / "exp" / "events").mkdir(parents=True)
-    with pytest.raises(ValueError, match="no CSV scalars.*tensorboard"):
-        load_run(tmp_path / "tb")
+    (run / "metrics.csv").write_text("step,value\n1,2\n")
+    with pytest.raises(ValueError, match="expected the header frames,metric,value"):
+        load_run(run)
+    # a run from before metrics.csv: only the CSV logger's files
+    old = tmp_path / "old"
+    (old / ".hydra").mkdir(parents=True)
+    (old / ".hydra" / "config.yaml").write_text("seed: 0\n")
+    (old / "logs" / "exp" / "scalars").mkdir(parents=True)
+    with pytest.raises(ValueError, match="predates metrics.csv"):
+        load_run(old)
 
 
 # ---------------------------------------------------------------------------- grouping
@@ -321,25 +324,24 @@ def test_plot_groups_writes_pngs_and_exact_summary(two_seeds, tmp_path):
 # ---------------------------------------------------------------------------- statistics
 def test_ci95_halfwidth_hand_computed():
     # 1, 2, 3: mean 2, s = 1, t_{0.975, 2} = 4.302653 -> 4.302653 / √3
-    assert plot.ci95_halfwidth([1.0, 2.0, 3.0]) == pytest.approx(2.484138, abs=1e-6)
+    assert analysis.ci95_halfwidth([1.0, 2.0, 3.0]) == pytest.approx(2.484138, abs=1e-6)
     # 2 4 4 4 5 5 7 9: mean 5, s = √(32 / 7), t_{0.975, 7} = 2.364624
-    assert plot.ci95_halfwidth([2, 4, 4, 4, 5, 5, 7, 9]) == pytest.approx(
+    assert analysis.ci95_halfwidth([2, 4, 4, 4, 5, 5, 7, 9]) == pytest.approx(
         2.364624 * math.sqrt(32 / 7) / math.sqrt(8))
-    assert plot.ci95_halfwidth([5.0, 5.0]) == 0.0
-    assert math.isnan(plot.ci95_halfwidth([1.0]))
-    assert math.isnan(plot.ci95_halfwidth([]))
+    assert analysis.ci95_halfwidth([5.0, 5.0]) == 0.0
+    assert math.isnan(analysis.ci95_halfwidth([1.0]))
+    assert math.isnan(analysis.ci95_halfwidth([]))
 
 
-def test_t_quantile_975_table_and_expansion():
-    assert plot.t_quantile_975(1) == 12.706205
-    assert plot.t_quantile_975(9) == 2.262157
-    assert plot.t_quantile_975(30) == 2.042272
-    # beyond the table: t_{0.975, 40} = 2.021075, t_{0.975, 120} = 1.979930 (standard tables)
-    assert plot.t_quantile_975(40) == pytest.approx(2.021075, abs=1e-5)
-    assert plot.t_quantile_975(120) == pytest.approx(1.979930, abs=1e-5)
-    assert plot.t_quantile_975(10**6) == pytest.approx(1.959964, abs=1e-5)
-    with pytest.raises(ValueError, match="df must be >= 1"):
-        plot.t_quantile_975(0)
+def test_t_quantile_975_matches_standard_tables():
+    # t_{0.975, df} from printed Student-t tables (6 digits)
+    for df, t in ((1, 12.706205), (9, 2.262157), (30, 2.042272), (40, 2.021075),
+                  (120, 1.979930)):
+        assert analysis.t_quantile_975(df) == pytest.approx(t, abs=1e-6)
+    assert analysis.t_quantile_975(10**6) == pytest.approx(1.959964, abs=1e-5)  # the normal's
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match=r"df must be an integer >= 1, got"):
+            analysis.t_quantile_975(bad)
 
 
 def test_peak_episode_cost_after_warmup_and_loop_time(tmp_path):
@@ -351,7 +353,7 @@ def test_peak_episode_cost_after_warmup_and_loop_time(tmp_path):
         "time/eval_s": [(500, 0.0), (1000, 0.5)],
     }
     make_run(tmp_path / "0", metrics, collector={"warmup_frames": 250})
-    (row,) = plot.summarize(_groups(tmp_path))
+    (row,) = analysis.summarize(_groups(tmp_path))
     assert row["peak_train_episode_cost_mean"] == 7.0  # the 40 at step 250 is warm-up
     assert row["loop_time_s_mean"] == 13.0             # 2 + 10.5 + 0.5
     assert math.isnan(row["final_eval_return_ci95"])   # one run
@@ -364,13 +366,13 @@ def test_run_without_a_metric_is_left_out_of_that_figure(tmp_path, caplog):
     no_eval = {k: v for k, v in SEED1.items() if not k.startswith("eval/")}
     make_run(tmp_path / "1", no_eval, seed=1)
     groups = _groups(tmp_path)
-    with caplog.at_level(logging.WARNING, logger="coxq_torchrl.plot"):
+    with caplog.at_level(logging.WARNING, logger="coxq_torchrl.analysis"):
         figs = make_figures(groups)
     assert "no 'eval/return'; left out of eval_return.png" in caplog.text
     mean = _line(figs["eval_return.png"].axes[0], "algo.name")
     assert mean.get_label().endswith("(n=1)") and list(mean.get_ydata()) == [1.0, 2.0, 3.0]
     assert _line(figs["cumulative_cost.png"].axes[0], "algo.name=coxq, env.name=ToyHazard-v0 (n=2)")
-    (row,) = plot.summarize(groups)
+    (row,) = analysis.summarize(groups)
     assert row["n_seeds"] == 2 and row["final_eval_return_mean"] == 3.0
 
 
@@ -396,14 +398,14 @@ def test_missing_matplotlib_names_the_extra(two_seeds, monkeypatch, tmp_path):
     with pytest.raises(ImportError, match=r"pip install coxq-torchrl\[plot\]"):
         make_figures(_groups(two_seeds))
     with pytest.raises(SystemExit, match=r"coxq-torchrl\[plot\]"):
-        plot.main([str(two_seeds), "--out", str(tmp_path / "p")])
+        analysis.main([str(two_seeds), "--out", str(tmp_path / "p")])
 
 
 # ---------------------------------------------------------------------------- CLI
 def test_cli_writes_files_and_lists_them(two_seeds, tmp_path, capsys):
     pytest.importorskip("matplotlib")
     out = tmp_path / "out"
-    plot.main([str(two_seeds.parent.parent), "--out", str(out), "--dpi", "40",
+    analysis.main([str(two_seeds.parent.parent), "--out", str(out), "--dpi", "40",
                "--group-by", "algo.name", "--band", "std"])
     printed = capsys.readouterr().out
     assert "2 run(s), 1 group(s)" in printed
@@ -417,11 +419,11 @@ def test_cli_writes_files_and_lists_them(two_seeds, tmp_path, capsys):
 def test_cli_errors_exit_with_a_message(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(SystemExit, match="coxq-plot: error: .*no run directories found"):
-        plot.main([str(tmp_path / "empty")])
+        analysis.main([str(tmp_path / "empty")])
     with pytest.raises(SystemExit, match="no such file"):
-        plot.main([str(tmp_path / "nope")])
+        analysis.main([str(tmp_path / "nope")])
     make_run(tmp_path / "run", SEED0)
     with pytest.raises(SystemExit, match="unknown group-by key"):
-        plot.main([str(tmp_path / "run"), "--group-by", "nope", "--out", str(tmp_path / "p")])
+        analysis.main([str(tmp_path / "run"), "--group-by", "nope", "--out", str(tmp_path / "p")])
     with pytest.raises(SystemExit):  # argparse: at least one path
-        plot.main([])
+        analysis.main([])

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
+from coxq_torchrl.analysis import load_run
 from coxq_torchrl.trainers import ConfigError, Trainer
 from coxq_torchrl.trainers.checkpoint import latest_checkpoint
 from coxq_torchrl.trainers.resume import resume_config
@@ -53,6 +54,9 @@ def test_resume_from_the_run_dir_alone(tmp_path):
     assert f"resuming run {run}" in out and "finished 200 frames" in out
     assert steps(run, "train/cumulative_cost") == list(range(20, 201, 20))
     assert steps(run, "eval/return") == [60, 120, 180]
+    tidy = load_run(run)  # the resume call's own dir gets no metrics.csv: one run, one file
+    assert tidy.series("train/cumulative_cost")[0].tolist() == list(range(20, 201, 20))
+    assert not (tmp_path / "call" / "metrics.csv").exists()
     assert len(list(run.glob("logs/*"))) == 1, "one run, one log folder"
     assert "finished 200 frames" in (run / "train_coxq.log").read_text()
     assert latest_checkpoint(run).name == "frames_200"

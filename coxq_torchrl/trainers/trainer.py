@@ -38,6 +38,7 @@ from coxq_torchrl.trainers.checkpoint import (
 from coxq_torchrl.trainers.config import validate_config
 from coxq_torchrl.trainers.guards import TrainingDiverged, check_update, collection_error
 from coxq_torchrl.trainers.metrics import MAY_BE_UNDEFINED, METRICS, TrainMetrics, loss_metrics
+from coxq_torchrl.trainers.metrics_file import FILE_NAME, MetricsFile
 from coxq_torchrl.trainers.progress import make_progress_bar, restart_rate
 from coxq_torchrl.trainers.resume import resume_config
 from coxq_torchrl.trainers.signals import Interrupted, StopOnSignal
@@ -115,6 +116,7 @@ class Trainer:
         if self._resume_state is not None:
             self._load_learner_state(self._resume_state)
         self.logger = self._make_logger()
+        self.metrics_file = MetricsFile(self.run_dir / FILE_NAME)
 
     # ------------------------------------------------------------------ construction
     def _build_learner(self) -> None:
@@ -292,13 +294,6 @@ class Trainer:
         if rng["cuda"] is not None and torch.cuda.is_available():
             torch.cuda.set_rng_state_all(rng["cuda"])
 
-    def _truncate_csv_logs(self) -> None:
-        """Drop rows logged after the checkpoint, which the resumed run logs again."""
-        for csv in (self.run_dir / "logs").rglob("*.csv"):
-            lines = csv.read_text().splitlines()
-            rows = [r for r in lines if r and int(r.split(",")[0]) <= self.frames]
-            csv.write_text("".join(r + "\n" for r in rows))
-
     # ------------------------------------------------------------------ loop pieces
     def _learn(self, batch: TensorDictBase, collector) -> None:
         """What a collected batch is used for: store it, update, sync the workers' weights."""
@@ -376,6 +371,7 @@ class Trainer:
         # NaN = not defined in this interval (no episode ended, ...): a gap in the CSV.
         row = {k: v for k, v in values.items() if not math.isnan(v)}
         self.history.append({"frames": self.frames, **row})
+        self.metrics_file.append(self.frames, row)
         if self.logger is not None:
             for name, value in row.items():
                 self.logger.log_scalar(name, value, step=self.frames)
@@ -444,8 +440,8 @@ class Trainer:
         if self.finished:
             return self.history
         self._wall_start = time.perf_counter()
-        if self._resume_state is not None and self.cfg["logger"]["backend"] == "csv":
-            self._truncate_csv_logs()
+        # A resumed run logs the rows after its checkpoint again; a fresh one starts empty.
+        self.metrics_file.truncate(self.frames)
         collector = self._make_collector()
         if self._resume_state is not None:
             self._load_collector_state(collector, self._resume_state)

@@ -1,0 +1,152 @@
+"""The ``coxq-plot`` command: find, load, group and plot runs, and write their tables.
+
+Usage::
+
+    coxq-plot multirun/2026-12-13/10-00-00            # a sweep: every job dir below it
+    coxq-plot outputs/ multirun/ --out plots/ --dpi 150
+    coxq-plot multirun/... --group-by algo.name       # one curve per algorithm
+    coxq-plot multirun/... --group-by algo.name,env.name --band std
+    coxq-plot multirun/... --group-by ""              # every run in one group
+    coxq-plot multirun/... --aggregate                # + aggregate.csv: IQM over tasks and seeds
+
+Written to ``--out`` (default ``./plots``): ``eval_return.png``, ``eval_cost.png``,
+``cumulative_cost.png`` (:mod:`~coxq_torchrl.analysis.figures`), ``summary.csv``, ``runs.csv``
+and, with ``--aggregate``, ``aggregate.csv`` (:mod:`~coxq_torchrl.analysis.tables`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from coxq_torchrl.analysis.figures import make_figures, require_matplotlib
+from coxq_torchrl.analysis.grouping import Group, group_runs
+from coxq_torchrl.analysis.runs import find_runs, load_run
+from coxq_torchrl.analysis.stats import BANDS
+from coxq_torchrl.analysis.tables import write_aggregate, write_runs, write_summary
+
+__all__ = ["main", "plot_groups"]
+
+log = logging.getLogger("coxq_torchrl.analysis")
+
+
+def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
+                band: str = "minmax", dpi: int = 120, summary: bool = True,
+                aggregate: dict | None = None) -> list[Path]:
+    """Write the figures of ``make_figures`` as PNGs, ``summary.csv`` and ``runs.csv``.
+
+    Args:
+        groups: from :func:`~coxq_torchrl.analysis.grouping.group_runs`.
+        out_dir: created if needed; existing files of the same names are replaced.
+        band: ``"minmax"`` or ``"std"``.
+        dpi: resolution of the PNGs.
+        summary: also write ``summary.csv`` and ``runs.csv``.
+        aggregate: if given, also write ``aggregate.csv``, with these options of
+            :func:`~coxq_torchrl.analysis.tables.aggregate_table` (``{}``: its defaults).
+
+    Returns:
+        the written files: ``eval_return.png``, ``eval_cost.png``, ``cumulative_cost.png``,
+        then ``summary.csv``, ``runs.csv`` (and ``aggregate.csv``).
+
+    Raises:
+        ValueError, ImportError: as ``make_figures``; ValueError as ``aggregate_table``.
+    """
+    figures = make_figures(groups, band=band)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for fname, fig in figures.items():
+        path = out / fname
+        fig.savefig(path, dpi=dpi)
+        written.append(path)
+    if summary:
+        written.append(write_summary(groups, out / "summary.csv"))
+        written.append(write_runs(groups, out / "runs.csv"))
+    if aggregate is not None:
+        written.append(write_aggregate(groups, out / "aggregate.csv", **aggregate))
+    return written
+
+
+def _parse(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="coxq-plot",
+        description="Plot learning curves (mean over seeds with a band) and a summary table "
+                    "from train_coxq.py run directories.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Figures: eval_return.png, eval_cost.png, cumulative_cost.png; tables: "
+               "summary.csv (per group), runs.csv (per run), aggregate.csv (--aggregate: per "
+               "method, IQM over tasks and seeds). Curves are means over seeds on the steps "
+               "all seeds cover. A run dir holds .hydra/config.yaml and metrics.csv.")
+    parser.add_argument("paths", nargs="+", metavar="RUN_DIR",
+                        help="run dirs, or dirs below which to find them (multirun/, outputs/)")
+    parser.add_argument("--out", default="plots", help="output dir (default: ./plots)")
+    parser.add_argument(
+        "--group-by", action="append", metavar="KEY[,KEY...]",
+        help="dotted config keys defining a group (repeat or comma-separate; '' = one group). "
+             "Default: every key except seed, checkpoint.*, logger.*, progress_bar, threads, "
+             "device")
+    parser.add_argument("--band", choices=sorted(BANDS), default="minmax",
+                        help="shaded band: min-max over seeds (default) or mean ± std")
+    parser.add_argument("--dpi", type=int, default=120, help="PNG resolution (default: 120)")
+    parser.add_argument("--aggregate", action="store_true",
+                        help="also write aggregate.csv: per method, the IQM over tasks and "
+                             "seeds with a 95%% stratified-bootstrap interval (rliable)")
+    parser.add_argument("--method-key", default="algo.name",
+                        help="config key naming a method in aggregate.csv (default: algo.name)")
+    parser.add_argument("--task-key", default="env.name",
+                        help="config key naming a task in aggregate.csv (default: env.name)")
+    parser.add_argument("--reps", type=int, default=10_000,
+                        help="bootstrap resamples of aggregate.csv (default: 10000)")
+    parser.add_argument("--bootstrap-seed", type=int, default=0,
+                        help="seed of the bootstrap (default: 0)")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress (INFO)")
+    args = parser.parse_args(argv)
+    if args.dpi < 1:
+        parser.error(f"--dpi must be >= 1, got {args.dpi}")
+    if args.reps < 1:
+        parser.error(f"--reps must be >= 1, got {args.reps}")
+    if args.bootstrap_seed < 0:
+        parser.error(f"--bootstrap-seed must be >= 0, got {args.bootstrap_seed}")
+    if args.group_by is not None:
+        args.group_by = [k for item in args.group_by for k in item.split(",") if k.strip()]
+    return args
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The ``coxq-plot`` command: find, load, group and plot runs; print the written files."""
+    args = _parse(argv)
+    logging.basicConfig(level=logging.WARNING, format="coxq-plot: %(levelname)s: %(message)s")
+    if args.verbose:
+        log.setLevel(logging.INFO)
+    aggregate = (dict(method_key=args.method_key, task_key=args.task_key, reps=args.reps,
+                      seed=args.bootstrap_seed) if args.aggregate else None)
+    try:
+        require_matplotlib()
+        run_dirs = find_runs(args.paths)
+        runs = []
+        for run_dir in run_dirs:
+            try:
+                runs.append(load_run(run_dir))
+            except ValueError as err:
+                log.warning("skipping %s", err)
+        if not runs:
+            raise ValueError(f"none of the {len(run_dirs)} run dir(s) could be loaded")
+        groups = group_runs(runs, args.group_by)
+        log.info("%d run(s) in %d group(s): %s", len(runs), len(groups),
+                 "; ".join(f"{g.label} (n={len(g.runs)})" for g in groups))
+        written = plot_groups(groups, args.out, band=args.band, dpi=args.dpi,
+                              aggregate=aggregate)
+    except (ValueError, ImportError) as err:
+        raise SystemExit(f"coxq-plot: error: {err}") from None
+    # The command's result goes to stdout; diagnostics stay on the root logger (stderr).
+    report = logging.getLogger("coxq_torchrl.analysis.report")
+    report.propagate = False
+    report.setLevel(logging.INFO)
+    report.handlers = [logging.StreamHandler(sys.stdout)]
+    report.info("coxq-plot: %d run(s), %d group(s); wrote:", len(runs), len(groups))
+    for path in written:
+        report.info("  %s", path)
