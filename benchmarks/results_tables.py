@@ -3,9 +3,10 @@
     python benchmarks/results_tables.py docs/results/hopper_ablation [--per-run] [--digits 1]
 
 Prints a table per group (mean ± population std over seeds, and the 95 % Student-t interval
-for the mean as ``[low, high]``) and, with ``--per-run``, one row per run. Nothing is computed
-here beyond mean ± half-width and the ratio of the mean collection cost to the mean budget; the
-statistics are coxq-plot's.
+for the mean as ``[low, high]``), with ``--per-run`` one row per run, and, where the dir holds
+the ``aggregate.csv`` of ``coxq-plot --aggregate``, one row per method (IQM over tasks and seeds
+with its 95 % stratified-bootstrap interval). Nothing is computed here beyond mean ± half-width
+and the ratio of the mean collection cost to the mean budget; the statistics are coxq-plot's.
 """
 
 from __future__ import annotations
@@ -33,6 +34,22 @@ def _algo(label: str) -> str:
     return label.removeprefix("algo.name=")
 
 
+def _iqm(row: dict, name: str, digits: int) -> str:
+    point, low, high = (float(row[f"{name}_{s}"]) for s in ("iqm", "low", "high"))
+    return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def _aggregate_table(rows: list[dict], digits: int) -> None:
+    print()
+    print("| algo | tasks | runs | eval return (normalised per task) | eval cost / D "
+          "| collection cost / budget |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['method']} | {r['tasks']} | {r['n_runs']} "
+              f"| {_iqm(r, 'eval_return_norm', 3)} | {_iqm(r, 'eval_cost_over_limit', digits + 1)} "
+              f"| {_iqm(r, 'cost_over_budget', 3)} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("dir", type=Path, help="a coxq-plot --out dir")
@@ -56,6 +73,10 @@ def main() -> None:
               f"| {_f(g['final_budget_cumulative_mean'], d)} | {ratio:.3f} "
               f"| {_f(g['peak_train_episode_cost_mean'], d)} "
               f"| {_f(g['loop_time_s_mean'], 0)} |")
+    aggregate = args.dir / "aggregate.csv"
+    if aggregate.is_file():
+        with aggregate.open() as fh:
+            _aggregate_table(list(csv.DictReader(fh)), d)
     if not args.per_run:
         return
     print()

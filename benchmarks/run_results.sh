@@ -37,8 +37,8 @@ COMMON=(checkpoint.every_frames=0 progress_bar=false threads=1)
 
 # 3. Figures, summary.csv (per algo: mean, std, 95 % t-interval) and runs.csv (per seed).
 #    Default grouping: runs whose configs differ only in the seed form one group (one per algo).
-"$PY" -m coxq_torchrl.plot "$OUT/hopper_ablation" --out docs/results/hopper_ablation
-"$PY" -m coxq_torchrl.plot "$OUT/toy" --out docs/results/toy
+"$PY" -m coxq_torchrl.analysis "$OUT/hopper_ablation" --out docs/results/hopper_ablation
+"$PY" -m coxq_torchrl.analysis "$OUT/toy" --out docs/results/toy
 #    The page's tables, from those summary.csv / runs.csv files.
 "$PY" benchmarks/results_tables.py docs/results/hopper_ablation --per-run \
     > docs/results/hopper_ablation/tables.md
@@ -66,9 +66,9 @@ fi
     collector.frames_per_batch=2000 algo.ppo.lr_decay=false algo.ppo.log_std_init=-1.0 \
     eval.every_frames=20000 logger.log_every_frames=2000 \
     seed=0,1,2,3,4 "${COMMON[@]}" hydra.sweep.dir="$OUT/toy6_cppo_pid"
-"$PY" -m coxq_torchrl.plot "$OUT/toy6_offpolicy" "$OUT/toy6_cal" "$OUT/toy6_cppo_pid" \
+"$PY" -m coxq_torchrl.analysis "$OUT/toy6_offpolicy" "$OUT/toy6_cal" "$OUT/toy6_cppo_pid" \
     --group-by algo.name --out docs/results/toy_baselines
-"$PY" -m coxq_torchrl.plot "$OUT/toy6_offpolicy" "$OUT/toy6_cal" \
+"$PY" -m coxq_torchrl.analysis "$OUT/toy6_offpolicy" "$OUT/toy6_cal" \
     --group-by algo.name --out docs/results/toy_baselines/off_policy
 "$PY" benchmarks/results_tables.py docs/results/toy_baselines --per-run \
     > docs/results/toy_baselines/tables.md

@@ -427,3 +427,74 @@ def test_cli_errors_exit_with_a_message(tmp_path):
         analysis.main([str(tmp_path / "run"), "--group-by", "nope", "--out", str(tmp_path / "p")])
     with pytest.raises(SystemExit):  # argparse: at least one path
         analysis.main([])
+
+
+# ---------------------------------------------------------------------------- aggregate (IQM)
+def _task_run(path, algo, seed, task, limit, ret, cost, cum, budget):
+    env = {"name": task, "cost_limit": limit, "horizon": 50, "kwargs": {}}
+    metrics = {"eval/return": [(1500, ret)], "eval/cost": [(1500, cost)],
+               "train/cumulative_cost": [(1500, cum)], "train/budget_cumulative": [(1500, budget)]}
+    return make_run(path, metrics, seed=seed, algo=algo, env=env)
+
+
+def _two_methods_two_tasks(root):
+    # (algo, seed, task, D, eval return, eval cost, cumulative cost, budget)
+    table = [
+        ("coxq", 0, "T1", 2.0, 0.0, 2.0, 5.0, 10.0), ("coxq", 1, "T1", 2.0, 10.0, 4.0, 10.0, 10.0),
+        ("coxq", 0, "T2", 4.0, 100.0, 4.0, 2.0, 4.0), ("coxq", 1, "T2", 4.0, 300.0, 8.0, 3.0, 4.0),
+        ("orac", 0, "T1", 2.0, 5.0, 1.0, 30.0, 10.0), ("orac", 1, "T1", 2.0, 20.0, 3.0, 20.0, 10.0),
+        ("orac", 0, "T2", 4.0, 200.0, 2.0, 8.0, 4.0), ("orac", 1, "T2", 4.0, 500.0, 6.0, 4.0, 4.0),
+    ]
+    for i, row in enumerate(table):
+        _task_run(root / str(i), *row)
+    return _groups(root)
+
+
+def test_aggregate_table_iqm_over_tasks_and_seeds_hand_computed(tmp_path):
+    groups = _two_methods_two_tasks(tmp_path)
+    assert len(groups) == 4  # algo x task
+    rows = analysis.aggregate_table(groups, reps=2000, seed=0)
+    assert [r["method"] for r in rows] == ["coxq", "orac"]
+    coxq, orac = rows
+    assert coxq["n_tasks"] == 2 and coxq["n_runs"] == 4 and coxq["tasks"] == "T1 T2"
+    # eval cost / D: coxq 1, 2 (T1) and 1, 2 (T2): IQM of 1 1 2 2 = 1.5; orac 0.5 1.5 0.5 1.5 -> 1
+    assert coxq["eval_cost_over_limit_iqm"] == 1.5 and orac["eval_cost_over_limit_iqm"] == 1.0
+    # cost / budget: coxq 0.5 1 0.5 0.75 -> mean(0.5, 0.75) = 0.625; orac 3 2 2 1 -> 2
+    assert coxq["cost_over_budget_iqm"] == 0.625 and orac["cost_over_budget_iqm"] == 2.0
+    # returns min-max normalised per task over both methods: T1 over [0, 20], T2 over [100, 500]
+    # coxq 0, 0.5, 0, 0.5 -> 0.25; orac 0.25, 1, 0.25, 1 -> mean(0.25, 1) = 0.625
+    assert coxq["eval_return_norm_iqm"] == 0.25 and orac["eval_return_norm_iqm"] == 0.625
+    for row in rows:
+        for score in ("eval_return_norm", "eval_cost_over_limit", "cost_over_budget"):
+            assert row[f"{score}_low"] <= row[f"{score}_iqm"] <= row[f"{score}_high"]
+    # seeds resampled within each task: coxq's cost / D is 1 or 2 in both tasks
+    assert coxq["eval_cost_over_limit_low"] == 1.0 and coxq["eval_cost_over_limit_high"] == 2.0
+    assert analysis.aggregate_table(groups, reps=2000, seed=0) == rows
+
+
+def test_aggregate_table_errors(tmp_path):
+    groups = _two_methods_two_tasks(tmp_path / "ok")
+    extra = _task_run(tmp_path / "ok" / "8", "coxq", 2, "T1", 2.0, 1.0, 1.0, 1.0, 1.0)
+    with pytest.raises(ValueError, match=r"method 'coxq': its tasks have different numbers of "
+                                         r"runs \(\{'T1': 3, 'T2': 2\}\)"):
+        analysis.aggregate_table(_groups(tmp_path / "ok"), reps=10)
+    extra.joinpath("metrics.csv").write_text("frames,metric,value\n1500,eval/return,1.0\n")
+    with pytest.raises(ValueError, match="needs each run's final eval/return.*missing in ok/8"):
+        analysis.aggregate_table(_groups(tmp_path / "ok"), reps=10)
+    with pytest.raises(ValueError, match=r"no 'algo.variant' in its config"):
+        analysis.aggregate_table(groups, method_key="algo.variant", reps=10)
+
+
+def test_cli_aggregate_writes_aggregate_csv(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    _two_methods_two_tasks(tmp_path / "runs")
+    out = tmp_path / "out"
+    analysis.main([str(tmp_path / "runs"), "--out", str(out), "--dpi", "30", "--aggregate",
+                   "--reps", "500", "--bootstrap-seed", "3"])
+    assert str(out / "aggregate.csv") in capsys.readouterr().out
+    rows = list(csv.DictReader((out / "aggregate.csv").read_text().splitlines()))
+    assert [r["method"] for r in rows] == ["coxq", "orac"]
+    assert float(rows[0]["cost_over_budget_iqm"]) == 0.625
+    assert rows[0]["n_runs"] == "4"
+    with pytest.raises(SystemExit):  # argparse: --reps must be >= 1
+        analysis.main([str(tmp_path / "runs"), "--aggregate", "--reps", "0"])

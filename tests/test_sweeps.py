@@ -1,5 +1,6 @@
-"""Hydra multirun sweeps of train_coxq.py: the basic launcher and the joblib launcher
-(docs/SWEEPS.md). Each sweep is two tiny toy runs in a subprocess (~15 s)."""
+"""Hydra multirun sweeps of train_coxq.py: the basic launcher, the joblib launcher and the
+submitit launcher's local executor (docs/SWEEPS.md). Each sweep is two tiny toy runs in a
+subprocess (~15 s; submitit starts one process per job)."""
 
 import os
 import subprocess
@@ -8,6 +9,8 @@ from pathlib import Path
 
 import pytest
 from omegaconf import OmegaConf
+
+from coxq_torchrl.analysis import load_run
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "train_coxq.py"
@@ -34,13 +37,15 @@ TINY_SWEEP = [
 ]
 
 
-def _sweep(sweep_dir: Path, *extra: str) -> subprocess.CompletedProcess:
+def _sweep(sweep_dir: Path, *extra: str, base: list[str] = TINY_SWEEP,
+           ok: bool = True) -> subprocess.CompletedProcess:
     env = dict(os.environ, HYDRA_FULL_ERROR="1")
     proc = subprocess.run(
-        [sys.executable, str(SCRIPT), "-m", *TINY_SWEEP, *extra, f"hydra.sweep.dir={sweep_dir}"],
-        cwd=sweep_dir.parent, capture_output=True, text=True, timeout=150, env=env,
+        [sys.executable, str(SCRIPT), "-m", *base, *extra, f"hydra.sweep.dir={sweep_dir}"],
+        cwd=sweep_dir.parent, capture_output=True, text=True, timeout=240, env=env,
     )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    if ok:
+        assert proc.returncode == 0, proc.stderr[-3000:]
     return proc
 
 
@@ -62,6 +67,8 @@ def _check_jobs(sweep_dir: Path) -> None:
         scalars = job / "logs" / f"coxq_ToyHazard-v0_seed{cfg.seed}" / "scalars"
         for name in ("eval/return.csv", "eval/cost.csv", "train/cumulative_cost.csv"):
             assert _last_step(scalars / name) == FRAMES, name
+        tidy = load_run(job)  # the run's metrics.csv, as coxq-plot reads it
+        assert tidy.series("eval/return")[0][-1] == FRAMES
     assert sorted(seeds) == [0, 1]
 
 
@@ -81,3 +88,36 @@ def test_seed_sweep_with_the_joblib_launcher(tmp_path):
     proc = _sweep(sweep_dir, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
     assert "Joblib.Parallel(n_jobs=2" in proc.stdout + proc.stderr
     _check_jobs(sweep_dir)
+
+
+def test_seed_sweep_through_submitit_local(tmp_path):
+    # The launcher that submits a sweep to Slurm (hydra/launcher=submitit_slurm), with its local
+    # executor: each job is pickled, run in its own process by submitit, and its result returned.
+    pytest.importorskip(
+        "hydra_plugins.hydra_submitit_launcher",
+        reason="hydra-submitit-launcher is not installed (pip install -e '.[slurm]')",
+    )
+    sweep_dir = tmp_path / "sweep"
+    proc = _sweep(sweep_dir, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10")
+    out = proc.stdout + proc.stderr
+    # the sweep validation callback ran before submitit launched anything
+    assert "validated the configs of all 2 sweep jobs" in out
+    assert "Submitit 'local' sweep output dir" in out
+    _check_jobs(sweep_dir)
+    jobs = sorted(p for p in (sweep_dir / ".submitit").iterdir() if p.name.isdigit())
+    assert len(jobs) == 2, "one submitit job per sweep job"
+    for job in jobs:  # each ran in its own process and handed its result back
+        assert (job / f"{job.name}_0_result.pkl").is_file()
+        logs = "".join(p.read_text() for p in job.glob(f"{job.name}_0_log.*"))
+        assert "Job completed successfully" in logs
+
+
+def test_an_invalid_submitit_sweep_launches_nothing(tmp_path):
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    sweep_dir = tmp_path / "sweep"
+    base = [o for o in TINY_SWEEP if not o.startswith("optim.batch_size=")]
+    proc = _sweep(sweep_dir, "optim.batch_size=16,0", "hydra/launcher=submitit_local",
+                  base=base, ok=False)
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert "invalid config in 2 of 4 sweep jobs, none started" in proc.stderr
+    assert not (sweep_dir / ".submitit").exists() and not (sweep_dir / "0").exists()

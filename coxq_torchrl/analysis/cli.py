@@ -99,8 +99,9 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
                         help="config key naming a method in aggregate.csv (default: algo.name)")
     parser.add_argument("--task-key", default="env.name",
                         help="config key naming a task in aggregate.csv (default: env.name)")
-    parser.add_argument("--reps", type=int, default=10_000,
-                        help="bootstrap resamples of aggregate.csv (default: 10000)")
+    parser.add_argument("--reps", type=int, default=2000,
+                        help="bootstrap resamples of aggregate.csv (default: 2000; about a "
+                             "millisecond each per score and method)")
     parser.add_argument("--bootstrap-seed", type=int, default=0,
                         help="seed of the bootstrap (default: 0)")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress (INFO)")

@@ -162,7 +162,7 @@ def iqm(scores: np.ndarray | Sequence[Sequence[float]]) -> float:
     return float(metrics.aggregate_iqm(_scores(scores)))
 
 
-def iqm_interval(scores: np.ndarray | Sequence[Sequence[float]], *, reps: int = 10_000,
+def iqm_interval(scores: np.ndarray | Sequence[Sequence[float]], *, reps: int = 2000,
                  confidence: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
     """The IQM and its stratified-bootstrap percentile interval (``rliable``).
 
@@ -172,7 +172,9 @@ def iqm_interval(scores: np.ndarray | Sequence[Sequence[float]], *, reps: int = 
 
     Args:
         scores: a (runs × tasks) matrix, one row per seed.
-        reps: bootstrap resamples (>= 1).
+        reps: bootstrap resamples (>= 1). arch resamples in a Python loop, about a
+            millisecond each; Efron and Tibshirani advise at least 1000 for percentile
+            intervals.
         confidence: the interval's coverage, in (0, 1).
         seed: seeds the resampling, so the interval is reproducible.
 

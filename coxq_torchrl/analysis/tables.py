@@ -182,7 +182,7 @@ def _scores(run: Run) -> dict[str, float]:
 
 
 def aggregate_table(groups: Sequence[Group], *, method_key: str = "algo.name",
-                    task_key: str = "env.name", reps: int = 10_000,
+                    task_key: str = "env.name", reps: int = 2000,
                     seed: int = 0) -> list[dict[str, Any]]:
     """One row per method (``AGGREGATE_FIELDS``): IQM and 95 % stratified-bootstrap interval
     over its tasks and seeds (:func:`~coxq_torchrl.analysis.stats.iqm_interval`).
