@@ -4,6 +4,10 @@
 #   PYTHON=...  the interpreter (default .venv/bin/python)
 #   JOBS=N      jobs at a time (default 1; each uses threads=1, i.e. one core)
 #   SKIP_COMPUTE=1  skip step 4 (the throughput benchmark; run it on an otherwise idle machine)
+#   LAUNCHER="..."  hydra launcher overrides instead of joblib's (JOBS is then unused), e.g.
+#                   each sweep as a Slurm job array (docs/SWEEPS.md):
+#                   LAUNCHER="hydra/launcher=submitit_slurm hydra.launcher.partition=<partition>
+#                   hydra.launcher.timeout_min=120"
 # With JOBS=1 this takes about 3.5 h on one core: Hopper 12 runs x 10-15 min, toy 40 runs x
 # 20-40 s, and step 5's six-algorithm toy comparison (20 runs x 25-95 s, CAL and CPPO-PID 10
 # runs x 30-60 s, docs/RESULTS.md §6).
@@ -20,7 +24,11 @@ mkdir -p "$OUT"
 mkdir -p docs/results
 PYTHON="$PY" bash benchmarks/versions.sh | tee "$OUT/versions.txt" docs/results/versions.txt
 
-LAUNCH=(hydra/launcher=joblib "hydra.launcher.n_jobs=$JOBS")
+if [[ -n "${LAUNCHER:-}" ]]; then
+    read -ra LAUNCH <<< "$LAUNCHER"
+else
+    LAUNCH=(hydra/launcher=joblib "hydra.launcher.n_jobs=$JOBS")
+fi
 COMMON=(checkpoint.every_frames=0 progress_bar=false threads=1)
 
 # 1. Ablation on Safe Velocity (SafetyHopperVelocity-v1, the default env) at a reduced budget:

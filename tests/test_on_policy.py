@@ -295,11 +295,12 @@ def test_script_smoke_on_mujoco(tmp_path):
 
 
 def _scalars(run_dir):
+    """metrics.csv's rows per metric (a resume cuts it back to the checkpoint's frame)."""
     out = {}
-    for path in Path(run_dir, "logs").rglob("*.csv"):
-        name = str(path).split("scalars/")[1][: -len(".csv")]
+    for line in Path(run_dir, "metrics.csv").read_text().splitlines()[1:]:
+        name = line.split(",")[1]
         if not name.startswith("time/"):  # wall-clock timings differ between runs
-            out[name] = path.read_text()
+            out.setdefault(name, []).append(line)
     return out
 
 

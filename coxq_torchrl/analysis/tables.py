@@ -189,10 +189,10 @@ def aggregate_table(groups: Sequence[Group], *, method_key: str = "algo.name",
 
     Each run gives three scale-free scores, so that tasks can be pooled:
     ``eval_return_norm`` (its final eval return, min-max normalised per task over every run of
-    that task in ``groups``: 0 the task's worst run, 1 its best), ``eval_cost_over_limit``
-    (final eval cost / D) and ``cost_over_budget`` (final cumulative collection cost / the
-    budget D × episodes). A method's runs form a (seeds × tasks) matrix, runs of a task in
-    seed order; every task of a method needs the same number of runs.
+    that task in ``groups``: 0 the task's worst run, 1 its best, 1 when all are equal),
+    ``eval_cost_over_limit`` (final eval cost / D) and ``cost_over_budget`` (final cumulative
+    collection cost / the budget D × episodes). A method's runs form a (seeds × tasks) matrix,
+    runs of a task in seed order; every task of a method needs the same number of runs.
 
     Args:
         groups: from :func:`~coxq_torchrl.analysis.grouping.group_runs`.
@@ -217,8 +217,8 @@ def aggregate_table(groups: Sequence[Group], *, method_key: str = "algo.name",
         for m, tasks in cells.items() for t, runs in tasks.items() for r in runs])
     bad = frame[frame[["eval_return", *AGGREGATE_SCORES[1:]]].isna().any(axis=1)]
     if len(bad):
-        raise ValueError("aggregate.csv needs each run's final eval/return, eval/cost, cost "
-                         "limit and budget; missing in "
+        raise ValueError("aggregate.csv needs each run's final eval/return, eval/cost, a "
+                         "nonzero cost limit D and budget; missing in "
                          + ", ".join(_run_name(r) for r in bad["run"]))
     by_task = frame.groupby("task")["eval_return"]
     low, span = by_task.transform("min"), by_task.transform("max") - by_task.transform("min")
