@@ -198,6 +198,34 @@ def test_multiprocess_collection_with_weight_sync(tmp_path):
     assert rows, "the exploration module ran in the worker processes"
 
 
+def test_collector_workers_share_one_delta_logged_and_checkpointed(tmp_path):
+    # Each worker env used to adapt its own δ while the main process logged and checkpointed
+    # a budget that never saw a transition (cox/delta stayed at e).
+    cfg = tiny("coxq", "collector.workers=2", "collector.frames_per_batch=4", "frames=200",
+               "logger.backend=", "eval.every_frames=0", "algo.exploration.budget.lr=1e-2")
+    trainer = Trainer(cfg, tmp_path)
+    try:
+        history = trainer.run()
+    finally:
+        trainer.close()
+    deltas = {row["frames"]: row["cox/delta"] for row in history if "cox/delta" in row}
+    init = cfg["algo"]["exploration"]["budget"]["delta_init"]
+    assert deltas[40] == pytest.approx(init, abs=1e-12)  # warm-up: δ frozen
+    assert all(abs(d - init) > 1e-3 for f, d in deltas.items() if f > 40)
+    budget = trainer._budget
+    # One adaptation: the main budget saw every transition, one Adam step after the warm-up.
+    assert budget.collected == 200 and budget._adam_t.item() == 200 - 40
+    assert deltas[200] == budget.delta
+    resumed = Trainer(tiny("coxq", "collector.workers=2", "collector.frames_per_batch=4",
+                           "frames=240", "logger.backend=", "eval.every_frames=0",
+                           "algo.exploration.budget.lr=1e-2", f"checkpoint.resume={tmp_path}"),
+                      tmp_path / "unused")
+    try:
+        assert resumed._budget.delta == budget.delta and resumed._budget.collected == 200
+    finally:
+        resumed.close()
+
+
 def test_compiled_update_runs(tmp_path):
     trainer = Trainer(tiny("coxq", "optim.compile=true", "frames=120", "logger.backend=",
                            "eval.every_frames=0"), tmp_path)

@@ -60,6 +60,7 @@ from torchrl.data import Composite
 from torchrl.envs import EnvBase
 from torchrl.envs.libs.dm_control import DMControlWrapper
 
+from coxq_torchrl import _compat
 from coxq_torchrl.envs.cost_info import CostInfoReader
 from coxq_torchrl.envs.registry import register_family
 
@@ -207,11 +208,11 @@ class SafeDMControlWrapper(DMControlWrapper):
     @property
     def physics(self) -> control.Physics:
         """The dm-control ``Physics`` being simulated (e.g. to inspect or set its state)."""
-        return self._env.physics
+        return _compat.wrapped_env(self).physics
 
     def speed(self) -> float:
         """The task's speed in the current physics state (what the last step's cost used)."""
-        return float(self._speed_fn(self._env.physics))
+        return float(self._speed_fn(_compat.wrapped_env(self).physics))
 
     def _make_specs(self, env: control.Environment) -> None:
         super()._make_specs(env)
@@ -236,7 +237,7 @@ class SafeDMControlWrapper(DMControlWrapper):
         return self._rename(obs), {**info, "cost": 0.0}
 
     def __repr__(self) -> str:
-        task = type(self._env.task).__name__
+        task = type(_compat.wrapped_env(self).task).__name__
         return f"{type(self).__name__}(task={task}, threshold={self.threshold})"
 
 

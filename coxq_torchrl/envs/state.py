@@ -19,6 +19,8 @@ from typing import Any
 
 from torchrl.envs import EnvBase, GymWrapper, SerialEnv, TransformedEnv
 
+from coxq_torchrl import _compat
+
 __all__ = ["UnsupportedEnvState", "get_env_state", "set_env_state"]
 
 
@@ -41,10 +43,7 @@ def _gym_state(gym_env) -> dict[str, Any]:
     # The whole MjData, not just (qpos, qvel): gymnasium's envs read derived quantities such
     # as body positions that MuJoCo computed before the last integration step.
     physics = copy.deepcopy(base.data)
-    counters = {
-        i: {k: getattr(layer, k) for k in ("_elapsed_steps", "_has_reset") if hasattr(layer, k)}
-        for i, layer in enumerate(layers)
-    }
+    counters = {i: _compat.gym_counters(layer) for i, layer in enumerate(layers)}
     state = {
         "physics": physics,
         "np_random": copy.deepcopy(base.np_random.bit_generator.state),
@@ -65,8 +64,7 @@ def _set_gym_state(gym_env, state: dict[str, Any]) -> None:
     mujoco.mj_copyData(base.data, base.model, state["physics"])
     base.np_random.bit_generator.state = copy.deepcopy(state["np_random"])
     for i, values in state["counters"].items():
-        for key, value in values.items():
-            setattr(layers[i], key, value)
+        _compat.set_gym_counters(layers[i], values)
     if "task" in state:
         base.set_task_state(copy.deepcopy(state["task"]))
 
@@ -76,12 +74,11 @@ def get_env_state(env: EnvBase) -> dict[str, Any]:
     if isinstance(env, TransformedEnv):
         return {"base": get_env_state(env.base_env)}
     if isinstance(env, SerialEnv):
-        # SerialEnv keeps its copies in `_envs` (no public accessor in TorchRL 0.15).
-        return {"copies": [get_env_state(e) for e in env._envs]}
+        return {"copies": [get_env_state(e) for e in _compat.serial_env_copies(env)]}
     if hasattr(env, "get_state") and callable(env.get_state):
         return {"native": env.get_state()}
     if isinstance(env, GymWrapper):
-        return {"gym": _gym_state(env._env)}
+        return {"gym": _gym_state(_compat.wrapped_env(env))}
     raise UnsupportedEnvState(
         f"cannot capture the simulator state of {type(env).__name__}; supported: make_env's "
         f"TransformedEnv/SerialEnv of ToyHazard, SpeedLimit* or gymnasium MuJoCo tasks."
@@ -93,13 +90,14 @@ def set_env_state(env: EnvBase, state: dict[str, Any]) -> None:
     if isinstance(env, TransformedEnv):
         return set_env_state(env.base_env, state["base"])
     if isinstance(env, SerialEnv):
-        if not env.is_closed and len(env._envs) == len(state["copies"]):
-            for sub, sub_state in zip(env._envs, state["copies"], strict=True):
+        copies = [] if env.is_closed else _compat.serial_env_copies(env)
+        if len(copies) == len(state["copies"]):
+            for sub, sub_state in zip(copies, state["copies"], strict=True):
                 set_env_state(sub, sub_state)
             return None
         raise ValueError("the SerialEnv must be started and have as many copies as the snapshot.")
     if "native" in state:
         return env.set_state(state["native"])
     if "gym" in state:
-        return _set_gym_state(env._env, state["gym"])
+        return _set_gym_state(_compat.wrapped_env(env), state["gym"])
     raise UnsupportedEnvState(f"snapshot keys {sorted(state)} do not fit {type(env).__name__}.")

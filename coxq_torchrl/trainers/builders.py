@@ -13,22 +13,19 @@ from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, mak
 from coxq_torchrl.objectives import CALLoss, SACLagLoss, TQCCostLoss, episodic_to_q_limit
 from coxq_torchrl.transforms import CostRecentBudget
 from coxq_torchrl.transforms.observation_norm import (
-    RenormalizeObservation,
     add_observation_norm,
     find_observation_norm,
-    stored_keys,
     sync_observation_norm,
 )
 
 __all__ = [
     "cost_limit_q",
     "make_train_env",
+    "TrainEnvFactory",
     "make_eval_env",
     "make_loss",
     "make_policy",
     "make_optimizers",
-    "replay_transform",
-    "stored_keys",
     "sync_observation_norm",
 ]
 
@@ -43,9 +40,12 @@ def cost_limit_q(cfg: dict[str, Any]) -> float:
     return episodic_to_q_limit(env["cost_limit"], env["horizon"], env["gamma"])
 
 
-def make_train_env(cfg: dict[str, Any], seed: int | None = None) -> TransformedEnv:
+def make_train_env(
+    cfg: dict[str, Any], seed: int | None = None, *, with_budget: bool = True
+) -> TransformedEnv:
     """The collection env: ``num_envs`` copies, the running observation normalisation when
-    ``env.normalize_observations``, and ``CostRecentBudget`` when enabled."""
+    ``env.normalize_observations``, and ``CostRecentBudget`` when enabled (and ``with_budget``: the
+    envs of collector workers have none, their δ is the main process's)."""
     env_cfg, col = cfg["env"], cfg["collector"]
     env = make_env(
         env_cfg["name"],
@@ -57,10 +57,10 @@ def make_train_env(cfg: dict[str, Any], seed: int | None = None) -> TransformedE
     if env_cfg["normalize_observations"]:
         add_observation_norm(env)
     budget = cfg["algo"]["exploration"]["budget"]
-    if budget["enabled"]:
+    if with_budget and budget["enabled"]:
         # δ stays at its init through the uniform-random warm-up (no δ step before learning
-        # starts); each collector worker sees its share of the warm-up frames.
-        warmup = -(-col["warmup_frames"] // max(1, col["workers"]))
+        # starts); with collector workers the main process's budget sees every frame.
+        warmup = col["warmup_frames"]
         # Outermost, so that its window spans every env of the batch.
         env.append_transform(
             CostRecentBudget(
@@ -79,6 +79,17 @@ def make_train_env(cfg: dict[str, Any], seed: int | None = None) -> TransformedE
             )
         )
     return env
+
+
+class TrainEnvFactory:
+    """Picklable train-env constructor for collector workers (one seed per worker; no
+    ``CostRecentBudget``: the workers' δ is the main process's)."""
+
+    def __init__(self, cfg: dict[str, Any], seed: int) -> None:
+        self.cfg, self.seed = cfg, seed
+
+    def __call__(self) -> TransformedEnv:
+        return make_train_env(self.cfg, seed=self.seed, with_budget=False)
 
 
 def make_eval_env(cfg: dict[str, Any]) -> TransformedEnv:
@@ -108,12 +119,6 @@ def observation_norm_stats(env: TransformedEnv) -> dict[str, torch.Tensor] | Non
         "loc": norm.loc["observation"].detach().cpu().clone(),
         "scale": norm.scale["observation"].detach().cpu().clone(),
     }
-
-
-def replay_transform(train_env: TransformedEnv) -> RenormalizeObservation | None:
-    """The replay buffer's sample transform: observations renormalised with the live stats."""
-    norm = find_observation_norm(train_env)
-    return None if norm is None else RenormalizeObservation(norm)
 
 
 def make_loss(cfg: dict[str, Any], env: TransformedEnv, device: torch.device):

@@ -31,6 +31,8 @@ from typing import Any
 
 import torch
 
+from coxq_torchrl import _compat
+
 __all__ = [
     "CheckpointError",
     "checkpoint_dirs",
@@ -227,10 +229,10 @@ def load_replay(replay, ckpt: str | Path) -> bool:
         copy = Path(tmp) / "replay"
         shutil.copytree(src, copy)
         replay.loads(copy)
-        storage = replay.storage._storage
+        storage = _compat.replay_inner_storage(replay)
         # A storage that still maps the temporary files would lose them below.
         if hasattr(storage, "is_memmap") and storage.is_memmap():
             saved = getattr(storage, "saved_path", None)
             if saved is not None and Path(saved).is_relative_to(tmp):
-                replay.storage._storage = storage.clone()
+                _compat.set_replay_inner_storage(replay, storage.clone())
     return True

@@ -27,9 +27,44 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["evaluate_run", "main", "summarise_episodes", "table"]
+__all__ = ["evaluate_episodes", "evaluate_run", "main", "summarise_episodes", "table"]
 
 log = logging.getLogger("coxq_torchrl.evaluate")
+
+
+def evaluate_episodes(env, policy, *, horizon: int, seed: int) -> dict[str, float]:
+    """Mean return, cost and length of one deterministic episode per copy of a batched ``env``.
+
+    What the trainer's periodic evaluation runs: ``env`` (``k`` copies) is seeded with ``seed``
+    and rolled out for ``horizon`` steps from fresh resets under
+    ``ExplorationType.DETERMINISTIC``; each copy's first episode counts (every episode ends by
+    the horizon). Returns ``{"eval/return", "eval/cost", "eval/episode_length"}``.
+
+    Examples:
+        >>> from coxq_torchrl.envs import make_env
+        >>> from coxq_torchrl.modules import make_tanh_normal_actor
+        >>> env = make_env("ToyHazard-v0", num_envs=2)
+        >>> actor = make_tanh_normal_actor(6, env.action_spec_unbatched, num_cells=[8])
+        >>> out = evaluate_episodes(env, actor, horizon=50, seed=0)
+        >>> sorted(out), out["eval/episode_length"] <= 50
+        (['eval/cost', 'eval/episode_length', 'eval/return'], True)
+    """
+    import torch
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    env.set_seed(seed)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = env.rollout(horizon, policy, break_when_any_done=False)
+    k = env.batch_size.numel()
+    td = td.reshape(k, -1)
+    done = td.get(("next", "done")).squeeze(-1)
+    first = torch.where(done.any(-1), done.float().argmax(-1), done.shape[-1] - 1)
+    rows = torch.arange(k)
+    return {
+        "eval/return": td.get(("next", "episode_reward"))[rows, first].mean().item(),
+        "eval/cost": td.get(("next", "episode_cost"))[rows, first].mean().item(),
+        "eval/episode_length": (first + 1).float().mean().item(),
+    }
 
 
 def _run_config(run_dir: str | Path) -> dict[str, Any]:

@@ -26,9 +26,9 @@ import torch
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
-from torchrl.envs.utils import ExplorationType
 from torchrl.modules import IndependentNormal
 
+from coxq_torchrl.collectors import make_collector
 from coxq_torchrl.modules.ppo_networks import make_ppo_networks
 from coxq_torchrl.objectives.pid_lagrangian import PIDLagrangian
 from coxq_torchrl.objectives.ppo_lag import PPOLagLoss
@@ -188,16 +188,12 @@ class OnPolicyTrainer(Trainer):
     def _make_collector(self) -> Collector:
         cfg = self.cfg
         self._frames_per_batch = cfg["collector"]["frames_per_batch"]
-        return Collector(
+        return make_collector(
             self.train_env,
             self.actor,
             frames_per_batch=cfg["collector"]["frames_per_batch"],
             total_frames=cfg["frames"] - self.frames,
-            exploration_type=ExplorationType.RANDOM,
-            policy_device=self.device,
-            storing_device="cpu",
-            env_device="cpu",
-            auto_register_policy_transforms=False,
+            device=self.device,
         )
 
     def _learn(self, batch: TensorDictBase, collector) -> None:

@@ -7,40 +7,31 @@ term, the exploration module shifts actions, ``CostRecentBudget`` adapts δ, Tor
 
 from __future__ import annotations
 
-import copy
 import logging
 import math
-import random
 import shutil
 import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector, MultiSyncCollector
-from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.envs.batched_envs import BatchedEnvBase
-from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.data import TensorDictReplayBuffer
 from torchrl.record.loggers import get_logger
-from torchrl.weight_update import SharedMemWeightSyncScheme
 
-from coxq_torchrl.envs.state import UnsupportedEnvState, get_env_state, set_env_state
+from coxq_torchrl.collectors import make_collector, make_replay_buffer
 from coxq_torchrl.trainers import builders
-from coxq_torchrl.trainers.checkpoint import (
-    latest_checkpoint,
-    load_checkpoint_state,
-    load_replay,
-    save_checkpoint,
-)
+from coxq_torchrl.trainers.checkpoint import latest_checkpoint, load_checkpoint_state
 from coxq_torchrl.trainers.config import validate_config
+from coxq_torchrl.trainers.evaluate import evaluate_episodes
 from coxq_torchrl.trainers.guards import TrainingDiverged, check_update, collection_error
 from coxq_torchrl.trainers.metrics import MAY_BE_UNDEFINED, METRICS, TrainMetrics, loss_metrics
 from coxq_torchrl.trainers.progress import make_progress_bar, restart_rate
 from coxq_torchrl.trainers.resume import resume_config
 from coxq_torchrl.trainers.signals import Interrupted, StopOnSignal
+from coxq_torchrl.trainers.state import ResumableTrainer
 from coxq_torchrl.transforms import CostRecentBudget, NonFiniteSignalError
 from coxq_torchrl.utils import seed_everything
 
@@ -49,8 +40,13 @@ __all__ = ["Trainer"]
 log = logging.getLogger(__name__)
 
 
-class Trainer:
+class Trainer(ResumableTrainer):
     """Train COX-Q (or a variant) as one config describes it.
+
+    The loop: collect a batch (:func:`~coxq_torchrl.collectors.make_collector`), store what the
+    loss reads (:func:`~coxq_torchrl.collectors.make_replay_buffer`), update, sync the
+    collector workers' weights (and δ), then log, evaluate and checkpoint on their cadences.
+    Checkpoint state and resume: :class:`~coxq_torchrl.trainers.state.ResumableTrainer`.
 
     Args:
         cfg: a composed config (``coxq_torchrl/configs/config.yaml`` and its groups);
@@ -128,41 +124,22 @@ class Trainer:
         self.cost_limit_q = builders.cost_limit_q(cfg)
         self.utd_carry = 0.0
         self._grad_step = self._make_grad_step()
-        self._budget = self._find_budget()
+        transforms = self.train_env.transform
+        self._budget = next((t for t in transforms if isinstance(t, CostRecentBudget)), None)
 
     def _make_replay(self) -> TensorDictReplayBuffer:
-        size = self.cfg["replay"]["size"] or self.cfg["frames"]
-        if self._resume_state is not None:
-            saved = self._resume_state["replay_capacity"]
-            if self.cfg["replay"]["size"] not in (None, saved):
-                raise ValueError(
-                    f"replay.size={self.cfg['replay']['size']} differs from the checkpoint's "
-                    f"buffer capacity {saved}; resume with replay.size=null or {saved}."
-                )
-            if size != saved:
-                log.warning(
-                    "resumed run keeps the checkpoint's replay capacity %d (frames=%d)",
-                    saved, self.cfg["frames"],
-                )
-            size = saved
+        size = self._replay_capacity()
+        scratch = None
         if self.cfg["replay"]["memmap"]:
             scratch = self.run_dir / "replay_memmap"
             # Scratch space only: a resumed run reloads the buffer from its checkpoint copy.
             shutil.rmtree(scratch, ignore_errors=True)
-            storage = LazyMemmapStorage(size, scratch_dir=scratch)
-        else:
-            storage = LazyTensorStorage(size)
-        return TensorDictReplayBuffer(
-            storage=storage,
-            batch_size=self.cfg["optim"]["batch_size"],
-            transform=builders.replay_transform(self.train_env),
+        # Only what the loss reads: no exploration diagnostics, no (shifted) loc/scale (raw
+        # observations when they are normalised: the buffer renormalises on sampling).
+        return make_replay_buffer(
+            size, self.cfg["optim"]["batch_size"], keys=self.loss.in_keys,
+            memmap_dir=scratch, env=self.train_env,
         )
-
-    def _find_budget(self) -> CostRecentBudget | None:
-        for t in self.train_env.transform:
-            if isinstance(t, CostRecentBudget):
-                return t
-        return None
 
     def _make_logger(self):
         lcfg = self.cfg["logger"]
@@ -189,108 +166,22 @@ class Trainer:
             return torch.compile(grad_step, dynamic=False)
         return grad_step
 
-    def _make_collector(self):
+    def _make_collector(self) -> Collector | MultiSyncCollector:
         cfg, col = self.cfg, self.cfg["collector"]
         remaining = cfg["frames"] - self.frames
         fpb = min(col["frames_per_batch"], max(remaining, col["num_envs"]))
         self._frames_per_batch = fpb
-        common = dict(
-            frames_per_batch=fpb,
-            total_frames=remaining,
-            init_random_frames=max(0, col["warmup_frames"] - self.frames),
-            exploration_type=ExplorationType.RANDOM,
-            policy_device=self.device,
-            storing_device="cpu",
-            env_device="cpu",
-        )
+        env = self.train_env
         if col["workers"]:
-            env_fns = [
-                _EnvFactory(cfg, cfg["seed"] + 1000 * (i + 1)) for i in range(col["workers"])
-            ]
-            # Atomic weight sync: workers see new critics, λ and actor only when
-            # update_policy_weights_() is called (after each batch's updates), never a mix.
-            schemes = {"policy": SharedMemWeightSyncScheme(atomic=True)}
-            return MultiSyncCollector(
-                env_fns, self.policy, weight_sync_schemes=schemes, **common
-            )
-        # The policy needs no extra env transforms (it reads observations and cox_delta).
-        return Collector(
-            self.train_env, self.policy, auto_register_policy_transforms=False, **common
+            # The workers' envs have no budget of their own: δ is this process's budget,
+            # adapted from every batch and sent to the workers with the weights.
+            seeds = [cfg["seed"] + 1000 * (i + 1) for i in range(col["workers"])]
+            env = [builders.TrainEnvFactory(cfg, seed) for seed in seeds]
+        return make_collector(
+            env, self.policy, frames_per_batch=fpb, total_frames=remaining,
+            init_random_frames=max(0, col["warmup_frames"] - self.frames),
+            workers=col["workers"], budget=self._budget, device=self.device,
         )
-
-    # ------------------------------------------------------------------ state
-    def state_dict(self, collector) -> dict[str, Any]:
-        """Everything an exact resume needs, except the replay buffer (saved beside it)."""
-        env_state, carrier = None, None
-        base = self.train_env.base_env
-        # The collector closes the env after its last batch; a closed batched env has no
-        # copies left to read (the final checkpoint then resumes with fresh episodes).
-        closed = isinstance(base, BatchedEnvBase) and base.is_closed
-        if not self.cfg["collector"]["workers"] and not closed:
-            try:
-                env_state = get_env_state(self.train_env)
-                carrier = getattr(collector, "_carrier", None)
-                carrier = None if carrier is None else carrier.clone()
-            except UnsupportedEnvState as err:
-                log.warning("checkpoint without env state (episodes restart on resume): %s", err)
-        return {
-            "frames": self.frames,
-            "updates": self.updates,
-            "evals": self.evals,
-            "utd_carry": self.utd_carry,
-            "replay_capacity": None if self.replay is None else self.replay.storage.max_size,
-            "loss": self.loss.state_dict(),
-            "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
-            "env_transform": self.train_env.transform.state_dict(),
-            "env_state": env_state,
-            "carrier": carrier,
-            "metrics": self.metrics.state_dict(),
-            "timers": dict(self.timers),
-            "last_eval": dict(self.last_eval),
-            "actor": {
-                "state_dict": self.actor.state_dict(),
-                "obs_dim": self.train_env.observation_spec["observation"].shape[-1],
-                "action_spec": self.train_env.action_spec_unbatched.cpu(),
-                # The actor acts on normalised observations: load_policy applies the same map.
-                "obs_norm": builders.observation_norm_stats(self.train_env),
-            },
-            "rng": {
-                "python": random.getstate(),
-                "numpy": np.random.get_state(),
-                "torch": torch.get_rng_state(),
-                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
-            },
-            "config": self.cfg,
-        }
-
-    def _load_learner_state(self, state: dict[str, Any]) -> None:
-        self.loss.load_state_dict(state["loss"])
-        for name, opt in self.optimizers.items():
-            opt.load_state_dict(state["optimizers"][name])
-        # A copy: VecNormV2 adopts the loaded tensors and updates them in place.
-        self.train_env.transform.load_state_dict(copy.deepcopy(state["env_transform"]))
-        self.frames, self.updates = state["frames"], state["updates"]
-        self.evals, self.utd_carry = state["evals"], state["utd_carry"]
-        self.metrics.load_state_dict(state["metrics"])
-        self.timers.update(state["timers"])
-        self.last_eval = dict(state.get("last_eval", {}))
-        if not load_replay(self.replay, self.resume_from):
-            log.warning("resuming without a saved replay buffer: the run will not be exact")
-
-    def _load_collector_state(self, collector, state: dict[str, Any]) -> None:
-        # After the collector's own reset: put the envs and the carried step back.
-        if state["env_state"] is not None and state["carrier"] is not None:
-            set_env_state(self.train_env, state["env_state"])
-            collector._carrier = state["carrier"]
-            # The collector's reset went through the transforms (the observation statistics
-            # count reset observations): put their checkpointed state back.
-            self.train_env.transform.load_state_dict(copy.deepcopy(state["env_transform"]))
-        rng = state["rng"]
-        random.setstate(rng["python"])
-        np.random.set_state(rng["numpy"])
-        torch.set_rng_state(rng["torch"])
-        if rng["cuda"] is not None and torch.cuda.is_available():
-            torch.cuda.set_rng_state_all(rng["cuda"])
 
     def _truncate_csv_logs(self) -> None:
         """Drop rows logged after the checkpoint, which the resumed run logs again."""
@@ -301,17 +192,15 @@ class Trainer:
 
     # ------------------------------------------------------------------ loop pieces
     def _learn(self, batch: TensorDictBase, collector) -> None:
-        """What a collected batch is used for: store it, update, sync the workers' weights."""
+        """What a collected batch is used for: store it, update, sync the workers' weights
+        (and δ)."""
         self._store(batch)
         self._update(batch.numel())
         if self.cfg["collector"]["workers"]:
             collector.update_policy_weights_()
 
     def _store(self, batch: TensorDictBase) -> None:
-        # Only what the loss reads: no exploration diagnostics, no (shifted) loc/scale.
-        # (raw observations when they are normalised: the buffer renormalises on sampling)
-        keys = builders.stored_keys(self.loss.in_keys, self.train_env)
-        self.replay.extend(batch.reshape(-1).select(*keys).to("cpu"))
+        self.replay.extend(batch)  # the buffer keeps only what the loss reads
 
     def _update(self, n_frames: int) -> None:
         batch_size = self.cfg["optim"]["batch_size"]
@@ -341,25 +230,14 @@ class Trainer:
             self.loss.project_multiplier_()
             self._last_loss = loss_metrics(out)
 
-    @torch.no_grad()
     def evaluate(self) -> dict[str, float]:
         """``eval.episodes`` deterministic episodes (one per eval-env copy), from fresh resets."""
-        env, k = self.eval_env, self.cfg["eval"]["episodes"]
-        builders.sync_observation_norm(self.train_env, env)  # frozen copy of the train stats
-        env.set_seed(self.cfg["seed"] + builders.EVAL_SEED_OFFSET + self.evals)
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
-            td = env.rollout(self.cfg["env"]["horizon"], self.actor, break_when_any_done=False)
-        td = td.reshape(k, -1)
-        done = td.get(("next", "done")).squeeze(-1)
-        # Each copy's first episode: every episode ends by the horizon (truncation).
-        first = torch.where(done.any(-1), done.float().argmax(-1), done.shape[-1] - 1)
-        rows = torch.arange(k)
+        builders.sync_observation_norm(self.train_env, self.eval_env)  # frozen train stats
+        self.last_eval = evaluate_episodes(
+            self.eval_env, self.actor, horizon=self.cfg["env"]["horizon"],
+            seed=self.cfg["seed"] + builders.EVAL_SEED_OFFSET + self.evals,
+        )
         self.evals += 1
-        self.last_eval = {
-            "eval/return": td.get(("next", "episode_reward"))[rows, first].mean().item(),
-            "eval/cost": td.get(("next", "episode_cost"))[rows, first].mean().item(),
-            "eval/episode_length": (first + 1).float().mean().item(),
-        }
         return dict(self.last_eval)
 
     def _log(self, values: dict[str, float]) -> None:
@@ -397,15 +275,6 @@ class Trainer:
             "time/updates": float(self.updates),
         })
         return values
-
-    def _checkpoint(self, collector) -> Path:
-        keep_replay = self.replay is not None and self.cfg["checkpoint"]["replay_buffer"]
-        replay = self.replay if keep_replay else None
-        self.last_checkpoint = save_checkpoint(
-            self.run_dir, self.frames, self.state_dict(collector), replay,
-            keep=self.cfg["checkpoint"]["keep"],
-        )
-        return self.last_checkpoint
 
     def _collect(self, collector):
         """The collector's batches; a non-finite env output stops training with its frame."""
@@ -536,14 +405,4 @@ class Trainer:
 def _next_multiple(frames: int, every: int) -> float:
     """The first multiple of ``every`` after ``frames`` (``inf`` for ``every == 0``: never)."""
     return (frames // every + 1) * every if every else math.inf
-
-
-class _EnvFactory:
-    """Picklable train-env constructor for multi-process collectors (one seed per worker)."""
-
-    def __init__(self, cfg: dict[str, Any], seed: int) -> None:
-        self.cfg, self.seed = cfg, seed
-
-    def __call__(self):
-        return builders.make_train_env(self.cfg, seed=self.seed)
 

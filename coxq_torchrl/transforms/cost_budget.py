@@ -98,7 +98,10 @@ class CostRecentBudget(Transform):
     ``ParallelEnv`` of copies, append it to the *outer* ``TransformedEnv`` (as
     ``env.append_transform`` does on what :func:`~coxq_torchrl.envs.make_env` returns): it then
     runs in the main process and its window spans all envs. Inside each worker it would keep a
-    separate window and δ per copy. It does not act on stored data (``forward`` raises).
+    separate window and δ per copy. For a multi-process collector, attach it to no worker env
+    and pass it to :func:`~coxq_torchrl.collectors.make_collector` (``budget=``): the main process
+    then adapts it from every collected batch (:meth:`observe`) and the policy receives δ with
+    its weights. It does not act on stored data (``forward`` raises).
 
     Args:
         cost_limit: ``d``, the budget on the Q scale (``(D / T) / (1 − γ)``), ``>= 0``.
@@ -273,6 +276,29 @@ class CostRecentBudget(Transform):
         self.frozen = False
         return self
 
+    def observe(self, costs: torch.Tensor) -> CostRecentBudget:
+        """Account transitions collected elsewhere: push ``costs`` into the window (flattened,
+        in order), then take the Adam steps they are owed, exactly as an env step of that many
+        transitions does.
+
+        This is how one δ serves several collector processes: the budget lives in the main
+        process, unattached to the workers' envs, and is fed each collected batch one time step
+        at a time (:func:`~coxq_torchrl.collectors.make_collector` does it). Returns ``self``.
+
+        Examples:
+            >>> budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=8, frozen=False)
+            >>> budget = budget.observe(torch.zeros(4, 1))  # 4 transitions under budget
+            >>> budget.window_fill, budget.collected, budget.delta > math.e
+            (4, 4, True)
+        """
+        if not isinstance(costs, torch.Tensor):
+            raise ValueError(f"costs must be a torch.Tensor, got {type(costs).__name__}.")
+        collected = costs.detach().reshape(-1)
+        if collected.numel():
+            self._push(collected)
+            self._adam_steps(self._steps_for(collected.numel()))
+        return self
+
     def clone(self) -> CostRecentBudget:
         # ``Transform.clone`` shares the buffer tensors, and this transform updates them in
         # place: give the copy its own state.
@@ -384,9 +410,7 @@ class CostRecentBudget(Transform):
         stepped = tensordict.get("_step", None) if tensordict is not None else None
         if stepped is not None and stepped.numel() == batch.numel():
             collected = collected[stepped.reshape(-1).to(collected.device)]
-        if collected.numel():
-            self._push(collected.detach())
-            self._adam_steps(self._steps_for(collected.numel()))
+        self.observe(collected)
         return self._write_delta(next_tensordict, cost.shape)
 
     def _reset(
