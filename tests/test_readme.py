@@ -1,22 +1,72 @@
-"""The README's library example runs as written (docs must not drift from the code)."""
+"""The README's agent runs as written, end to end, in every exploration mode (docs must not
+drift from the code)."""
 
+import math
 import re
 from pathlib import Path
 
+import pytest
+
+from coxq_torchrl.envs import get_task
+from coxq_torchrl.transforms import CostRecentBudget
+
 README = Path(__file__).resolve().parents[1] / "README.md"
+MODE_LINE = 'TASK, MODE = "ToyHazard-v0", "cox"'
+FRAMES_LINE = "FRAMES, WARMUP = 4000, 1000"
 
 
-def test_readme_composition_example_runs():
+def _agent_block() -> str:
     block = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)[0]
-    scope: dict = {}
+    assert MODE_LINE in block and FRAMES_LINE in block, "the README example changed shape"
+    return block
+
+
+def _run(mode: str, frames: int = 240, warmup: int = 160) -> dict:
+    block = _agent_block().replace(MODE_LINE, f'TASK, MODE = "ToyHazard-v0", "{mode}"')
+    block = block.replace(FRAMES_LINE, f"FRAMES, WARMUP = {frames}, {warmup}")
+    scope: dict = {"__name__": "readme"}
     exec(compile(block, str(README), "exec"), scope)  # noqa: S102
-    collector, loss = scope["collector"], scope["loss"]
+    return scope
+
+
+@pytest.mark.parametrize("mode", ["cox", "optimistic", "none"])
+def test_readme_agent_trains_and_evaluates(mode, capsys):
+    scope = _run(mode)
+    task = get_task("ToyHazard-v0")
+    # Task constants from the registry and the shipped config: d = (2 / 50) / (1 - 0.95).
+    assert scope["d"] == pytest.approx(task.cost_limit / task.horizon / (1 - 0.95))
+    assert scope["frames"] == 240
+    replay, loss = scope["replay"], scope["loss"]
+    assert len(replay) == 240
+    stored = set(replay.storage[:].keys(True, True)) - {"index"}
+    assert stored == set(loss.in_keys)
+    # 80 updates after the warm-up: the multiplier and the critics moved.
+    assert loss.multiplier.item() != pytest.approx(1.0)
+    evaluation = scope["evaluation"]
+    assert set(evaluation) == {"eval/return", "eval/cost", "eval/episode_length"}
+    assert all(math.isfinite(v) for v in evaluation.values())
+    assert 1 <= evaluation["eval/episode_length"] <= task.horizon
+    assert "D = 2.0" in capsys.readouterr().out
+    budget, env, policy = scope["budget"], scope["env"], scope["policy"]
+    budgets = [t for t in env.transform if isinstance(t, CostRecentBudget)]
+    if mode == "cox":
+        # δ adapted on the env, from e, only after the warm-up: one Adam step per transition.
+        assert budgets == [budget] and budget._adam_t.item() == 240 - 160
+        assert budget.delta != pytest.approx(math.e)
+    else:
+        # The library's orac and tqc_lag configs: no budget, δ fixed at e.
+        assert budget is None and budgets == [] and policy.delta == math.e
+
+
+def test_readme_batches_carry_the_exploration_diagnostics():
+    scope = _run("cox", frames=128, warmup=128)
+    collector = scope["make_collector"](
+        scope["env"], scope["policy"], frames_per_batch=4, total_frames=4
+    )
     try:
         batch = next(iter(collector))
     finally:
         collector.shutdown()
-    out = loss(batch.reshape(-1))
-    total = sum(v for k, v in out.items() if k.startswith("loss_"))
-    total.backward()
-    assert ("cox", "shift_norm") in batch.keys(True)
-    assert batch["next", "cox_delta"].shape == batch["next", "reward"].shape
+    for name in ("eta", "cap_violated", "mgda_active", "shift_norm"):
+        assert batch["cox", name].shape == batch["next", "reward"].shape
+    assert (batch["cox", "shift_norm"] <= batch["cox_delta"] * (1 + 1e-5)).all()

@@ -71,7 +71,19 @@ class COXExplorationModule(TensorDictModuleBase):
     submodule). The written ``loc``/``scale`` are the *unshifted* ``μ_T``/``σ``, as the plain
     actor writes them, so the replay buffer never stores the shifted distribution; the shift
     is reported under ``("cox", ...)``: ``eta``, ``cap_violated``, ``mgda_active`` and
-    ``shift_norm`` (``‖μ_E − μ_T‖_{Σ⁻¹} = η‖v‖_Σ ≤ δ``), each shaped ``(*batch, 1)``.
+    ``shift_norm`` (``‖μ_E − μ_T‖_{Σ⁻¹} = η‖v‖_Σ ≤ δ``), each shaped ``(*batch, 1)``. What
+    they mean depends on the mode:
+
+    - ``"cox"``: ``eta`` is Lemma 2's step (step 4), ``cap_violated`` whether
+      ``Q_cap ≥ d_cap`` (the cap of step 3), ``mgda_active`` whether Policy-MGDA changed ``v``,
+      ``shift_norm`` the shift's length, anywhere in ``[0, δ]``.
+    - ``"optimistic"``: ``eta`` is the full step ``δ/‖v‖_Σ`` (0 where ``v = 0``), so
+      ``shift_norm`` is δ wherever ``v ≠ 0``; ``cap_violated`` whether the penalty's cost
+      value ``Q_c`` (the mean over ``Q_c^LB``'s slots) is ``≥ d`` (where ``w ≥ λ``); a
+      diagnostic only, as there is no cap; ``mgda_active`` is always ``False``.
+    - ``"none"``, and every mode under ``ExplorationType.DETERMINISTIC``: no shift; ``eta``
+      and ``shift_norm`` are 0, ``cap_violated`` and ``mgda_active`` are ``False`` (no critic is
+      evaluated, so they say nothing about the constraint).
 
     Args:
         actor: a ``ProbabilisticActor`` whose distribution is ``TanhNormal`` over ``"loc"`` and
