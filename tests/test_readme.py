@@ -6,6 +6,7 @@ import re
 from pathlib import Path
 
 import pytest
+import torch
 
 from coxq_torchrl.envs import get_task
 from coxq_torchrl.transforms import CostRecentBudget
@@ -70,3 +71,17 @@ def test_readme_batches_carry_the_exploration_diagnostics():
     for name in ("eta", "cap_violated", "mgda_active", "shift_norm"):
         assert batch["cox", name].shape == batch["next", "reward"].shape
     assert (batch["cox", "shift_norm"] <= batch["cox_delta"] * (1 + 1e-5)).all()
+
+
+def test_readme_foreign_env_recipe_gives_the_safe_env_contract():
+    text = README.read_text()
+    at = text.index("MySafeEnv-v0")
+    block = text[text.rindex("```\n", 0, at) + 4 : text.index("```", at)]
+    block = "import coxq_torchrl.envs\n" + block.replace("MySafeEnv-v0",
+                                                         "coxq/SafetySwimmerVelocity-v1")
+    scope: dict = {}
+    exec(compile(block, str(README), "exec"), scope)  # noqa: S102
+    td = scope["env"].rollout(3)
+    assert td["next", "cost"].dtype == td["next", "observation"].dtype == torch.float32
+    assert td["next", "cost"].shape == td["next", "reward"].shape
+    assert {"step_count", "episode_reward", "episode_cost"} <= set(td["next"].keys())
