@@ -77,7 +77,7 @@ def test_cost_upper_bound_uses_the_sample_std():
 def test_reward_target_is_the_clipped_double_q():
     loss = make_cal(alpha_init=0.5)
     torch.manual_seed(0)
-    target_r, _ = loss._targets(make_batch(**TERM_BATCH))
+    target_r, _ = loss.compute_target(make_batch(**TERM_BATCH))
     _, lp_next = tanh_normal(replay_eps(0, 3, 1)[0])
     # y = r + γ (1 − term)(min(3, 5) − α log π(a'|s'))
     not_term = torch.tensor([1.0, 0.0, 1.0], dtype=torch.float64)
@@ -89,7 +89,7 @@ def test_reward_target_is_the_clipped_double_q():
 
 def test_each_cost_critic_regresses_its_own_target_critic():
     loss = make_cal()
-    _, target_c = loss._targets(make_batch(**TERM_BATCH))
+    _, target_c = loss.compute_target(make_batch(**TERM_BATCH))
     assert target_c.shape == (3, 3, 1)  # (E, B, 1): one target per critic, no pooling
     # y_j = c + γ (1 − term) Q̄_c,j with Q̄_c = (2, 0, 4); no entropy term
     close(target_c[:, 0, 0], [0.0 + 1.0, 0.0, 0.0 + 2.0])

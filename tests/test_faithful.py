@@ -212,7 +212,7 @@ def test_driving_preset_reaches_the_parts_on_any_env(tmp_path):
     try:
         loss, policy = trainer.loss, trainer.policy
         assert loss.cost_limit.item() == 2.5 and loss.cost_target_clamp == (0.0, 10.0)
-        assert loss.log_lambda_min == -7.0
+        assert loss.lagrange.log_lambda_min == -7.0
         assert (policy.cost_lb_tail, policy.cost_lb_fraction, policy.reward_ub_fraction) == (
             "lower", 0.48, 0.48)
         assert trainer._budget is None and policy.delta == 3.0

@@ -243,7 +243,7 @@ def test_reward_target_drops_top_atoms_and_subtracts_entropy():
     set_small_case(loss)
     td = make_batch(**TERM_BATCH)
     torch.manual_seed(0)
-    target_r, _ = loss._targets(td)
+    target_r, _ = loss.compute_target(td)
     _, lp_next = tanh_normal(replay_eps(0, 3, 1)[0])
     # y = r + γ (1 − term)(atoms − α log π(a'|s')), atoms (1, 2) (the top 3 and 4 dropped)
     reward = torch.tensor([[1.0], [-0.5], [2.0]], dtype=torch.float64)
@@ -260,7 +260,7 @@ def test_cost_target_drops_bottom_atoms_and_has_no_entropy_term():
     set_small_case(loss)
     td = make_batch(**TERM_BATCH)
     torch.manual_seed(0)
-    target_r, target_c = loss._targets(td)
+    target_r, target_c = loss.compute_target(td)
     # y = c + γ (1 − term)·atoms, atoms (2, 3) (the bottom .5 and 1 dropped):
     #   sample 0: 0 + .5·(2, 3) = (1, 1.5);  sample 1 (terminated): (1, 1);
     #   sample 2 (truncated): .5 + .5·(2, 3) = (1.5, 2)
@@ -270,7 +270,7 @@ def test_cost_target_drops_bottom_atoms_and_has_no_entropy_term():
     # α 0.5 → 5: the cost target must not move; the reward target moves by −γ·4.5·log π.
     loss.log_alpha.data.fill_(math.log(5.0))
     torch.manual_seed(0)
-    target_r5, target_c5 = loss._targets(td)
+    target_r5, target_c5 = loss.compute_target(td)
     torch.testing.assert_close(target_c5, target_c, rtol=0, atol=0)
     _, lp_next = tanh_normal(replay_eps(0, 3, 1)[0])
     close(target_r5 - target_r, (-GAMMA * 4.5 * NOT_TERM * lp_next[:, None]).expand(3, 2), 1e-4)
@@ -281,11 +281,11 @@ def test_targets_read_target_params_not_online_ones():
     set_small_case(loss)
     td = make_batch(**TERM_BATCH)
     torch.manual_seed(0)
-    before = loss._targets(td)
+    before = loss.compute_target(td)
     set_critics(loss, "qvalue_network_params", [[50.0, 60.0], [70.0, 80.0]])
     set_critics(loss, "cost_qvalue_network_params", [[50.0, 60.0], [70.0, 80.0]])
     torch.manual_seed(0)
-    after = loss._targets(td)
+    after = loss.compute_target(td)
     for a, b in zip(before, after, strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
 
@@ -295,7 +295,7 @@ def test_steps_to_next_obs_discounts_by_gamma_power():
     set_small_case(loss)
     td = make_batch(reward=[0.0], cost=[0.0], terminated=[False])
     td["steps_to_next_obs"] = torch.tensor([[3]])
-    _, target_c = loss._targets(td)
+    _, target_c = loss.compute_target(td)
     # γ³ · (2, 3) = .125 · (2, 3)
     close(target_c, [[0.25, 0.375]])
 
@@ -315,7 +315,7 @@ def test_cost_target_action_mean_uses_tanh_loc():
         loss = make_loss(cost_target_action=mode)
         set_small_case(loss, target_r=w, target_c=w)
         torch.manual_seed(0)
-        results[mode] = loss._targets(td)
+        results[mode] = loss.compute_target(td)
     # cost: c + γ·((2, 3) + shift), shift from the deterministic action in "mean" mode
     close(results["mean"][1], cost + GAMMA * (torch.tensor([2.0, 3.0]) + s_mean))
     close(results["sample"][1], cost + GAMMA * (torch.tensor([2.0, 3.0]) + s_sample))
@@ -515,10 +515,10 @@ def test_log_multiplier_loss_gradient_and_step_direction(cost_limit, grows):
     slack = cost_limit - Q_C_CVAR  # d − mean Q_c^CVaR(s, a_buf): −.25 or .75
     # L_λ = exp(m)·(d − Q), ∂L/∂m = exp(m)·(d − Q)
     close(out["loss_lagrangian"], lam * slack, 1e-6)
-    close(loss.lagrange_param.detach(), math.log(lam), 1e-6)
+    close(loss.lagrange.param.detach(), math.log(lam), 1e-6)
     out["loss_lagrangian"].backward()
-    close(loss.lagrange_param.grad, lam * slack, 1e-6)
-    torch.optim.SGD([loss.lagrange_param], lr=1.0).step()
+    close(loss.lagrange.param.grad, lam * slack, 1e-6)
+    torch.optim.SGD([loss.lagrange.param], lr=1.0).step()
     # m ← log .5 − .5·slack
     close(loss.multiplier, lam * math.exp(-lam * slack), 1e-6)
     assert (loss.multiplier > lam) == grows
@@ -532,14 +532,14 @@ def test_linear_multiplier_loss_gradient_and_clamp():
     # L_λ = λ·(d − Q) = .5·(2 − 2.25);  ∂L/∂λ = d − Q = −.25
     close(out["loss_lagrangian"], -0.125, 1e-6)
     out["loss_lagrangian"].backward()
-    close(loss.lagrange_param.grad, -0.25, 1e-6)
-    torch.optim.SGD([loss.lagrange_param], lr=1.0).step()
+    close(loss.lagrange.param.grad, -0.25, 1e-6)
+    torch.optim.SGD([loss.lagrange.param], lr=1.0).step()
     close(loss.multiplier, 0.75, 1e-6)
 
-    loss.lagrange_param.data.fill_(-3.0)
+    loss.lagrange.param.data.fill_(-3.0)
     assert loss.multiplier.item() == 0.0
-    assert loss.lagrange_param.item() == 0.0  # projected in place
-    loss.lagrange_param.data.fill_(500.0)
+    assert loss.lagrange.param.item() == 0.0  # projected in place
+    loss.lagrange.param.data.fill_(500.0)
     assert loss.multiplier.item() == 10.0
     # the forward pass uses the projected λ: w = 10 + 10·(2.25 − 2) = 12.5
     close(loss(td)["penalty_weight"], 12.5, 1e-6)
@@ -581,7 +581,7 @@ def _groups(loss):
         "reward_critic": list(loss.qvalue_network_params.values(True, True)),
         "cost_critic": list(loss.cost_qvalue_network_params.values(True, True)),
         "log_alpha": [loss.log_alpha],
-        "lagrange_param": [loss.lagrange_param],
+        "lagrange": [loss.lagrange.param],
     }
 
 
@@ -596,7 +596,7 @@ def _touched(params):
         ("loss_qvalue", {"reward_critic"}),
         ("loss_cost_qvalue", {"cost_critic"}),
         ("loss_alpha", {"log_alpha"}),
-        ("loss_lagrangian", {"lagrange_param"}),
+        ("loss_lagrangian", {"lagrange"}),
     ],
 )
 def test_gradient_isolation(term, reached):
@@ -768,13 +768,13 @@ def test_deactivate_vmap_gives_the_same_losses(make):
 def test_state_dict_round_trip():
     loss = _mlp_loss(multiplier="log")
     with torch.no_grad():
-        loss.lagrange_param.fill_(0.3)
+        loss.lagrange.param.fill_(0.3)
         loss.log_alpha.fill_(-0.7)
         for name in ("target_qvalue_network_params", "target_cost_qvalue_network_params"):
             for p in getattr(loss, name).values(True, True):
                 p.add_(0.05)
     state = loss.state_dict()
-    assert {"lagrange_param", "log_alpha", "_cost_limit"} <= set(state)
+    assert {"lagrange.param", "lagrange.lambda_max", "log_alpha", "_cost_limit"} <= set(state)
     assert any(k.startswith("target_cost_qvalue_network_params") for k in state)
 
     torch.manual_seed(123)  # a different initialisation
@@ -899,7 +899,8 @@ def test_constructor_accepts_the_edges():
     assert (loss.num_qvalue_nets, loss.num_cost_qvalue_nets) == (1, 1)
     set_critics(loss, "target_qvalue_network_params", [[1.0, 4.0]])
     set_critics(loss, "target_cost_qvalue_network_params", [[0.5, 3.0]])
-    target_r, target_c = loss._targets(make_batch(reward=[0.0], cost=[0.0], terminated=[False]))
+    td = make_batch(reward=[0.0], cost=[0.0], terminated=[False])
+    target_r, target_c = loss.compute_target(td)
     # reward keeps the lower atom 1, cost the upper atom 3: γ·1 and γ·3
     close(target_r, [[0.5]], 1e-6)
     close(target_c, [[1.5]], 1e-6)
@@ -916,7 +917,7 @@ def test_sac_lag_targets_losses_and_actor():
     set_critics(loss, "qvalue_network_params", [[4.0], [2.0]])
     set_critics(loss, "cost_qvalue_network_params", [[1.0], [3.0]])
     td = make_batch(reward=[1.0, 1.0], cost=[0.5, 0.5], terminated=[False, True])
-    target_r, target_c = loss._targets(td)
+    target_r, target_c = loss.compute_target(td)
     # reward: r + γ·min(3, 5) = 1 + 1.5 (terminated: 1);  cost: c + γ·max(1, 2) = .5 + 1 (.5)
     close(target_r, [[2.5], [1.0]], 1e-6)
     close(target_c, [[1.5], [0.5]], 1e-6)
@@ -1036,20 +1037,20 @@ def test_cost_target_clamp_bounds_the_bootstrapped_atoms():
     loss = make_loss(cost_target_clamp=(0.0, 2.5))
     set_small_case(loss)
     torch.manual_seed(0)
-    _, target_c = loss._targets(make_batch(**TERM_BATCH))
+    _, target_c = loss.compute_target(make_batch(**TERM_BATCH))
     expected = [[1.0, 1.25], [1.0, 1.0], [1.5, 1.75]]
     torch.testing.assert_close(target_c, torch.tensor(expected), rtol=0, atol=1e-6)
 
 
 def test_log_lambda_min_clamps_the_log_multiplier():
     loss = make_loss(multiplier="log", lambda_init=1.0, log_lambda_min=-7.0)
-    loss.lagrange_param.data.fill_(-9.0)
+    loss.lagrange.param.data.fill_(-9.0)
     loss.project_multiplier_()
-    assert loss.lagrange_param.item() == -7.0
+    assert loss.lagrange.param.item() == -7.0
     close(loss.multiplier, math.exp(-7.0), 1e-9)
-    loss.lagrange_param.data.fill_(0.5)
+    loss.lagrange.param.data.fill_(0.5)
     loss.project_multiplier_()
-    assert loss.lagrange_param.item() == 0.5  # only a lower clamp
+    assert loss.lagrange.param.item() == 0.5  # only a lower clamp
 
 
 @pytest.mark.parametrize(
@@ -1064,17 +1065,3 @@ def test_log_lambda_min_clamps_the_log_multiplier():
 def test_bad_driving_options(kwargs, name):
     with pytest.raises(ValueError, match=name):
         make_loss(**kwargs)
-
-
-@pytest.mark.parametrize("method", ["actor_loss", "compute_target", "qvalue_v2_loss"])
-def test_reward_only_per_term_methods_refuse_instead_of_ignoring_the_cost(method):
-    # TQCLoss's own terms would give an actor loss without the penalty (an unconstrained
-    # agent for a user who splits the update term by term): they must not run silently.
-    from coxq_torchrl.objectives import CALLoss, SACLagLoss
-
-    for cls in (TQCCostLoss, SACLagLoss, CALLoss):
-        assert method in TQCCostLoss.__dict__ and getattr(cls, method) is getattr(
-            TQCCostLoss, method)
-    loss = make_loss()
-    with pytest.raises(NotImplementedError, match=rf"{method}\(\) is TQCLoss's reward-only"):
-        getattr(loss, method)(None)

@@ -11,6 +11,7 @@ from coxq_torchrl.objectives.bounds import (
     reward_upper_bound,
 )
 from coxq_torchrl.objectives.cal import CALLoss, cost_upper_bound
+from coxq_torchrl.objectives.multiplier import LagrangeMultiplier
 from coxq_torchrl.objectives.pid_lagrangian import PIDLagrangian
 from coxq_torchrl.objectives.quantile import (
     quantile_huber_loss,
@@ -18,10 +19,12 @@ from coxq_torchrl.objectives.quantile import (
     quantile_midpoints,
     truncated_pooled_atoms,
 )
-from coxq_torchrl.objectives.tqc_cost import SACLagLoss, TQCCostLoss
+from coxq_torchrl.objectives.sac_lag import SACLagLoss
+from coxq_torchrl.objectives.tqc_cost import TQCCostLoss
 
 __all__ = [
     "CALLoss",
+    "LagrangeMultiplier",
     "PIDLagrangian",
     "SACLagLoss",
     "TQCCostLoss",

@@ -4,11 +4,9 @@ Lagrangian actor of CAL (Wu et al., ICLR 2024, "Off-Policy Primal-Dual Safe RL")
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
 from torch import Tensor
-from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.objectives.sac import compute_rsample_log_prob
 
 from coxq_torchrl.objectives.tqc_cost import TQCCostLoss, _positive_int
 
@@ -58,8 +56,10 @@ class CALLoss(TQCCostLoss):
     * **multiplier**: ``λ = exp(m)``, ``L_λ = λ · sg(d − mean_B Q_c^UCB(s, a))``.
     * **entropy**: TorchRL's SAC temperature loss.
 
-    Outputs are those of :class:`TQCCostLoss`; ``q_cost_cvar`` carries the constraint's cost
-    value, here ``mean_B Q_c^UCB(s, a)`` at the buffer actions.
+    Outputs and per-term methods are those of :class:`TQCCostLoss`; the cost value they use
+    (``q_cost_cvar``, ``cost_value`` in :meth:`cost_qvalue_loss`'s metadata, the penalty and
+    :meth:`lagrangian_loss`) is here ``Q_c^UCB``, and :meth:`compute_target` returns the
+    per-critic cost targets ``(E, *B, 1)``.
 
     Args:
         actor_network: a ``ProbabilisticActor`` with a ``TanhNormal`` distribution.
@@ -104,8 +104,6 @@ class CALLoss(TQCCostLoss):
         (2, 4, 'mse')
     """
 
-    _actor_reward_reduction = "min"
-
     def __init__(
         self,
         actor_network: ProbabilisticTensorDictSequential,
@@ -128,6 +126,10 @@ class CALLoss(TQCCostLoss):
             "cvar_fraction",
             "kappa",
             "cost_target_action",
+            "reward_atoms_to_drop",
+            "cost_atoms_to_drop",
+            "critic_loss_type",
+            "actor_reward_reduction",
         }
         bad = sorted(fixed.intersection(kwargs))
         if bad:
@@ -149,18 +151,19 @@ class CALLoss(TQCCostLoss):
             top_quantiles_to_drop_per_net=0,
             bottom_cost_quantiles_to_drop_per_net=0,
             cvar_fraction=1.0,
+            reward_atoms_to_drop=1,  # min of the two target reward critics
+            critic_loss_type="mse",
+            actor_reward_reduction="min",
             penalty_coef=penalty_coef,
             penalty_weight=penalty_weight,
             lambda_init=lambda_init,
             **kwargs,
         )
-        self._reward_drop = 1  # min of the two target reward critics
-        self.critic_loss_type = "mse"
         self.ucb_k = float(ucb_k)
 
-    def _targets(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
-        """Reward target ``(*B, 1)`` and per-critic cost targets ``(E, *B, 1)``."""
-        next_td = tensordict.get("next")
+    def compute_target(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
+        """Reward target ``(*B, 1)`` and per-critic cost targets ``(E, *B, 1)`` (no gradient)."""
+        next_td = tensordict.get("next").copy()  # the actor writes its distribution there
         reward, cost = self._reward_and_cost(next_td)
         with torch.no_grad():
             _, next_action, next_log_prob = self._next_action(next_td)
@@ -176,63 +179,10 @@ class CALLoss(TQCCostLoss):
             target_c = cost.unsqueeze(0) + bootstrap.unsqueeze(0) * q_c
         return target_r, target_c
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """All five losses and the logging scalars for one batch (the input is not modified)."""
-        tensordict = tensordict.copy()
-        target_r, target_c = self._targets(tensordict)
+    def _cost_value(self, q_NBM: Tensor) -> Tensor:
+        """``Q_c^UCB``, the constraint's cost value for the penalty, actor and multiplier."""
+        return cost_upper_bound(q_NBM, self.ucb_k)
 
-        q_r = self._quantiles(
-            tensordict.select(*self.qvalue_network.in_keys, strict=False),
-            self.qvalue_network_params,
-            "reward",
-        )
-        q_c = self._quantiles(
-            tensordict.select(*self.cost_qvalue_network.in_keys, strict=False),
-            self.cost_qvalue_network_params,
-            "cost",
-        )
-        loss_qvalue = (target_r.unsqueeze(0) - q_r).pow(2).mean(-1).sum(0)
-        loss_cost_qvalue = (target_c - q_c).pow(2).mean(-1).mean(0)
-        ucb_buffer = cost_upper_bound(q_c.detach(), self.ucb_k)
-
-        with (
-            set_exploration_type(ExplorationType.RANDOM),
-            self.actor_network_params.to_module(self.actor_network),
-        ):
-            dist = self.actor_network.get_dist(tensordict)
-            new_action, log_prob = compute_rsample_log_prob(dist)
-        value_r = self.critic_quantiles(tensordict, new_action, signal="reward").mean(-1)
-        value_r = value_r.min(dim=0).values
-        value_c = cost_upper_bound(
-            self.critic_quantiles(tensordict, new_action, signal="cost"), self.ucb_k
-        )
-        if log_prob.shape != value_r.shape:
-            raise ValueError(
-                f"actor log-prob shape {tuple(log_prob.shape)} does not match the critic "
-                f"value shape {tuple(value_r.shape)}; the critics must output (*batch, 1)."
-            )
-        lam = self.multiplier
-        weight = self._penalty_weight(ucb_buffer, lam)
-        alpha = self._alpha
-        loss_actor = alpha * log_prob - value_r + weight * value_c
-        loss_alpha = self._alpha_loss(log_prob.detach())
-        loss_lagrangian = self._lagrangian_loss(ucb_buffer)
-
-        out = {
-            "loss_actor": self._reduce(loss_actor),
-            "loss_qvalue": self._reduce(loss_qvalue),
-            "loss_cost_qvalue": self._reduce(loss_cost_qvalue),
-            "loss_alpha": self._reduce(loss_alpha),
-            "loss_lagrangian": self._reduce(loss_lagrangian),
-        }
-        if self.reduction == "none":
-            return TensorDict(out, batch_size=tensordict.batch_size)
-        out.update(
-            alpha=alpha.detach(),
-            entropy=-log_prob.detach().mean(),
-            **{"lambda": lam},
-            q_reward=q_r.detach().mean(),
-            q_cost_cvar=ucb_buffer.mean(),
-            penalty_weight=weight.mean(),
-        )
-        return TensorDict(out, batch_size=[])
+    def _cost_critic_loss(self, pred_NBM: Tensor, target: Tensor) -> Tensor:
+        """Each cost critic against its own target, averaged over the ensemble (CAL's code)."""
+        return (target - pred_NBM).pow(2).mean(-1).mean(0)

@@ -18,11 +18,12 @@ from torchrl.objectives.sac import compute_rsample_log_prob
 from torchrl.objectives.utils import _vmap_func
 
 from coxq_torchrl.objectives.bounds import cost_cvar, cvar_tail_size, reward_mean
+from coxq_torchrl.objectives.multiplier import LagrangeMultiplier
 from coxq_torchrl.objectives.quantile import quantile_huber_loss, truncated_pooled_atoms
 from coxq_torchrl.objectives.stacked_mlp import stacked_mlp_plan
 from coxq_torchrl.transforms.cost_signal import missing_cost_error
 
-__all__ = ["TQCCostLoss", "SACLagLoss"]
+__all__ = ["TQCCostLoss"]
 
 Signal = Literal["reward", "cost"]
 
@@ -162,9 +163,6 @@ class TQCCostLoss(TQCLoss):
     cost_qvalue_network_params: TensorDictParams
     target_cost_qvalue_network_params: TensorDictParams
 
-    # How the actor reduces the reward ensemble; SAC-Lag overrides it with the SAC minimum.
-    _actor_reward_reduction: Literal["mean", "min"] = "mean"
-
     def __init__(
         self,
         actor_network: ProbabilisticTensorDictSequential,
@@ -187,6 +185,11 @@ class TQCCostLoss(TQCLoss):
         cost_target_clamp: tuple[float, float] | None = None,
         cost_target_action: Literal["sample", "mean"] = "sample",
         kappa: float = 1.0,
+        critic_loss_type: Literal["quantile_huber", "mse"] = "quantile_huber",
+        actor_reward_reduction: Literal["mean", "min"] = "mean",
+        reward_atoms_to_drop: int | None = None,
+        cost_atoms_to_drop: int | None = None,
+        write_priority: bool = False,
         alpha_init: float = 1.0,
         min_alpha: float | None = None,
         max_alpha: float | None = None,
@@ -202,22 +205,33 @@ class TQCCostLoss(TQCLoss):
             num_cost_qvalue_nets = num_qvalue_nets
         num_cost_qvalue_nets = _positive_int("num_cost_qvalue_nets", num_cost_qvalue_nets)
         num_quantiles = _positive_int("num_quantiles", num_quantiles)
-        _positive_int("top_quantiles_to_drop_per_net", top_quantiles_to_drop_per_net, 0)
-        _positive_int(
-            "bottom_cost_quantiles_to_drop_per_net", bottom_cost_quantiles_to_drop_per_net, 0
-        )
-        self._check_drop(
+        reward_drop = self._pooled_drop(
             "top_quantiles_to_drop_per_net",
-            top_quantiles_to_drop_per_net * num_qvalue_nets,
+            top_quantiles_to_drop_per_net,
+            "reward_atoms_to_drop",
+            reward_atoms_to_drop,
             num_qvalue_nets,
             num_quantiles,
         )
-        self._check_drop(
+        cost_drop = self._pooled_drop(
             "bottom_cost_quantiles_to_drop_per_net",
-            bottom_cost_quantiles_to_drop_per_net * num_cost_qvalue_nets,
+            bottom_cost_quantiles_to_drop_per_net,
+            "cost_atoms_to_drop",
+            cost_atoms_to_drop,
             num_cost_qvalue_nets,
             num_quantiles,
         )
+        if critic_loss_type not in ("quantile_huber", "mse"):
+            raise ValueError(
+                f"critic_loss_type must be 'quantile_huber' or 'mse', got {critic_loss_type!r}."
+            )
+        if actor_reward_reduction not in ("mean", "min"):
+            raise ValueError(
+                f"actor_reward_reduction must be 'mean' or 'min', got "
+                f"{actor_reward_reduction!r}."
+            )
+        if not isinstance(write_priority, bool):
+            raise ValueError(f"write_priority must be a bool, got {write_priority!r}.")
         try:
             cvar_tail_size(num_quantiles, cvar_fraction)
         except ValueError as err:  # name the constructor's parameter, not the helper's
@@ -237,36 +251,19 @@ class TQCCostLoss(TQCLoss):
             )
         if multiplier not in ("log", "linear"):
             raise ValueError(f"multiplier must be 'log' or 'linear', got {multiplier!r}.")
-        if multiplier == "log" and not lambda_init > 0:
-            raise ValueError(
-                f"lambda_init must be > 0 with multiplier='log' (λ = exp(m)), got "
-                f"{lambda_init!r}; use multiplier='linear' for λ = 0."
-            )
-        if multiplier == "linear" and not 0 <= lambda_init <= lambda_max:
-            raise ValueError(
-                f"lambda_init must be in [0, lambda_max={lambda_max}] with "
-                f"multiplier='linear', got {lambda_init!r}."
-            )
+        # Built (and so checked) before the expensive critic copies; registered below.
+        lagrange = LagrangeMultiplier(
+            lambda_init,
+            parametrisation=multiplier,
+            lambda_max=lambda_max,
+            log_lambda_min=log_lambda_min,
+        )
         if cost_target_action not in ("sample", "mean"):
             raise ValueError(
                 f"cost_target_action must be 'sample' or 'mean', got {cost_target_action!r}."
             )
         if not kappa > 0:
             raise ValueError(f"kappa must be > 0, got {kappa!r}.")
-        if log_lambda_min is not None and not (
-            isinstance(log_lambda_min, (int, float)) and math.isfinite(log_lambda_min)
-        ):
-            raise ValueError(
-                f"log_lambda_min must be None or a finite number, got {log_lambda_min!r}."
-            )
-        if (
-            log_lambda_min is not None
-            and multiplier == "log"
-            and math.log(lambda_init) < log_lambda_min
-        ):
-            raise ValueError(
-                f"lambda_init={lambda_init!r} is below exp(log_lambda_min={log_lambda_min!r})."
-            )
         if cost_target_clamp is not None:
             ok = (
                 isinstance(cost_target_clamp, (tuple, list))
@@ -327,26 +324,21 @@ class TQCCostLoss(TQCLoss):
         self._set_in_keys()
         self.num_quantiles = num_quantiles
         self.bottom_cost_quantiles_to_drop_per_net = bottom_cost_quantiles_to_drop_per_net
-        self._reward_drop = top_quantiles_to_drop_per_net * num_qvalue_nets
-        self._cost_drop = bottom_cost_quantiles_to_drop_per_net * num_cost_qvalue_nets
+        self._reward_drop = reward_drop
+        self._cost_drop = cost_drop
         self.cvar_fraction = float(cvar_fraction)
         self.penalty_coef = float(penalty_coef)
         self.penalty_weight = penalty_weight
-        self.multiplier_type = multiplier
         self.cost_target_action = cost_target_action
-        self.log_lambda_min = None if log_lambda_min is None else float(log_lambda_min)
         self.cost_target_clamp = cost_target_clamp
         self.kappa = float(kappa)
-        self.critic_loss_type: Literal["quantile_huber", "mse"] = "quantile_huber"
+        self.critic_loss_type: Literal["quantile_huber", "mse"] = critic_loss_type
+        self.actor_reward_reduction: Literal["mean", "min"] = actor_reward_reduction
+        self.write_priority = write_priority
         device = self.log_alpha.device
         self.register_buffer("_cost_limit", torch.tensor(float(cost_limit), device=device))
-        self.register_buffer("lambda_max", torch.tensor(float(lambda_max), device=device))
-        if multiplier == "log":
-            init = math.log(lambda_init)
-        else:
-            init = float(lambda_init)
-        # One parameter whose meaning depends on `multiplier_type`: log λ or λ itself.
-        self.lagrange_param = torch.nn.Parameter(torch.tensor(init, device=device))
+        self.lagrange = lagrange.to(device)
+        self._register_load_state_dict_pre_hook(_rename_flat_multiplier_keys)
 
     # vmap'd critics are closures, which pickle cannot carry to collector worker processes;
     # they are rebuilt from the (picklable) modules on arrival.
@@ -370,12 +362,32 @@ class TQCCostLoss(TQCLoss):
         )
 
     @staticmethod
-    def _check_drop(name: str, total: int, nets: int, quantiles: int) -> None:
+    def _pooled_drop(
+        per_net_name: str,
+        per_net: int,
+        total_name: str,
+        total: int | None,
+        nets: int,
+        quantiles: int,
+    ) -> int:
+        """How many pooled target atoms are dropped: ``per_net × nets``, or ``total`` if given."""
+        _positive_int(per_net_name, per_net, 0)
+        if total is None:
+            total, name = per_net * nets, f"{per_net_name} x nets"
+        else:
+            _positive_int(total_name, total, 0)
+            if per_net:
+                raise ValueError(
+                    f"give {per_net_name} (got {per_net!r}) or {total_name} (got {total!r}), "
+                    f"not both."
+                )
+            name = total_name
         if total >= nets * quantiles:
             raise ValueError(
-                f"{name} x nets = {total} drops every one of the {nets} x {quantiles} = "
+                f"{name} = {total} drops every one of the {nets} x {quantiles} = "
                 f"{nets * quantiles} pooled atoms; at least one must remain."
             )
+        return total
 
     # ---------------------------------------------------------------- public API
     @property
@@ -385,24 +397,68 @@ class TQCCostLoss(TQCLoss):
 
     @property
     def multiplier(self) -> Tensor:
-        """The current Lagrange multiplier λ (detached, 0-dim)."""
-        with torch.no_grad():
-            if self.multiplier_type == "log":
-                return self.lagrange_param.exp()
-            # Projected when read, as SACLoss clamps log α when it is read.
-            self.project_multiplier_()
-            return self.lagrange_param.detach().clone()
+        """The current Lagrange multiplier λ (detached, 0-dim; see :attr:`lagrange`)."""
+        return self.lagrange.value
 
     def project_multiplier_(self) -> None:
         """Clamp a linear λ onto ``[0, lambda_max]`` in place (log form: ``m >= log_lambda_min``).
 
         Call it after the multiplier's optimiser step; reading :attr:`multiplier` also does.
         """
-        with torch.no_grad():
-            if self.multiplier_type == "linear":
-                self.lagrange_param.clamp_(0.0, self.lambda_max)
-            elif self.log_lambda_min is not None:
-                self.lagrange_param.clamp_(min=self.log_lambda_min)
+        self.lagrange.project_()
+
+    def param_groups(
+        self, *, lr_actor: float, lr_critic: float, lr_alpha: float, lr_lambda: float
+    ) -> list[dict]:
+        """Optimiser parameter groups, one per learning rate, each named.
+
+        ``[{"name": "actor", ...}, {"name": "critic", ...}, {"name": "lambda", ...},
+        {"name": "alpha", ...}]``, each with ``"params"`` and ``"lr"``: the actor, the reward and
+        cost critics together, the multiplier's parameter and ``log α`` (absent with
+        ``fixed_alpha=True``). Target ensembles are not trained, so they are in no group. Pass
+        them all to one optimiser (``torch.optim.Adam(groups)``) or one each.
+
+        Examples:
+            >>> import torch
+            >>> from torchrl.data import Bounded
+            >>> from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
+            >>> actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[8])
+            >>> loss = TQCCostLoss(actor, make_quantile_critic(3, 2, 4, num_cells=[8]),
+            ...                    make_quantile_critic(3, 2, 4, num_cells=[8]), cost_limit=1.0,
+            ...                    num_qvalue_nets=2, num_quantiles=4,
+            ...                    top_quantiles_to_drop_per_net=1,
+            ...                    bottom_cost_quantiles_to_drop_per_net=1)
+            >>> groups = loss.param_groups(lr_actor=3e-4, lr_critic=3e-4, lr_alpha=3e-4,
+            ...                            lr_lambda=1e-3)
+            >>> [(g["name"], g["lr"]) for g in groups]
+            [('actor', 0.0003), ('critic', 0.0003), ('lambda', 0.001), ('alpha', 0.0003)]
+            >>> optimisers = {g["name"]: torch.optim.Adam(g["params"], lr=g["lr"]) for g in groups}
+        """
+        for name, lr in (
+            ("lr_actor", lr_actor),
+            ("lr_critic", lr_critic),
+            ("lr_alpha", lr_alpha),
+            ("lr_lambda", lr_lambda),
+        ):
+            if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not 0 < lr < math.inf:
+                raise ValueError(f"{name} must be a finite number > 0, got {lr!r}.")
+        groups = [
+            {
+                "name": "actor",
+                "params": list(self.actor_network_params.values(True, True)),
+                "lr": lr_actor,
+            },
+            {
+                "name": "critic",
+                "params": list(self.qvalue_network_params.values(True, True))
+                + list(self.cost_qvalue_network_params.values(True, True)),
+                "lr": lr_critic,
+            },
+            {"name": "lambda", "params": [self.lagrange.param], "lr": lr_lambda},
+        ]
+        if isinstance(self.log_alpha, torch.nn.Parameter):  # a buffer with fixed_alpha
+            groups.append({"name": "alpha", "params": [self.log_alpha], "lr": lr_alpha})
+        return groups
 
     def critic_quantiles(
         self,
@@ -543,9 +599,35 @@ class TQCCostLoss(TQCLoss):
             next_action, next_log_prob = compute_rsample_log_prob(dist)
         return dist, next_action, next_log_prob
 
-    def _targets(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
-        """Reward and cost TD targets, shapes ``(*B, K_r)`` and ``(*B, K_c)``, sorted."""
-        next_td = tensordict.get("next")
+    def compute_target(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
+        """Reward and cost TD targets ``(y_r, y_c)``, shapes ``(*B, K_r)`` and ``(*B, K_c)``.
+
+        One next action ``a' ~ π(·|s')`` for both (or its mean for the cost with
+        ``cost_target_action="mean"``), the target ensembles, the truncated pools sorted
+        ascending (docs/ALGORITHM.md, "Critics"). Computed without gradient.
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> from torchrl.data import Bounded
+            >>> from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
+            >>> actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[8])
+            >>> loss = TQCCostLoss(actor, make_quantile_critic(3, 2, 4, num_cells=[8]),
+            ...                    make_quantile_critic(3, 2, 4, num_cells=[8]), cost_limit=1.0,
+            ...                    num_qvalue_nets=2, num_quantiles=4,
+            ...                    top_quantiles_to_drop_per_net=1,
+            ...                    bottom_cost_quantiles_to_drop_per_net=1)
+            >>> loss.make_value_estimator(gamma=0.99)
+            >>> batch = TensorDict({
+            ...     "observation": torch.randn(5, 3), "action": torch.rand(5, 2) * 2 - 1,
+            ...     "next": {"observation": torch.randn(5, 3), "reward": torch.randn(5, 1),
+            ...              "cost": torch.ones(5, 1), "done": torch.zeros(5, 1, dtype=torch.bool),
+            ...              "terminated": torch.zeros(5, 1, dtype=torch.bool)}}, batch_size=[5])
+            >>> target_r, target_c = loss.compute_target(batch)
+            >>> target_r.shape, target_c.shape  # 2·4 pooled atoms, 2 dropped from each pool
+            (torch.Size([5, 6]), torch.Size([5, 6]))
+        """
+        next_td = tensordict.get("next").copy()  # the actor writes its distribution there
         reward, cost = self._reward_and_cost(next_td)
         with torch.no_grad():
             dist, next_action, next_log_prob = self._next_action(next_td)
@@ -575,183 +657,228 @@ class TQCCostLoss(TQCLoss):
             target_c = cost + bootstrap * atoms_c
         return target_r, target_c
 
-    def _penalty_weight(self, q_cost_buffer: Tensor, lam: Tensor) -> Tensor:
-        """``max(0, λ + c·(Q_c^CVaR(s, a) − d))``, per sample or from the batch mean (detached)."""
-        q = q_cost_buffer if self.penalty_weight == "per_sample" else q_cost_buffer.mean()
+
+    def _penalty_weight(self, cost_value: Tensor, lam: Tensor) -> Tensor:
+        """``max(0, λ + c·(Q_c(s, a) − d))``, per sample or from the batch mean (detached)."""
+        q = cost_value if self.penalty_weight == "per_sample" else cost_value.mean()
         weight = (lam + self.penalty_coef * (q - self._cost_limit)).clamp_min(0.0)
-        return weight.expand_as(q_cost_buffer).detach()
+        return weight.expand_as(cost_value).detach()
 
-    def _lagrangian_loss(self, q_cost_buffer: Tensor) -> Tensor:
-        slack = (self._cost_limit - q_cost_buffer).detach()
-        if self.multiplier_type == "log":
-            return self.lagrange_param.exp() * slack
-        # Linear λ: the gradient is the slack even at the clamp; `multiplier` projects the value.
-        return self.lagrange_param * slack
+    # ------------------------------------------------ what variants change (CAL)
+    def _cost_value(self, q_NBM: Tensor) -> Tensor:
+        """The constraint's cost value of an ensemble output, ``(*B,)``: here ``Q_c^CVaR``."""
+        return cost_cvar(q_NBM, self.cvar_fraction)
 
-    # ------------------------------------------------ TQCLoss's per-term methods
-    # TQCLoss's public per-term methods know nothing of the cost: an actor loss without the
-    # penalty, a target without the cost critics. Inherited as they are they would silently
-    # train an unconstrained agent, so they refuse and point at ``forward``.
-    def _no_cost_aware_term(self, name: str):
-        raise NotImplementedError(
-            f"{type(self).__name__}.{name}() is TQCLoss's reward-only term, which ignores the "
-            f"cost (no penalty, no cost critics); call the loss itself, loss(tensordict), which "
-            f"returns every term (loss_actor with the penalty, loss_qvalue, loss_cost_qvalue, "
-            f"loss_alpha, loss_lagrangian) from one forward pass."
+    def _cost_critic_loss(self, pred_NBM: Tensor, target: Tensor) -> Tensor:
+        """Per-sample cost critic loss, summed over the ensemble."""
+        return self._critic_loss(pred_NBM, target).sum(0)
+
+    def _actor_reward_value(self, q_NBM: Tensor) -> Tensor:
+        if self.actor_reward_reduction == "min":  # SAC: the smaller critic's mean
+            return q_NBM.mean(-1).min(0).values
+        return reward_mean(q_NBM)
+
+    # ---------------------------------------------------------------- helpers
+    def _buffer_quantiles(self, tensordict: TensorDictBase, signal: Signal) -> Tensor:
+        """One ensemble at the buffer actions with live parameters, ``(N, *B, M)``."""
+        if signal == "reward":
+            network, params = self.qvalue_network, self.qvalue_network_params
+        else:
+            network, params = self.cost_qvalue_network, self.cost_qvalue_network_params
+        return self._quantiles(
+            tensordict.select(*network.in_keys, strict=False), params, signal
         )
 
-    def actor_loss(self, tensordict: TensorDictBase):  # noqa: D102 (see _no_cost_aware_term)
-        self._no_cost_aware_term("actor_loss")
+    def _buffer_cost_value(self, tensordict: TensorDictBase) -> Tensor:
+        """``Q_c(s, a)`` at the buffer actions (no gradient), for a term called on its own."""
+        with torch.no_grad():
+            return self._cost_value(self._buffer_quantiles(tensordict, "cost"))
 
-    def compute_target(self, tensordict: TensorDictBase):  # noqa: D102
-        self._no_cost_aware_term("compute_target")
+    @staticmethod
+    def _td_error(pred_NBM: Tensor, target: Tensor) -> Tensor:
+        """``|mean y − mean Z_n|`` per sample, the largest over critics ``n`` (detached).
 
-    def qvalue_v2_loss(self, tensordict: TensorDictBase):  # noqa: D102
-        self._no_cost_aware_term("qvalue_v2_loss")
+        With point critics this is SAC's ``|Q_n − y|`` maximum; for quantile critics it compares
+        the means of the prediction and of the target atoms. ``target`` is ``(*B, K)`` or,
+        one per critic, ``(N, *B, K)``.
+        """
+        with torch.no_grad():
+            return (target.mean(-1) - pred_NBM.mean(-1)).abs().max(0).values
 
-    # ---------------------------------------------------------------- forward
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """All five losses and the logging scalars for one batch (the input is not modified)."""
-        tensordict = tensordict.copy()  # shallow: our `set`s below never reach the caller
-        target_r, target_c = self._targets(tensordict)
+    # ------------------------------------------------------------ per-term API
+    def qvalue_loss(
+        self, tensordict: TensorDictBase, *, target: Tensor | None = None
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        """The reward critics' loss at the buffer actions, and its metadata.
 
-        # Critic losses at the buffer actions (live parameters).
-        q_r = self._quantiles(
-            tensordict.select(*self.qvalue_network.in_keys, strict=False),
-            self.qvalue_network_params,
-            "reward",
-        )
-        q_c = self._quantiles(
-            tensordict.select(*self.cost_qvalue_network.in_keys, strict=False),
-            self.cost_qvalue_network_params,
-            "cost",
-        )
-        loss_qvalue = self._critic_loss(q_r, target_r).sum(0)
-        loss_cost_qvalue = self._critic_loss(q_c, target_c).sum(0)
-        q_cost_buffer = cost_cvar(q_c.detach(), self.cvar_fraction)
+        Args:
+            tensordict: the batch (see :attr:`in_keys`).
+            target: the reward target from :meth:`compute_target`; computed if not given.
 
-        # Actor: fresh reparameterised action, critics with detached parameters.
+        Returns:
+            ``(loss, {"td_error": (*B,), "q_value": (*B,)})``: the loss reduced as
+            ``reduction``; the detached per-sample TD error (see ``write_priority``) and mean
+            reward value ``Q_r(s, a)``.
+        """
+        if target is None:
+            target = self.compute_target(tensordict)[0]
+        q = self._buffer_quantiles(tensordict, "reward")
+        loss = self._critic_loss(q, target).sum(0)
+        q = q.detach()
+        metadata = {"td_error": self._td_error(q, target), "q_value": reward_mean(q)}
+        return self._reduce(loss), metadata
+
+    qvalue_v2_loss = qvalue_loss  # TorchRL's SAC/TQC name for the same term
+
+    def cost_qvalue_loss(
+        self, tensordict: TensorDictBase, *, target: Tensor | None = None
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        """The cost critics' loss at the buffer actions, and its metadata.
+
+        Args:
+            tensordict: the batch (see :attr:`in_keys`).
+            target: the cost target from :meth:`compute_target`; computed if not given.
+
+        Returns:
+            ``(loss, {"td_error": (*B,), "cost_value": (*B,)})``: ``cost_value`` is the
+            constraint's detached cost value at the buffer actions (``Q_c^CVaR(s, a)``), what
+            :meth:`actor_loss` and :meth:`lagrangian_loss` accept to skip a critic pass.
+        """
+        if target is None:
+            target = self.compute_target(tensordict)[1]
+        q = self._buffer_quantiles(tensordict, "cost")
+        loss = self._cost_critic_loss(q, target)
+        q = q.detach()
+        metadata = {"td_error": self._td_error(q, target), "cost_value": self._cost_value(q)}
+        return self._reduce(loss), metadata
+
+    def actor_loss(
+        self, tensordict: TensorDictBase, *, cost_value: Tensor | None = None
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        """The actor's augmented-Lagrangian loss ``α log π − Q_r + w · Q_c`` at ``ã ~ π(·|s)``.
+
+        The penalty weight ``w`` (see the class docstring) reads the cost value at the
+        buffer actions; the critics are evaluated with detached parameters, so only the actor
+        receives gradients.
+
+        Args:
+            tensordict: the batch (see :attr:`in_keys`); not modified.
+            cost_value: ``Q_c(s, a)`` at the buffer actions, as :meth:`cost_qvalue_loss`'s
+                metadata gives it; computed (one cost critic pass) if not given.
+
+        Returns:
+            ``(loss, {"log_prob": (*B,), "penalty_weight": (*B,)})``, both detached; feed
+            ``log_prob`` to :meth:`alpha_loss`.
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> from torchrl.data import Bounded
+            >>> from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
+            >>> actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[8])
+            >>> loss = TQCCostLoss(actor, make_quantile_critic(3, 2, 4, num_cells=[8]),
+            ...                    make_quantile_critic(3, 2, 4, num_cells=[8]), cost_limit=1.0,
+            ...                    num_qvalue_nets=2, num_quantiles=4,
+            ...                    top_quantiles_to_drop_per_net=1,
+            ...                    bottom_cost_quantiles_to_drop_per_net=1)
+            >>> loss.make_value_estimator(gamma=0.99)
+            >>> batch = TensorDict({
+            ...     "observation": torch.randn(5, 3), "action": torch.rand(5, 2) * 2 - 1,
+            ...     "next": {"observation": torch.randn(5, 3), "reward": torch.randn(5, 1),
+            ...              "cost": torch.ones(5, 1), "done": torch.zeros(5, 1, dtype=torch.bool),
+            ...              "terminated": torch.zeros(5, 1, dtype=torch.bool)}}, batch_size=[5])
+            >>> _ = torch.manual_seed(0)
+            >>> out = loss(batch)
+            >>> _ = torch.manual_seed(0)  # the same draws, term by term: a' first, then ã
+            >>> target_r, target_c = loss.compute_target(batch)
+            >>> loss_actor, metadata = loss.actor_loss(batch)
+            >>> torch.equal(loss_actor, out["loss_actor"]), sorted(metadata)
+            (True, ['log_prob', 'penalty_weight'])
+        """
+        if cost_value is None:
+            cost_value = self._buffer_cost_value(tensordict)
+        tensordict = tensordict.copy()  # the actor writes its distribution parameters
         with (
             set_exploration_type(ExplorationType.RANDOM),
             self.actor_network_params.to_module(self.actor_network),
         ):
             dist = self.actor_network.get_dist(tensordict)
             new_action, log_prob = compute_rsample_log_prob(dist)
-        q_r_pi = self.critic_quantiles(tensordict, new_action, signal="reward")
-        q_c_pi = self.critic_quantiles(tensordict, new_action, signal="cost")
-        if self._actor_reward_reduction == "min":
-            value_r = q_r_pi.mean(-1).min(0).values
-        else:
-            value_r = reward_mean(q_r_pi)
-        value_c = cost_cvar(q_c_pi, self.cvar_fraction)
-        lam = self.multiplier
-        weight = self._penalty_weight(q_cost_buffer, lam)
+        value_r = self._actor_reward_value(
+            self.critic_quantiles(tensordict, new_action, signal="reward")
+        )
+        value_c = self._cost_value(self.critic_quantiles(tensordict, new_action, signal="cost"))
+        weight = self._penalty_weight(cost_value, self.multiplier)
         if log_prob.shape != value_r.shape:
             raise ValueError(
                 f"actor log-prob shape {tuple(log_prob.shape)} does not match the critic "
                 f"value shape {tuple(value_r.shape)}; the critics must output "
-                f"(*batch, num_quantiles)."
+                f"(*batch, num_quantiles={self.num_quantiles})."
             )
-        alpha = self._alpha
-        loss_actor = alpha * log_prob - value_r + weight * value_c
-        loss_alpha = self._alpha_loss(log_prob.detach())
-        loss_lagrangian = self._lagrangian_loss(q_cost_buffer)
+        loss = self._alpha * log_prob - value_r + weight * value_c
+        return self._reduce(loss), {"log_prob": log_prob.detach(), "penalty_weight": weight}
+
+    def lagrangian_loss(
+        self, tensordict: TensorDictBase, *, cost_value: Tensor | None = None
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        """The multiplier's loss ``f(m) · sg(d − Q_c(s, a))`` (see :class:`LagrangeMultiplier`).
+
+        Args:
+            tensordict: the batch; only the cost critic's inputs are read.
+            cost_value: ``Q_c(s, a)`` at the buffer actions (:meth:`cost_qvalue_loss`'s
+                metadata); computed if not given.
+
+        Returns:
+            ``(loss, {"lambda": λ})``, λ detached (read, so projected, first).
+        """
+        lam = self.multiplier
+        if cost_value is None:
+            cost_value = self._buffer_cost_value(tensordict)
+        loss = self.lagrange.loss(cost_value, self._cost_limit)
+        return self._reduce(loss), {"lambda": lam}
+
+    # ---------------------------------------------------------------- forward
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """All five losses and the logging scalars for one batch, from the per-term methods.
+
+        One target computation, one pass of each online ensemble at the buffer actions and
+        one actor draw serve every term. The input is not modified, except that with
+        ``write_priority=True`` the per-sample TD error, reward plus cost critics', is written
+        (detached) under ``tensor_keys.priority`` for a prioritized replay buffer.
+        """
+        target_r, target_c = self.compute_target(tensordict)
+        loss_qvalue, meta_r = self.qvalue_loss(tensordict, target=target_r)
+        loss_cost_qvalue, meta_c = self.cost_qvalue_loss(tensordict, target=target_c)
+        cost_value = meta_c["cost_value"]
+        loss_actor, meta_actor = self.actor_loss(tensordict, cost_value=cost_value)
+        log_prob = meta_actor["log_prob"]
+        loss_alpha = self._reduce(self.alpha_loss(log_prob))
+        loss_lagrangian, meta_lambda = self.lagrangian_loss(tensordict, cost_value=cost_value)
+        if self.write_priority:
+            tensordict.set(self.tensor_keys.priority, meta_r["td_error"] + meta_c["td_error"])
 
         out = {
-            "loss_actor": self._reduce(loss_actor),
-            "loss_qvalue": self._reduce(loss_qvalue),
-            "loss_cost_qvalue": self._reduce(loss_cost_qvalue),
-            "loss_alpha": self._reduce(loss_alpha),
-            "loss_lagrangian": self._reduce(loss_lagrangian),
+            "loss_actor": loss_actor,
+            "loss_qvalue": loss_qvalue,
+            "loss_cost_qvalue": loss_cost_qvalue,
+            "loss_alpha": loss_alpha,
+            "loss_lagrangian": loss_lagrangian,
         }
         if self.reduction == "none":
             return TensorDict(out, batch_size=tensordict.batch_size)
         out.update(
-            alpha=alpha.detach(),
-            entropy=-log_prob.detach().mean(),
-            **{"lambda": lam},
-            q_reward=reward_mean(q_r.detach()).mean(),
-            q_cost_cvar=q_cost_buffer.mean(),
-            penalty_weight=weight.mean(),
+            alpha=self._alpha.detach(),
+            entropy=-log_prob.mean(),
+            **{"lambda": meta_lambda["lambda"]},
+            q_reward=meta_r["q_value"].mean(),
+            q_cost_cvar=cost_value.mean(),
+            penalty_weight=meta_actor["penalty_weight"].mean(),
         )
         return TensorDict(out, batch_size=[])
 
 
-class SACLagLoss(TQCCostLoss):
-    """SAC-Lag: two point critics per signal, mean-squared TD error, the same Lagrangian actor.
-
-    The baseline of docs/ALGORITHM.md ("Critics") built from :class:`TQCCostLoss`'s parts: each
-    critic outputs one value (``num_quantiles=1``), the reward target is the minimum of the two
-    target critics (clipped double-Q: drop the top pooled atom), the cost target their maximum
-    (drop the bottom one, pessimistic), the critics regress it with a squared error, and the
-    actor uses the SAC minimum of the two reward critics plus the same rectified penalty on
-    the (mean) cost critic. A thin subclass rather than a configuration because SAC's
-    one-of-two truncation is not a whole number of atoms per critic.
-
-    Args:
-        actor_network, qvalue_network, cost_qvalue_network: as :class:`TQCCostLoss`; the
-            critics output a trailing dim of 1.
-
-    Keyword Args:
-        cost_limit: ``d`` on the Q scale. Other keyword arguments are those of
-            :class:`TQCCostLoss` except the critic-shape ones, which are fixed.
-
-    Examples:
-        >>> import torch
-        >>> from torch import nn
-        >>> from tensordict.nn import NormalParamExtractor, TensorDictModule
-        >>> from torchrl.data import Bounded
-        >>> from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
-        >>> actor = ProbabilisticActor(
-        ...     TensorDictModule(nn.Sequential(nn.Linear(3, 4), NormalParamExtractor()),
-        ...                      in_keys=["observation"], out_keys=["loc", "scale"]),
-        ...     in_keys=["loc", "scale"], spec=Bounded(-1, 1, (2,)), distribution_class=TanhNormal)
-        >>> critic = lambda: ValueOperator(MLP(in_features=5, out_features=1, num_cells=[8]),
-        ...                                in_keys=["observation", "action"])
-        >>> loss = SACLagLoss(actor, critic(), critic(), cost_limit=2.5)
-        >>> loss.num_qvalue_nets, loss.num_quantiles, loss.critic_loss_type
-        (2, 1, 'mse')
-    """
-
-    _actor_reward_reduction = "min"
-
-    def __init__(
-        self,
-        actor_network: ProbabilisticTensorDictSequential,
-        qvalue_network: TensorDictModule,
-        cost_qvalue_network: TensorDictModule,
-        *,
-        cost_limit: float,
-        **kwargs,
-    ) -> None:
-        fixed = {
-            "num_qvalue_nets",
-            "num_cost_qvalue_nets",
-            "num_quantiles",
-            "top_quantiles_to_drop_per_net",
-            "bottom_cost_quantiles_to_drop_per_net",
-            "cvar_fraction",
-            "kappa",
-        }
-        bad = sorted(fixed.intersection(kwargs))
-        if bad:
-            raise ValueError(
-                f"SACLagLoss fixes {bad} (two point critics per signal); use TQCCostLoss to "
-                f"choose them."
-            )
-        super().__init__(
-            actor_network,
-            qvalue_network,
-            cost_qvalue_network,
-            cost_limit=cost_limit,
-            num_qvalue_nets=2,
-            num_quantiles=1,
-            top_quantiles_to_drop_per_net=0,
-            bottom_cost_quantiles_to_drop_per_net=0,
-            cvar_fraction=1.0,
-            **kwargs,
-        )
-        # Min / max of the two target critics: one of the two pooled atoms is dropped.
-        self._reward_drop = 1
-        self._cost_drop = 1
-        self.critic_loss_type = "mse"
+def _rename_flat_multiplier_keys(state_dict, prefix, *_args) -> None:
+    """Read checkpoints that kept λ at the loss's root (``lagrange_param``, ``lambda_max``)."""
+    for old, new in (("lagrange_param", "lagrange.param"), ("lambda_max", "lagrange.lambda_max")):
+        if prefix + old in state_dict and prefix + new not in state_dict:
+            state_dict[prefix + new] = state_dict.pop(prefix + old)

@@ -200,16 +200,11 @@ def make_policy(cfg: dict[str, Any], actor, loss) -> COXExplorationModule:
 def make_optimizers(cfg: dict[str, Any], loss) -> dict[str, torch.optim.Optimizer]:
     """One Adam per parameter group: actor, critics (reward + cost), α, λ."""
     optim = cfg["optim"]
-    groups = {
-        "actor": (list(loss.actor_network_params.values(True, True)), optim["lr_actor"]),
-        "critic": (
-            list(loss.qvalue_network_params.values(True, True))
-            + list(loss.cost_qvalue_network_params.values(True, True)),
-            optim["lr_critic"],
-        ),
-        "lambda": ([loss.lagrange_param], optim["lr_lambda"]),
-    }
-    if isinstance(loss.log_alpha, torch.nn.Parameter):
-        groups["alpha"] = ([loss.log_alpha], optim["lr_alpha"])
-    return {name: torch.optim.Adam(params, lr=lr) for name, (params, lr) in groups.items()}
+    groups = loss.param_groups(
+        lr_actor=optim["lr_actor"],
+        lr_critic=optim["lr_critic"],
+        lr_alpha=optim["lr_alpha"],
+        lr_lambda=optim["lr_lambda"],
+    )
+    return {g["name"]: torch.optim.Adam(g["params"], lr=g["lr"]) for g in groups}
 

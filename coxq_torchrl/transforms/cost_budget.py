@@ -234,6 +234,35 @@ class CostRecentBudget(Transform):
         self.register_buffer("_adam_t", torch.zeros((), dtype=torch.int64))
         self.register_buffer("_collected", torch.zeros((), dtype=torch.int64))
 
+    @classmethod
+    def from_loss(cls, loss: Any, *, gamma: float, **kwargs: Any) -> CostRecentBudget:
+        """The budget of a loss's constraint: ``cost_limit`` is read from ``loss.cost_limit``.
+
+        So the limit ``d`` is given once, to the loss. ``gamma`` and the other keyword
+        arguments are those of the constructor.
+
+        Examples:
+            >>> from torchrl.data import Bounded
+            >>> from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
+            >>> from coxq_torchrl.objectives import TQCCostLoss
+            >>> loss = TQCCostLoss(make_tanh_normal_actor(3, Bounded(-1, 1, (2,))),
+            ...                    make_quantile_critic(3, 2, 25), make_quantile_critic(3, 2, 25),
+            ...                    cost_limit=2.5)
+            >>> CostRecentBudget.from_loss(loss, gamma=0.99, window=8).cost_limit
+            2.5
+        """
+        if "cost_limit" in kwargs:
+            raise ValueError(
+                f"from_loss reads cost_limit from the loss ({getattr(loss, 'cost_limit', None)!r});"
+                f" got cost_limit={kwargs['cost_limit']!r} as well."
+            )
+        limit = getattr(loss, "cost_limit", None)
+        if limit is None:
+            raise ValueError(
+                f"loss must have a cost_limit (e.g. TQCCostLoss), got {type(loss).__name__}."
+            )
+        return cls(cost_limit=float(limit), gamma=gamma, **kwargs)
+
     # ----------------------------------------------------------------------------- read-only
     @property
     def delta(self) -> float:

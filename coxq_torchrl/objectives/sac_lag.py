@@ -1,0 +1,93 @@
+"""SACLagLoss: the SAC-Lag baseline, two point critics per signal and the Lagrangian actor."""
+
+from __future__ import annotations
+
+from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
+
+from coxq_torchrl.objectives.tqc_cost import TQCCostLoss
+
+__all__ = ["SACLagLoss"]
+
+
+class SACLagLoss(TQCCostLoss):
+    """SAC-Lag: two point critics per signal, mean-squared TD error, the same Lagrangian actor.
+
+    The baseline of docs/ALGORITHM.md ("Critics"), :class:`TQCCostLoss` configured by its
+    constructor: each critic outputs one value (``num_quantiles=1``), the reward target is the
+    minimum of the two target critics (clipped double-Q: ``reward_atoms_to_drop=1``, the top
+    pooled atom), the cost target their maximum (``cost_atoms_to_drop=1``, pessimistic), the
+    critics regress it with a squared error (``critic_loss_type="mse"``), and the actor uses
+    the SAC minimum of the two reward critics (``actor_reward_reduction="min"``) plus the same
+    rectified penalty on the (mean) cost critic. The per-term methods are
+    :class:`TQCCostLoss`'s.
+
+    Args:
+        actor_network, qvalue_network, cost_qvalue_network: as :class:`TQCCostLoss`; the
+            critics output a trailing dim of 1.
+
+    Keyword Args:
+        cost_limit: ``d`` on the Q scale. Other keyword arguments are those of
+            :class:`TQCCostLoss` except the critic-shape ones, which are fixed.
+
+    Examples:
+        >>> import torch
+        >>> from torch import nn
+        >>> from tensordict.nn import NormalParamExtractor, TensorDictModule
+        >>> from torchrl.data import Bounded
+        >>> from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+        >>> actor = ProbabilisticActor(
+        ...     TensorDictModule(nn.Sequential(nn.Linear(3, 4), NormalParamExtractor()),
+        ...                      in_keys=["observation"], out_keys=["loc", "scale"]),
+        ...     in_keys=["loc", "scale"], spec=Bounded(-1, 1, (2,)), distribution_class=TanhNormal)
+        >>> critic = lambda: ValueOperator(MLP(in_features=5, out_features=1, num_cells=[8]),
+        ...                                in_keys=["observation", "action"])
+        >>> loss = SACLagLoss(actor, critic(), critic(), cost_limit=2.5)
+        >>> loss.num_qvalue_nets, loss.num_quantiles, loss.critic_loss_type
+        (2, 1, 'mse')
+    """
+
+    _FIXED = (
+        "num_qvalue_nets",
+        "num_cost_qvalue_nets",
+        "num_quantiles",
+        "top_quantiles_to_drop_per_net",
+        "bottom_cost_quantiles_to_drop_per_net",
+        "reward_atoms_to_drop",
+        "cost_atoms_to_drop",
+        "cvar_fraction",
+        "kappa",
+        "critic_loss_type",
+        "actor_reward_reduction",
+    )
+
+    def __init__(
+        self,
+        actor_network: ProbabilisticTensorDictSequential,
+        qvalue_network: TensorDictModule,
+        cost_qvalue_network: TensorDictModule,
+        *,
+        cost_limit: float,
+        **kwargs,
+    ) -> None:
+        bad = sorted(set(self._FIXED).intersection(kwargs))
+        if bad:
+            raise ValueError(
+                f"SACLagLoss fixes {bad} (two point critics per signal); use TQCCostLoss to "
+                f"choose them."
+            )
+        super().__init__(
+            actor_network,
+            qvalue_network,
+            cost_qvalue_network,
+            cost_limit=cost_limit,
+            num_qvalue_nets=2,
+            num_quantiles=1,
+            top_quantiles_to_drop_per_net=0,
+            bottom_cost_quantiles_to_drop_per_net=0,
+            reward_atoms_to_drop=1,  # min of the two target critics
+            cost_atoms_to_drop=1,  # max of the two target cost critics
+            cvar_fraction=1.0,
+            critic_loss_type="mse",
+            actor_reward_reduction="min",
+            **kwargs,
+        )
