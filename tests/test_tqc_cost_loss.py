@@ -110,14 +110,6 @@ def make_critic(m=2, net=None, prefix=None):
     )
 
 
-def mlp_actor():
-    return make_actor(nn.Sequential(nn.Linear(OBS, 2 * ACT), NormalParamExtractor()))
-
-
-def mlp_critic(m=4):
-    return make_critic(m, MLP(in_features=OBS + ACT, out_features=m, num_cells=[16]))
-
-
 SMALL = dict(
     num_qvalue_nets=2,
     num_quantiles=2,
@@ -177,24 +169,6 @@ def make_batch(reward, cost, terminated, done=None, obs0=None, action=None, seed
                 "cost": torch.tensor(cost, dtype=torch.float32).reshape(b, 1),
                 "done": done,
                 "terminated": terminated,
-            },
-        },
-        batch_size=[b],
-    )
-
-
-def random_batch(b=8, seed=0):
-    gen = torch.Generator().manual_seed(seed)
-    return TensorDict(
-        {
-            "observation": torch.randn(b, OBS, generator=gen),
-            "action": torch.rand(b, ACT, generator=gen) * 2 - 1,
-            "next": {
-                "observation": torch.randn(b, OBS, generator=gen),
-                "reward": torch.randn(b, 1, generator=gen),
-                "cost": torch.rand(b, 1, generator=gen),
-                "done": torch.zeros(b, 1, dtype=torch.bool),
-                "terminated": torch.zeros(b, 1, dtype=torch.bool),
             },
         },
         batch_size=[b],
@@ -557,24 +531,6 @@ def test_linear_multiplier_may_start_at_zero():
 # ---------------------------------------------------------------- gradient isolation
 
 
-def _mlp_loss(**kwargs):
-    torch.manual_seed(0)
-    options = dict(
-        num_qvalue_nets=2,
-        num_quantiles=4,
-        top_quantiles_to_drop_per_net=1,
-        bottom_cost_quantiles_to_drop_per_net=1,
-        cvar_fraction=0.5,
-        cost_limit=0.1,
-        lambda_init=2.0,
-    )
-    options.update(kwargs)
-    m = options["num_quantiles"]
-    loss = TQCCostLoss(mlp_actor(), mlp_critic(m), mlp_critic(m), **options)
-    loss.make_value_estimator(gamma=0.9)
-    return loss
-
-
 def _groups(loss):
     return {
         "actor": list(loss.actor_network_params.values(True, True)),
@@ -599,9 +555,9 @@ def _touched(params):
         ("loss_lagrangian", {"lagrange"}),
     ],
 )
-def test_gradient_isolation(term, reached):
-    loss = _mlp_loss()
-    out = loss(random_batch())
+def test_gradient_isolation(term, reached, coxq_loss, safe_batch):
+    loss = coxq_loss
+    out = loss(safe_batch)
     out[term].backward()
     touched = {name for name, params in _groups(loss).items() if _touched(params)}
     assert touched == reached
@@ -610,8 +566,8 @@ def test_gradient_isolation(term, reached):
         assert all(p.grad is None for p in getattr(loss, name).values(True, True))
 
 
-def test_logging_scalars_are_detached():
-    out = _mlp_loss()(random_batch())
+def test_logging_scalars_are_detached(coxq_loss, safe_batch):
+    out = coxq_loss(safe_batch)
     for key in ("alpha", "entropy", "lambda", "q_reward", "q_cost_cvar", "penalty_weight"):
         assert not out[key].requires_grad, key
     for key in ("loss_actor", "loss_qvalue", "loss_cost_qvalue", "loss_alpha", "loss_lagrangian"):
@@ -621,9 +577,9 @@ def test_logging_scalars_are_detached():
 # ---------------------------------------------------------------- tensordict contract
 
 
-def test_input_tensordict_is_not_mutated():
-    loss = _mlp_loss()
-    td = random_batch()
+def test_input_tensordict_is_not_mutated(coxq_loss, safe_batch):
+    loss = coxq_loss
+    td = safe_batch
     td["steps_to_next_obs"] = torch.ones(8, 1, dtype=torch.long)
     before = td.clone()
     loss(td)
@@ -632,8 +588,8 @@ def test_input_tensordict_is_not_mutated():
         assert torch.equal(td[key], before[key]), key
 
 
-def test_in_keys_and_out_keys():
-    loss = _mlp_loss()
+def test_in_keys_and_out_keys(coxq_loss, safe_batch):
+    loss = coxq_loss
     in_keys = {unravel_key(k) for k in loss.in_keys}
     assert {
         "observation",
@@ -657,7 +613,7 @@ def test_in_keys_and_out_keys():
         "q_cost_cvar",
         "penalty_weight",
     ]
-    out = loss(random_batch())
+    out = loss(safe_batch)
     assert set(out.keys()) == set(loss.out_keys)
 
 
@@ -699,9 +655,9 @@ def _nested_pair():
     return losses
 
 
-def test_nested_keys_via_set_keys():
+def test_nested_keys_via_set_keys(make_safe_batch):
     flat, nested = _nested_pair()
-    td = random_batch(6, seed=2)
+    td = make_safe_batch(6, seed=2)
     td_nested = TensorDict(
         {
             "agent": td.exclude("next"),
@@ -741,12 +697,13 @@ def _affine_loss(**kwargs):
     return loss
 
 
-@pytest.mark.parametrize("make", [_mlp_loss, _affine_loss], ids=["mlp", "affine"])
-def test_deactivate_vmap_gives_the_same_losses(make):
+@pytest.mark.parametrize("critics", ["mlp", "affine"])
+def test_deactivate_vmap_gives_the_same_losses(critics, make_coxq_loss, safe_batch):
+    make = make_coxq_loss if critics == "mlp" else _affine_loss
     batched = make()
     looped = make(deactivate_vmap=True)
     looped.load_state_dict(batched.state_dict())
-    td = random_batch()
+    td = safe_batch
     torch.manual_seed(3)
     a = batched(td)
     torch.manual_seed(3)
@@ -765,8 +722,8 @@ def test_deactivate_vmap_gives_the_same_losses(make):
                 torch.testing.assert_close(ga, gb, rtol=1e-5, atol=1e-6, msg=term)
 
 
-def test_state_dict_round_trip():
-    loss = _mlp_loss(multiplier="log")
+def test_state_dict_round_trip(make_coxq_loss, safe_batch):
+    loss = make_coxq_loss(multiplier="log")
     with torch.no_grad():
         loss.lagrange.param.fill_(0.3)
         loss.log_alpha.fill_(-0.7)
@@ -777,21 +734,8 @@ def test_state_dict_round_trip():
     assert {"lagrange.param", "lagrange.lambda_max", "log_alpha", "_cost_limit"} <= set(state)
     assert any(k.startswith("target_cost_qvalue_network_params") for k in state)
 
-    torch.manual_seed(123)  # a different initialisation
-    fresh = TQCCostLoss(
-        mlp_actor(),
-        mlp_critic(4),
-        mlp_critic(4),
-        num_qvalue_nets=2,
-        num_quantiles=4,
-        top_quantiles_to_drop_per_net=1,
-        bottom_cost_quantiles_to_drop_per_net=1,
-        cvar_fraction=0.5,
-        cost_limit=0.1,
-        lambda_init=2.0,
-    )
-    fresh.make_value_estimator(gamma=0.9)
-    td = random_batch()
+    fresh = make_coxq_loss(seed=123)  # a different initialisation
+    td = safe_batch
     torch.manual_seed(4)
     before = fresh(td)
     fresh.load_state_dict(state)
@@ -823,17 +767,17 @@ def test_soft_update_moves_both_target_ensembles():
     close(loss.cost_qvalue_network_params["module", "bias"], [[-8.0, 8.0], [16.0, 0.0]], 0)
 
 
-def test_missing_cost_is_a_key_error():
-    loss = _mlp_loss()
-    td = random_batch().exclude(("next", "cost"))
+def test_missing_cost_is_a_key_error(coxq_loss, safe_batch):
+    loss = coxq_loss
+    td = safe_batch.exclude(("next", "cost"))
     with pytest.raises(KeyError, match="cost"):
         loss(td)
 
 
 @pytest.mark.parametrize("shape", [(8,), (8, 2)])
-def test_cost_shaped_unlike_reward_is_a_value_error(shape):
-    loss = _mlp_loss()
-    td = random_batch()
+def test_cost_shaped_unlike_reward_is_a_value_error(shape, coxq_loss, safe_batch):
+    loss = coxq_loss
+    td = safe_batch
     td["next"] = td["next"].exclude("cost")
     td["next"].set("cost", torch.zeros(*shape), inplace=False)
     with pytest.raises(ValueError, match=r"cost.*shape"):
@@ -1004,9 +948,9 @@ def test_critic_quantiles_values_and_gradients():
 # ---------------------------------------------------------------- training smoke
 
 
-def test_critic_losses_decrease_under_adam():
-    loss = _mlp_loss()
-    td = random_batch(32, seed=5)
+def test_critic_losses_decrease_under_adam(coxq_loss, make_safe_batch):
+    loss = coxq_loss
+    td = make_safe_batch(32, seed=5)
     critics = list(loss.qvalue_network_params.values(True, True))
     cost_critics = list(loss.cost_qvalue_network_params.values(True, True))
     opt = torch.optim.Adam(critics + cost_critics, lr=1e-2)
@@ -1022,7 +966,7 @@ def test_critic_losses_decrease_under_adam():
         (out["loss_qvalue"] + out["loss_cost_qvalue"]).backward()
         opt.step()
     last = step()
-    # (from 0.88 to 0.54 and from 0.27 to 0.03 at the time of writing)
+    # (from 0.82 to 0.25 and from 0.32 to 0.03 at the time of writing)
     assert last["loss_qvalue"] < 0.75 * first["loss_qvalue"]
     assert last["loss_cost_qvalue"] < 0.5 * first["loss_cost_qvalue"]
 

@@ -1,0 +1,440 @@
+"""The losses' per-term API (TorchRL's SACLoss convention), the multiplier module, optimiser
+groups, the TD error for prioritized replay, and ``CostRecentBudget.from_loss``.
+
+Hand-computed cases reuse the constant critics of ``test_tqc_cost_loss.py`` (its module
+docstring has the small case: ``Q_r^mean = 1.875`` and ``Q_c^CVaR = 2.25`` at every action).
+"""
+
+import pytest
+import torch
+from tensordict import TensorDict
+from test_tqc_cost_loss import GAMMA, make_batch, make_loss, set_small_case
+from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer
+from torchrl.objectives import TQCLoss
+
+from coxq_torchrl.objectives import CALLoss, LagrangeMultiplier, SACLagLoss, TQCCostLoss
+from coxq_torchrl.objectives.sac_lag import SACLagLoss as SACLagLossFromItsModule
+from coxq_torchrl.trainers.builders import make_optimizers
+from coxq_torchrl.transforms import CostRecentBudget
+
+pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
+
+LOSSES = {"tqc": TQCCostLoss, "sac_lag": SACLagLoss, "cal": CALLoss}
+TERMS = ("loss_actor", "loss_qvalue", "loss_cost_qvalue", "loss_alpha", "loss_lagrangian")
+
+# ---------------------------------------------------------------- forward is unchanged
+
+# ``forward`` on one seed, computed before the losses were split into per-term methods.
+PINNED_OPTIONS = {
+    "tqc": (TQCCostLoss, dict(num_qvalue_nets=3, top_quantiles_to_drop_per_net=1)),
+    "tqc_linear_mean": (
+        TQCCostLoss,
+        dict(multiplier="linear", lambda_init=0.5, penalty_coef=1.0, penalty_weight="batch_mean",
+             cost_target_action="mean", cost_target_clamp=(0.0, 0.5)),
+    ),
+    "sac_lag": (SACLagLoss, {}),
+    "cal": (CALLoss, dict(num_cost_qvalue_nets=3, lambda_init=0.6931)),
+}
+PINNED = {
+    "tqc": {
+        "loss_actor": -0.5424171686172485, "loss_qvalue": 0.5501940846443176,
+        "loss_cost_qvalue": 0.5436767339706421, "loss_alpha": -2.228908061981201,
+        "loss_lagrangian": 0.030372684821486473, "alpha": 0.5, "entropy": 1.2156345844268799,
+        "lambda": 2.0, "q_reward": -0.004574489779770374, "q_cost_cvar": 0.004813658073544502,
+        "penalty_weight": 1.8481366634368896, "grad_norm": 3.376006603240967,
+    },
+    "tqc_linear_mean": {
+        "loss_actor": -0.5295915603637695, "loss_qvalue": 0.3443191647529602,
+        "loss_cost_qvalue": 0.39490586519241333, "loss_alpha": -2.228908061981201,
+        "loss_lagrangian": 0.051617156714200974, "alpha": 0.5, "entropy": 1.2156345844268799,
+        "lambda": 0.5, "q_reward": -0.11367448419332504, "q_cost_cvar": -0.08323431015014648,
+        "penalty_weight": 0.39676570892333984, "grad_norm": 3.3697617053985596,
+    },
+    "sac_lag": {
+        "loss_actor": -0.0612768679857254, "loss_qvalue": 1.4436695575714111,
+        "loss_cost_qvalue": 1.9998493194580078, "loss_alpha": -2.228908061981201,
+        "loss_lagrangian": -0.07751348614692688, "alpha": 0.5, "entropy": 1.2156345844268799,
+        "lambda": 2.0, "q_reward": -0.19275127351284027, "q_cost_cvar": 0.058756738901138306,
+        "penalty_weight": 2.3875675201416016, "grad_norm": 5.030878067016602,
+    },
+    "cal": {
+        "loss_actor": 0.5129362940788269, "loss_qvalue": 1.4436695575714111,
+        "loss_cost_qvalue": 0.5773638486862183, "loss_alpha": -2.228908061981201,
+        "loss_lagrangian": -0.16630928218364716, "alpha": 0.5, "entropy": 1.2156345844268799,
+        "lambda": 0.6930999755859375, "q_reward": -0.19275127351284027,
+        "q_cost_cvar": 0.2599498927593231, "penalty_weight": 3.0925989151000977,
+        "grad_norm": 3.699291944503784,
+    },
+}
+
+
+def pinned_batch(b=16):
+    """Costs that fire 30% of the time and 20% terminal transitions."""
+    g = torch.Generator().manual_seed(0)
+    return TensorDict(
+        {
+            "observation": torch.randn(b, 3, generator=g),
+            "action": torch.rand(b, 2, generator=g) * 2 - 1,
+            "next": {
+                "observation": torch.randn(b, 3, generator=g),
+                "reward": torch.randn(b, 1, generator=g),
+                "cost": (torch.rand(b, 1, generator=g) < 0.3).float(),
+                "done": torch.zeros(b, 1, dtype=torch.bool),
+                "terminated": torch.rand(b, 1, generator=g) < 0.2,
+            },
+        },
+        batch_size=[b],
+    )
+
+
+@pytest.mark.parametrize("case", sorted(PINNED))
+def test_forward_is_pinned_to_the_values_before_the_per_term_split(case, make_coxq_loss):
+    cls, options = PINNED_OPTIONS[case]
+    loss = make_coxq_loss(cls, seed=1, cost_limit=0.02, alpha_init=0.5, **options)
+    torch.manual_seed(2)
+    out = loss(pinned_batch())
+    sum(out[k] for k in TERMS).backward()
+    grads = [p.grad.norm() for p in loss.parameters() if p.grad is not None]
+    got = {k: out[k].item() for k in out.keys()}
+    got["grad_norm"] = torch.stack(grads).norm().item()
+    assert set(got) == set(PINNED[case])
+    for key, expected in PINNED[case].items():
+        assert got[key] == pytest.approx(expected, rel=1e-6, abs=1e-7), key
+
+
+# ---------------------------------------------------------------- the terms compose forward
+
+
+@pytest.mark.parametrize("name", sorted(LOSSES))
+def test_each_term_equals_forwards_on_the_same_draws(name, make_coxq_loss, safe_batch):
+    loss = make_coxq_loss(LOSSES[name], alpha_init=0.5)
+    torch.manual_seed(7)
+    out = loss(safe_batch)
+
+    # forward's draws, term by term: a' (the targets) first, then ã (the actor).
+    torch.manual_seed(7)
+    target_r, target_c = loss.compute_target(safe_batch)
+    loss_q, meta_q = loss.qvalue_loss(safe_batch, target=target_r)
+    loss_c, meta_c = loss.cost_qvalue_loss(safe_batch, target=target_c)
+    loss_actor, meta_actor = loss.actor_loss(safe_batch)  # computes its own cost value
+    loss_lagrangian, meta_lambda = loss.lagrangian_loss(safe_batch)
+    loss_alpha = loss.alpha_loss(meta_actor["log_prob"]).mean()
+    for key, value in (
+        ("loss_qvalue", loss_q),
+        ("loss_cost_qvalue", loss_c),
+        ("loss_actor", loss_actor),
+        ("loss_lagrangian", loss_lagrangian),
+        ("loss_alpha", loss_alpha),
+        ("lambda", meta_lambda["lambda"]),
+        ("q_cost_cvar", meta_c["cost_value"].mean()),
+        ("q_reward", meta_q["q_value"].mean()),
+        ("penalty_weight", meta_actor["penalty_weight"].mean()),
+        ("entropy", -meta_actor["log_prob"].mean()),
+    ):
+        torch.testing.assert_close(value, out[key], rtol=0, atol=0, msg=key)
+
+    # The critic terms draw their own target when none is given (a' first, as in forward).
+    torch.manual_seed(7)
+    torch.testing.assert_close(loss.qvalue_loss(safe_batch)[0], out["loss_qvalue"], rtol=0, atol=0)
+    torch.manual_seed(7)
+    torch.testing.assert_close(
+        loss.cost_qvalue_loss(safe_batch)[0], out["loss_cost_qvalue"], rtol=0, atol=0
+    )
+    # TorchRL's name for the reward critic term gives the same term.
+    torch.testing.assert_close(
+        loss.qvalue_v2_loss(safe_batch, target=target_r)[0], out["loss_qvalue"], rtol=0, atol=0
+    )
+
+
+def test_actor_loss_carries_the_penalty_by_hand():
+    # Constant critics: Q_r^mean = 1.875, Q_c^CVaR(s, ·) = 2.25 everywhere, α log π ≈ 0.
+    # w = max(0, λ + c·(2.25 − d)) = 1 + 10·0.25 = 3.5, so L_π = −1.875 + 3.5·2.25 = 6.0.
+    loss = make_loss(cost_limit=2.0, lambda_init=1.0, penalty_coef=10.0)
+    set_small_case(loss)
+    td = make_batch(reward=[0.0, 1.0], cost=[1.0, 0.0], terminated=[False, False])
+    torch.manual_seed(0)
+    loss_actor, metadata = loss.actor_loss(td)
+    torch.testing.assert_close(loss_actor, torch.tensor(6.0), rtol=0, atol=1e-5)
+    torch.testing.assert_close(metadata["penalty_weight"], torch.full((2,), 3.5))
+    # TorchRL's reward-only TQC actor term on the same loss misses exactly w·Q_c = 7.875.
+    torch.manual_seed(0)
+    reward_only, _ = TQCLoss.actor_loss(loss, td)
+    torch.testing.assert_close(loss_actor - reward_only, torch.tensor(7.875), rtol=0, atol=1e-5)
+    # A given cost value at the buffer actions sets the weight: 1 + 10·(1 − 2) < 0 → w = 0.
+    torch.manual_seed(0)
+    unpenalised, metadata = loss.actor_loss(td, cost_value=torch.ones(2))
+    assert metadata["penalty_weight"].eq(0).all()
+    torch.testing.assert_close(unpenalised, torch.tensor(-1.875), rtol=0, atol=1e-5)
+
+
+def test_lagrangian_loss_by_hand():
+    # L_λ = exp(m)·(d − Q_c^CVaR(s, a)) = 0.5·(2 − 2.25) = −0.125: descent raises λ.
+    loss = make_loss(cost_limit=2.0, lambda_init=0.5)
+    set_small_case(loss)
+    td = make_batch(reward=[0.0], cost=[0.0], terminated=[False])
+    loss_lagrangian, metadata = loss.lagrangian_loss(td)
+    torch.testing.assert_close(loss_lagrangian, torch.tensor(-0.125))
+    torch.testing.assert_close(metadata["lambda"], torch.tensor(0.5))
+    loss_lagrangian.backward()
+    assert loss.lagrange.param.grad.item() == pytest.approx(-0.125)
+
+
+def _trainable(loss):
+    return {
+        "actor": list(loss.actor_network_params.values(True, True)),
+        "critic": list(loss.qvalue_network_params.values(True, True)),
+        "cost_critic": list(loss.cost_qvalue_network_params.values(True, True)),
+        "alpha": [loss.log_alpha],
+        "lambda": [loss.lagrange.param],
+    }
+
+
+@pytest.mark.parametrize(
+    ("term", "reached"),
+    [
+        ("actor_loss", {"actor"}),
+        ("qvalue_loss", {"critic"}),
+        ("cost_qvalue_loss", {"cost_critic"}),
+        ("lagrangian_loss", {"lambda"}),
+    ],
+)
+def test_a_term_called_alone_reaches_only_its_parameters(term, reached, coxq_loss, safe_batch):
+    value, _ = getattr(coxq_loss, term)(safe_batch)
+    value.backward()
+    touched = {
+        name
+        for name, params in _trainable(coxq_loss).items()
+        if any(p.grad is not None and p.grad.count_nonzero() > 0 for p in params)
+    }
+    assert touched == reached
+
+
+def test_terms_leave_the_input_tensordict_alone(coxq_loss, safe_batch):
+    before = safe_batch.clone()
+    coxq_loss.compute_target(safe_batch)
+    for term in ("qvalue_loss", "cost_qvalue_loss", "actor_loss", "lagrangian_loss"):
+        getattr(coxq_loss, term)(safe_batch)
+    assert set(safe_batch.keys(True, True)) == set(before.keys(True, True))
+    assert (safe_batch == before).all()
+
+
+# ---------------------------------------------------------------- td_error
+
+
+def test_td_error_by_hand_and_written_only_on_request():
+    # Reward: online means (1.75, 2); y_r means r + γ(1 − term)·1.5 = (1.75, −0.5, 2.75):
+    #   max_n |ȳ − Z̄_n| = (0.25, 2.5, 1.0).
+    # Cost: online means (2.5, 1.25); y_c means (1.25, 1, 1.75): (1.25, 1.5, 0.75).
+    td = make_batch(
+        reward=[1.0, -0.5, 2.0], cost=[0.0, 1.0, 0.5], terminated=[False, True, False],
+        done=[False, True, True],
+    )
+    quiet = make_loss()
+    set_small_case(quiet)
+    quiet(td)
+    assert "td_error" not in td.keys()
+
+    loss = make_loss(write_priority=True)
+    set_small_case(loss)
+    target_r, target_c = loss.compute_target(td)
+    _, meta_r = loss.qvalue_loss(td, target=target_r)
+    _, meta_c = loss.cost_qvalue_loss(td, target=target_c)
+    torch.testing.assert_close(meta_r["td_error"], torch.tensor([0.25, 2.5, 1.0]))
+    torch.testing.assert_close(meta_c["td_error"], torch.tensor([1.25, 1.5, 0.75]))
+    loss(td)
+    torch.testing.assert_close(td["td_error"], torch.tensor([1.5, 4.0, 1.75]))
+    assert not td["td_error"].requires_grad
+
+    loss.set_keys(priority="my_priority")
+    out = loss(td)
+    torch.testing.assert_close(td["my_priority"], torch.tensor([1.5, 4.0, 1.75]))
+    assert "my_priority" not in out.keys()
+
+
+def _segment_tree_available():
+    try:
+        from torchrl._torchrl import SumSegmentTreeFp32  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.skipif(
+    not _segment_tree_available(),
+    reason="torchrl's C++ extension (the prioritized sampler's segment tree) does not load "
+    "against this torch build",
+)
+def test_prioritized_replay_buffer_takes_the_losss_td_error(make_coxq_loss, make_safe_batch):
+    rb = TensorDictPrioritizedReplayBuffer(
+        alpha=1.0, beta=1.0, eps=1e-8, storage=LazyTensorStorage(16), batch_size=8
+    )
+    rb.extend(make_safe_batch(16))
+    loss = make_coxq_loss(write_priority=True)
+    sample = rb.sample()
+    before = rb.sampler.state_dict()["_sum_tree"][torch.arange(16)].clone()
+    assert torch.equal(before, torch.ones(16))  # every transition at the default priority
+    loss(sample)
+    assert sample["td_error"].shape == (8,)
+    rb.update_tensordict_priority(sample)
+    after = rb.sampler.state_dict()["_sum_tree"][torch.arange(16)]
+    index, td_error = sample["index"], sample["td_error"]
+    last = {i.item(): e.item() for i, e in zip(index, td_error, strict=True)}  # repeats: last
+    for i, e in last.items():
+        assert after[i].item() == pytest.approx(e, rel=1e-4, abs=1e-6)  # (e + eps)^alpha
+    untouched = [i for i in range(16) if i not in last]
+    assert torch.equal(after[untouched], before[untouched])
+
+
+# ---------------------------------------------------------------- optimiser groups
+
+
+def test_param_groups_cover_every_trainable_parameter_once(make_coxq_loss):
+    loss = make_coxq_loss()
+    groups = loss.param_groups(lr_actor=1.0, lr_critic=2.0, lr_alpha=3.0, lr_lambda=4.0)
+    assert [(g["name"], g["lr"]) for g in groups] == [
+        ("actor", 1.0), ("critic", 2.0), ("lambda", 4.0), ("alpha", 3.0)
+    ]
+    grouped = [id(p) for g in groups for p in g["params"]]
+    assert len(grouped) == len(set(grouped))
+    trainable = {id(p) for p in loss.parameters() if p.requires_grad}
+    assert set(grouped) == trainable
+    parts = _trainable(loss)
+    assert {id(p) for p in groups[1]["params"]} == {
+        id(p) for p in parts["critic"] + parts["cost_critic"]
+    }
+    # fixed α is a buffer: no group for it
+    fixed = make_coxq_loss(fixed_alpha=True)
+    names = [g["name"] for g in fixed.param_groups(
+        lr_actor=1.0, lr_critic=1.0, lr_alpha=1.0, lr_lambda=1.0)]
+    assert names == ["actor", "critic", "lambda"]
+
+
+@pytest.mark.parametrize("name", ["lr_actor", "lr_critic", "lr_alpha", "lr_lambda"])
+@pytest.mark.parametrize("bad", [0.0, -1e-3, float("nan"), True])
+def test_param_groups_reject_bad_learning_rates(name, bad, coxq_loss):
+    lrs = {**dict(lr_actor=1e-3, lr_critic=1e-3, lr_alpha=1e-3, lr_lambda=1e-3), name: bad}
+    with pytest.raises(ValueError, match=rf"{name} must be a finite number > 0, got {bad!r}"):
+        coxq_loss.param_groups(**lrs)
+
+
+def test_make_optimizers_builds_one_adam_per_group(coxq_loss):
+    optim = dict(lr_actor=1e-4, lr_critic=2e-4, lr_alpha=3e-4, lr_lambda=4e-4)
+    optimizers = make_optimizers({"optim": optim}, coxq_loss)
+    groups = coxq_loss.param_groups(**optim)
+    assert list(optimizers) == [g["name"] for g in groups]
+    for g in groups:
+        (adam_group,) = optimizers[g["name"]].param_groups
+        assert adam_group["lr"] == g["lr"]
+        assert [id(p) for p in adam_group["params"]] == [id(p) for p in g["params"]]
+
+
+# ---------------------------------------------------------------- the multiplier
+
+
+def test_multiplier_forms_projection_and_loss():
+    log = LagrangeMultiplier(2.0, log_lambda_min=-1.0)
+    assert log.value.item() == pytest.approx(2.0)
+    with torch.no_grad():
+        log.param.fill_(-3.0)
+    log.project_()
+    assert log.param.item() == -1.0  # m >= log_lambda_min
+    linear = LagrangeMultiplier(0.5, parametrisation="linear", lambda_max=2.0)
+    with torch.no_grad():
+        linear.param.fill_(-1.0)
+    assert linear.value.item() == 0.0 and linear.param.item() == 0.0  # projected when read
+    # L = λ·(d − Q_c); the gradient is the slack even at the clamp
+    loss = linear.loss(torch.tensor([3.0, 1.0]), torch.tensor(1.0)).mean()
+    loss.backward()
+    assert linear.param.grad.item() == pytest.approx(-1.0)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        (dict(lambda_init=1.0, parametrisation="exp"), "parametrisation must be 'log' or"),
+        (dict(lambda_init=0.0), "lambda_init must be > 0"),
+        (dict(lambda_init=3.0, parametrisation="linear", lambda_max=2.0), "lambda_init must be in"),
+        (dict(lambda_init=1.0, lambda_max=0.0), "lambda_max must be a finite number > 0"),
+        (dict(lambda_init=1.0, log_lambda_min=float("inf")), "log_lambda_min must be None or"),
+        (dict(lambda_init=0.1, log_lambda_min=0.0), r"below exp\(log_lambda_min=0.0\)"),
+    ],
+)
+def test_multiplier_errors_name_the_parameter(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        LagrangeMultiplier(**kwargs)
+
+
+@pytest.mark.parametrize("name", sorted(LOSSES))
+def test_every_lagrangian_loss_holds_the_multiplier_module(name, make_coxq_loss):
+    loss = make_coxq_loss(LOSSES[name])
+    assert isinstance(loss.lagrange, LagrangeMultiplier)
+    assert loss.multiplier.item() == pytest.approx(loss.lagrange.value.item())
+    assert {"lagrange.param", "lagrange.lambda_max"} <= set(loss.state_dict())
+
+
+def test_a_state_dict_with_the_flat_multiplier_keys_still_loads(make_coxq_loss):
+    source = make_coxq_loss(lambda_init=3.0)
+    old = {
+        {"lagrange.param": "lagrange_param", "lagrange.lambda_max": "lambda_max"}.get(k, k): v
+        for k, v in source.state_dict().items()
+    }
+    assert "lagrange_param" in old and "lagrange.param" not in old
+    fresh = make_coxq_loss(lambda_init=1.0, seed=5)
+    fresh.load_state_dict(old)
+    assert fresh.multiplier.item() == pytest.approx(3.0)
+
+
+# ---------------------------------------------------------------- SAC-Lag by constructor
+
+
+def test_sac_lag_is_tqc_cost_configured_by_its_constructor(make_coxq_loss, safe_batch):
+    assert SACLagLoss is SACLagLossFromItsModule
+    sac_lag = make_coxq_loss(SACLagLoss, alpha_init=0.5)
+    configured = make_coxq_loss(
+        TQCCostLoss, alpha_init=0.5, num_qvalue_nets=2, num_quantiles=1,
+        top_quantiles_to_drop_per_net=0, bottom_cost_quantiles_to_drop_per_net=0,
+        reward_atoms_to_drop=1, cost_atoms_to_drop=1, cvar_fraction=1.0,
+        critic_loss_type="mse", actor_reward_reduction="min",
+    )
+    torch.manual_seed(0)
+    a = sac_lag(safe_batch)
+    torch.manual_seed(0)
+    b = configured(safe_batch)
+    for key in sac_lag.out_keys:
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0, msg=key)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        (dict(reward_atoms_to_drop=1), "top_quantiles_to_drop_per_net .* or reward_atoms_to_drop"),
+        (dict(cost_atoms_to_drop=-1), "cost_atoms_to_drop must be an integer >= 0"),
+        (dict(top_quantiles_to_drop_per_net=0, reward_atoms_to_drop=8), "reward_atoms_to_drop = 8"),
+        (dict(critic_loss_type="l1"), "critic_loss_type must be 'quantile_huber' or 'mse'"),
+        (dict(actor_reward_reduction="max"), "actor_reward_reduction must be 'mean' or 'min'"),
+        (dict(write_priority=1), "write_priority must be a bool"),
+    ],
+)
+def test_new_constructor_arguments_are_checked(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        make_loss(**kwargs)
+
+
+@pytest.mark.parametrize("cls", [SACLagLoss, CALLoss])
+@pytest.mark.parametrize("name", ["critic_loss_type", "actor_reward_reduction"])
+def test_variants_refuse_the_arguments_they_fix(cls, name, make_coxq_loss):
+    with pytest.raises(ValueError, match=f"fixes .*{name}"):
+        make_coxq_loss(cls, **{name: "mean"})
+
+
+# ---------------------------------------------------------------- the budget from the loss
+
+
+def test_cost_budget_from_loss_reads_the_limit_once(make_coxq_loss):
+    loss = make_coxq_loss(cost_limit=2.75)
+    budget = CostRecentBudget.from_loss(loss, gamma=GAMMA, window=4)
+    assert (budget.cost_limit, budget.target, budget.gamma) == (2.75, 2.75, GAMMA)
+    with pytest.raises(ValueError, match="reads cost_limit from the loss"):
+        CostRecentBudget.from_loss(loss, gamma=GAMMA, cost_limit=1.0)
+    with pytest.raises(ValueError, match="loss must have a cost_limit .* got TQCLoss"):
+        CostRecentBudget.from_loss(TQCLoss.__new__(TQCLoss), gamma=GAMMA)
