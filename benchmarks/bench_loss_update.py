@@ -72,15 +72,8 @@ def coxq_update(compile_: bool) -> Callable[[TensorDict], None]:
     )
     loss.make_value_estimator(gamma=0.99)
     updater = SoftUpdate(loss, tau=0.005)
-    opts = _optimisers(
-        loss,
-        {
-            "actor": ["actor_network_params"],
-            "critics": ["qvalue_network_params", "cost_qvalue_network_params"],
-            "alpha": ["log_alpha"],
-            "lambda": ["lagrange_param"],
-        },
-    )
+    groups = loss.param_groups(lr_actor=3e-4, lr_critic=3e-4, lr_alpha=3e-4, lr_lambda=3e-4)
+    opts = [torch.optim.Adam(g["params"], lr=g["lr"]) for g in groups]
     return _make_step(loss, opts, updater, compile_)
 
 
