@@ -57,7 +57,14 @@ class TQCCostLoss(TQCLoss):
 
     Critics see detached parameters inside the actor loss, and the actor sees none of the critic
     losses, so all terms can be summed and stepped by separate optimisers (the script owns
-    them, and the target update: ``SoftUpdate(loss, tau=...)`` finds both target ensembles).
+    them, see :meth:`param_groups`, and the target update: ``SoftUpdate(loss, tau=...)`` finds
+    both target ensembles).
+
+    Per-term methods, each ``(loss, metadata)`` as TorchRL's ``SACLoss``:
+    :meth:`compute_target` (``(y_r, y_c)``), :meth:`qvalue_loss`, :meth:`cost_qvalue_loss`,
+    :meth:`actor_loss` (with the penalty), ``alpha_loss(log_prob)`` and
+    :meth:`lagrangian_loss`; :meth:`forward` composes them without repeating a critic pass or
+    the actor's draw. The multiplier is a :class:`LagrangeMultiplier`, ``loss.lagrange``.
 
     Required input entries (see :attr:`in_keys`): the actor's and critics' inputs at the root
     and under ``"next"``, ``"action"``, ``("next", "reward")``, ``("next", "cost")``,
@@ -106,6 +113,17 @@ class TQCCostLoss(TQCLoss):
         cost_target_action: ``"sample"`` (default: the same ``a' ~ π`` as the reward target) or
             ``"mean"`` (the deterministic ``tanh(μ(s'))``).
         kappa: Huber threshold κ (default 1).
+        critic_loss_type: ``"quantile_huber"`` (default) or ``"mse"`` (one quantile against one
+            atom: SAC's squared TD error, for point critics).
+        actor_reward_reduction: the actor's reward value, ``"mean"`` (default, ``Q_r^mean``)
+            or ``"min"`` (SAC: the smaller critic's mean).
+        reward_atoms_to_drop, cost_atoms_to_drop: the number of pooled target atoms dropped,
+            for truncations that are not a whole number per critic (SAC's min of two: 1);
+            default ``k·N``. Exclusive with a non-zero per-net count.
+        write_priority: write the per-sample TD error (reward plus cost critics', detached)
+            into the input tensordict under ``tensor_keys.priority`` (``"td_error"``) in
+            :meth:`forward`, for TorchRL's prioritized replay buffers (default ``False``). The
+            buffer's importance weights (``priority_weight``) are not applied to the losses.
         alpha_init, min_alpha, max_alpha, fixed_alpha, target_entropy, action_spec: entropy
             temperature, as in :class:`~torchrl.objectives.SACLoss`.
         separate_losses: exclude parameters shared with the actor from the critic losses.
