@@ -430,8 +430,9 @@ def test_variants_refuse_the_arguments_they_fix(cls, name, make_coxq_loss):
 # ---------------------------------------------------------------- the budget from the loss
 
 
-def test_cost_budget_from_loss_reads_the_limit_once(make_coxq_loss):
-    loss = make_coxq_loss(cost_limit=2.75)
+def test_cost_budget_from_loss_reads_the_limit_once(actor, critics):
+    loss = TQCCostLoss(actor, *critics, cost_limit=2.75, num_qvalue_nets=2, num_quantiles=4,
+                       top_quantiles_to_drop_per_net=1, bottom_cost_quantiles_to_drop_per_net=1)
     budget = CostRecentBudget.from_loss(loss, gamma=GAMMA, window=4)
     assert (budget.cost_limit, budget.target, budget.gamma) == (2.75, 2.75, GAMMA)
     with pytest.raises(ValueError, match="reads cost_limit from the loss"):
