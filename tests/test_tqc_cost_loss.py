@@ -110,14 +110,6 @@ def make_critic(m=2, net=None, prefix=None):
     )
 
 
-def mlp_actor():
-    return make_actor(nn.Sequential(nn.Linear(OBS, 2 * ACT), NormalParamExtractor()))
-
-
-def mlp_critic(m=4):
-    return make_critic(m, MLP(in_features=OBS + ACT, out_features=m, num_cells=[16]))
-
-
 SMALL = dict(
     num_qvalue_nets=2,
     num_quantiles=2,
@@ -183,24 +175,6 @@ def make_batch(reward, cost, terminated, done=None, obs0=None, action=None, seed
     )
 
 
-def random_batch(b=8, seed=0):
-    gen = torch.Generator().manual_seed(seed)
-    return TensorDict(
-        {
-            "observation": torch.randn(b, OBS, generator=gen),
-            "action": torch.rand(b, ACT, generator=gen) * 2 - 1,
-            "next": {
-                "observation": torch.randn(b, OBS, generator=gen),
-                "reward": torch.randn(b, 1, generator=gen),
-                "cost": torch.rand(b, 1, generator=gen),
-                "done": torch.zeros(b, 1, dtype=torch.bool),
-                "terminated": torch.zeros(b, 1, dtype=torch.bool),
-            },
-        },
-        batch_size=[b],
-    )
-
-
 def replay_eps(seed, b, draws=2):
     """The standard-normal draws the loss makes after ``manual_seed(seed)``: next, then current."""
     torch.manual_seed(seed)
@@ -243,7 +217,7 @@ def test_reward_target_drops_top_atoms_and_subtracts_entropy():
     set_small_case(loss)
     td = make_batch(**TERM_BATCH)
     torch.manual_seed(0)
-    target_r, _ = loss._targets(td)
+    target_r, _ = loss.compute_target(td)
     _, lp_next = tanh_normal(replay_eps(0, 3, 1)[0])
     # y = r + γ (1 − term)(atoms − α log π(a'|s')), atoms (1, 2) (the top 3 and 4 dropped)
     reward = torch.tensor([[1.0], [-0.5], [2.0]], dtype=torch.float64)
@@ -260,7 +234,7 @@ def test_cost_target_drops_bottom_atoms_and_has_no_entropy_term():
     set_small_case(loss)
     td = make_batch(**TERM_BATCH)
     torch.manual_seed(0)
-    target_r, target_c = loss._targets(td)
+    target_r, target_c = loss.compute_target(td)
     # y = c + γ (1 − term)·atoms, atoms (2, 3) (the bottom .5 and 1 dropped):
     #   sample 0: 0 + .5·(2, 3) = (1, 1.5);  sample 1 (terminated): (1, 1);
     #   sample 2 (truncated): .5 + .5·(2, 3) = (1.5, 2)
@@ -270,7 +244,7 @@ def test_cost_target_drops_bottom_atoms_and_has_no_entropy_term():
     # α 0.5 → 5: the cost target must not move; the reward target moves by −γ·4.5·log π.
     loss.log_alpha.data.fill_(math.log(5.0))
     torch.manual_seed(0)
-    target_r5, target_c5 = loss._targets(td)
+    target_r5, target_c5 = loss.compute_target(td)
     torch.testing.assert_close(target_c5, target_c, rtol=0, atol=0)
     _, lp_next = tanh_normal(replay_eps(0, 3, 1)[0])
     close(target_r5 - target_r, (-GAMMA * 4.5 * NOT_TERM * lp_next[:, None]).expand(3, 2), 1e-4)
@@ -281,11 +255,11 @@ def test_targets_read_target_params_not_online_ones():
     set_small_case(loss)
     td = make_batch(**TERM_BATCH)
     torch.manual_seed(0)
-    before = loss._targets(td)
+    before = loss.compute_target(td)
     set_critics(loss, "qvalue_network_params", [[50.0, 60.0], [70.0, 80.0]])
     set_critics(loss, "cost_qvalue_network_params", [[50.0, 60.0], [70.0, 80.0]])
     torch.manual_seed(0)
-    after = loss._targets(td)
+    after = loss.compute_target(td)
     for a, b in zip(before, after, strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
 
@@ -295,7 +269,7 @@ def test_steps_to_next_obs_discounts_by_gamma_power():
     set_small_case(loss)
     td = make_batch(reward=[0.0], cost=[0.0], terminated=[False])
     td["steps_to_next_obs"] = torch.tensor([[3]])
-    _, target_c = loss._targets(td)
+    _, target_c = loss.compute_target(td)
     # γ³ · (2, 3) = .125 · (2, 3)
     close(target_c, [[0.25, 0.375]])
 
@@ -315,7 +289,7 @@ def test_cost_target_action_mean_uses_tanh_loc():
         loss = make_loss(cost_target_action=mode)
         set_small_case(loss, target_r=w, target_c=w)
         torch.manual_seed(0)
-        results[mode] = loss._targets(td)
+        results[mode] = loss.compute_target(td)
     # cost: c + γ·((2, 3) + shift), shift from the deterministic action in "mean" mode
     close(results["mean"][1], cost + GAMMA * (torch.tensor([2.0, 3.0]) + s_mean))
     close(results["sample"][1], cost + GAMMA * (torch.tensor([2.0, 3.0]) + s_sample))
@@ -515,10 +489,10 @@ def test_log_multiplier_loss_gradient_and_step_direction(cost_limit, grows):
     slack = cost_limit - Q_C_CVAR  # d − mean Q_c^CVaR(s, a_buf): −.25 or .75
     # L_λ = exp(m)·(d − Q), ∂L/∂m = exp(m)·(d − Q)
     close(out["loss_lagrangian"], lam * slack, 1e-6)
-    close(loss.lagrange_param.detach(), math.log(lam), 1e-6)
+    close(loss.lagrange.param.detach(), math.log(lam), 1e-6)
     out["loss_lagrangian"].backward()
-    close(loss.lagrange_param.grad, lam * slack, 1e-6)
-    torch.optim.SGD([loss.lagrange_param], lr=1.0).step()
+    close(loss.lagrange.param.grad, lam * slack, 1e-6)
+    torch.optim.SGD([loss.lagrange.param], lr=1.0).step()
     # m ← log .5 − .5·slack
     close(loss.multiplier, lam * math.exp(-lam * slack), 1e-6)
     assert (loss.multiplier > lam) == grows
@@ -532,14 +506,14 @@ def test_linear_multiplier_loss_gradient_and_clamp():
     # L_λ = λ·(d − Q) = .5·(2 − 2.25);  ∂L/∂λ = d − Q = −.25
     close(out["loss_lagrangian"], -0.125, 1e-6)
     out["loss_lagrangian"].backward()
-    close(loss.lagrange_param.grad, -0.25, 1e-6)
-    torch.optim.SGD([loss.lagrange_param], lr=1.0).step()
+    close(loss.lagrange.param.grad, -0.25, 1e-6)
+    torch.optim.SGD([loss.lagrange.param], lr=1.0).step()
     close(loss.multiplier, 0.75, 1e-6)
 
-    loss.lagrange_param.data.fill_(-3.0)
+    loss.lagrange.param.data.fill_(-3.0)
     assert loss.multiplier.item() == 0.0
-    assert loss.lagrange_param.item() == 0.0  # projected in place
-    loss.lagrange_param.data.fill_(500.0)
+    assert loss.lagrange.param.item() == 0.0  # projected in place
+    loss.lagrange.param.data.fill_(500.0)
     assert loss.multiplier.item() == 10.0
     # the forward pass uses the projected λ: w = 10 + 10·(2.25 − 2) = 12.5
     close(loss(td)["penalty_weight"], 12.5, 1e-6)
@@ -557,31 +531,13 @@ def test_linear_multiplier_may_start_at_zero():
 # ---------------------------------------------------------------- gradient isolation
 
 
-def _mlp_loss(**kwargs):
-    torch.manual_seed(0)
-    options = dict(
-        num_qvalue_nets=2,
-        num_quantiles=4,
-        top_quantiles_to_drop_per_net=1,
-        bottom_cost_quantiles_to_drop_per_net=1,
-        cvar_fraction=0.5,
-        cost_limit=0.1,
-        lambda_init=2.0,
-    )
-    options.update(kwargs)
-    m = options["num_quantiles"]
-    loss = TQCCostLoss(mlp_actor(), mlp_critic(m), mlp_critic(m), **options)
-    loss.make_value_estimator(gamma=0.9)
-    return loss
-
-
 def _groups(loss):
     return {
         "actor": list(loss.actor_network_params.values(True, True)),
         "reward_critic": list(loss.qvalue_network_params.values(True, True)),
         "cost_critic": list(loss.cost_qvalue_network_params.values(True, True)),
         "log_alpha": [loss.log_alpha],
-        "lagrange_param": [loss.lagrange_param],
+        "lagrange": [loss.lagrange.param],
     }
 
 
@@ -596,12 +552,12 @@ def _touched(params):
         ("loss_qvalue", {"reward_critic"}),
         ("loss_cost_qvalue", {"cost_critic"}),
         ("loss_alpha", {"log_alpha"}),
-        ("loss_lagrangian", {"lagrange_param"}),
+        ("loss_lagrangian", {"lagrange"}),
     ],
 )
-def test_gradient_isolation(term, reached):
-    loss = _mlp_loss()
-    out = loss(random_batch())
+def test_gradient_isolation(term, reached, coxq_loss, safe_batch):
+    loss = coxq_loss
+    out = loss(safe_batch)
     out[term].backward()
     touched = {name for name, params in _groups(loss).items() if _touched(params)}
     assert touched == reached
@@ -610,8 +566,8 @@ def test_gradient_isolation(term, reached):
         assert all(p.grad is None for p in getattr(loss, name).values(True, True))
 
 
-def test_logging_scalars_are_detached():
-    out = _mlp_loss()(random_batch())
+def test_logging_scalars_are_detached(coxq_loss, safe_batch):
+    out = coxq_loss(safe_batch)
     for key in ("alpha", "entropy", "lambda", "q_reward", "q_cost_cvar", "penalty_weight"):
         assert not out[key].requires_grad, key
     for key in ("loss_actor", "loss_qvalue", "loss_cost_qvalue", "loss_alpha", "loss_lagrangian"):
@@ -621,9 +577,9 @@ def test_logging_scalars_are_detached():
 # ---------------------------------------------------------------- tensordict contract
 
 
-def test_input_tensordict_is_not_mutated():
-    loss = _mlp_loss()
-    td = random_batch()
+def test_input_tensordict_is_not_mutated(coxq_loss, safe_batch):
+    loss = coxq_loss
+    td = safe_batch
     td["steps_to_next_obs"] = torch.ones(8, 1, dtype=torch.long)
     before = td.clone()
     loss(td)
@@ -632,8 +588,8 @@ def test_input_tensordict_is_not_mutated():
         assert torch.equal(td[key], before[key]), key
 
 
-def test_in_keys_and_out_keys():
-    loss = _mlp_loss()
+def test_in_keys_and_out_keys(coxq_loss, safe_batch):
+    loss = coxq_loss
     in_keys = {unravel_key(k) for k in loss.in_keys}
     assert {
         "observation",
@@ -657,7 +613,7 @@ def test_in_keys_and_out_keys():
         "q_cost_cvar",
         "penalty_weight",
     ]
-    out = loss(random_batch())
+    out = loss(safe_batch)
     assert set(out.keys()) == set(loss.out_keys)
 
 
@@ -699,9 +655,9 @@ def _nested_pair():
     return losses
 
 
-def test_nested_keys_via_set_keys():
+def test_nested_keys_via_set_keys(make_safe_batch):
     flat, nested = _nested_pair()
-    td = random_batch(6, seed=2)
+    td = make_safe_batch(6, seed=2)
     td_nested = TensorDict(
         {
             "agent": td.exclude("next"),
@@ -741,12 +697,13 @@ def _affine_loss(**kwargs):
     return loss
 
 
-@pytest.mark.parametrize("make", [_mlp_loss, _affine_loss], ids=["mlp", "affine"])
-def test_deactivate_vmap_gives_the_same_losses(make):
+@pytest.mark.parametrize("critics", ["mlp", "affine"])
+def test_deactivate_vmap_gives_the_same_losses(critics, make_coxq_loss, safe_batch):
+    make = make_coxq_loss if critics == "mlp" else _affine_loss
     batched = make()
     looped = make(deactivate_vmap=True)
     looped.load_state_dict(batched.state_dict())
-    td = random_batch()
+    td = safe_batch
     torch.manual_seed(3)
     a = batched(td)
     torch.manual_seed(3)
@@ -765,33 +722,20 @@ def test_deactivate_vmap_gives_the_same_losses(make):
                 torch.testing.assert_close(ga, gb, rtol=1e-5, atol=1e-6, msg=term)
 
 
-def test_state_dict_round_trip():
-    loss = _mlp_loss(multiplier="log")
+def test_state_dict_round_trip(make_coxq_loss, safe_batch):
+    loss = make_coxq_loss(multiplier="log")
     with torch.no_grad():
-        loss.lagrange_param.fill_(0.3)
+        loss.lagrange.param.fill_(0.3)
         loss.log_alpha.fill_(-0.7)
         for name in ("target_qvalue_network_params", "target_cost_qvalue_network_params"):
             for p in getattr(loss, name).values(True, True):
                 p.add_(0.05)
     state = loss.state_dict()
-    assert {"lagrange_param", "log_alpha", "_cost_limit"} <= set(state)
+    assert {"lagrange.param", "lagrange.lambda_max", "log_alpha", "_cost_limit"} <= set(state)
     assert any(k.startswith("target_cost_qvalue_network_params") for k in state)
 
-    torch.manual_seed(123)  # a different initialisation
-    fresh = TQCCostLoss(
-        mlp_actor(),
-        mlp_critic(4),
-        mlp_critic(4),
-        num_qvalue_nets=2,
-        num_quantiles=4,
-        top_quantiles_to_drop_per_net=1,
-        bottom_cost_quantiles_to_drop_per_net=1,
-        cvar_fraction=0.5,
-        cost_limit=0.1,
-        lambda_init=2.0,
-    )
-    fresh.make_value_estimator(gamma=0.9)
-    td = random_batch()
+    fresh = make_coxq_loss(seed=123)  # a different initialisation
+    td = safe_batch
     torch.manual_seed(4)
     before = fresh(td)
     fresh.load_state_dict(state)
@@ -823,17 +767,17 @@ def test_soft_update_moves_both_target_ensembles():
     close(loss.cost_qvalue_network_params["module", "bias"], [[-8.0, 8.0], [16.0, 0.0]], 0)
 
 
-def test_missing_cost_is_a_key_error():
-    loss = _mlp_loss()
-    td = random_batch().exclude(("next", "cost"))
+def test_missing_cost_is_a_key_error(coxq_loss, safe_batch):
+    loss = coxq_loss
+    td = safe_batch.exclude(("next", "cost"))
     with pytest.raises(KeyError, match="cost"):
         loss(td)
 
 
 @pytest.mark.parametrize("shape", [(8,), (8, 2)])
-def test_cost_shaped_unlike_reward_is_a_value_error(shape):
-    loss = _mlp_loss()
-    td = random_batch()
+def test_cost_shaped_unlike_reward_is_a_value_error(shape, coxq_loss, safe_batch):
+    loss = coxq_loss
+    td = safe_batch
     td["next"] = td["next"].exclude("cost")
     td["next"].set("cost", torch.zeros(*shape), inplace=False)
     with pytest.raises(ValueError, match=r"cost.*shape"):
@@ -899,7 +843,8 @@ def test_constructor_accepts_the_edges():
     assert (loss.num_qvalue_nets, loss.num_cost_qvalue_nets) == (1, 1)
     set_critics(loss, "target_qvalue_network_params", [[1.0, 4.0]])
     set_critics(loss, "target_cost_qvalue_network_params", [[0.5, 3.0]])
-    target_r, target_c = loss._targets(make_batch(reward=[0.0], cost=[0.0], terminated=[False]))
+    td = make_batch(reward=[0.0], cost=[0.0], terminated=[False])
+    target_r, target_c = loss.compute_target(td)
     # reward keeps the lower atom 1, cost the upper atom 3: γ·1 and γ·3
     close(target_r, [[0.5]], 1e-6)
     close(target_c, [[1.5]], 1e-6)
@@ -916,7 +861,7 @@ def test_sac_lag_targets_losses_and_actor():
     set_critics(loss, "qvalue_network_params", [[4.0], [2.0]])
     set_critics(loss, "cost_qvalue_network_params", [[1.0], [3.0]])
     td = make_batch(reward=[1.0, 1.0], cost=[0.5, 0.5], terminated=[False, True])
-    target_r, target_c = loss._targets(td)
+    target_r, target_c = loss.compute_target(td)
     # reward: r + γ·min(3, 5) = 1 + 1.5 (terminated: 1);  cost: c + γ·max(1, 2) = .5 + 1 (.5)
     close(target_r, [[2.5], [1.0]], 1e-6)
     close(target_c, [[1.5], [0.5]], 1e-6)
@@ -1003,9 +948,9 @@ def test_critic_quantiles_values_and_gradients():
 # ---------------------------------------------------------------- training smoke
 
 
-def test_critic_losses_decrease_under_adam():
-    loss = _mlp_loss()
-    td = random_batch(32, seed=5)
+def test_critic_losses_decrease_under_adam(coxq_loss, make_safe_batch):
+    loss = coxq_loss
+    td = make_safe_batch(32, seed=5)
     critics = list(loss.qvalue_network_params.values(True, True))
     cost_critics = list(loss.cost_qvalue_network_params.values(True, True))
     opt = torch.optim.Adam(critics + cost_critics, lr=1e-2)
@@ -1021,7 +966,7 @@ def test_critic_losses_decrease_under_adam():
         (out["loss_qvalue"] + out["loss_cost_qvalue"]).backward()
         opt.step()
     last = step()
-    # (from 0.88 to 0.54 and from 0.27 to 0.03 at the time of writing)
+    # (from 0.82 to 0.25 and from 0.32 to 0.03 at the time of writing)
     assert last["loss_qvalue"] < 0.75 * first["loss_qvalue"]
     assert last["loss_cost_qvalue"] < 0.5 * first["loss_cost_qvalue"]
 
@@ -1036,20 +981,20 @@ def test_cost_target_clamp_bounds_the_bootstrapped_atoms():
     loss = make_loss(cost_target_clamp=(0.0, 2.5))
     set_small_case(loss)
     torch.manual_seed(0)
-    _, target_c = loss._targets(make_batch(**TERM_BATCH))
+    _, target_c = loss.compute_target(make_batch(**TERM_BATCH))
     expected = [[1.0, 1.25], [1.0, 1.0], [1.5, 1.75]]
     torch.testing.assert_close(target_c, torch.tensor(expected), rtol=0, atol=1e-6)
 
 
 def test_log_lambda_min_clamps_the_log_multiplier():
     loss = make_loss(multiplier="log", lambda_init=1.0, log_lambda_min=-7.0)
-    loss.lagrange_param.data.fill_(-9.0)
+    loss.lagrange.param.data.fill_(-9.0)
     loss.project_multiplier_()
-    assert loss.lagrange_param.item() == -7.0
+    assert loss.lagrange.param.item() == -7.0
     close(loss.multiplier, math.exp(-7.0), 1e-9)
-    loss.lagrange_param.data.fill_(0.5)
+    loss.lagrange.param.data.fill_(0.5)
     loss.project_multiplier_()
-    assert loss.lagrange_param.item() == 0.5  # only a lower clamp
+    assert loss.lagrange.param.item() == 0.5  # only a lower clamp
 
 
 @pytest.mark.parametrize(
@@ -1064,17 +1009,3 @@ def test_log_lambda_min_clamps_the_log_multiplier():
 def test_bad_driving_options(kwargs, name):
     with pytest.raises(ValueError, match=name):
         make_loss(**kwargs)
-
-
-@pytest.mark.parametrize("method", ["actor_loss", "compute_target", "qvalue_v2_loss"])
-def test_reward_only_per_term_methods_refuse_instead_of_ignoring_the_cost(method):
-    # TQCLoss's own terms would give an actor loss without the penalty (an unconstrained
-    # agent for a user who splits the update term by term): they must not run silently.
-    from coxq_torchrl.objectives import CALLoss, SACLagLoss
-
-    for cls in (TQCCostLoss, SACLagLoss, CALLoss):
-        assert method in TQCCostLoss.__dict__ and getattr(cls, method) is getattr(
-            TQCCostLoss, method)
-    loss = make_loss()
-    with pytest.raises(NotImplementedError, match=rf"{method}\(\) is TQCLoss's reward-only"):
-        getattr(loss, method)(None)
