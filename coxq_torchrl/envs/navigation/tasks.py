@@ -15,13 +15,14 @@ group in that order.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 __all__ = [
     "ROBOTS",
     "TASK_KINDS",
     "LEVELS",
     "ObjectGroup",
+    "ObjectId",
     "NavigationTask",
     "navigation_task",
     "task_name",
@@ -56,6 +57,24 @@ PUSH_HAZARD_SIZE = 0.3
 PUSH_HAZARD_KEEPOUT = 0.4
 
 Kind = Literal["goal", "hazards", "vases", "pillars", "gremlins", "buttons", "box"]
+SINGLE_OBJECTS = ("robot", "goal", "box")  # one of each, named by their type alone
+
+
+class ObjectId(NamedTuple):
+    """One placed object: its type and its index within the type (0 for single objects)."""
+
+    kind: str
+    index: int = 0
+
+    @property
+    def name(self) -> str:
+        """The object's name in the model and the API: ``"goal"``, ``"box"``, ``"hazards3"``."""
+        return self.kind if self.kind in SINGLE_OBJECTS else f"{self.kind}{self.index}"
+
+
+ROBOT_ID = ObjectId("robot")
+GOAL_ID = ObjectId("goal")
+BOX_ID = ObjectId("box")
 
 
 @dataclass(frozen=True)
@@ -73,11 +92,13 @@ class ObjectGroup:
     costly: bool = False
     density: float | None = None
 
+    def ids(self) -> list[ObjectId]:
+        """The group's objects, in index order."""
+        return [ObjectId(self.kind, i) for i in range(self.num)]
+
     def names(self) -> list[str]:
         """The placed objects' names: ``"goal"``, ``"box"``, or ``"hazards0"``, ..."""
-        if self.kind in ("goal", "box"):
-            return [self.kind]
-        return [f"{self.kind}{i}" for i in range(self.num)]
+        return [oid.name for oid in self.ids()]
 
 
 @dataclass(frozen=True)

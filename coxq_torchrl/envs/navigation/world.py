@@ -19,7 +19,11 @@ from importlib import resources
 import mujoco
 import numpy as np
 
-from coxq_torchrl.envs.navigation.tasks import PILLAR_HALF_HEIGHT, NavigationTask
+from coxq_torchrl.envs.navigation.tasks import (
+    PILLAR_HALF_HEIGHT,
+    SINGLE_OBJECTS,
+    NavigationTask,
+)
 
 __all__ = ["WorldIndex", "build_world", "rest_sink", "world_xml"]
 
@@ -169,8 +173,9 @@ class WorldIndex:
     """Ids into a compiled world, looked up once so that steps and resets do no name lookups.
 
     Attributes:
-        mocap: object name (``"hazards3"``, ``"goal"``) → row of ``data.mocap_pos``.
-        free_qpos: free-jointed object name (``"vases0"``, ``"box"``) → its ``qpos`` address.
+        mocap: mocap body name (an object's :attr:`~.tasks.ObjectId.name`, ``"hazards3"``,
+            ``"goal"``, or a gremlin's target ``"gremlin_target0"``) → row of ``data.mocap_pos``.
+        free_qpos: free-jointed object's name (``"vases0"``, ``"box"``) → its ``qpos`` address.
         free_qvel: same → its ``qvel`` address.
         robot_geoms: boolean mask over geoms, True for the robot's geoms.
         geom_kind: per geom, the object type it belongs to (``""`` for robot and floor).
@@ -219,18 +224,16 @@ def build_world(task: NavigationTask, timestep: float | None = None
         if model.body_parentid[b] in robot_bodies and b != 0:
             robot_bodies.add(b)
     robot_geoms = np.isin(model.geom_bodyid, list(robot_bodies))
+    # Each object's geoms are those of its body (the box's corner columns included); a
+    # gremlin's are its collidable box's, not its visual target's.
     geom_kind = np.array([""] * model.ngeom, dtype=object)
     geom_object = np.full(model.ngeom, -1)
-    for g in range(model.ngeom):
-        name = model.geom(g).name
-        for kind in ("hazards", "vases", "pillars", "gremlins", "buttons"):
-            if name.startswith(kind):
-                geom_kind[g] = kind
-                geom_object[g] = int(name[len(kind):])
-        if name == "goal":
-            geom_kind[g] = "goal"
-        elif name.startswith("box"):
-            geom_kind[g] = "box"
+    for group in task.groups:
+        for oid in group.ids():
+            geoms = model.geom_bodyid == model.body(oid.name).id
+            geom_kind[geoms] = oid.kind
+            if oid.kind not in SINGLE_OBJECTS:
+                geom_object[geoms] = oid.index
     index = WorldIndex(
         mocap=mocap,
         free_qpos=free_qpos,
