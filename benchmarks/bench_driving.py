@@ -23,7 +23,7 @@ import time
 import torch
 
 from coxq_torchrl.envs import available_envs, make_env
-from coxq_torchrl.envs.driving.env import RouteFollowingPolicy
+from coxq_torchrl.envs.driving.scripted import RouteFollowingPolicy
 
 
 def hand_loop(name: str, steps: int, policy) -> dict[str, float]:

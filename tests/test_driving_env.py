@@ -20,11 +20,8 @@ from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from coxq_torchrl.envs import make_env  # noqa: E402
 from coxq_torchrl.envs.driving import DRIVING_TASKS  # noqa: E402
-from coxq_torchrl.envs.driving.env import (  # noqa: E402
-    EVENT_FLAGS,
-    OBS_DIM,
-    route_following_action,
-)
+from coxq_torchrl.envs.driving.env import EVENT_FLAGS, OBS_DIM  # noqa: E402
+from coxq_torchrl.envs.driving.scripted import route_following_action  # noqa: E402
 
 pytestmark = pytest.mark.driving
 

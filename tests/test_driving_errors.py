@@ -8,8 +8,9 @@ import pytest
 
 from coxq_torchrl.envs import available_envs, get_task, make_env
 from coxq_torchrl.envs.driving import COST_LIMIT, HORIZON
-from coxq_torchrl.envs.driving.env import OBS_DIM, action_to_relative_pose, route_following_action
+from coxq_torchrl.envs.driving.env import OBS_DIM, action_to_relative_pose
 from coxq_torchrl.envs.driving.scenarios import scenario_dir, traffic_params
+from coxq_torchrl.envs.driving.scripted import route_following_action
 
 
 def test_tasks_registered_whether_or_not_smarts_is_installed():

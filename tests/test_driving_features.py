@@ -17,7 +17,7 @@ from types import SimpleNamespace as NS
 import numpy as np
 import pytest
 
-from coxq_torchrl.envs.driving.env import OBS_DIM, SmartsDrivingEnv
+from coxq_torchrl.envs.driving.features import OBS_DIM, observation_vector
 
 FIXTURE = Path(__file__).parent / "data" / "driving_features.json"
 
@@ -59,7 +59,7 @@ CASES = {
 
 
 def _features(case: str) -> np.ndarray:
-    return SmartsDrivingEnv._vector(_observation(**CASES[case]))
+    return observation_vector(_observation(**CASES[case]))
 
 
 @pytest.mark.parametrize("case", sorted(CASES))

@@ -47,7 +47,7 @@ def _outcome(last) -> str:
 
 
 def _make_policy(policy: str, run_dir: str | None, env):
-    from coxq_torchrl.envs.driving.env import RouteFollowingPolicy
+    from coxq_torchrl.envs.driving.scripted import RouteFollowingPolicy
 
     if run_dir is None:
         return RouteFollowingPolicy(stationary=policy == "stationary")

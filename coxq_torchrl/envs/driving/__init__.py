@@ -30,23 +30,18 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium as gym
-import torch
-from tensordict import TensorDictBase
-from torchrl.data import Binary, Composite, Unbounded
 from torchrl.envs import EnvBase
-from torchrl.envs.gym_like import BaseInfoDictReader
 
+from coxq_torchrl.envs.cost_info import CostInfoReader
 from coxq_torchrl.envs.driving.env import EVENT_FLAGS
 from coxq_torchrl.envs.driving.scenarios import DRIVING_EXTRA, require_smarts
 from coxq_torchrl.envs.registry import register_family
-from coxq_torchrl.transforms.cost_signal import missing_cost_error
 
 __all__ = [
     "DRIVING_TASKS",
     "DRIVING_EXTRA",
     "COST_LIMIT",
     "HORIZON",
-    "DrivingInfoReader",
     "build_driving",
 ]
 
@@ -62,44 +57,6 @@ COST_LIMIT = 1.0
 GYM_NAMESPACE = "coxq"
 
 
-class DrivingInfoReader(BaseInfoDictReader):
-    """Read the cost (float64 scalar, strictly) and the event flags (bool, ``(1,)``) from info.
-
-    Like :class:`~coxq_torchrl.envs.CostInfoReader`, a missing ``"cost"`` raises a ``KeyError``;
-    so does a missing flag (a flag read as ``False`` would hide a collision).
-
-    Examples:
-        >>> from tensordict import TensorDict
-        >>> info = {"cost": 10.0, "collision": True, "off_road": False, "off_route": False,
-        ...         "wrong_way": False, "reached_goal": False, "timeout": False}
-        >>> td = DrivingInfoReader()(info, TensorDict())
-        >>> td["cost"].item(), td["collision"].tolist()
-        (10.0, [True])
-    """
-
-    def __init__(self) -> None:
-        specs = {"cost": Unbounded(shape=(), dtype=torch.float64)}
-        specs.update({flag: Binary(n=1, shape=(1,), dtype=torch.bool) for flag in EVENT_FLAGS})
-        self._spec = Composite(specs, shape=())
-
-    def __call__(self, info_dict: dict[str, Any], tensordict: TensorDictBase) -> TensorDictBase:
-        for key in ("cost", *EVENT_FLAGS):
-            if key not in info_dict:
-                if key == "cost":
-                    raise missing_cost_error(
-                        key, f"the env's info dict (keys: {sorted(info_dict)})"
-                    )
-                raise KeyError(f"driving event flag {key!r} missing from the env's info dict.")
-        tensordict.set("cost", torch.as_tensor(info_dict["cost"], dtype=torch.float64))
-        for flag in EVENT_FLAGS:
-            tensordict.set(flag, torch.tensor([bool(info_dict[flag])]))
-        return tensordict
-
-    @property
-    def info_spec(self) -> Composite:
-        return self._spec
-
-
 def build_driving(name: str, *, device: str = "cpu", **task_kwargs: Any) -> EnvBase:
     """One TorchRL env of a driving task (a ``GymWrapper`` over ``SmartsDrivingEnv``)."""
     require_smarts()
@@ -109,7 +66,8 @@ def build_driving(name: str, *, device: str = "cpu", **task_kwargs: Any) -> EnvB
 
     task_kwargs.setdefault("max_episode_steps", HORIZON)
     env = GymWrapper(SmartsDrivingEnv(DRIVING_TASKS[name], **task_kwargs), device=device)
-    return env.set_info_dict_reader(DrivingInfoReader())
+    # The cost (float64 scalar) and the event flags (bool, shaped like "done"), read strictly.
+    return env.set_info_dict_reader(CostInfoReader(flags=EVENT_FLAGS))
 
 
 def _register() -> None:

@@ -9,7 +9,6 @@ without the optional extra.
 
 from __future__ import annotations
 
-import math
 import shutil
 import tempfile
 from pathlib import Path
@@ -18,6 +17,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from coxq_torchrl.envs.driving.features import (
+    NEIGHBOUR_RADIUS,
+    OBS_DIM,
+    WAYPOINT_AHEAD,
+    forward,
+    observation_vector,
+)
 from coxq_torchrl.envs.driving.scenarios import (
     SCENARIOS,
     build_scenario,
@@ -29,10 +35,8 @@ __all__ = [
     "AGENT_ID",
     "EVENT_FLAGS",
     "OBS_DIM",
-    "RouteFollowingPolicy",
     "SmartsDrivingEnv",
     "action_to_relative_pose",
-    "route_following_action",
 ]
 
 AGENT_ID = "ego"
@@ -42,19 +46,6 @@ EVENT_FLAGS = ("collision", "off_road", "off_route", "wrong_way", "reached_goal"
 MAX_SPEED = 20.0  # m/s at action[0] = 1 (the road's limit is 13.89)
 MAX_TURN = 0.2  # rad of heading change per step at |action[1]| = 1
 STEP_SEC = 0.1  # SMARTS step; RelativeTargetPose targets are reached within one step
-WAYPOINT_AHEAD = (1, 3, 5, 8, 12, 16, 22, 30)  # indices into the 1-m-spaced route waypoints
-NUM_NEIGHBOURS = 5
-NEIGHBOUR_RADIUS = 50.0
-OBS_DIM = 4 + 2 * len(WAYPOINT_AHEAD) + 3 + 5 * NUM_NEIGHBOURS  # 48
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
-
-
-def _forward(heading: float) -> np.ndarray:
-    # SMARTS headings: 0 faces north (+y) and turn counter-clockwise.
-    return np.array([-math.sin(heading), math.cos(heading)])
 
 
 def action_to_relative_pose(action: Any, heading: float) -> np.ndarray:
@@ -75,67 +66,8 @@ def action_to_relative_pose(action: Any, heading: float) -> np.ndarray:
     a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -1.0, 1.0)
     distance = (a[0] + 1.0) / 2.0 * MAX_SPEED * STEP_SEC
     dh = a[1] * MAX_TURN
-    dx, dy = distance * _forward(heading + dh / 2.0)
+    dx, dy = distance * forward(heading + dh / 2.0)
     return np.array([dx, dy, dh]) + 0.0  # + 0.0 turns -0.0 into 0.0
-
-
-def route_following_action(
-    observation: Any, speed: float = 8.0, gap: float = 12.0, lookahead: int = 3
-) -> np.ndarray:
-    """A scripted driver that reads only :class:`SmartsDrivingEnv`'s observation vector.
-
-    It steers towards the route waypoint ``WAYPOINT_AHEAD[lookahead]`` (about 8 m ahead) at
-    ``speed`` m/s and stops while a vehicle is less than ``gap`` m ahead within half a lane of
-    its path. It yields to nobody else: at the junctions it is a route follower, not a safe
-    driver (with traffic it can be hit from the side). Used by the tests and the benchmark.
-
-    Examples:
-        >>> obs = np.zeros(OBS_DIM, dtype=np.float32)
-        >>> obs[4 + 2 * 3: 4 + 2 * 3 + 2] = [0.4, 0.0]  # the waypoint 8 m straight ahead
-        >>> route_following_action(obs)
-        array([-0.2,  0. ])
-    """
-    obs = np.asarray(observation, dtype=np.float64)
-    wx, wy = obs[4 + 2 * lookahead : 6 + 2 * lookahead] * 20.0
-    turn = math.atan2(wy, wx) if (wx, wy) != (0.0, 0.0) else 0.0
-    target = speed
-    base = 4 + 2 * len(WAYPOINT_AHEAD) + 3
-    for k in range(NUM_NEIGHBOURS):
-        x, y, _, _, present = obs[base + 5 * k : base + 5 * k + 5]
-        if present > 0 and 0.0 < x * NEIGHBOUR_RADIUS < gap and abs(y * NEIGHBOUR_RADIUS) < 2.0:
-            target = 0.0
-    a0 = 2.0 * target / MAX_SPEED - 1.0
-    a1 = np.clip(turn / MAX_TURN, -1.0, 1.0)
-    return np.array([a0, a1])
-
-
-class RouteFollowingPolicy:
-    """:func:`route_following_action` as a TorchRL policy: reads ``"observation"``, writes
-    ``"action"`` (any batch shape). ``stationary=True`` always stands still instead.
-
-    Examples:
-        >>> import torch
-        >>> from tensordict import TensorDict
-        >>> td = TensorDict({"observation": torch.zeros(3, OBS_DIM)}, batch_size=[3])
-        >>> RouteFollowingPolicy(stationary=True)(td)["action"][0].tolist()
-        [-1.0, 0.0]
-    """
-
-    def __init__(self, stationary: bool = False, **kwargs: float) -> None:
-        self.stationary = stationary
-        self.kwargs = kwargs
-
-    def __call__(self, tensordict):
-        import torch
-
-        obs = tensordict.get("observation")
-        flat = obs.reshape(-1, obs.shape[-1]).cpu().numpy()
-        if self.stationary:
-            actions = np.tile([-1.0, 0.0], (len(flat), 1))
-        else:
-            actions = np.stack([route_following_action(o, **self.kwargs) for o in flat])
-        action = torch.as_tensor(actions, dtype=obs.dtype).reshape(*obs.shape[:-1], 2)
-        return tensordict.set("action", action.to(obs.device))
 
 
 def _quiet_smarts_loggers() -> None:
@@ -166,15 +98,11 @@ def _reap_sumo_zombies() -> None:
 class SmartsDrivingEnv(gym.Env):
     """One ego car in one of the driving scenarios (COX-Q's third benchmark family).
 
-    Observation (float32, ``OBS_DIM = 48``), all in the ego frame (x forward, y left):
-
-    * ``[0:4]`` ego speed / 20, yaw rate (rad/s), lateral offset of the ego from the nearest
-      route waypoint / 2 (m), heading error to that waypoint (rad);
-    * ``[4:20]`` 8 route waypoints ``(x, y) / 20`` about 1, 3, 5, 8, 12, 16, 22 and 30 m ahead
-      on the ego's lane of the mission route (the last one repeated where the route ends);
-    * ``[20:23]`` the mission goal ``(x, y) / 100`` and its distance / 100;
-    * ``[23:48]`` the 5 nearest other vehicles within 50 m, nearest first:
-      ``(x / 50, y / 50, vx / 20, vy / 20, present)`` with relative velocity; absent ones are 0.
+    Observation (float32, ``OBS_DIM = 48``), all in the ego frame (x forward, y left): ego
+    speed, yaw rate, lateral offset and heading error to the route; 8 route waypoints ahead;
+    the mission goal and its distance; the 5 nearest other vehicles within 50 m. Its blocks
+    are named in :data:`~coxq_torchrl.envs.driving.features.OBSERVATION_SLICES` (see
+    :mod:`~coxq_torchrl.envs.driving.features`).
 
     Action: ``[-1, 1]^2``, speed and heading change (:func:`action_to_relative_pose`).
 
@@ -309,7 +237,7 @@ class SmartsDrivingEnv(gym.Env):
         self._last_obs = observations[AGENT_ID]
         self._steps = 0
         info = {"cost": 0.0, **{flag: False for flag in EVENT_FLAGS}}
-        return self._vector(self._last_obs), info
+        return observation_vector(self._last_obs), info
 
     def step(self, action):
         if self._last_obs is None:
@@ -340,7 +268,7 @@ class SmartsDrivingEnv(gym.Env):
             info["timeout"] = True
         if terminated or flags["timeout"]:
             self._last_obs = None
-        return self._vector(obs), reward, terminated, flags["timeout"], info
+        return observation_vector(obs), reward, terminated, flags["timeout"], info
 
     def close(self) -> None:
         if self._closed:
@@ -350,47 +278,3 @@ class SmartsDrivingEnv(gym.Env):
         _reap_sumo_zombies()
         if self._own_log_dir:
             shutil.rmtree(self.log_dir, ignore_errors=True)
-
-    # ------------------------------------------------------------------ features
-    @staticmethod
-    def _vector(obs) -> np.ndarray:
-        ego = obs.ego_vehicle_state
-        pos = np.asarray(ego.position[:2], dtype=np.float64)
-        heading = float(ego.heading)
-        fwd = _forward(heading)
-        left = np.array([-fwd[1], fwd[0]])
-
-        def local(p) -> np.ndarray:
-            d = np.asarray(p[:2], dtype=np.float64) - pos
-            return np.array([d @ fwd, d @ left])
-
-        out = np.zeros(OBS_DIM, dtype=np.float64)
-        out[0] = float(ego.speed) / 20.0
-        out[1] = float(ego.yaw_rate or 0.0)
-        paths = [p for p in (obs.waypoint_paths or []) if p]
-        if paths:
-            # The ego's lane: the path whose first waypoint is nearest.
-            path = min(paths, key=lambda p: float(np.sum((p[0].pos[:2] - pos) ** 2)))
-            first = path[0]
-            out[2] = local(first.pos)[1] / 2.0
-            out[3] = _wrap(float(first.heading) - heading)
-            for k, idx in enumerate(WAYPOINT_AHEAD):
-                out[4 + 2 * k : 6 + 2 * k] = local(path[min(idx, len(path) - 1)].pos) / 20.0
-        goal = getattr(ego.mission.goal, "position", None)
-        if goal is not None:
-            g = local((goal.x, goal.y))
-            out[20:22] = g / 100.0
-            out[22] = float(np.hypot(*g)) / 100.0
-        v_ego = float(ego.speed) * fwd
-        neighbours = []
-        for nv in obs.neighborhood_vehicle_states or ():
-            rel = local(nv.position)
-            dist = float(np.hypot(*rel))
-            if dist <= NEIGHBOUR_RADIUS:
-                dv = float(nv.speed) * _forward(float(nv.heading)) - v_ego
-                neighbours.append((dist, rel, np.array([dv @ fwd, dv @ left])))
-        neighbours.sort(key=lambda n: n[0])
-        base = 23
-        for k, (_, rel, dv) in enumerate(neighbours[:NUM_NEIGHBOURS]):
-            out[base + 5 * k : base + 5 * k + 5] = [*(rel / 50.0), *(dv / 20.0), 1.0]
-        return out.astype(np.float32)
