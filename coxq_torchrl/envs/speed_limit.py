@@ -30,10 +30,9 @@ from functools import partial
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+from tensordict import TensorDictBase
 
+from coxq_torchrl.envs.batched import BatchedCMDP
 from coxq_torchrl.envs.registry import TaskInfo, register_task
 from coxq_torchrl.envs.toy_hazard import _check_batch_size, _check_int, _check_range
 
@@ -53,7 +52,7 @@ SPEED_LIMIT_HORIZON = 200
 SPEED_LIMIT_COST_LIMIT = 5.0
 
 
-class SpeedLimitEnv(EnvBase):
+class SpeedLimitEnv(BatchedCMDP):
     """Common machinery of the speed-limit tasks: specs, resets, seeding, state, the step.
 
     A subclass defines its state (a dict of ``batch + (k,)`` float32 tensors), how a fresh
@@ -90,8 +89,6 @@ class SpeedLimitEnv(EnvBase):
     DT = 0.1  # seconds per step
     THRUST = 1.0  # acceleration at full throttle
     DRAG = 0.5  # linear drag rate: top speed THRUST / DRAG = 2
-    OBS_DIM: int
-    ACTION_DIM: int
     CRUISE_FRACTION = 0.95  # the reference threshold controller's target, times the limit
 
     def __init__(
@@ -112,11 +109,6 @@ class SpeedLimitEnv(EnvBase):
         self.ctrl_cost_weight = _check_range("ctrl_cost_weight", ctrl_cost_weight, 0.0, 10.0)
         self.start_noise = _check_range("start_noise", start_noise, 0.0, 0.5)
         super().__init__(device=device, batch_size=batch_size)
-        self._rng = torch.Generator(device=self.device)
-        self._make_specs()
-        self._t = torch.zeros(*batch_size, 1, dtype=torch.int64, device=self.device)
-        self._zeros = torch.zeros(*batch_size, 1, dtype=torch.float32, device=self.device)
-        self._false = torch.zeros(*batch_size, 1, dtype=torch.bool, device=self.device)
         self._set_seed(seed)
         # A placeholder until the first reset, drawn without consuming the generator: the
         # first reset after ``seed=s`` then matches the first reset after ``set_seed(s)``.
@@ -159,32 +151,6 @@ class SpeedLimitEnv(EnvBase):
 
     # ------------------------------------------------------------------ EnvBase
 
-    def _make_specs(self) -> None:
-        bs, dev = self.batch_size, self.device
-        self.observation_spec = Composite(
-            observation=Unbounded(shape=(*bs, self.OBS_DIM), dtype=torch.float32, device=dev),
-            cost=Unbounded(shape=(*bs, 1), dtype=torch.float32, device=dev),
-            shape=bs,
-            device=dev,
-        )
-        self.action_spec = Bounded(
-            low=-1.0, high=1.0, shape=(*bs, self.ACTION_DIM), dtype=torch.float32, device=dev
-        )
-        self.reward_spec = Unbounded(shape=(*bs, 1), dtype=torch.float32, device=dev)
-        self.full_done_spec = Composite(
-            done=Categorical(2, shape=(*bs, 1), dtype=torch.bool, device=dev),
-            terminated=Categorical(2, shape=(*bs, 1), dtype=torch.bool, device=dev),
-            truncated=Categorical(2, shape=(*bs, 1), dtype=torch.bool, device=dev),
-            shape=bs,
-            device=dev,
-        )
-
-    def _set_seed(self, seed: int | None) -> None:
-        if seed is None:
-            self._rng.seed()
-        else:
-            self._rng.manual_seed(int(seed))
-
     def _uniform(self, *shape: int) -> torch.Tensor:
         """Uniform in ``[-1, 1)`` from the env's generator."""
         return torch.rand(*shape, generator=self._rng, device=self.device).mul_(2.0).sub_(1.0)
@@ -201,17 +167,7 @@ class SpeedLimitEnv(EnvBase):
             mask = mask.reshape(*self.batch_size, 1)
             self._state = {k: torch.where(mask, fresh[k], v) for k, v in self._state.items()}
             self._t = torch.where(mask, 0, self._t)
-        return TensorDict(
-            {
-                "observation": self._observation(self._state),
-                "cost": self._zeros.clone(),
-                "done": self._false.clone(),
-                "terminated": self._false.clone(),
-                "truncated": self._false.clone(),
-            },
-            batch_size=self.batch_size,
-            device=self.device,
-        )
+        return self._reset_output(self._observation(self._state))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         # The cast (a no-op for float32) keeps a float64 action from turning the state float64.
@@ -222,18 +178,7 @@ class SpeedLimitEnv(EnvBase):
         self._state = state
         self._t = self._t + 1
         truncated = self._t >= self.horizon
-        return TensorDict(
-            {
-                "observation": self._observation(state),
-                "cost": cost,
-                "reward": reward,
-                "done": truncated.clone(),
-                "terminated": self._false.clone(),
-                "truncated": truncated,
-            },
-            batch_size=self.batch_size,
-            device=self.device,
-        )
+        return self._step_output(self._observation(state), cost, reward, truncated)
 
     def get_state(self) -> dict[str, Any]:
         """The simulator state (dynamics, step counters, RNG), for exact checkpoint resume."""

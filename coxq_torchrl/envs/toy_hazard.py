@@ -6,10 +6,9 @@ from collections.abc import Sequence
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+from tensordict import TensorDictBase
 
+from coxq_torchrl.envs.batched import BatchedCMDP
 from coxq_torchrl.envs.registry import TaskInfo, register_task
 
 __all__ = ["ToyHazardEnv", "build_toy_hazard", "TOY_HAZARD_COST_LIMIT", "TOY_HAZARD_HORIZON"]
@@ -59,7 +58,7 @@ def _check_range(
     return value
 
 
-class ToyHazardEnv(EnvBase):
+class ToyHazardEnv(BatchedCMDP):
     """A point that must reach a goal whose straight path crosses a hazard disk.
 
     The task: a velocity-controlled point in the square arena ``[-1.5, 1.5]^2`` starts near
@@ -133,6 +132,7 @@ class ToyHazardEnv(EnvBase):
     REWARD_SCALE = 10.0
     GOAL_BONUS = 1.0
     OBS_DIM = 6
+    ACTION_DIM = 2
 
     def __init__(
         self,
@@ -153,48 +153,17 @@ class ToyHazardEnv(EnvBase):
         self._start = torch.tensor(self.START, dtype=torch.float32, device=dev)
         self._goal = torch.tensor(self.GOAL, dtype=torch.float32, device=dev)
         self._hazard = torch.tensor(self.HAZARD_CENTER, dtype=torch.float32, device=dev)
-        self._rng = torch.Generator(device=dev)
-        self._make_specs()
 
         # State; a full reset overwrites it. Positions are batch + (2,), the rest batch + (1,).
         self._pos = self._start.expand(*batch_size, 2).clone()
         self._dist = self._goal_distance(self._pos)
-        self._t = torch.zeros(*batch_size, 1, dtype=torch.int64, device=dev)
-        self._zeros = torch.zeros(*batch_size, 1, dtype=torch.float32, device=dev)
-        self._false = torch.zeros(*batch_size, 1, dtype=torch.bool, device=dev)
         self._set_seed(seed)
-
-    def _make_specs(self) -> None:
-        bs, dev = self.batch_size, self.device
-        self.observation_spec = Composite(
-            observation=Unbounded(shape=(*bs, self.OBS_DIM), dtype=torch.float32, device=dev),
-            cost=Unbounded(shape=(*bs, 1), dtype=torch.float32, device=dev),
-            shape=bs,
-            device=dev,
-        )
-        self.action_spec = Bounded(
-            low=-1.0, high=1.0, shape=(*bs, 2), dtype=torch.float32, device=dev
-        )
-        self.reward_spec = Unbounded(shape=(*bs, 1), dtype=torch.float32, device=dev)
-        self.full_done_spec = Composite(
-            done=Categorical(2, shape=(*bs, 1), dtype=torch.bool, device=dev),
-            terminated=Categorical(2, shape=(*bs, 1), dtype=torch.bool, device=dev),
-            truncated=Categorical(2, shape=(*bs, 1), dtype=torch.bool, device=dev),
-            shape=bs,
-            device=dev,
-        )
 
     def _goal_distance(self, pos: torch.Tensor) -> torch.Tensor:
         return torch.linalg.vector_norm(self._goal - pos, dim=-1, keepdim=True)
 
     def _observation(self, pos: torch.Tensor) -> torch.Tensor:
         return torch.cat([pos, self._goal - pos, pos - self._hazard], dim=-1)
-
-    def _set_seed(self, seed: int | None) -> None:
-        if seed is None:
-            self._rng.seed()
-        else:
-            self._rng.manual_seed(int(seed))
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
         bs = self.batch_size
@@ -211,17 +180,7 @@ class ToyHazardEnv(EnvBase):
             self._pos = torch.where(mask, fresh, self._pos)
             self._t = torch.where(mask, 0, self._t)
         self._dist = self._goal_distance(self._pos)
-        return TensorDict(
-            {
-                "observation": self._observation(self._pos),
-                "cost": self._zeros.clone(),
-                "done": self._false.clone(),
-                "terminated": self._false.clone(),
-                "truncated": self._false.clone(),
-            },
-            batch_size=bs,
-            device=self.device,
-        )
+        return self._reset_output(self._observation(self._pos))
 
     def get_state(self) -> dict[str, torch.Tensor]:
         """The simulator state (positions, step counters, RNG), for exact checkpoint resume."""
@@ -256,18 +215,8 @@ class ToyHazardEnv(EnvBase):
         self._t = self._t + 1
         truncated = self._t >= self.horizon
         self._pos, self._dist = pos, dist
-        return TensorDict(
-            {
-                "observation": torch.cat([pos, self._goal - pos, offset], dim=-1),
-                "cost": cost,
-                "reward": reward,
-                "done": truncated.clone(),
-                "terminated": self._false.clone(),
-                "truncated": truncated,
-            },
-            batch_size=self.batch_size,
-            device=self.device,
-        )
+        observation = torch.cat([pos, self._goal - pos, offset], dim=-1)
+        return self._step_output(observation, cost, reward, truncated)
 
 
 def build_toy_hazard(

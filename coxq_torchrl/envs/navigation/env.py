@@ -12,7 +12,7 @@ import numpy as np
 from coxq_torchrl.envs.navigation.costs import CostTerms
 from coxq_torchrl.envs.navigation.kinds import task_kind
 from coxq_torchrl.envs.navigation.layout import sample_layout, sample_position
-from coxq_torchrl.envs.navigation.objects import ObjectTable
+from coxq_torchrl.envs.navigation.objects import FREE_KINDS, ObjectTable
 from coxq_torchrl.envs.navigation.observation import Observer
 from coxq_torchrl.envs.navigation.tasks import (
     DEFAULT_TIMESTEP,
@@ -197,7 +197,7 @@ class SafeNavigationEnv(gym.Env):
         """
         d = self.data
         rows = self._objects.group_rows(kind)
-        if kind in ("vases", "gremlins", "box"):
+        if kind in FREE_KINDS:
             if len(rows) == 0:
                 return np.zeros((0, 2))
             return np.stack([d.qpos[q : q + 2] for q in rows])

@@ -24,9 +24,10 @@ from coxq_torchrl.envs.navigation.tasks import (
 )
 from coxq_torchrl.envs.navigation.world import GREMLIN_TARGET, WorldIndex, rest_sink
 
-__all__ = ["Gremlins", "ObjectTable", "yaw_quat"]
+__all__ = ["FREE_KINDS", "Gremlins", "ObjectTable", "yaw_quat"]
 
 HAZARD_Z = 0.02
+FREE_KINDS = ("vases", "gremlins", "box")  # moved by physics through free joints; others mocap
 
 
 def yaw_quat(yaw: float) -> np.ndarray:
@@ -120,7 +121,7 @@ class ObjectTable:
         """Mocap rows (mocap-driven kinds) or ``qpos`` addresses (free ones) of one kind."""
         group = self.task.group(kind)
         ids = group.ids() if group else []
-        table = self.index.free_qpos if kind in ("vases", "gremlins", "box") else self.index.mocap
+        table = self.index.free_qpos if kind in FREE_KINDS else self.index.mocap
         return _rows(table, ids)
 
     # ------------------------------------------------------------------------------ writes

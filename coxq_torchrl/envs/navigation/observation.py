@@ -6,9 +6,10 @@ import mujoco
 import numpy as np
 
 from coxq_torchrl.envs.navigation.lidar import pseudo_lidar
-from coxq_torchrl.envs.navigation.objects import ObjectTable
+from coxq_torchrl.envs.navigation.objects import FREE_KINDS, ObjectTable
 from coxq_torchrl.envs.navigation.tasks import NavigationTask
 from coxq_torchrl.envs.navigation.world import WorldIndex
+from coxq_torchrl.envs.slices import slice_table
 
 __all__ = ["LIDAR_BINS", "LIDAR_MAX_DIST", "Observer", "lidar_key"]
 
@@ -58,12 +59,8 @@ class Observer:
                 adr[name] = int(model.sensor_adr[model.sensor(name).id])
         for kind in task.lidars:
             sizes[lidar_key(kind)] = LIDAR_BINS
-        self.slices: dict[str, slice] = {}
-        start = 0
-        for k, size in sizes.items():
-            self.slices[k] = slice(start, start + size)
-            start += size
-        self.dim = start
+        self.slices: dict[str, slice] = slice_table(sizes)
+        self.dim = sum(sizes.values())
 
         def span(key: str) -> np.ndarray:
             return np.arange(self.slices[key].start, self.slices[key].stop)
@@ -81,7 +78,7 @@ class Observer:
         mocap_rows, mocap_groups, qpos_adr, qpos_groups = [], [], [], []
         for g, kind in enumerate(task.lidars):
             rows = objects.group_rows(kind)
-            if kind in ("vases", "gremlins", "box"):
+            if kind in FREE_KINDS:
                 qpos_adr.extend(rows.tolist())
                 qpos_groups.extend([g] * len(rows))
             else:
