@@ -18,6 +18,12 @@ class BatchedCMDP(EnvBase):
     ``[-1, 1]^ACTION_DIM``; all randomness comes from the env's own ``torch.Generator``, so
     seeded runs do not depend on the global RNG. Subclasses set ``OBS_DIM`` and ``ACTION_DIM``
     before calling ``__init__`` and seed through :meth:`_set_seed` once their state exists.
+
+    Examples:
+        >>> from coxq_torchrl.envs import ToyHazardEnv
+        >>> env = ToyHazardEnv(batch_size=[2], seed=0)
+        >>> isinstance(env, BatchedCMDP), env.action_spec.shape
+        (True, torch.Size([2, 2]))
     """
 
     OBS_DIM: int

@@ -8,8 +8,10 @@ Safety-Gymnasium 1.0.0 builds them (robots, objects, keep-outs, rules), with our
 registered for the family is COX-Q's D = 10 (OmniSafe's tables use 25: set ``env.cost_limit``
 in the config).
 
-Layout: ``assets/`` (robot MJCF), ``tasks.py`` (the task table), ``world.py`` (one compiled
-model per task), ``layout.py`` (rejection sampling), ``lidar.py`` (pseudo-lidar), ``env.py``.
+Layout: ``assets/`` (robot MJCF), ``tasks.py`` (the task table and ``(kind, index)`` object
+ids), ``world.py`` (one compiled model per task), ``layout.py`` (rejection sampling),
+``objects.py`` (placing and reading objects), ``kinds.py`` (the Goal/Button/Push rules),
+``costs.py`` (cost terms), ``observation.py`` and ``lidar.py`` (the observation), ``env.py``.
 """
 
 from __future__ import annotations

@@ -20,6 +20,10 @@ class ContactTerm(enum.IntEnum):
 
     Each member but ``NONE`` is named after the object type whose geoms trigger it (when that
     type costs in the task).
+
+    Examples:
+        >>> ContactTerm.VASES.kind, int(ContactTerm.PILLARS)
+        ('vases', 4)
     """
 
     NONE = 0
@@ -48,6 +52,18 @@ class CostTerms:
         model: its compiled model.
         index: the model's :class:`~coxq_torchrl.envs.navigation.world.WorldIndex`.
         robot_qpos: ``qpos`` address of the robot's planar position.
+
+    Examples:
+        >>> import mujoco
+        >>> from coxq_torchrl.envs.navigation.tasks import navigation_task
+        >>> from coxq_torchrl.envs.navigation.world import build_world
+        >>> task = navigation_task("Point", "Goal", 2)
+        >>> model, index = build_world(task)
+        >>> data = mujoco.MjData(model)
+        >>> costs = CostTerms(task, model, index, robot_qpos=0)
+        >>> touched, _ = costs.contacts(data, goal_button=0)
+        >>> sorted(costs.terms(data, touched, buttons_active=True))
+        ['hazards', 'vases']
     """
 
     def __init__(self, task: NavigationTask, model: mujoco.MjModel, index: WorldIndex,

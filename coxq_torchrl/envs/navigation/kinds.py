@@ -30,6 +30,8 @@ class TaskKind:
     The goal is a zone: the robot meets it within the goal's size of its centre (in the
     plane), and a met goal is redrawn anywhere clear of every object.
 
+    Use :func:`task_kind` to build the strategy of a task.
+
     Attributes:
         goal_button: the goal button's index (always 0 without buttons).
         timer: steps left during which the buttons are inactive (always 0 without buttons).
@@ -186,5 +188,13 @@ _KINDS: dict[str, type[TaskKind]] = {"Goal": GoalKind, "Button": ButtonKind, "Pu
 
 
 def task_kind(objects: ObjectTable) -> TaskKind:
-    """The strategy of ``objects.task``'s kind."""
+    """The strategy of ``objects.task``'s kind.
+
+    Examples:
+        >>> from coxq_torchrl.envs.navigation import SafeNavigationEnv
+        >>> env = SafeNavigationEnv("Point", "Button", 1)
+        >>> kind = task_kind(env._objects)
+        >>> type(kind).__name__, kind.num_buttons, kind.goal_met(None, goal_pressed=True)
+        ('ButtonKind', 4, True)
+    """
     return _KINDS[objects.task.kind](objects)

@@ -96,6 +96,12 @@ class ObjectTable:
         by_name: name → id.
         keepouts: name → placement keep-out (the layout sampler's input, in placement order).
         gremlins: the gremlins' state (:class:`Gremlins`).
+
+    Examples:
+        >>> from coxq_torchrl.envs.navigation import SafeNavigationEnv
+        >>> table = SafeNavigationEnv("Point", "Push", 1)._objects
+        >>> [o.name for o in table.ids]
+        ['robot', 'goal', 'hazards0', 'hazards1', 'pillars0', 'box']
     """
 
     def __init__(self, task: NavigationTask, model: mujoco.MjModel, index: WorldIndex,

@@ -47,6 +47,15 @@ class Observer:
     Attributes:
         slices: observation key → its slice of the vector.
         dim: the vector's length.
+
+    Examples:
+        >>> from coxq_torchrl.envs.navigation import SafeNavigationEnv
+        >>> env = SafeNavigationEnv("Point", "Goal", 1)
+        >>> observer = env._observer
+        >>> observer.dim, observer.slices["goal_lidar"]
+        (60, slice(12, 28, None))
+        >>> env.reset(seed=0)[0].shape == observer(env.data, buttons_inactive=False).shape
+        True
     """
 
     def __init__(self, task: NavigationTask, model: mujoco.MjModel, index: WorldIndex,

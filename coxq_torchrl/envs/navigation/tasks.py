@@ -61,7 +61,12 @@ SINGLE_OBJECTS = ("robot", "goal", "box")  # one of each, named by their type al
 
 
 class ObjectId(NamedTuple):
-    """One placed object: its type and its index within the type (0 for single objects)."""
+    """One placed object: its type and its index within the type (0 for single objects).
+
+    Examples:
+        >>> ObjectId("hazards", 3).name, ObjectId("box").name
+        ('hazards3', 'box')
+    """
 
     kind: str
     index: int = 0
