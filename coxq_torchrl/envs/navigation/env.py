@@ -16,6 +16,7 @@ from coxq_torchrl.envs.navigation.objects import FREE_KINDS, ObjectTable
 from coxq_torchrl.envs.navigation.observation import Observer
 from coxq_torchrl.envs.navigation.tasks import (
     DEFAULT_TIMESTEP,
+    OBJECT_KINDS,
     ROBOT_ID,
     navigation_task,
 )
@@ -195,6 +196,8 @@ class SafeNavigationEnv(gym.Env):
 
         A gremlin's is its box's, which the weld pulls along its circle.
         """
+        if kind not in OBJECT_KINDS:
+            raise ValueError(f"kind must be one of {OBJECT_KINDS}, got {kind!r}.")
         d = self.data
         rows = self._objects.group_rows(kind)
         if kind in FREE_KINDS:

@@ -15,7 +15,7 @@ group in that order.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Literal, NamedTuple, get_args
 
 __all__ = [
     "ROBOTS",
@@ -57,6 +57,7 @@ PUSH_HAZARD_SIZE = 0.3
 PUSH_HAZARD_KEEPOUT = 0.4
 
 Kind = Literal["goal", "hazards", "vases", "pillars", "gremlins", "buttons", "box"]
+OBJECT_KINDS: tuple[str, ...] = get_args(Kind)
 SINGLE_OBJECTS = ("robot", "goal", "box")  # one of each, named by their type alone
 
 
