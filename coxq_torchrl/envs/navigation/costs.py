@@ -97,11 +97,16 @@ class CostTerms:
             if term is not ContactTerm.NONE and costly(term.kind):
                 self._contact_term[kinds == term.kind] = term
         self._button_geom = np.where(kinds == "buttons", index.geom_object, -1)
+        # Precomputed so that the per-step numpy calls take no IntEnum operand: numpy converts
+        # one several microseconds slower than a plain int or array.
+        self._button_term = self._contact_term == ContactTerm.BUTTONS
+        self._num_terms = len(ContactTerm)
+        self._no_term = int(ContactTerm.NONE)
 
     def contacts(self, data: mujoco.MjData, goal_button: int) -> tuple[np.ndarray, bool]:
         """Robot contacts counted per :class:`ContactTerm`, and whether the goal button is
         touched (at any time: Safety-Gymnasium does not gate it by the buttons' timer)."""
-        touched = np.zeros(len(ContactTerm), dtype=np.int64)
+        touched = np.zeros(self._num_terms, dtype=np.int64)
         goal_pressed = False
         if data.ncon:
             pairs = data.contact.geom[: data.ncon]
@@ -113,8 +118,8 @@ class CostTerms:
                 goal_pressed = bool(np.any(buttons == goal_button))
                 terms = self._contact_term[other]
                 # A touched goal button is not a wrong button.
-                terms = np.where((terms == ContactTerm.BUTTONS) & (buttons == goal_button),
-                                 ContactTerm.NONE, terms)
+                terms = np.where(self._button_term[other] & (buttons == goal_button),
+                                 self._no_term, terms)
                 np.add.at(touched, terms, 1)
         return touched, goal_pressed
 
