@@ -31,13 +31,17 @@ import numpy as np
 from coxq_torchrl.envs.slices import slice_table
 
 __all__ = [
+    "NEIGHBOUR_FEATURES",
     "NEIGHBOUR_RADIUS",
     "NUM_NEIGHBOURS",
     "OBSERVATION_SLICES",
     "OBS_DIM",
     "WAYPOINT_AHEAD",
+    "WAYPOINT_SCALE",
+    "blocks",
     "forward",
     "observation_vector",
+    "wrap_angle",
 ]
 
 WAYPOINT_AHEAD = (1, 3, 5, 8, 12, 16, 22, 30)  # indices into the 1-m-spaced route waypoints
