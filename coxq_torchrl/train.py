@@ -29,6 +29,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
+from coxq_torchrl.configs import register_configs
 from coxq_torchrl.trainers import ConfigError, Trainer
 from coxq_torchrl.trainers.checkpoint import CheckpointError
 from coxq_torchrl.trainers.guards import TrainingDiverged
@@ -36,6 +37,8 @@ from coxq_torchrl.trainers.on_policy import make_trainer
 from coxq_torchrl.trainers.signals import Interrupted
 
 log = logging.getLogger("train_coxq")
+
+register_configs()  # config.yaml extends the stored schema (coxq_torchrl/configs/schema.py)
 
 
 def _summary(trainer: Trainer) -> None:

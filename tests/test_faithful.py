@@ -223,8 +223,10 @@ def test_driving_preset_reaches_the_parts_on_any_env(tmp_path):
 @pytest.mark.parametrize(
     ("override", "message"),
     [
-        ("algo.exploration.budget.parametrization=linear", r"delta_min=0.0 must be > 0"),
-        ("algo.exploration.budget.delta_min=3.0", r"delta_min=3.0 exceeds"),
+        ("algo.exploration.budget.parametrization=linear",
+         r"budget.delta_min must be in \(0, delta_max=6.0\) with 'linear', got 0.0"),
+        ("algo.exploration.budget.delta_min=3.0",
+         r"budget.delta_init must be in \[delta_min=3.0, delta_max=6.0\] and > 0, got 2.71"),
         ("algo.exploration.bounds_std=sample", r"needs algo.num_qvalue_nets >= 2"),
         ("algo.cost_target_clamp=[1.0,0.0]", r"'algo.cost_target_clamp' must be null or a pair"),
         ("algo.cost_limit_q=-1", r"'algo.cost_limit_q' must be null or a finite number"),

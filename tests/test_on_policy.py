@@ -233,9 +233,8 @@ def test_algo_cppo_pid_has_omnisafe_defaults():
         (["collector.warmup_frames=10"], r"warmup_frames=10 must be 0 with algo.loss=cppo_pid"),
         (["optim.batch_size=101"], r"optim.batch_size=101 \(the PPO minibatch\) exceeds"),
         (["collector.workers=2"], r"collector.workers=2: algo.loss=cppo_pid"),
-        (["algo.pid.norm=max"], r"'algo.pid.norm' must be one of \['sum', 'diff', 'none'\]"),
+        (["algo.pid.norm=max"], r"algo.pid.norm must be 'sum', 'diff' or 'none', got 'max'"),
         (["algo.ppo.clip_epsilon=1.5"], r"'algo.ppo.clip_epsilon' must be a finite number"),
-        (["~algo.pid"], r"missing config key 'algo.pid'"),
     ],
 )
 def test_bad_cppo_pid_config_is_rejected(overrides, message, tmp_path):

@@ -23,15 +23,18 @@ def run(args, cwd, code=None):
 
 def test_bad_jobs_are_reported_before_any_job_starts(tmp_path):
     sweep = tmp_path / "sweep"
-    proc = run(["-m", *TINY, "seed=0,1", "optim.batch_size=16,0,500",
+    proc = run(["-m", *TINY, "seed=0,1", "optim.batch_size=16,0,500,abc",
                 f"hydra.sweep.dir={sweep}"], tmp_path)
     assert proc.returncode == 1
     err = proc.stderr
-    assert "invalid config in 4 of 6 sweep jobs, none started" in err
+    assert "invalid config in 6 of 8 sweep jobs, none started" in err
     assert "job 1 (seed=0 optim.batch_size=0): config key 'optim.batch_size' must be an " \
            "integer >= 1, got 0" in err
     assert "job 2 (seed=0 optim.batch_size=500): optim.batch_size=500 > frames=120" in err
-    assert "job 4 (seed=1 optim.batch_size=0)" in err and "job 5 (seed=1" in err
+    # A value of the wrong type is refused by the typed schema while hydra composes the job.
+    assert "job 3 (seed=0 optim.batch_size=abc): Error merging override optim.batch_size=abc: " \
+           "Value 'abc' of type 'str' could not be converted to Integer" in err
+    assert "job 5 (seed=1 optim.batch_size=0)" in err and "job 7 (seed=1" in err
     assert "Traceback" not in err
     assert not [p for p in sweep.glob("*") if p.is_dir()], "no job ran"
 

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 from coxq_torchrl.trainers import METRICS, ConfigError, Trainer, builders, metrics_table_markdown
 from coxq_torchrl.trainers.config import schema_for, validate_config
@@ -86,7 +85,9 @@ def test_command_line_beats_the_preset():
 
 @pytest.mark.parametrize("algo", [*ALGOS, "cppo_pid"])
 def test_schema_matches_the_yaml_keys(algo):
-    composed = OmegaConf.to_container(compose_cfg([f"algo={algo}"]), resolve=True)
+    # The YAML files set every key of the schema (validation refuses a missing one) and the
+    # validated config holds exactly the sections its loss reads.
+    composed = validate_config(compose_cfg([f"algo={algo}"]))
 
     def keys(tree, prefix=""):
         out = set()
@@ -111,16 +112,19 @@ def test_schema_matches_the_yaml_keys(algo):
         ("env.cost_limit=-1",
          r"'env.cost_limit' must be null or a finite number in \[0, inf\], got -1"),
         ("env.gamma=1.0", r"'env.gamma' must be a finite number in \[0, 1\)"),
-        ("env.name=Nope-v0", r"'env.name' must be one of .*ToyHazard-v0"),
+        ("env.name=Nope-v0", r"'env.name': unknown env name 'Nope-v0'. Valid names: .*ToyHazard"),
         ("algo.name=ppo", r"'algo.name' must be one of \['coxq'"),
-        ("algo.top_quantiles_to_drop_per_net=25", r"algo.top_quantiles_to_drop_per_net=25 drops"),
-        ("algo.bottom_cost_quantiles_to_drop_per_net=30", r"cost_quantiles_to_drop_per_net=30"),
+        ("algo.top_quantiles_to_drop_per_net=25",
+         r"algo.top_quantiles_to_drop_per_net x nets = 125 drops every one of the 5 x 25"),
+        ("algo.bottom_cost_quantiles_to_drop_per_net=30",
+         r"cost_quantiles_to_drop_per_net x nets = 150"),
         ("algo.cvar_fraction=0", r"'algo.cvar_fraction' must be a finite number in \(0, 1\]"),
         ("algo.exploration.mode=greedy", r"'algo.exploration.mode' must be one of"),
         ("collector.frames_per_batch=3", r"frames_per_batch=3 must be a multiple of"),
         ("optim.tau=2", r"'optim.tau'"),
         ("logger.backend=mlflow", r"'logger.backend' must be one of"),
-        ("algo.exploration.budget.delta_init=7", r"delta_init=7 exceeds"),
+        ("algo.exploration.budget.delta_init=7",
+         r"algo.exploration.budget.delta_init must be in \[delta_min=0.0, delta_max=6.0\]"),
     ],
 )
 def test_bad_config_is_rejected_with_key_and_value(override, message):

@@ -10,10 +10,16 @@ API::
 
     with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("config", ["env=ToyHazard-v0"])
+
+``config.yaml`` extends ``train_schema``, the typed schema of :mod:`coxq_torchrl.configs.schema`
+(its dataclasses document every section); importing this package stores it in hydra's
+``ConfigStore``.
 """
 
 from pathlib import Path
 
-__all__ = ["CONFIG_DIR"]
+from coxq_torchrl.configs.schema import register_configs
+
+__all__ = ["CONFIG_DIR", "register_configs"]
 
 CONFIG_DIR = Path(__file__).resolve().parent

@@ -2,6 +2,7 @@
 #   python train_coxq.py env=ToyHazard-v0 algo=orac frames=20000 seed=3
 # Defaults are the paper's Safe Velocity setting on SafetyHopperVelocity-v1.
 defaults:
+  - train_schema                   # keys, types and ranges (schema.py); the values are below
   - env: SafetyHopperVelocity-v1   # task (env/); sets the limit D, horizon T and gamma
   - algo: coxq                     # coxq | tqc_lag | orac | orac_authors | sac_lag | cal | cppo_pid
   - _self_                         # this file; listed before the preset so a preset wins

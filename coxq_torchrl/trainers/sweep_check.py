@@ -3,7 +3,8 @@
 Without this, a bad value in a sweep (``-m optim.batch_size=256,0``) is found only when its
 job starts, possibly hours into the sweep. ``coxq_torchrl/configs/config.yaml`` registers
 :class:`ValidateSweep` as a hydra callback: at ``on_multirun_start`` it expands the sweep the
-way hydra's basic sweeper does, composes each job's config and runs
+way hydra's basic sweeper does, composes each job's config (hydra applies the typed schema
+of :mod:`coxq_torchrl.configs.schema` while composing) and runs
 :func:`~coxq_torchrl.trainers.validate_config` on it; if any job is invalid, the sweep stops
 before launching anything, listing every bad job with its overrides and the error.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 import logging
 from typing import Any
 
+from hydra.errors import HydraException
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
@@ -28,6 +30,13 @@ def sweep_jobs(task_overrides: list[str], config_loader) -> list[list[str]]:
 
     parsed = OverridesParser.create(config_loader=config_loader).parse_overrides(task_overrides)
     return [list(job) for chunk in BasicSweeper.split_arguments(parsed, None) for job in chunk]
+
+
+def _reason(err: Exception) -> str:
+    """The error of one job in one line; a composition error with the schema's reason."""
+    if isinstance(err, HydraException) and err.__cause__ is not None:
+        return f"{err}: {str(err.__cause__).splitlines()[0]}"
+    return str(err)
 
 
 class ValidateSweep(Callback):
@@ -52,9 +61,9 @@ class ValidateSweep(Callback):
                 resuming = bool(plain.get("checkpoint", {}).get("resume"))
                 # A resumed job is checked against its checkpoint when it starts.
                 validate_config(plain, whole=not resuming)
-            except (ConfigError, ValueError) as err:
+            except (ConfigError, ValueError, HydraException) as err:
                 swept = " ".join(o for o in job if o not in common)
-                bad.append(f"job {num} ({swept}): {err}")
+                bad.append(f"job {num} ({swept}): {_reason(err)}")
         if bad:
             raise SystemExit(
                 f"invalid config in {len(bad)} of {len(jobs)} sweep jobs, none started:\n  "

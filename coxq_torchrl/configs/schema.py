@@ -1,0 +1,381 @@
+"""The typed schema of the training config: one dataclass per section, stored in hydra's
+``ConfigStore`` as ``train_schema``.
+
+``config.yaml``'s defaults list starts with ``train_schema`` (hydra's schema pattern), so the
+composed config is typed: an override of a wrong type (``frames=abc``, ``algo.hidden=[1.5]``)
+or of a key that does not exist (``optim.momentum=0.9``) is refused by hydra while composing.
+The YAML files hold the values (and say why); the dataclasses hold the keys, their types and
+their ranges. A field without a default (``MISSING``) must be set by the YAML files; the
+few fields with a default may be left out of them.
+
+Each section checks its own keys when it is built (``__post_init__``, reached through
+``OmegaConf.to_object``, which :func:`~coxq_torchrl.trainers.validate_config` calls): the
+range or choice of every key (the ``check`` in the field's metadata) and the rules between
+keys of the section. Rules that a component owns (the task registry, ``CostRecentBudget``,
+``PIDLagrangian``, the losses' quantile checks) and rules across sections live in
+:mod:`coxq_torchrl.trainers.config`.
+
+Examples:
+    >>> from omegaconf import OmegaConf
+    >>> schema = OmegaConf.structured(TrainConfig)
+    >>> OmegaConf.get_type(schema.optim).__name__, schema.optim.precision
+    ('OptimConfig', 'fp32')
+    >>> OmegaConf.is_missing(schema.optim, "batch_size")  # set by config.yaml
+    True
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+from hydra.core.config_store import ConfigStore
+
+from coxq_torchrl.configs.section import (
+    ConfigError,
+    Section,
+    choice,
+    device_name,
+    hidden_sizes,
+    int_or_null,
+    integer,
+    key,
+    non_empty,
+    number,
+    pair_or_null,
+)
+
+__all__ = [
+    "ConfigError",
+    "TrainConfig",
+    "EnvConfig",
+    "AlgoConfig",
+    "ExplorationConfig",
+    "BudgetConfig",
+    "CalConfig",
+    "PPOConfig",
+    "PIDConfig",
+    "CollectorConfig",
+    "OptimConfig",
+    "ReplayConfig",
+    "EvalConfig",
+    "LoggerConfig",
+    "CheckpointConfig",
+    "ALGOS",
+    "LOSSES",
+    "LOSS_SECTIONS",
+    "SCHEMA_NAME",
+    "register_configs",
+]
+
+SCHEMA_NAME = "train_schema"
+ALGOS = ("coxq", "tqc_lag", "orac", "orac_authors", "sac_lag", "cal", "cppo_pid")
+LOSSES = ("tqc_cost", "sac_lag", "cal", "cppo_pid")
+# algo sub-sections read by one loss only: required with it, rejected with any other.
+LOSS_SECTIONS: dict[str, str] = {"cal": "cal", "ppo": "cppo_pid", "pid": "cppo_pid"}
+
+
+
+@dataclass
+class EnvConfig(Section):
+    """``env``: the task (its name is checked against the task registry) and its constants.
+
+    ``cost_limit`` (D) and ``horizon`` (T) left null come from the task registry.
+    """
+
+    PATH: ClassVar[str] = "env"
+    name: str = key()
+    cost_limit: float | None = key(number(0, null=True))
+    horizon: int | None = key(int_or_null)
+    gamma: float = key(number(0, 1, hi_open=True))
+    normalize_observations: bool = key()
+    kwargs: dict[str, Any] = key()
+
+
+@dataclass
+class BudgetConfig(Section):
+    """``algo.exploration.budget``: the options of ``CostRecentBudget``, which checks them."""
+
+    PATH: ClassVar[str] = "algo.exploration.budget"
+    enabled: bool = key()
+    window: int = key()
+    lr: float = key()
+    delta_init: float = key()
+    delta_max: float = key()
+    delta_min: float = key()
+    parametrization: str = key()
+    target: float | None = key()
+    step_every: int = key()
+
+
+@dataclass
+class ExplorationConfig(Section):
+    """``algo.exploration``: the collection policy (``COXExplorationModule``) and δ's budget."""
+
+    PATH: ClassVar[str] = "algo.exploration"
+    mode: str = key(choice("none", "optimistic", "cox"))
+    beta_r: float = key(number(0))
+    beta_c: float = key(number(0))
+    delta: float = key(number(0))
+    mgda: str = key(choice("violated", "always"))
+    rising_step: str = key(choice("lemma2", "zero"))
+    rectify: str = key(choice("cap", "alm"))
+    rectify_coef: float | None = key(number(0, null=True))
+    cap_bound: str = key(choice("cvar", "mean"))
+    cap_limit: float | None = key(number(0, null=True))
+    bounds_std: str = key(choice("population", "sample"))
+    reward_ub_spread: str = key(choice("critic_means", "per_slot"))
+    reward_ub_fraction: float = key(number(0, 1, lo_open=True))
+    cost_lb_tail: str = key(choice("upper", "lower"))
+    cost_lb_fraction: float | None = key(number(0, 1, lo_open=True, null=True))
+    budget: BudgetConfig = field(default_factory=BudgetConfig)
+
+    def relations(self) -> None:
+        if self.budget.enabled and self.mode == "none":
+            raise ConfigError(
+                "algo.exploration.budget.enabled=true has no effect with "
+                "algo.exploration.mode=none; disable the budget or choose an exploration mode."
+            )
+
+
+@dataclass
+class CalConfig(Section):
+    """``algo.cal`` (only with ``algo.loss=cal``): CAL's cost-critic ensemble and its UCB."""
+
+    PATH: ClassVar[str] = "algo.cal"
+    num_cost_qvalue_nets: int = key(integer(1))
+    ucb_k: float = key(number(0))
+
+
+@dataclass
+class PPOConfig(Section):
+    """``algo.ppo`` (only with ``algo.loss=cppo_pid``): the PPO update."""
+
+    PATH: ClassVar[str] = "algo.ppo"
+    epochs: int = key(integer(1))
+    clip_epsilon: float = key(number(0, 1, lo_open=True, hi_open=True))
+    target_kl: float = key(number(0, lo_open=True))
+    entropy_coef: float = key(number(0))
+    gae_lambda: float = key(number(0, 1))
+    cost_gae_lambda: float = key(number(0, 1))
+    max_grad_norm: float = key(number(0, lo_open=True))
+    critic_l2: float = key(number(0))
+    normalize_observations: bool = key()
+    lr_decay: bool = key()
+    log_std_init: float = key(number())
+
+
+@dataclass
+class PIDConfig(Section):
+    """``algo.pid`` (only with ``algo.loss=cppo_pid``): the options of ``PIDLagrangian``,
+    which checks them, and the episode window of the cost it reads."""
+
+    PATH: ClassVar[str] = "algo.pid"
+    kp: float = key()
+    ki: float = key()
+    kd: float = key()
+    d_delay: int = key()
+    p_ema: float = key()
+    d_ema: float = key()
+    norm: str = key()
+    lambda_init: float = key()
+    lambda_max: float = key()
+    cost_window: int = key(integer(1))
+
+
+# Critic settings that SAC-Lag and CAL fix (point critics, two for the reward).
+_POINT_CRITICS = {
+    "num_qvalue_nets": 2,
+    "num_quantiles": 1,
+    "top_quantiles_to_drop_per_net": 0,
+    "bottom_cost_quantiles_to_drop_per_net": 0,
+    "cvar_fraction": 1.0,
+}
+
+
+@dataclass
+class AlgoConfig(Section):
+    """``algo``: the loss, its critics and multiplier, and the exploration policy.
+
+    ``cal``, ``ppo`` and ``pid`` are read by one loss each (:data:`LOSS_SECTIONS`): required
+    with it, rejected with any other, and left out of a validated config that does not use them.
+    """
+
+    PATH: ClassVar[str] = "algo"
+    name: str = key(choice(*ALGOS))
+    loss: str = key(choice(*LOSSES))
+    hidden: list[int] = key(hidden_sizes)
+    num_qvalue_nets: int = key(integer(1))
+    num_quantiles: int = key(integer(1))
+    top_quantiles_to_drop_per_net: int = key(integer(0))
+    bottom_cost_quantiles_to_drop_per_net: int = key(integer(0))
+    cvar_fraction: float = key(number(0, 1, lo_open=True))
+    cost_target_action: str = key(choice("sample", "mean"))
+    penalty_coef: float = key(number(0))
+    penalty_weight: str = key(choice("per_sample", "batch_mean"))
+    multiplier: str = key(choice("log", "linear"))
+    lambda_init: float = key(number(0))
+    lambda_max: float = key(number(0, lo_open=True))
+    cost_limit_q: float | None = key(number(0, null=True))
+    log_lambda_min: float | None = key(number(null=True))
+    cost_target_clamp: list[float] | None = key(pair_or_null)
+    alpha_init: float = key(number(0, lo_open=True))
+    fixed_alpha: bool = key()
+    exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
+    cal: CalConfig | None = field(default_factory=CalConfig)
+    ppo: PPOConfig | None = field(default_factory=PPOConfig)
+    pid: PIDConfig | None = field(default_factory=PIDConfig)
+
+    def relations(self) -> None:
+        if self.loss in ("sac_lag", "cal"):
+            fixed = dict(_POINT_CRITICS)
+            if self.loss == "cal":
+                fixed["cost_target_action"] = "sample"  # one a' ~ π(s') for both targets
+            for name, expected in fixed.items():
+                if getattr(self, name) != expected:
+                    raise ConfigError(
+                        f"algo.{name}={getattr(self, name)!r} is fixed to {expected!r} by "
+                        f"algo.loss={self.loss} (point critics, two for the reward)."
+                    )
+        if self.loss in ("cal", "cppo_pid") and self.exploration.mode != "none":
+            raise ConfigError(
+                f"algo.exploration.mode={self.exploration.mode!r}: algo.loss={self.loss} "
+                f"acts with its own policy; use algo.exploration.mode=none."
+            )
+        if self.multiplier == "log" and not self.lambda_init > 0:
+            raise ConfigError(
+                f"algo.lambda_init={self.lambda_init!r} must be > 0 with algo.multiplier=log."
+            )
+        if self.multiplier == "linear" and self.lambda_init > self.lambda_max:
+            raise ConfigError(
+                f"algo.lambda_init={self.lambda_init} exceeds algo.lambda_max={self.lambda_max}."
+            )
+        if (
+            self.log_lambda_min is not None
+            and self.multiplier == "log"
+            and math.log(self.lambda_init) < self.log_lambda_min
+        ):
+            raise ConfigError(
+                f"algo.lambda_init={self.lambda_init} is below exp(algo.log_lambda_min="
+                f"{self.log_lambda_min})."
+            )
+        if self.exploration.bounds_std == "sample" and self.num_qvalue_nets < 2:
+            raise ConfigError(
+                f"algo.exploration.bounds_std=sample needs algo.num_qvalue_nets >= 2, got "
+                f"{self.num_qvalue_nets}."
+            )
+
+
+@dataclass
+class CollectorConfig(Section):
+    """``collector``: how transitions are collected (batched envs, worker processes)."""
+
+    PATH: ClassVar[str] = "collector"
+    num_envs: int = key(integer(1))
+    parallel_envs: bool = key()
+    frames_per_batch: int = key(integer(1))
+    workers: int = key(integer(0))
+    warmup_frames: int = key(integer(0))
+
+    def relations(self) -> None:
+        if self.frames_per_batch % self.num_envs:
+            raise ConfigError(
+                f"collector.frames_per_batch={self.frames_per_batch} must be a multiple of "
+                f"collector.num_envs={self.num_envs} (each collection step yields one "
+                f"transition per env)."
+            )
+        if self.workers and self.frames_per_batch % self.workers:
+            raise ConfigError(
+                f"collector.frames_per_batch={self.frames_per_batch} must be a multiple of "
+                f"collector.workers={self.workers}."
+            )
+
+
+@dataclass
+class OptimConfig(Section):
+    """``optim``: update-to-data ratio, batch, learning rates, target rate and speed options.
+
+    ``precision`` (``fp32`` | ``bf16``) and ``cudagraphs`` have defaults: the YAML may omit them.
+    """
+
+    PATH: ClassVar[str] = "optim"
+    utd: float = key(number(0, lo_open=True))
+    batch_size: int = key(integer(1))
+    lr_actor: float = key(number(0, lo_open=True))
+    lr_critic: float = key(number(0, lo_open=True))
+    lr_alpha: float = key(number(0, lo_open=True))
+    lr_lambda: float = key(number(0, lo_open=True))
+    tau: float = key(number(0, 1, lo_open=True))
+    policy_delay: int = key(integer(1))
+    lambda_frozen_updates: int = key(integer(0))
+    compile: bool = key()
+    precision: str = key(choice("fp32", "bf16"), default="fp32")
+    cudagraphs: bool = key(default=False)
+
+
+@dataclass
+class ReplayConfig(Section):
+    """``replay``: the buffer's capacity (null = ``frames``) and storage."""
+
+    PATH: ClassVar[str] = "replay"
+    size: int | None = key(int_or_null)
+    memmap: bool = key()
+
+
+@dataclass
+class EvalConfig(Section):
+    """``eval``: how often and how many deterministic episodes."""
+
+    PATH: ClassVar[str] = "eval"
+    every_frames: int = key(integer(0))
+    episodes: int = key(integer(1))
+
+
+@dataclass
+class LoggerConfig(Section):
+    """``logger``: backend (``""`` = none), cadence and names."""
+
+    PATH: ClassVar[str] = "logger"
+    backend: str = key(choice("csv", "tensorboard", "wandb", ""))
+    log_every_frames: int = key(integer(1))
+    project: str = key(non_empty)
+    exp_name: str | None = key()
+
+
+@dataclass
+class CheckpointConfig(Section):
+    """``checkpoint``: cadence, how many are kept, and the run to resume."""
+
+    PATH: ClassVar[str] = "checkpoint"
+    every_frames: int = key(integer(0))
+    keep: int = key(integer(1))
+    replay_buffer: bool = key()
+    resume: str | None = key()
+
+
+@dataclass
+class TrainConfig(Section):
+    """The whole training config (``config.yaml`` with its groups composed)."""
+
+    seed: int = key(integer(0))
+    device: str = key(device_name)
+    threads: int = key(integer(1))
+    frames: int = key(integer(1))
+    env: EnvConfig = field(default_factory=EnvConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    progress_bar: bool = key()
+
+
+def register_configs() -> None:
+    """Store :class:`TrainConfig` as ``train_schema``, the first default of ``config.yaml``."""
+    ConfigStore.instance().store(name=SCHEMA_NAME, node=TrainConfig)
+
+
+register_configs()
