@@ -3,17 +3,20 @@
 
 ``config.yaml``'s defaults list starts with ``train_schema`` (hydra's schema pattern), so the
 composed config is typed: an override of a wrong type (``frames=abc``, ``algo.hidden=[1.5]``)
-or of a key that does not exist (``optim.momentum=0.9``) is refused by hydra while composing.
-The YAML files hold the values (and say why); the dataclasses hold the keys, their types and
-their ranges. A field without a default (``MISSING``) must be set by the YAML files; the
-few fields with a default may be left out of them.
+is refused by hydra while composing, naming the key. A key the schema lacks is refused too:
+by hydra (``optim.momentum=0.9``), or, when added with ``+``, by
+:func:`~coxq_torchrl.trainers.validate_config`, which merges any config (a composed one, a
+saved one, a dict built in code) into the schema. The YAML files hold the values (and say
+why); the dataclasses hold the keys, their types and their ranges. A field without a default
+(``MISSING``) must be set by the YAML files; the few fields with a default
+(``optim.precision``, ``optim.cudagraphs``) may be left out of them.
 
-Each section checks its own keys when it is built (``__post_init__``, reached through
-``OmegaConf.to_object``, which :func:`~coxq_torchrl.trainers.validate_config` calls): the
-range or choice of every key (the ``check`` in the field's metadata) and the rules between
-keys of the section. Rules that a component owns (the task registry, ``CostRecentBudget``,
-``PIDLagrangian``, the losses' quantile checks) and rules across sections live in
-:mod:`coxq_torchrl.trainers.config`.
+Each section checks each of its keys when it is built (``__post_init__``, reached through
+``OmegaConf.to_object``): the range or choice in the field's metadata. Its ``validate()``
+checks the rules between its keys (``relations()``), e.g. ``collector.frames_per_batch`` a
+multiple of ``collector.num_envs``. Rules that a component owns (the task registry,
+``CostRecentBudget``, ``PIDLagrangian``, the losses' quantile truncation) and rules across
+sections live in :mod:`coxq_torchrl.trainers.config`.
 
 Examples:
     >>> from omegaconf import OmegaConf

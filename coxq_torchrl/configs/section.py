@@ -109,8 +109,12 @@ def key(check: Check | None = None, default: Any = MISSING) -> Any:
 
 @dataclass
 class Section:
-    """A config section: checks each key's range, then :meth:`relations` between its keys.
+    """A config section: each key's own check when built, the rules between keys on request.
 
+    Building a section (``OmegaConf.to_object`` builds every one) checks each key alone, against
+    the ``check`` of its field. :meth:`validate` then checks the rules between the keys of this
+    section and of the sections inside it (:meth:`relations`), for a config that is meant to be
+    whole (the command line of a resumed run is checked key by key only).
     ``PATH`` is where the section sits in the config (``"optim"``), for the error messages.
     """
 
@@ -127,7 +131,6 @@ class Section:
             if allowed is not None:
                 raise ConfigError(f"config key {self.dotted(f.name)!r} must be {allowed}, "
                                   f"got {value!r}.")
-        self.relations()
 
     def dotted(self, key: str) -> str:
         """The dotted config key of this section's ``key``."""
@@ -136,3 +139,10 @@ class Section:
     def relations(self) -> None:
         """Rules between this section's keys (none by default)."""
 
+    def validate(self) -> None:
+        """:meth:`relations` of the sections inside this one, then of this one."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, Section):
+                value.validate()
+        self.relations()

@@ -83,16 +83,19 @@ def _drop_unused_sections(typed: DictConfig) -> None:
             typed.algo[section] = None
 
 
-def _checked(cfg: DictConfig | Mapping[str, Any]) -> dict[str, Any]:
-    """``cfg`` merged into the schema and built (each section's checks run), as a dict."""
+def _checked(cfg: DictConfig | Mapping[str, Any], whole: bool) -> dict[str, Any]:
+    """``cfg`` merged into the schema and built (each section checks its keys), as a dict;
+    ``whole``: also the rules between the keys of each section."""
     try:
         if isinstance(cfg, DictConfig):
             cfg = OmegaConf.to_container(cfg, resolve=True)
         typed = OmegaConf.merge(_schema(), copy.deepcopy(dict(cfg)))
         _drop_unused_sections(typed)
-        OmegaConf.to_object(typed)  # builds every Section: __post_init__ checks its keys
+        built = OmegaConf.to_object(typed)  # builds every Section: __post_init__ checks keys
     except OmegaConfBaseException as err:
         raise _omegaconf_error(err) from None
+    if whole:
+        built.validate()
     plain = OmegaConf.to_container(typed, resolve=True)
     for section in LOSS_SECTIONS:
         if plain["algo"][section] is None:
@@ -229,8 +232,8 @@ def validate_config(cfg: DictConfig | Mapping[str, Any], whole: bool = True) -> 
 
     ``env.horizon`` and ``env.cost_limit`` left null are filled in from the task registry;
     the ``algo`` sections of other losses (:data:`LOSS_SECTIONS`) are left out. ``whole=False``
-    checks each section alone and skips the checks between sections and the components'
-    checks (used for the command line of a resumed run, whose saved config supplies the rest).
+    checks each key alone and skips the rules between keys and the components' checks (used
+    for the command line of a resumed run, whose saved config supplies the rest).
 
     Raises:
         ConfigError: the first problem found, naming the key and the value.
@@ -243,12 +246,12 @@ def validate_config(cfg: DictConfig | Mapping[str, Any], whole: bool = True) -> 
         >>> plain = validate_config(cfg)
         >>> plain["env"]["horizon"], "cal" in plain["algo"]
         (50, False)
-        >>> validate_config({**plain, "frames": 0})
+        >>> validate_config({**plain, "seed": -1})
         Traceback (most recent call last):
         ...
-        coxq_torchrl.configs.section.ConfigError: config key 'frames' must be an integer >= 1, got 0.
+        coxq_torchrl.configs.section.ConfigError: config key 'seed' must be an integer >= 0, got -1.
     """
-    plain = _checked(cfg)
+    plain = _checked(cfg, whole)
     _resolve_task_constants(plain)
     if whole:
         _trains_something(plain)
