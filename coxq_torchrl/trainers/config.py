@@ -17,6 +17,7 @@ Every error is a :class:`ConfigError` that names the key, the value and what is 
 from __future__ import annotations
 
 import copy
+import functools
 import importlib.util
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -35,7 +36,9 @@ from coxq_torchrl.envs import get_task
 __all__ = ["ConfigError", "validate_config", "schema_for", "LOSS_SECTIONS"]
 
 
+@functools.cache
 def _schema() -> DictConfig:
+    # Built once (about 30 ms); OmegaConf.merge copies it, so it is never changed.
     return OmegaConf.structured(TrainConfig)
 
 
