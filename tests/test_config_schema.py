@@ -84,8 +84,10 @@ def test_sections_of_other_losses_are_absent_or_rejected():
 
 
 def test_keys_with_a_default_may_be_left_out_of_the_yaml():
-    assert "precision" not in (CONFIG_DIR / "config.yaml").read_text()
-    optim = validate_config(cfg())["optim"]
+    plain = validate_config(cfg())
+    for name in ("precision", "cudagraphs"):
+        plain["optim"].pop(name)
+    optim = validate_config(plain)["optim"]
     assert (optim["precision"], optim["cudagraphs"]) == ("fp32", False)
     assert validate_config(cfg("optim.precision=bf16"))["optim"]["precision"] == "bf16"
     with pytest.raises(ConfigError, match=r"config key 'optim.precision' must be one of "
