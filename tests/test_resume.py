@@ -138,3 +138,31 @@ def test_signal_saves_and_exits_with_its_code(tmp_path, sig, code):
 def _cfg(overrides):
     with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
         return compose("config", [o for o in overrides if not o.startswith("hydra.")])
+
+
+def test_resume_from_code_of_a_checkpoint_saved_before_newer_keys(tmp_path):
+    """A checkpoint whose config predates a key the schema has since gained (with a default)
+    resumes from a config built in code: the missing key compares as its default."""
+    import torch
+
+    from coxq_torchrl.trainers.checkpoint import _write_manifest
+
+    run = tmp_path / "run"
+    cfg = _cfg([*TINY, "frames=60"])
+    trainer = Trainer(cfg, run)
+    try:
+        trainer.run()
+    finally:
+        trainer.close()
+    ckpt = latest_checkpoint(run)
+    state = torch.load(ckpt / "state.pt", weights_only=False)
+    for key in ("precision", "cudagraphs"):  # as a checkpoint written before these existed
+        del state["config"]["optim"][key]
+    torch.save(state, ckpt / "state.pt")
+    _write_manifest(ckpt)
+    resumed = _cfg([*TINY, "frames=80", f"checkpoint.resume={run}"])
+    trainer = Trainer(resumed, tmp_path / "unused")
+    try:
+        assert trainer.frames == 60 and trainer.cfg["optim"]["precision"] == "fp32"
+    finally:
+        trainer.close()

@@ -220,8 +220,8 @@ def _component_checks(cfg: Mapping[str, Any]) -> None:
     if algo["loss"] == "tqc_cost":
         nets, m = algo["num_qvalue_nets"], algo["num_quantiles"]
         for name in ("top_quantiles_to_drop_per_net", "bottom_cost_quantiles_to_drop_per_net"):
-            _component("algo.", lambda name=name: TQCCostLoss._check_drop(
-                name, algo[name] * nets, nets, m))
+            _component("algo.", lambda name=name: TQCCostLoss._pooled_drop(
+                name, algo[name], "", None, nets, m))
     budget = {k: v for k, v in algo["exploration"]["budget"].items() if k != "enabled"}
     _component("algo.exploration.budget.", lambda: CostRecentBudget(
         cost_limit=cost_limit_q(cfg), gamma=cfg["env"]["gamma"], **budget))

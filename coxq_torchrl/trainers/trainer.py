@@ -87,7 +87,10 @@ class Trainer(ResumableTrainer):
             cfg = validate_config(cfg)
         else:
             requested = validate_config(cfg, whole=False)
-            cfg = validate_config(resume_config(self._resume_state["config"], requested, overrides))
+            # The saved config is validated first, so keys added since it was saved compare
+            # as their defaults rather than as absent.
+            saved = validate_config(self._resume_state["config"])
+            cfg = validate_config(resume_config(saved, requested, overrides))
         self.cfg = cfg
         # A resumed run keeps writing into the run it continues (<run>/checkpoints/frames_N).
         self.run_dir = self.resume_from.parent.parent if self.resume_from else Path(run_dir)
