@@ -75,3 +75,18 @@ def test_every_env_config_validates():
     assert names <= set(available_envs())
     for name in sorted(names):
         validate_config(cfg(f"env={name}"))
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["algo.multiplier=log", "algo.lambda_init=0"],
+     r"algo.lambda_init must be > 0 with multiplier='log' \(λ = exp\(m\)\), got 0"),
+    (["algo.multiplier=linear", "algo.lambda_init=5", "algo.lambda_max=2"],
+     r"algo.lambda_init must be in \[0, lambda_max=2.0\] with multiplier='linear', got 5"),
+    (["algo.lambda_init=0.01", "algo.log_lambda_min=-1"],
+     r"algo.lambda_init=0.01 is below exp\(log_lambda_min=-1.0\)"),
+    (["algo=cal", "algo.lambda_init=0", "algo.multiplier=log"],
+     r"algo.lambda_init must be > 0 with multiplier='log'"),
+])
+def test_multiplier_options_are_checked_by_the_multiplier_itself(overrides, message):
+    with pytest.raises(ConfigError, match=message):
+        validate_config(cfg("env=ToyHazard-v0", "preset=toy", *overrides))

@@ -29,7 +29,6 @@ Examples:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -245,23 +244,6 @@ class AlgoConfig(Section):
             raise ConfigError(
                 f"algo.exploration.mode={self.exploration.mode!r}: algo.loss={self.loss} "
                 f"acts with its own policy; use algo.exploration.mode=none."
-            )
-        if self.multiplier == "log" and not self.lambda_init > 0:
-            raise ConfigError(
-                f"algo.lambda_init={self.lambda_init!r} must be > 0 with algo.multiplier=log."
-            )
-        if self.multiplier == "linear" and self.lambda_init > self.lambda_max:
-            raise ConfigError(
-                f"algo.lambda_init={self.lambda_init} exceeds algo.lambda_max={self.lambda_max}."
-            )
-        if (
-            self.log_lambda_min is not None
-            and self.multiplier == "log"
-            and math.log(self.lambda_init) < self.log_lambda_min
-        ):
-            raise ConfigError(
-                f"algo.lambda_init={self.lambda_init} is below exp(algo.log_lambda_min="
-                f"{self.log_lambda_min})."
             )
         if self.exploration.bounds_std == "sample" and self.num_qvalue_nets < 2:
             raise ConfigError(

@@ -212,6 +212,7 @@ def _component_checks(cfg: Mapping[str, Any]) -> None:
     """The options a component receives, checked by the component itself (built on CPU,
     without envs or networks)."""
     from coxq_torchrl.objectives import TQCCostLoss
+    from coxq_torchrl.objectives.multiplier import LagrangeMultiplier
     from coxq_torchrl.objectives.pid_lagrangian import PIDLagrangian
     from coxq_torchrl.trainers.builders import cost_limit_q
     from coxq_torchrl.transforms import CostRecentBudget
@@ -222,6 +223,10 @@ def _component_checks(cfg: Mapping[str, Any]) -> None:
         for name in ("top_quantiles_to_drop_per_net", "bottom_cost_quantiles_to_drop_per_net"):
             _component("algo.", lambda name=name: TQCCostLoss._pooled_drop(
                 name, algo[name], "", None, nets, m))
+    if algo["loss"] != "cppo_pid":  # the off-policy losses' Lagrange multiplier
+        _component("algo.", lambda: LagrangeMultiplier(
+            algo["lambda_init"], parametrisation=algo["multiplier"],
+            lambda_max=algo["lambda_max"], log_lambda_min=algo["log_lambda_min"]))
     budget = {k: v for k, v in algo["exploration"]["budget"].items() if k != "enabled"}
     _component("algo.exploration.budget.", lambda: CostRecentBudget(
         cost_limit=cost_limit_q(cfg), gamma=cfg["env"]["gamma"], **budget))
