@@ -8,7 +8,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
 from torch import Tensor
 
-from coxq_torchrl.objectives.tqc_cost import TQCCostLoss, _positive_int
+from coxq_torchrl.objectives._tqc_cost_checks import positive_int, reject_fixed
+from coxq_torchrl.objectives.tqc_cost import TQCCostLoss
 
 __all__ = ["CALLoss", "cost_upper_bound"]
 
@@ -131,13 +132,10 @@ class CALLoss(TQCCostLoss):
             "critic_loss_type",
             "actor_reward_reduction",
         }
-        bad = sorted(fixed.intersection(kwargs))
-        if bad:
-            raise ValueError(
-                f"CALLoss fixes {bad} (two reward critics, an ensemble of point cost critics); "
-                f"use TQCCostLoss to choose them."
-            )
-        _positive_int("num_cost_qvalue_nets", num_cost_qvalue_nets)
+        reject_fixed(
+            "CALLoss", fixed, kwargs, "two reward critics, an ensemble of point cost critics"
+        )
+        positive_int("num_cost_qvalue_nets", num_cost_qvalue_nets)
         if isinstance(ucb_k, bool) or not isinstance(ucb_k, (int, float)) or not ucb_k >= 0:
             raise ValueError(f"ucb_k must be a number >= 0, got {ucb_k!r}.")
         super().__init__(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
 
+from coxq_torchrl.objectives._tqc_cost_checks import reject_fixed
 from coxq_torchrl.objectives.tqc_cost import TQCCostLoss
 
 __all__ = ["SACLagLoss"]
@@ -69,12 +70,7 @@ class SACLagLoss(TQCCostLoss):
         cost_limit: float,
         **kwargs,
     ) -> None:
-        bad = sorted(set(self._FIXED).intersection(kwargs))
-        if bad:
-            raise ValueError(
-                f"SACLagLoss fixes {bad} (two point critics per signal); use TQCCostLoss to "
-                f"choose them."
-            )
+        reject_fixed("SACLagLoss", self._FIXED, kwargs, "two point critics per signal")
         super().__init__(
             actor_network,
             qvalue_network,
