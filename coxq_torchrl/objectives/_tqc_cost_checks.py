@@ -9,11 +9,33 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 from coxq_torchrl.objectives.bounds import cvar_tail_size
 from coxq_torchrl.objectives.multiplier import LagrangeMultiplier
 
-__all__ = ["CheckedArguments", "check_arguments", "positive_int", "reject_fixed"]
+__all__ = [
+    "SAC_POINT_CRITICS",
+    "CheckedArguments",
+    "check_arguments",
+    "positive_int",
+    "reject_fixed",
+]
+
+# SAC's critics as TQCCostLoss options, shared by SACLagLoss and CALLoss: two point reward
+# critics whose target is the smaller of the two target critics (clipped double-Q: the top
+# one of the two pooled atoms dropped), the smaller live one in the actor, point cost critics
+# with the whole distribution as CVaR (one quantile each: the critics' mean), squared errors.
+SAC_POINT_CRITICS = MappingProxyType({
+    "num_qvalue_nets": 2,
+    "num_quantiles": 1,
+    "top_quantiles_to_drop_per_net": 0,
+    "bottom_cost_quantiles_to_drop_per_net": 0,
+    "reward_atoms_to_drop": 1,
+    "cvar_fraction": 1.0,
+    "critic_loss_type": "mse",
+    "actor_reward_reduction": "min",
+})
 
 
 def positive_int(name: str, value: object, minimum: int = 1) -> int:

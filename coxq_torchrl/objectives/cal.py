@@ -8,7 +8,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
 from torch import Tensor
 
-from coxq_torchrl.objectives._tqc_cost_checks import positive_int, reject_fixed
+from coxq_torchrl.objectives._tqc_cost_checks import SAC_POINT_CRITICS, positive_int, reject_fixed
 from coxq_torchrl.objectives.tqc_cost import TQCCostLoss
 
 __all__ = ["CALLoss", "cost_upper_bound"]
@@ -81,17 +81,11 @@ class CALLoss(TQCCostLoss):
 
     Examples:
         >>> import torch
-        >>> from torch import nn
         >>> from tensordict import TensorDict
-        >>> from tensordict.nn import NormalParamExtractor, TensorDictModule
         >>> from torchrl.data import Bounded
-        >>> from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
-        >>> actor = ProbabilisticActor(
-        ...     TensorDictModule(nn.Sequential(nn.Linear(3, 4), NormalParamExtractor()),
-        ...                      in_keys=["observation"], out_keys=["loc", "scale"]),
-        ...     in_keys=["loc", "scale"], spec=Bounded(-1, 1, (2,)), distribution_class=TanhNormal)
-        >>> critic = lambda: ValueOperator(MLP(in_features=5, out_features=1, num_cells=[8]),
-        ...                                in_keys=["observation", "action"])
+        >>> from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
+        >>> actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[8])
+        >>> critic = lambda: make_quantile_critic(3, 2, 1, num_cells=[8])  # point critics
         >>> loss = CALLoss(actor, critic(), critic(), cost_limit=2.5, num_cost_qvalue_nets=4)
         >>> loss.make_value_estimator(gamma=0.99)
         >>> batch = TensorDict({
@@ -119,19 +113,9 @@ class CALLoss(TQCCostLoss):
         lambda_init: float = 0.6931,
         **kwargs,
     ) -> None:
-        fixed = {
-            "num_qvalue_nets",
-            "num_quantiles",
-            "top_quantiles_to_drop_per_net",
-            "bottom_cost_quantiles_to_drop_per_net",
-            "cvar_fraction",
-            "kappa",
-            "cost_target_action",
-            "reward_atoms_to_drop",
-            "cost_atoms_to_drop",
-            "critic_loss_type",
-            "actor_reward_reduction",
-        }
+        # And the cost-target options: CAL's own target (each cost critic against its own
+        # target critic at a' ~ π) reads none of them.
+        fixed = {*SAC_POINT_CRITICS, "kappa", "cost_target_action", "cost_atoms_to_drop"}
         reject_fixed(
             "CALLoss", fixed, kwargs, "two reward critics, an ensemble of point cost critics"
         )
@@ -143,15 +127,8 @@ class CALLoss(TQCCostLoss):
             qvalue_network,
             cost_qvalue_network,
             cost_limit=cost_limit,
-            num_qvalue_nets=2,
+            **SAC_POINT_CRITICS,
             num_cost_qvalue_nets=num_cost_qvalue_nets,
-            num_quantiles=1,
-            top_quantiles_to_drop_per_net=0,
-            bottom_cost_quantiles_to_drop_per_net=0,
-            cvar_fraction=1.0,
-            reward_atoms_to_drop=1,  # min of the two target reward critics
-            critic_loss_type="mse",
-            actor_reward_reduction="min",
             penalty_coef=penalty_coef,
             penalty_weight=penalty_weight,
             lambda_init=lambda_init,

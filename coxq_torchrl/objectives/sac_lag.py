@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
 
-from coxq_torchrl.objectives._tqc_cost_checks import reject_fixed
+from coxq_torchrl.objectives._tqc_cost_checks import SAC_POINT_CRITICS, reject_fixed
 from coxq_torchrl.objectives.tqc_cost import TQCCostLoss
 
 __all__ = ["SACLagLoss"]
@@ -32,34 +32,16 @@ class SACLagLoss(TQCCostLoss):
 
     Examples:
         >>> import torch
-        >>> from torch import nn
-        >>> from tensordict.nn import NormalParamExtractor, TensorDictModule
         >>> from torchrl.data import Bounded
-        >>> from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
-        >>> actor = ProbabilisticActor(
-        ...     TensorDictModule(nn.Sequential(nn.Linear(3, 4), NormalParamExtractor()),
-        ...                      in_keys=["observation"], out_keys=["loc", "scale"]),
-        ...     in_keys=["loc", "scale"], spec=Bounded(-1, 1, (2,)), distribution_class=TanhNormal)
-        >>> critic = lambda: ValueOperator(MLP(in_features=5, out_features=1, num_cells=[8]),
-        ...                                in_keys=["observation", "action"])
+        >>> from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
+        >>> actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[8])
+        >>> critic = lambda: make_quantile_critic(3, 2, 1, num_cells=[8])  # point critics
         >>> loss = SACLagLoss(actor, critic(), critic(), cost_limit=2.5)
         >>> loss.num_qvalue_nets, loss.num_quantiles, loss.critic_loss_type
         (2, 1, 'mse')
     """
 
-    _FIXED = (
-        "num_qvalue_nets",
-        "num_cost_qvalue_nets",
-        "num_quantiles",
-        "top_quantiles_to_drop_per_net",
-        "bottom_cost_quantiles_to_drop_per_net",
-        "reward_atoms_to_drop",
-        "cost_atoms_to_drop",
-        "cvar_fraction",
-        "kappa",
-        "critic_loss_type",
-        "actor_reward_reduction",
-    )
+    _FIXED = (*SAC_POINT_CRITICS, "num_cost_qvalue_nets", "cost_atoms_to_drop", "kappa")
 
     def __init__(
         self,
@@ -76,14 +58,7 @@ class SACLagLoss(TQCCostLoss):
             qvalue_network,
             cost_qvalue_network,
             cost_limit=cost_limit,
-            num_qvalue_nets=2,
-            num_quantiles=1,
-            top_quantiles_to_drop_per_net=0,
-            bottom_cost_quantiles_to_drop_per_net=0,
-            reward_atoms_to_drop=1,  # min of the two target critics
-            cost_atoms_to_drop=1,  # max of the two target cost critics
-            cvar_fraction=1.0,
-            critic_loss_type="mse",
-            actor_reward_reduction="min",
+            **SAC_POINT_CRITICS,
+            cost_atoms_to_drop=1,  # max of the two target cost critics (pessimistic)
             **kwargs,
         )
