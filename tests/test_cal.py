@@ -1,8 +1,9 @@
 """CALLoss: numerical contracts with constant critics (CAL, Wu et al. 2024).
 
-Same fixtures as ``test_tqc_cost_loss.py`` (constant ``AffineQ`` critics written straight into
-the ensembles, a TanhNormal actor over fixed parameters whose draws are replayed from the seed:
-next-state action first, current action second). The small case, γ = 0.5:
+Same fixtures as the TQCCostLoss tests, from ``constant_critics.py`` (constant ``AffineQ``
+critics written straight into the ensembles, a TanhNormal actor over fixed parameters whose
+draws are replayed from the seed: next-state action first, current action second). The small
+case, γ = 0.5:
 
 * target reward critics (3, 5): min 3;  online reward critics (4, 2): min 2
 * target cost critics (2, 0, 4);  online cost critics (1, 2, 3): mean 2, sample std 1,
@@ -17,8 +18,10 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
-from test_tqc_cost_loss import (
+from constant_critics import (
+    GAMMA,
+    TERM_BATCH,
+    TINY_ALPHA,
     close,
     make_actor,
     make_batch,
@@ -27,6 +30,7 @@ from test_tqc_cost_loss import (
     set_critics,
     tanh_normal,
 )
+from hydra import compose, initialize_config_dir
 from torchrl.objectives import SoftUpdate
 
 from coxq_torchrl.envs import make_env
@@ -38,15 +42,6 @@ pytestmark = [
     pytest.mark.filterwarnings("ignore:No target network updater"),
     pytest.mark.filterwarnings("ignore:Updated already initialized"),
 ]
-
-GAMMA = 0.5
-TINY_ALPHA = 1e-12
-TERM_BATCH = dict(
-    reward=[1.0, -0.5, 2.0],
-    cost=[0.0, 1.0, 0.5],
-    terminated=[False, True, False],
-    done=[False, True, True],  # a normal step, a termination, a truncation
-)
 
 
 def make_cal(**kwargs):

@@ -1,14 +1,14 @@
 """The losses' per-term API (TorchRL's SACLoss convention), the multiplier module, optimiser
 groups, the TD error for prioritized replay, and ``CostRecentBudget.from_loss``.
 
-Hand-computed cases reuse the constant critics of ``test_tqc_cost_loss.py`` (its module
+Hand-computed cases reuse the constant critics of ``constant_critics.py`` (its module
 docstring has the small case: ``Q_r^mean = 1.875`` and ``Q_c^CVaR = 2.25`` at every action).
 """
 
 import pytest
 import torch
+from constant_critics import GAMMA, make_batch, make_loss, set_small_case
 from tensordict import TensorDict
-from test_tqc_cost_loss import GAMMA, make_batch, make_loss, set_small_case
 from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer
 from torchrl.objectives import TQCLoss
 
