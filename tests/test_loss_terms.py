@@ -5,11 +5,17 @@ Hand-computed cases reuse the constant critics of ``constant_critics.py`` (its m
 docstring has the small case: ``Q_r^mean = 1.875`` and ``Q_c^CVaR = 2.25`` at every action).
 """
 
+import inspect
+
 import pytest
 import torch
 from constant_critics import GAMMA, make_batch, make_loss, set_small_case
 from tensordict import TensorDict
-from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer
+from torchrl.data import (
+    LazyTensorStorage,
+    TensorDictPrioritizedReplayBuffer,
+    TensorDictReplayBuffer,
+)
 from torchrl.objectives import TQCLoss
 
 from coxq_torchrl.objectives import CALLoss, LagrangeMultiplier, SACLagLoss, TQCCostLoss
@@ -251,18 +257,49 @@ def test_td_error_by_hand_and_written_only_on_request():
     assert "my_priority" not in out.keys()
 
 
-def _segment_tree_available():
+def _segment_tree_error():
+    """Why TorchRL's prioritized sampler cannot be built here, or ``None`` when it can."""
     try:
         from torchrl._torchrl import SumSegmentTreeFp32  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    except ImportError as err:  # the C++ extension, built against another torch
+        return str(err)
+    return None
+
+
+@pytest.mark.parametrize("name", sorted(LOSSES))
+def test_td_error_has_the_key_shape_and_values_the_prioritized_buffer_reads(
+    name, make_coxq_loss, make_safe_batch
+):
+    # TensorDictPrioritizedReplayBuffer.update_tensordict_priority(sample) reads
+    # sample[priority_key] (default "td_error"), reshapes it to (B, -1) and reduces dim 1 with
+    # the sampler's reduction, then strips trailing dims of sample["index"] until its shape is
+    # the priority's: a (B,) priority next to the buffer's (B,) index reaches
+    # update_priority(index, priority) unchanged. A uniform TorchRL buffer samples the batch
+    # (it needs no C++ extension), so this runs wherever the end-to-end test below is skipped.
+    signature = inspect.signature(TensorDictPrioritizedReplayBuffer.__init__)
+    key = signature.parameters["priority_key"].default
+    loss = make_coxq_loss(LOSSES[name], write_priority=True)
+    assert loss.tensor_keys.priority == key == "td_error"
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(16), batch_size=8)
+    rb.extend(make_safe_batch(16))
+    sample = rb.sample()
+    torch.manual_seed(3)
+    loss(sample)
+    torch.manual_seed(3)  # the same next-action draw, term by term
+    target_r, target_c = loss.compute_target(sample)
+    _, meta_r = loss.qvalue_loss(sample, target=target_r)
+    _, meta_c = loss.cost_qvalue_loss(sample, target=target_c)
+    priority, index = sample.get(key), sample.get("index")
+    assert priority.shape == index.shape == (8,)
+    assert priority.dtype == torch.float32 and not priority.requires_grad
+    assert (priority > 0).all()
+    assert torch.equal(priority, meta_r["td_error"] + meta_c["td_error"])
 
 
 @pytest.mark.skipif(
-    not _segment_tree_available(),
-    reason="torchrl's C++ extension (the prioritized sampler's segment tree) does not load "
-    "against this torch build",
+    _segment_tree_error() is not None,
+    reason=f"torchrl's C++ extension (the prioritized sampler's segment tree) does not load "
+    f"against this torch build: {_segment_tree_error()}",
 )
 def test_prioritized_replay_buffer_takes_the_losss_td_error(make_coxq_loss, make_safe_batch):
     rb = TensorDictPrioritizedReplayBuffer(
