@@ -211,7 +211,7 @@ def _component(prefix: str, check: Callable[[], Any]) -> None:
 def _component_checks(cfg: Mapping[str, Any]) -> None:
     """The options a component receives, checked by the component itself (built on CPU,
     without envs or networks)."""
-    from coxq_torchrl.objectives import TQCCostLoss
+    from coxq_torchrl.objectives._tqc_cost_checks import pooled_drop
     from coxq_torchrl.objectives.multiplier import LagrangeMultiplier
     from coxq_torchrl.objectives.pid_lagrangian import PIDLagrangian
     from coxq_torchrl.trainers.builders import cost_limit_q
@@ -221,7 +221,7 @@ def _component_checks(cfg: Mapping[str, Any]) -> None:
     if algo["loss"] == "tqc_cost":
         nets, m = algo["num_qvalue_nets"], algo["num_quantiles"]
         for name in ("top_quantiles_to_drop_per_net", "bottom_cost_quantiles_to_drop_per_net"):
-            _component("algo.", lambda name=name: TQCCostLoss._pooled_drop(
+            _component("algo.", lambda name=name: pooled_drop(
                 name, algo[name], "", None, nets, m))
     if algo["loss"] != "cppo_pid":  # the off-policy losses' Lagrange multiplier
         _component("algo.", lambda: LagrangeMultiplier(
