@@ -119,6 +119,26 @@ def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
         env.close()
 
 
+def episode_shares(episodes: int, workers: int) -> list[int]:
+    """Episodes per worker, as equal as possible (the first ``episodes % workers`` get one more).
+
+    Examples:
+        >>> episode_shares(10, 4)
+        [3, 3, 2, 2]
+    """
+    return [episodes // workers + (k < episodes % workers) for k in range(workers)]
+
+
+def run_jobs(worker, jobs: list[dict[str, Any]]) -> list[Any]:
+    """``worker(job)`` for every job: in this process for one job, else one spawned process
+    each (spawn: every worker starts from a clean interpreter, as SMARTS/SUMO and MuJoCo's
+    renderers need; ``worker`` must be a module-level function)."""
+    if len(jobs) == 1:
+        return [worker(jobs[0])]
+    with mp.get_context("spawn").Pool(len(jobs)) as pool:
+        return pool.map(worker, jobs)
+
+
 def _mean_std(values: list[float]) -> tuple[float, float]:
     mean = sum(values) / len(values)
     return mean, math.sqrt(sum((v - mean) ** 2 for v in values) / len(values))
@@ -181,18 +201,14 @@ def evaluate_run(
         kwargs.update(render_kwargs(env))
         Path(video_dir).mkdir(parents=True, exist_ok=True)
     workers = min(workers, episodes)
-    shares = [episodes // workers + (k < episodes % workers) for k in range(workers)]
+    shares = episode_shares(episodes, workers)
     jobs = [
         {"run_dir": str(run_dir), "env": env, "kwargs": kwargs, "seed": seed + k,
          "episodes": n, "worker": k, "video_dir": None if video_dir is None else str(video_dir)}
         for k, n in enumerate(shares)
     ]
     start = time.perf_counter()
-    if workers == 1:
-        results = [_worker(jobs[0])]
-    else:
-        with mp.get_context("spawn").Pool(workers) as pool:
-            results = pool.map(_worker, jobs)
+    results = run_jobs(_worker, jobs)
     summary = summarise_episodes([e for r in results for e in r])
     summary.update(env=env, cost_limit=cfg["env"]["cost_limit"], run_dir=str(run_dir),
                    wall_s=time.perf_counter() - start)

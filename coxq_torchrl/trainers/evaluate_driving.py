@@ -24,11 +24,12 @@ import argparse
 import json
 import logging
 import math
-import multiprocessing as mp
 import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from coxq_torchrl.trainers.evaluate import episode_shares, run_jobs
 
 __all__ = ["OUTCOMES", "evaluate_driving", "main", "summarise"]
 
@@ -152,7 +153,7 @@ def evaluate_driving(
     if policy not in ("route", "stationary"):
         raise ValueError(f"policy must be 'route' or 'stationary', got {policy!r}.")
     workers = min(workers, episodes)
-    shares = [episodes // workers + (k < episodes % workers) for k in range(workers)]
+    shares = episode_shares(episodes, workers)
     jobs = [
         {
             "env": env,
@@ -165,12 +166,7 @@ def evaluate_driving(
         for k, n in enumerate(shares)
     ]
     start = time.perf_counter()
-    if workers == 1:
-        results = [_worker(jobs[0])]
-    else:
-        # spawn: every worker starts its own SMARTS/SUMO from a clean interpreter.
-        with mp.get_context("spawn").Pool(workers) as pool:
-            results = pool.map(_worker, jobs)
+    results = run_jobs(_worker, jobs)
     summary = summarise([e for r in results for e in r])
     summary["wall_s"] = time.perf_counter() - start
     return summary
