@@ -4,9 +4,17 @@ Reference sizes (the velocity preset, docs/ALGORITHM.md): obs 17, act 6, 5 rewar
 critics x 25 quantiles, 256x256 MLPs. For each batch size (envs per collection step) it times
 one policy call under ``ExplorationType.RANDOM`` and ``torch.no_grad()`` (as a collector runs
 it): the plain TanhNormal actor, then ``COXExplorationModule`` in modes ``none``,
-``optimistic`` and ``cox``. Prints medians and the ratio to the plain actor.
+``optimistic`` and ``cox``. The candidates are timed in interleaved rounds (each round times
+every candidate once, ``--iters`` calls each), so that a change in machine load hits all of
+them alike; it prints the median over rounds of the per-call time and the ratio to the plain
+actor, with the thread count.
 
-    python benchmarks/bench_exploration.py [--batch 1 16] [--iters 200] [--threads 1]
+``--device cuda`` runs everything on the GPU (timed with a synchronisation per round);
+``--cudagraphs`` (CUDA only) also times the exploration policies wrapped by
+:func:`~coxq_torchrl.modules.cudagraph_policy` (``tensordict.nn.CudaGraphModule``).
+
+    python benchmarks/bench_exploration.py [--batch 1 16] [--iters 200] [--rounds 7]
+        [--threads 1] [--device cpu|cuda] [--cudagraphs]
 """
 
 from __future__ import annotations
@@ -14,59 +22,99 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from collections.abc import Callable
 
 import torch
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
+from coxq_torchrl.modules import (
+    COXExplorationModule,
+    cudagraph_policy,
+    make_quantile_critic,
+    make_tanh_normal_actor,
+)
 from coxq_torchrl.objectives import TQCCostLoss
 
 OBS, ACT, M, N = 17, 6, 25, 5
 
 
-def median_ms(fn, td, iters: int) -> float:
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def interleaved_ms(
+    candidates: dict[str, Callable[[TensorDictBase], TensorDictBase]],
+    td: TensorDictBase,
+    iters: int,
+    rounds: int,
+    device: torch.device,
+) -> dict[str, float]:
+    """Median over ``rounds`` of each candidate's mean per-call time (ms), interleaved."""
+    times: dict[str, list[float]] = {name: [] for name in candidates}
+    inputs = [td.clone() for _ in range(iters)]
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
-        for _ in range(20):
-            fn(td.clone())
-        times = []
-        for _ in range(iters):
-            x = td.clone()
-            start = time.perf_counter()
-            fn(x)
-            times.append(time.perf_counter() - start)
-    return statistics.median(times) * 1e3
+        for fn in candidates.values():  # warm-up (and the CUDA-graph capture)
+            for x in inputs[:20]:
+                fn(x.clone())
+        _sync(device)
+        for _ in range(rounds):
+            for name, fn in candidates.items():
+                batch = [x.clone() for x in inputs]
+                _sync(device)
+                start = time.perf_counter()
+                for x in batch:
+                    fn(x)
+                _sync(device)
+                times[name].append((time.perf_counter() - start) / iters)
+    return {name: statistics.median(t) * 1e3 for name, t in times.items()}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 16])
-    parser.add_argument("--iters", type=int, default=200)
+    parser.add_argument("--iters", type=int, default=200, help="calls per candidate per round")
+    parser.add_argument("--rounds", type=int, default=7, help="interleaved rounds (median)")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
+    parser.add_argument("--cudagraphs", action="store_true",
+                        help="also time the policies wrapped in CudaGraphModule (CUDA only)")
     args = parser.parse_args()
+    if args.device == "cuda" and not torch.cuda.is_available():
+        parser.error("--device cuda asked for but CUDA is not available")
+    if args.cudagraphs and args.device != "cuda":
+        parser.error("--cudagraphs needs --device cuda (CUDA graphs replay GPU kernels)")
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    spec = Bounded(-1, 1, (ACT,))
-    actor = make_tanh_normal_actor(OBS, spec)
+    device = torch.device(args.device)
+    spec = Bounded(-1, 1, (ACT,), device=device)
+    actor = make_tanh_normal_actor(OBS, spec).to(device)
     loss = TQCCostLoss(actor, make_quantile_critic(OBS, ACT, M), make_quantile_critic(OBS, ACT, M),
-                       cost_limit=2.5, num_qvalue_nets=N, num_quantiles=M)
-    print(f"torch threads: {torch.get_num_threads()}; obs {OBS}, act {ACT}, {N}+{N} critics x "
-          f"{M} quantiles, 256x256 MLPs; median of {args.iters} calls")
+                       cost_limit=2.5, num_qvalue_nets=N, num_quantiles=M).to(device)
+    print(f"device {device}; torch threads: {torch.get_num_threads()}; obs {OBS}, act {ACT}, "
+          f"{N}+{N} critics x {M} quantiles, 256x256 MLPs; median of {args.rounds} interleaved "
+          f"rounds of {args.iters} calls")
     for batch in args.batch:
         shape = [batch] if batch > 1 else []
         td = TensorDict(
             observation=torch.randn(*shape, OBS),
             cox_delta=torch.full((*shape, 1), 2.7),
             batch_size=shape,
-        )
-        plain = median_ms(actor, td, args.iters)
-        print(f"\nbatch {batch}:")
-        print(f"  {'plain actor':24s} {plain:7.3f} ms")
+        ).to(device)
+        candidates: dict[str, Callable] = {"plain actor": actor}
         for mode in ("none", "optimistic", "cox"):
             policy = COXExplorationModule(actor, loss, mode=mode, delta=1.0)
-            t = median_ms(policy, td, args.iters)
-            print(f"  {'COXExploration ' + mode:24s} {t:7.3f} ms  ({t / plain:5.2f}x plain)")
+            candidates[f"COXExploration {mode}"] = policy
+            if args.cudagraphs:
+                candidates[f"COXExploration {mode} +graph"] = cudagraph_policy(policy)
+        result = interleaved_ms(candidates, td, args.iters, args.rounds, device)
+        plain = result["plain actor"]
+        print(f"\nbatch {batch}:")
+        for name, t in result.items():
+            ratio = "" if name == "plain actor" else f"  ({t / plain:5.2f}x plain)"
+            print(f"  {name:32s} {t:7.3f} ms{ratio}")
 
 
 if __name__ == "__main__":

@@ -12,12 +12,15 @@ import torch
 from coxq_torchrl.objectives.bounds import (
     cost_cvar,
     cost_lower_bound,
+    cost_lower_bound_grad,
     cost_mean,
+    cost_mean_grad,
     cost_tail_mean,
     cvar_tail_size,
     episodic_to_q_limit,
     reward_mean,
     reward_upper_bound,
+    reward_upper_bound_grad,
 )
 
 # N = 3 critics, B = 2 samples, M = 4 quantile slots (q[n, b, i]).
@@ -247,3 +250,61 @@ def test_bad_spread_and_tail():
         reward_upper_bound(Q, 3.0, spread="per_critic")
     with pytest.raises(ValueError, match="tail"):
         cost_lower_bound(Q, 0.5, 3.0, tail="middle")
+
+
+# ------------------------------------------------------- closed-form gradients of the bounds
+def _autograd_grad(fn, q):
+    q = q.clone().requires_grad_(True)
+    (grad,) = torch.autograd.grad(fn(q).sum(), q)
+    return grad
+
+
+@pytest.mark.parametrize("correction", [0, 1])
+@pytest.mark.parametrize("spread", ["critic_means", "per_slot"])
+@pytest.mark.parametrize("fraction", [1.0, 0.4])
+def test_reward_upper_bound_grad_matches_autograd(correction, spread, fraction):
+    q = torch.randn(5, 7, 25, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    expected = _autograd_grad(
+        lambda x: reward_upper_bound(x, 4.0, correction=correction, spread=spread,
+                                     fraction=fraction), q)
+    got = reward_upper_bound_grad(q, 4.0, correction=correction, spread=spread,
+                                  fraction=fraction)
+    torch.testing.assert_close(got, expected, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("correction", [0, 1])
+@pytest.mark.parametrize("tail", ["upper", "lower"])
+@pytest.mark.parametrize("fraction", [1.0, 13 / 25])
+def test_cost_lower_bound_grad_matches_autograd(correction, tail, fraction):
+    q = torch.randn(5, 7, 25, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+    expected = _autograd_grad(
+        lambda x: cost_lower_bound(x, fraction, 3.0, correction=correction, tail=tail), q)
+    got = cost_lower_bound_grad(q, fraction, 3.0, correction=correction, tail=tail)
+    torch.testing.assert_close(got, expected, rtol=1e-12, atol=1e-14)
+
+
+def test_cost_mean_grad_matches_autograd():
+    q = torch.randn(3, 4, 6, dtype=torch.float64)
+    torch.testing.assert_close(cost_mean_grad(q), _autograd_grad(cost_mean, q))
+
+
+def test_bound_grads_where_the_ensemble_agrees_have_no_spread_term():
+    # Identical critics: std = 0, whose autograd gradient is 0 (not NaN); only the mean remains.
+    q = torch.randn(1, 2, 4, dtype=torch.float64).expand(3, 2, 4).clone()
+    ub = reward_upper_bound_grad(q, 4.0)
+    torch.testing.assert_close(ub, torch.full_like(q, 1 / (3 * 4)))
+    torch.testing.assert_close(ub, _autograd_grad(lambda x: reward_upper_bound(x, 4.0), q))
+    lb = cost_lower_bound_grad(q, 0.5, 3.0)
+    torch.testing.assert_close(lb, _autograd_grad(lambda x: cost_lower_bound(x, 0.5, 3.0), q))
+    assert torch.isfinite(lb).all()
+    # One critic (population std 0 by definition): the bound is the mean, its gradient 1/k.
+    one = torch.randn(1, 2, 4, dtype=torch.float64)
+    torch.testing.assert_close(reward_upper_bound_grad(one, 4.0), torch.full_like(one, 0.25))
+
+
+def test_bound_grads_reject_bad_shapes_of_spread_and_tail():
+    q = torch.randn(2, 1, 4)
+    with pytest.raises(ValueError, match="spread must be 'critic_means' or 'per_slot'"):
+        reward_upper_bound_grad(q, 1.0, spread="slots")
+    with pytest.raises(ValueError, match="tail must be 'upper' or 'lower'"):
+        cost_lower_bound_grad(q, 0.5, 1.0, tail="middle")

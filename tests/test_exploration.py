@@ -235,8 +235,11 @@ def test_constructor_errors():
         COXExplorationModule(actor, loss, delta=-1.0)
     with pytest.raises(ValueError, match="beta_r"):
         COXExplorationModule(actor, loss, beta_r=-1.0)
-    with pytest.raises(TypeError, match="TQCCostLoss"):
+    with pytest.raises(TypeError, match="TQCCostLoss or another object with the "
+                       "ExplorationCritics interface .* got object"):
         COXExplorationModule(actor, object())
+    with pytest.raises(ValueError, match="register_critics must be a bool, got 1"):
+        COXExplorationModule(actor, loss, register_critics=1)
 
 
 def test_inside_a_collector_with_the_budget_transform():
@@ -286,7 +289,8 @@ def test_multiprocess_collector_workers_see_updated_critics():
     with torch.no_grad():  # every state well under the cap at first
         loss.cost_qvalue_network_params["module", "2", "weight"].zero_()
         loss.cost_qvalue_network_params["module", "2", "bias"].fill_(-100.0)
-    policy = COXExplorationModule(actor, loss, mode="cox")
+    # Weight sync sends the policy's parameters: the critics must be among them.
+    policy = COXExplorationModule(actor, loss, mode="cox", register_critics=True)
     collector = MultiSyncCollector(
         [lambda: make_env("ToyHazard-v0", num_envs=2)] * 2, policy, frames_per_batch=8,
         total_frames=16, weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
@@ -500,3 +504,135 @@ def test_bad_new_options(kwargs, name):
     actor, loss = hand_built([0.0, 1.0], [1.0, 0.0], 0.0)
     with pytest.raises(ValueError, match=name):
         COXExplorationModule(actor, loss, **kwargs)
+
+
+# ------------------------------------------------------- composability: any critic source
+class HandCritics:
+    """Not a loss: reward Q = a1 and cost Q = a0 + cost_bias for every critic and slot."""
+
+    cvar_fraction = 0.5
+    penalty_coef = 10.0
+    num_quantiles = M
+    num_qvalue_nets = N
+
+    def __init__(self, cost_bias=0.0, multiplier=1.0, cost_limit=1.0):
+        self.cost_bias = cost_bias
+        self._multiplier = torch.tensor(multiplier)
+        self._cost_limit = torch.tensor(cost_limit)
+
+    @property
+    def multiplier(self):
+        return self._multiplier
+
+    @property
+    def cost_limit(self):
+        return self._cost_limit
+
+    def critic_quantiles(self, tensordict, action=None, *, signal):
+        value = action[..., 1] if signal == "reward" else action[..., 0] + self.cost_bias
+        return value.unsqueeze(0).unsqueeze(-1).expand(N, *value.shape, M)
+
+
+def test_any_object_with_the_critic_interface():
+    # As test_cox_under_budget_moves_up_reward_and_down_cost, from a non-loss object:
+    # v = g_r + λ g_c = e1 − e0 (λ = 1, Q_c = 0 < d = 1), s = ⟨g_m, v⟩_Σ < 0 → η_KL.
+    actor = centred_actor()
+    policy = COXExplorationModule(actor, HandCritics(), mode="cox", delta=0.5)
+    loc, shifted, scale = policy.shifted_loc(obs_td())
+    v = torch.tensor([-1.0, 1.0])
+    eta = 0.5 / torch.sqrt((v**2 * scale**2).sum())
+    torch.testing.assert_close(shifted, loc + eta * scale**2 * v)
+    # Over the cap (Q_c = 2 ≥ 1) the cost gradient is weighted by λ + c·(2 − 1) = 11.
+    policy = COXExplorationModule(actor, HandCritics(cost_bias=2.0), mode="optimistic",
+                                  delta=0.5)
+    loc, shifted, scale = policy.shifted_loc(obs_td())
+    v = torch.tensor([-11.0, 1.0])
+    torch.testing.assert_close(shifted, loc + 0.5 * scale**2 * v / (v**2 * scale**2).sum().sqrt())
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        out = policy(obs_td((3,)))
+    assert out["cox", "cap_violated"].all()
+
+
+class AutogradCritics:
+    """The loss's critics behind the plain interface: the module differentiates them by autograd."""
+
+    def __init__(self, loss):
+        self._loss = loss
+        for name in ("cvar_fraction", "penalty_coef", "num_quantiles", "num_qvalue_nets"):
+            setattr(self, name, getattr(loss, name))
+
+    @property
+    def multiplier(self):
+        return self._loss.multiplier
+
+    @property
+    def cost_limit(self):
+        return self._loss.cost_limit
+
+    def critic_quantiles(self, tensordict, action=None, *, signal):
+        return self._loss.critic_quantiles(tensordict, action, signal=signal)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"mode": "cox"},
+        {"mode": "optimistic"},
+        {"mode": "cox", "mgda": "always", "rising_step": "zero", "cost_lb_tail": "lower"},
+        {"mode": "cox", "bounds_std": "sample", "reward_ub_spread": "per_slot",
+         "cap_bound": "mean", "rectify": "alm", "reward_ub_fraction": 0.5},
+        {"mode": "optimistic", "cost_lb_tail": "lower", "cost_lb_fraction": 0.25},
+    ],
+)
+def test_hand_written_gradients_match_autograd(float64, kwargs):
+    # Two layers of 16 ReLUs, random weights, states over and under the cap, big actions.
+    actor, loss = _random_setup(cost_bias=0.3, cost_limit=0.5)
+    fast = COXExplorationModule(actor, loss, delta=0.8, **kwargs)
+    slow = COXExplorationModule(actor, AutogradCritics(loss), delta=0.8, **kwargs)
+    assert fast._vjps is not None and slow._vjps is None
+    td = TensorDict(observation=torch.randn(256, OBS) * 3, batch_size=[256])
+    loc = fast.shifted_loc(td)[0]
+    assert (loc.abs() > 1).any()  # some actions well inside tanh's flat part
+    grads_fast, q_fast = fast._bound_gradients(td, loc)
+    grads_slow, q_slow = slow._bound_gradients(td, loc)
+    assert torch.equal(q_fast, q_slow)
+    torch.testing.assert_close(grads_fast, grads_slow, rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(fast.shifted_loc(td), slow.shifted_loc(td), rtol=1e-10, atol=1e-12)
+
+
+def test_policy_parameters_are_the_actors_only():
+    actor, loss = _random_setup()
+    policy = COXExplorationModule(actor, loss, mode="cox")
+    actor_params = {id(p) for p in actor.parameters()}
+    assert {id(p) for p in policy.parameters()} == actor_params
+    assert set(policy.state_dict()) == {f"actor.{k}" for k in actor.state_dict()}
+    assert sum(p.numel() for p in policy.parameters()) == sum(p.numel() for p in
+                                                              actor.parameters())
+    # Opting in registers the loss: its critics and λ travel with the policy's weights.
+    registered = COXExplorationModule(actor, loss, mode="cox", register_critics=True)
+    assert {id(p) for p in registered.parameters()} == actor_params | {
+        id(p) for p in loss.parameters()}
+    assert "loss.lagrange_param" in registered.state_dict()
+    assert policy.loss is loss and registered.loss is loss
+
+
+def test_exploration_follows_optimiser_steps_and_loaded_weights():
+    actor, loss = _random_setup()
+    policy = COXExplorationModule(actor, loss, mode="cox", delta=1.0)
+    td = TensorDict(observation=torch.randn(8, OBS), batch_size=[8])
+    reference = COXExplorationModule(actor, AutogradCritics(loss), mode="cox", delta=1.0)
+    before = policy.shifted_loc(td)[1]
+    critic_params = list(loss.qvalue_network_params.values(True, True)) + list(
+        loss.cost_qvalue_network_params.values(True, True))
+    optim = torch.optim.Adam(critic_params, lr=0.05)
+    q = loss.critic_quantiles(td, torch.rand(8, ACT), signal="reward", detach_params=False)
+    (-q.mean()).backward()
+    optim.step()
+    after = policy.shifted_loc(td)[1]
+    assert not torch.allclose(before, after)
+    torch.testing.assert_close(after, reference.shifted_loc(td)[1])
+    other = _random_setup()[1]  # other critics, loaded in place
+    for p in other.parameters():
+        p.data.add_(torch.randn_like(p) * 0.1)
+    loss.load_state_dict(other.state_dict())
+    torch.testing.assert_close(policy.shifted_loc(td)[1], reference.shifted_loc(td)[1])

@@ -6,21 +6,27 @@ from typing import Literal
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import Tensor
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import ProbabilisticActor, TanhNormal
 
+from coxq_torchrl.modules.critic_source import ExplorationCritics
+from coxq_torchrl.modules.ensemble_vjp import EnsembleVJP
 from coxq_torchrl.modules.geometry import adaptive_step, policy_mgda, shift_loc, sigma_norm
 from coxq_torchrl.objectives.bounds import (
     cost_cvar,
     cost_lower_bound,
+    cost_lower_bound_grad,
     cost_mean,
+    cost_mean_grad,
     cost_tail_mean,
     cvar_tail_size,
     reward_upper_bound,
+    reward_upper_bound_grad,
 )
+from coxq_torchrl.objectives.stacked_mlp import stacked_mlp_plan
 from coxq_torchrl.objectives.tqc_cost import TQCCostLoss
 
 __all__ = ["COXExplorationModule", "ExplorationMode"]
@@ -67,7 +73,7 @@ class COXExplorationModule(TensorDictModuleBase):
     δ is read from ``delta_key`` (written by
     :class:`~coxq_torchrl.transforms.CostRecentBudget`) when the input has it, else the fixed
     ``delta``. The critics, λ and ``d`` are the loss's own (no copies), so collection always sees
-    the current critics, and a multi-process collector's weight sync carries them (the loss is a
+    the current critics; with ``register_critics=True`` weight sync carries them too (the loss is a
     submodule). The written ``loc``/``scale`` are the *unshifted* ``μ_T``/``σ``, as the plain
     actor writes them, so the replay buffer never stores the shifted distribution; the shift
     is reported under ``("cox", ...)``: ``eta``, ``cap_violated``, ``mgda_active`` and
@@ -77,7 +83,11 @@ class COXExplorationModule(TensorDictModuleBase):
         actor: a ``ProbabilisticActor`` whose distribution is ``TanhNormal`` over ``"loc"`` and
             ``"scale"`` (e.g. :func:`~coxq_torchrl.modules.make_tanh_normal_actor`); the same
             actor the loss trains.
-        loss: the :class:`~coxq_torchrl.objectives.TQCCostLoss` owning the critics and λ.
+        loss: the :class:`~coxq_torchrl.objectives.TQCCostLoss` owning the critics and λ, or
+            any object with the :class:`~coxq_torchrl.modules.ExplorationCritics` interface.
+            With a ``TQCCostLoss`` over the library's ReLU-MLP critics the bounds' gradients
+            are computed by hand (:class:`~coxq_torchrl.modules.ensemble_vjp.EnsembleVJP`);
+            otherwise by autograd through ``critic_quantiles``.
 
     Keyword Args:
         mode: ``"cox"`` (default), ``"optimistic"`` or ``"none"``.
@@ -104,6 +114,12 @@ class COXExplorationModule(TensorDictModuleBase):
             ``"cox"`` only.
         delta_key: where δ is read (default ``"cox_delta"``).
         diagnostics_key: sub-tensordict for the diagnostics (default ``"cox"``).
+        register_critics: register ``loss`` as a submodule (default ``False``). By default the
+            module only holds a reference to it: ``parameters()`` and ``state_dict()`` are the
+            actor's alone (``actor.*``), so exporting the policy does not carry the critics,
+            and ``.to()`` moves the actor only. TorchRL's weight sync sends what
+            ``parameters()`` holds, so a multi-process collector needs ``True`` for its
+            workers to see the updated critics and λ.
 
     Examples:
         >>> import torch
@@ -125,10 +141,11 @@ class COXExplorationModule(TensorDictModuleBase):
         (torch.Size([5, 2]), True)
     """
 
+
     def __init__(
         self,
         actor: ProbabilisticActor,
-        loss: TQCCostLoss,
+        loss: ExplorationCritics,
         *,
         mode: ExplorationMode = "cox",
         delta: float = 1.0,
@@ -147,14 +164,16 @@ class COXExplorationModule(TensorDictModuleBase):
         cost_lb_fraction: float | None = None,
         delta_key: NestedKey = "cox_delta",
         diagnostics_key: str = "cox",
+        register_critics: bool = False,
     ) -> None:
         super().__init__()
         if mode not in _MODES:
             raise ValueError(f"mode must be one of {_MODES}, got {mode!r}.")
-        if not isinstance(loss, TQCCostLoss):
+        if not isinstance(loss, ExplorationCritics):
             raise TypeError(
-                f"loss must be a TQCCostLoss (it owns the critics and λ), got "
-                f"{type(loss).__name__}."
+                f"loss must be a TQCCostLoss or another object with the ExplorationCritics "
+                f"interface (critic_quantiles, multiplier, cost_limit, cvar_fraction, "
+                f"penalty_coef, num_quantiles, num_qvalue_nets), got {type(loss).__name__}."
             )
         if not (isinstance(delta, (int, float)) and delta >= 0):
             raise ValueError(f"delta must be a number >= 0, got {delta!r}.")
@@ -179,6 +198,8 @@ class COXExplorationModule(TensorDictModuleBase):
                 raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}.")
         if cap_limit is not None and not (isinstance(cap_limit, (int, float)) and cap_limit >= 0):
             raise ValueError(f"cap_limit must be None or a number >= 0, got {cap_limit!r}.")
+        if not isinstance(register_critics, bool):
+            raise ValueError(f"register_critics must be a bool, got {register_critics!r}.")
         if cost_lb_fraction is None:
             cost_lb_fraction = loss.cvar_fraction
         for name, value in (("reward_ub_fraction", reward_ub_fraction),
@@ -206,7 +227,12 @@ class COXExplorationModule(TensorDictModuleBase):
         self._high = torch.as_tensor(kwargs.get("high", 1.0), dtype=torch.float32)
         self._unit_bounds = bool((self._low == -1).all() and (self._high == 1).all())
         self.actor = actor
-        self.loss = loss
+        if register_critics:
+            self.loss = loss
+        else:
+            # A plain reference, not a submodule: parameters()/state_dict() stay the actor's.
+            self.__dict__["loss"] = loss
+        self.register_critics = register_critics
         self.mode = mode
         self.delta = float(delta)
         self.beta_r = float(beta_r)
@@ -227,6 +253,9 @@ class COXExplorationModule(TensorDictModuleBase):
         self.delta_key = delta_key
         self.diagnostics_key = diagnostics_key
         self.action_key = prob_module.out_keys[0]
+        # The actor's own submodule, looked up once (not registered a second time).
+        self.__dict__["_params_module"] = _loc_scale_module(actor)
+        self._vjps = _ensemble_vjps(loss)
         self.in_keys = [
             k for k in dict.fromkeys([*actor.in_keys, delta_key]) if k not in ("loc", "scale")
         ]
@@ -245,6 +274,19 @@ class COXExplorationModule(TensorDictModuleBase):
         high = self._high.to(u.device, u.dtype)
         return low + (high - low) * (t + 1) / 2
 
+    def _squash_with_grad(self, u: Tensor) -> tuple[Tensor, Tensor]:
+        """``(_squash(u), d_squash/du)``, the derivative as autograd gives it (elementwise)."""
+        eps = torch.finfo(u.dtype).eps
+        raw = torch.tanh(u)
+        t = raw.clamp(-1 + eps, 1 - eps)
+        # clamp passes the gradient where its input is inside [min, max]; tanh' = 1 − tanh².
+        slope = (1 - raw * raw) * ((raw >= -1 + eps) & (raw <= 1 - eps))
+        if self._unit_bounds:
+            return t, slope
+        low = self._low.to(u.device, u.dtype)
+        high = self._high.to(u.device, u.dtype)
+        return low + (high - low) * (t + 1) / 2, slope * ((high - low) / 2)
+
     def _write_diagnostics(self, tensordict: TensorDictBase, **values: Tensor) -> None:
         for name in DIAGNOSTICS:
             tensordict.set((self.diagnostics_key, name), values[name])
@@ -261,11 +303,23 @@ class COXExplorationModule(TensorDictModuleBase):
         )
         return out
 
+    def _dist_params(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
+        """The actor's ``(loc, scale)``, written into ``tensordict`` as the actor writes them."""
+        module = self._params_module
+        if module is None:
+            tensordict = self.actor.get_dist_params(tensordict)
+            return tensordict.get("loc"), tensordict.get("scale")
+        # The actor's own network on the tensors, without the TensorDict layers around it.
+        loc, scale = module.module(*(tensordict.get(k) for k in module.in_keys))
+        tensordict.set("loc", loc)
+        tensordict.set("scale", scale)
+        return loc, scale
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self.mode == "none" or exploration_type() != ExplorationType.RANDOM:
             return self._no_shift(tensordict)
-        tensordict = self.actor.get_dist_params(tensordict)
-        loc, shifted, scale, diagnostics = self._shift(tensordict)
+        loc, scale = self._dist_params(tensordict)
+        shifted, diagnostics = self._shift(tensordict, loc.detach(), scale.detach())
         with torch.no_grad():
             # Sampling tanh(N(μ_E, Σ_T)) directly: the TanhNormal the actor would build
             # around μ_E, without rebuilding the distribution object every step.
@@ -280,16 +334,18 @@ class COXExplorationModule(TensorDictModuleBase):
         The exploration mean the module would sample around (``μ_E = μ_T`` in mode
         ``"none"``); for analysis and tests. The input is not modified.
         """
-        params = self.actor.get_dist_params(tensordict.copy())
+        tensordict = tensordict.copy()
+        loc, scale = self._dist_params(tensordict)
+        loc, scale = loc.detach(), scale.detach()
         if self.mode == "none":
-            loc, scale = params.get("loc").detach(), params.get("scale").detach()
             return loc, loc.clone(), scale
-        loc, shifted, scale, _ = self._shift(params)
+        shifted, _ = self._shift(tensordict, loc, scale)
         return loc, shifted, scale
 
-    def _shift(self, params: TensorDictBase) -> tuple[Tensor, Tensor, Tensor, dict[str, Tensor]]:
-        loc, scale = params.get("loc").detach(), params.get("scale").detach()
-        direction, eta, violated, mgda = self._direction_and_step(params, loc, scale)
+    def _shift(
+        self, tensordict: TensorDictBase, loc: Tensor, scale: Tensor
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        direction, eta, violated, mgda = self._direction_and_step(tensordict, loc, scale)
         with torch.no_grad():
             var = scale**2
             shifted = shift_loc(loc, direction, var, eta)
@@ -299,7 +355,7 @@ class COXExplorationModule(TensorDictModuleBase):
                 "mgda_active": mgda.unsqueeze(-1),
                 "shift_norm": (eta * sigma_norm(direction, var)).unsqueeze(-1),
             }
-        return loc, shifted, scale, diagnostics
+        return shifted, diagnostics
 
     def _delta(self, tensordict: TensorDictBase, like: Tensor) -> Tensor:
         delta = tensordict.get(self.delta_key, None)
@@ -307,12 +363,12 @@ class COXExplorationModule(TensorDictModuleBase):
             return torch.full_like(like, self.delta)
         return delta.reshape(like.shape).to(like.dtype)
 
-    def _direction_and_step(
-        self, tensordict: TensorDictBase, loc: Tensor, scale: Tensor
-    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """``(v, η, cap violated, MGDA changed v)`` per sample (steps 1-4 above)."""
+    def _bound_gradients(self, tensordict: TensorDictBase, loc: Tensor) -> tuple[Tensor, Tensor]:
+        """``(grads, q_c)``: ``[∇_u Q_r^UB, −∇_u Q_c^LB(, ∇_u Q_c^mean)]`` stacked on dim 0
+        (the last only in mode ``"cox"``) at ``u = μ_T``, and the cost quantiles there."""
+        if self._vjps is not None:
+            return self._bound_gradients_by_hand(tensordict, loc)
         loss = self.loss
-        var = scale**2
         batch = tensordict.batch_size
         copies = 3 if self.mode == "cox" else 2
         with torch.enable_grad():  # collectors run the policy under no_grad
@@ -321,8 +377,7 @@ class COXExplorationModule(TensorDictModuleBase):
             u = loc.unsqueeze(0).expand(copies, *loc.shape).clone().requires_grad_(True)
             action = self._squash(u)
             q_r = loss.critic_quantiles(tensordict, action[0], signal="reward")
-            obs = tensordict.select(*loss.cost_qvalue_network.in_keys, strict=False)
-            obs = obs.expand(copies - 1, *batch)
+            obs = tensordict.exclude(self.action_key).expand(copies - 1, *batch)
             q_c = loss.critic_quantiles(obs, action[1:], signal="cost")  # N, copies-1, *B, M
             upper = reward_upper_bound(
                 q_r, self.beta_r, correction=self._correction, spread=self.reward_ub_spread,
@@ -336,9 +391,52 @@ class COXExplorationModule(TensorDictModuleBase):
             if self.mode == "cox":
                 objective = objective + cost_mean(q_c[:, 1]).sum()
             (grads,) = torch.autograd.grad(objective, u)
+        return grads, q_c[:, 0].detach()
+
+    def _bound_gradients_by_hand(
+        self, tensordict: TensorDictBase, loc: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """:meth:`_bound_gradients` without autograd: the bounds' gradients w.r.t. the
+        quantiles in closed form, pulled back through the critics by :class:`EnsembleVJP`
+        (one batched backward for the cost ensemble's two cotangents) and ``d tanh``."""
+        loss = self.loss
+        vjp_r, vjp_c = self._vjps
+        with torch.no_grad():
+            action, slope = self._squash_with_grad(loc)
+            q_r, cache_r = vjp_r.forward(tensordict, action, loss.qvalue_network_params)
+            q_c, cache_c = vjp_c.forward(tensordict, action, loss.cost_qvalue_network_params)
+            for signal, q in (("reward", q_r), ("cost", q_c)):
+                if q.shape[-1] != loss.num_quantiles:
+                    raise ValueError(
+                        f"the {signal} critic outputs {q.shape[-1]} quantiles but the loss "
+                        f"expects num_quantiles={loss.num_quantiles}."
+                    )
+            ct_r = reward_upper_bound_grad(
+                q_r, self.beta_r, correction=self._correction, spread=self.reward_ub_spread,
+                fraction=self.reward_ub_fraction,
+            )
+            ct_c = -cost_lower_bound_grad(
+                q_c, self.cost_lb_fraction, self.beta_c, correction=self._correction,
+                tail=self.cost_lb_tail,
+            )
+            if self.mode == "cox":
+                ct_c = torch.stack([ct_c, cost_mean_grad(q_c)], dim=1)
+            else:
+                ct_c = ct_c.unsqueeze(1)
+            grads = torch.cat(
+                [vjp_r.backward(cache_r, ct_r.unsqueeze(1)), vjp_c.backward(cache_c, ct_c)]
+            )
+            return grads * slope, q_c
+
+    def _direction_and_step(
+        self, tensordict: TensorDictBase, loc: Tensor, scale: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``(v, η, cap violated, MGDA changed v)`` per sample (steps 1-4 above)."""
+        loss = self.loss
+        var = scale**2
+        grads, q_c0 = self._bound_gradients(tensordict, loc)
         with torch.no_grad():
             g_r, g_c = grads[0], grads[1]
-            q_c0 = q_c[:, 0].detach()
             lam = loss.multiplier
             delta = self._delta(tensordict, g_r[..., 0])
             if self.mode == "optimistic":
@@ -366,11 +464,38 @@ class COXExplorationModule(TensorDictModuleBase):
             direction = g_r + weight.unsqueeze(-1) * g_c
             changed = torch.zeros_like(violated)
             projects = violated if self.mgda == "violated" else torch.ones_like(violated)
-            # Collection runs eagerly, so skipping the projection when no state is over the
-            # cap is worth the host sync.
-            if self.mgda == "always" or bool(violated.any()):
+            # On the CPU, collection runs eagerly, so skipping the projection when no state is
+            # over the cap is worth the host sync; elsewhere (and in a CUDA graph) no sync.
+            if self.mgda == "always" or loc.device.type != "cpu" or bool(violated.any()):
                 projected, changed = policy_mgda(g_r, g_c, weight, var)
                 direction = torch.where(projects.unsqueeze(-1), projected, direction)
             eta = adaptive_step(direction, grads[2], var, slack, delta,
                                 stop_when_rising=self.rising_step == "zero")
         return direction, eta, violated, projects & changed
+
+
+def _loc_scale_module(actor: ProbabilisticActor) -> TensorDictModule | None:
+    """The actor's ``TensorDictModule`` writing ``loc``/``scale`` when it is the only module
+    before the distribution (what ``make_tanh_normal_actor`` builds); else ``None``."""
+    modules = list(actor.module)
+    if len(modules) != 2 or type(modules[0]) is not TensorDictModule:
+        return None
+    module = modules[0]
+    if list(module.out_keys) != ["loc", "scale"] or not isinstance(module.in_keys, list):
+        return None
+    return module
+
+
+def _ensemble_vjps(loss: ExplorationCritics) -> tuple[EnsembleVJP, EnsembleVJP] | None:
+    """Hand-written VJPs of the loss's two critic ensembles, or ``None`` (then autograd)."""
+    if not isinstance(loss, TQCCostLoss) or loss.deactivate_vmap:
+        return None
+    action_key = loss.tensor_keys.action
+    vjps = tuple(
+        EnsembleVJP.from_plan(stacked_mlp_plan(network, params), action_key)
+        for network, params in (
+            (loss.qvalue_network, loss.qvalue_network_params),
+            (loss.cost_qvalue_network, loss.cost_qvalue_network_params),
+        )
+    )
+    return None if None in vjps else vjps

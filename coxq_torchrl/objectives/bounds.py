@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 
+import torch
 from torch import Tensor
 
 __all__ = [
@@ -23,6 +24,9 @@ __all__ = [
     "cost_mean",
     "cost_tail_mean",
     "episodic_to_q_limit",
+    "reward_upper_bound_grad",
+    "cost_lower_bound_grad",
+    "cost_mean_grad",
 ]
 
 
@@ -142,6 +146,90 @@ def cost_lower_bound(
 def cost_mean(q_NBM: Tensor) -> Tensor:
     """``Q_c^mean``: mean over critics and all quantiles."""
     return q_NBM.mean(dim=(0, -1))
+
+
+def _spread_grad(x_N: Tensor, beta: float, correction: int) -> Tensor:
+    """``∂/∂x_n [mean_n x + β · std_n x]`` along dim 0, 0 from the std where it is 0.
+
+    ``∂std/∂x_n = (x_n − x̄) / ((N − correction) · std)``; at ``std = 0`` it is 0, as
+    autograd's ``std`` backward gives.
+    """
+    n = x_N.shape[0]
+    std = x_N.std(dim=0, correction=correction, keepdim=True)
+    centred = x_N - x_N.mean(dim=0, keepdim=True)
+    scale = torch.where(std > 0, beta / ((n - correction) * std), torch.zeros_like(std))
+    return centred * scale + 1.0 / n
+
+
+def _into_slots(grad_tail: Tensor, q_NBM: Tensor, fraction: float, tail: str) -> Tensor:
+    """``grad_tail`` (over the slots of :func:`_slots`) placed into zeros shaped like ``q``."""
+    m = q_NBM.shape[-1]
+    k = grad_tail.shape[-1]
+    if k == m:
+        return grad_tail
+    out = grad_tail.new_zeros(q_NBM.shape)
+    if tail == "upper":
+        out[..., m - k :] = grad_tail
+    else:
+        out[..., :k] = grad_tail
+    return out
+
+
+def reward_upper_bound_grad(
+    q_NBM: Tensor,
+    beta: float,
+    *,
+    correction: int = 0,
+    spread: str = "critic_means",
+    fraction: float = 1.0,
+) -> Tensor:
+    """``∂ Q_r^UB / ∂q``, shaped like ``q_NBM``: the gradient of :func:`reward_upper_bound`.
+
+    Written out so that exploration needs no autograd pass: with ``m_n`` the critic means over
+    the ``k`` slots, ``spread="critic_means"`` gives ``(1/N + β (m_n − m̄)/((N−c) std)) / k``
+    on the slots; ``"per_slot"`` the same per slot, over ``k``. Slots outside get 0.
+
+    Examples:
+        >>> import torch
+        >>> q = torch.tensor([[[1.0, 3.0]], [[3.0, 5.0]]])  # critic means 2 and 4, std 1
+        >>> reward_upper_bound_grad(q, beta=4.0)  # (1/2 ∓ 4·1/(2·1)) / 2
+        tensor([[[-0.7500, -0.7500]],
+        <BLANKLINE>
+                [[ 1.2500,  1.2500]]])
+    """
+    tail_NBK = _slots(q_NBM, fraction)
+    k = tail_NBK.shape[-1]
+    if spread == "critic_means":
+        per_critic = _spread_grad(tail_NBK.mean(dim=-1), beta, correction) / k
+        return _into_slots(per_critic.unsqueeze(-1).expand_as(tail_NBK), q_NBM, fraction, "upper")
+    if spread == "per_slot":
+        return _into_slots(_spread_grad(tail_NBK, beta, correction) / k, q_NBM, fraction, "upper")
+    raise ValueError(f"spread must be 'critic_means' or 'per_slot', got {spread!r}.")
+
+
+def cost_lower_bound_grad(
+    q_NBM: Tensor, fraction: float, beta: float, *, correction: int = 0, tail: str = "upper"
+) -> Tensor:
+    """``∂ Q_c^LB / ∂q``, shaped like ``q_NBM``: the gradient of :func:`cost_lower_bound`.
+
+    On the ``T`` chosen slots ``(1/N − β (q_nt − q̄_t)/((N−c) std_t)) / T``, 0 elsewhere.
+
+    Examples:
+        >>> import torch
+        >>> q = torch.tensor([[[0.0, 2.0]], [[0.0, 4.0]]])  # tail slot 1: values 2 and 4
+        >>> cost_lower_bound_grad(q, 0.5, beta=3.0)  # slot 1: 1/2 ± 3·1/(2·1)
+        tensor([[[ 0.,  2.]],
+        <BLANKLINE>
+                [[ 0., -1.]]])
+    """
+    tail_NBT = _slots(q_NBM, fraction, tail)
+    grad = _spread_grad(tail_NBT, -beta, correction) / tail_NBT.shape[-1]
+    return _into_slots(grad, q_NBM, fraction, tail)
+
+
+def cost_mean_grad(q_NBM: Tensor) -> Tensor:
+    """``∂ Q_c^mean / ∂q = 1/(N·M)`` everywhere, shaped like ``q_NBM``."""
+    return q_NBM.new_full(q_NBM.shape, 1.0 / (q_NBM.shape[0] * q_NBM.shape[-1]))
 
 
 def episodic_to_q_limit(episode_limit: float, horizon: int, gamma: float) -> float:

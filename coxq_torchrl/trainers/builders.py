@@ -10,6 +10,7 @@ from torchrl.objectives import SoftUpdate
 
 from coxq_torchrl.envs import make_env
 from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
+from coxq_torchrl.modules.cudagraph import CudaGraphPolicy, cudagraph_policy
 from coxq_torchrl.objectives import CALLoss, SACLagLoss, TQCCostLoss, episodic_to_q_limit
 from coxq_torchrl.transforms import CostRecentBudget
 from coxq_torchrl.transforms.observation_norm import (
@@ -173,10 +174,14 @@ def make_loss(cfg: dict[str, Any], env: TransformedEnv, device: torch.device):
     return actor, loss, updater
 
 
-def make_policy(cfg: dict[str, Any], actor, loss) -> COXExplorationModule:
-    """The collection policy (the exploration module; ``mode=none`` is the plain actor)."""
+def make_policy(cfg: dict[str, Any], actor, loss) -> COXExplorationModule | CudaGraphPolicy:
+    """The collection policy (the exploration module; ``mode=none`` is the plain actor).
+
+    It holds the loss without registering it, unless collector workers need the critics in
+    its weights; on CUDA with ``optim.cudagraphs`` its collection calls replay a CUDA graph.
+    """
     exp = cfg["algo"]["exploration"]
-    return COXExplorationModule(
+    policy = COXExplorationModule(
         actor,
         loss,
         mode=exp["mode"],
@@ -194,7 +199,13 @@ def make_policy(cfg: dict[str, Any], actor, loss) -> COXExplorationModule:
         reward_ub_fraction=exp["reward_ub_fraction"],
         cost_lb_tail=exp["cost_lb_tail"],
         cost_lb_fraction=exp["cost_lb_fraction"],
+        # TorchRL's weight sync sends the policy's parameters: workers need the critics there.
+        register_critics=cfg["collector"]["workers"] > 0,
     )
+    # optim.cudagraphs belongs to the optim schema (absent in configs older than that key).
+    if cfg["optim"].get("cudagraphs", False) and torch.device(cfg["device"]).type == "cuda":
+        return cudagraph_policy(policy)
+    return policy
 
 
 def make_optimizers(cfg: dict[str, Any], loss) -> dict[str, torch.optim.Optimizer]:

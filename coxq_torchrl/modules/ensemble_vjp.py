@@ -1,0 +1,163 @@
+r"""Input gradients of a stacked ReLU-MLP critic ensemble, written out by hand.
+
+COX exploration needs, at every collection step, the gradient of a few scalar functions of the
+critics' quantiles (the bounds of docs/ALGORITHM.md, "Bounds from the critics") with respect
+to the action. At the batch sizes of collection (one state per env) autograd's graph building
+and engine dominate the cost of that gradient. For the architecture the library builds (an
+``nn.Sequential`` of ``nn.Linear`` layers and ``ReLU``\ s, run as a chain of ``baddbmm`` over
+the stacked parameters, :func:`~coxq_torchrl.objectives.stacked_mlp.stacked_mlp_plan`), the
+vector-Jacobian product is short enough to write down:
+
+* forward: ``z_k = h_{k-1} W_kᵀ + b_k``, ``h_k = relu(z_k)``, the output is ``z_L``;
+* backward for a cotangent ``G`` of the output: ``G_{k-1} = (G_k W_k) ⊙ [h_{k-1} > 0]`` and the
+  input gradient is ``G_0 W_1`` restricted to the action columns, summed over the critics.
+
+Several cotangents of one forward pass (e.g. ``−∇Q_c^LB`` and ``∇Q_c^mean`` of the same cost
+ensemble) go through one batched backward. The forward is the plan's own sequence of
+operations, so its quantiles are bitwise those of ``critic_quantiles``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torch import Tensor, nn
+
+from coxq_torchrl.objectives.stacked_mlp import StackedMLPPlan
+
+__all__ = ["EnsembleVJP"]
+
+
+class EnsembleVJP:
+    """Forward pass and action-gradient VJP of a stacked ReLU-MLP ensemble.
+
+    Built from a :class:`~coxq_torchrl.objectives.stacked_mlp.StackedMLPPlan` whose steps are
+    biased ``Linear`` layers separated by ``nn.ReLU`` (what
+    :func:`~coxq_torchrl.modules.make_quantile_critic` builds); :meth:`from_plan` returns
+    ``None`` for anything else, and callers then use autograd. The parameters are read at each
+    call from the stacked parameter TensorDict passed in (the loss's live ones).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from coxq_torchrl.modules import make_quantile_critic
+        >>> from coxq_torchrl.objectives.stacked_mlp import stacked_mlp_plan
+        >>> critics = [make_quantile_critic(3, 2, 4, num_cells=[8]) for _ in range(2)]
+        >>> params = torch.stack([TensorDict.from_module(c) for c in critics]).detach()
+        >>> vjp = EnsembleVJP.from_plan(stacked_mlp_plan(critics[0], params), "action")
+        >>> td = TensorDict(observation=torch.randn(5, 3), batch_size=[5])
+        >>> action = torch.rand(5, 2)
+        >>> q, cache = vjp.forward(td, action, params)
+        >>> grad = vjp.backward(cache, torch.ones(2, 1, 5, 4))  # d(sum of q)/d(action)
+        >>> q.shape, grad.shape
+        (torch.Size([2, 5, 4]), torch.Size([1, 5, 2]))
+    """
+
+    def __init__(
+        self,
+        in_keys: Sequence[NestedKey],
+        action_key: NestedKey,
+        layers: Sequence[tuple[NestedKey, NestedKey]],
+    ) -> None:
+        self.in_keys = tuple(in_keys)
+        self.action_key = action_key
+        self.action_index = self.in_keys.index(action_key)
+        # (weight key, bias key) per Linear; a ReLU between each consecutive pair.
+        self.layers = tuple(layers)
+        # The parameters of the last TensorDict read, looked up once: optimiser steps,
+        # load_state_dict and .to() all keep these Parameter objects (they act in place).
+        self._cached: tuple[TensorDictBase, list[tuple[Tensor, Tensor]]] | None = None
+
+    def _parameters(self, params: TensorDictBase) -> list[tuple[Tensor, Tensor]]:
+        cached = self._cached
+        if cached is None or cached[0] is not params:
+            cached = (params, [(params.get(w), params.get(b)) for w, b in self.layers])
+            self._cached = cached
+        return cached[1]
+
+    def __getstate__(self) -> dict:
+        # Collector workers rebuild the cache from their own copy of the parameters.
+        return {**self.__dict__, "_cached": None}
+
+    @classmethod
+    def from_plan(cls, plan: StackedMLPPlan | None, action_key: NestedKey) -> EnsembleVJP | None:
+        """An :class:`EnsembleVJP` for ``plan``, or ``None`` where it does not apply.
+
+        It applies to ``Linear (ReLU Linear)*`` with biases, with ``action_key`` among the
+        plan's inputs exactly once.
+        """
+        if plan is None or list(plan.in_keys).count(action_key) != 1:
+            return None
+        layers: list[tuple[NestedKey, NestedKey]] = []
+        expect_linear = True
+        for step in plan.steps:
+            if expect_linear:
+                if step[0] != "linear" or step[2] is None:
+                    return None
+                layers.append((step[1], step[2]))
+            elif step[0] != "act" or type(step[1]) is not nn.ReLU:
+                return None
+            expect_linear = not expect_linear
+        if expect_linear:  # ended on an activation (or empty)
+            return None
+        return cls(plan.in_keys, action_key, layers)
+
+    def forward(
+        self, tensordict: TensorDictBase, action: Tensor, params: TensorDictBase
+    ) -> tuple[Tensor, tuple]:
+        """Quantiles ``(N, *B, M)`` at ``action`` and what :meth:`backward` needs.
+
+        ``tensordict`` holds the non-action inputs; ``action`` has shape ``(*B, A)``. The
+        parameters are used detached (no graph is built).
+        """
+        inputs = [
+            action if i == self.action_index else tensordict.get(k)
+            for i, k in enumerate(self.in_keys)
+        ]
+        x = torch.cat(inputs, dim=-1)
+        batch = x.shape[:-1]
+        x = x.reshape(1, -1, x.shape[-1])
+        start = sum(t.shape[-1] for t in inputs[: self.action_index])
+        act_cols = slice(start, start + action.shape[-1])
+        weights, hidden = [], []
+        layers = self._parameters(params)
+        last = len(layers) - 1
+        with torch.no_grad():  # no graph to the parameters
+            for k, (weight, bias) in enumerate(layers):
+                x = torch.baddbmm(
+                    bias.unsqueeze(-2), x.expand(weight.shape[0], -1, -1), weight.mT
+                )
+                weights.append(weight)
+                if k < last:
+                    x = torch.relu(x)
+                    hidden.append(x)
+        q = x.reshape(x.shape[0], *batch, x.shape[-1])
+        return q, (weights, hidden, batch, act_cols)
+
+    @staticmethod
+    def backward(cache: tuple, cotangent: Tensor) -> Tensor:
+        """``Σ_n G_n · ∂q_n/∂action`` for ``C`` cotangents at once, shape ``(C, *B, A)``.
+
+        ``cotangent`` has shape ``(N, C, *B, M)``: ``C`` cotangents of the ``(N, *B, M)``
+        quantiles of :meth:`forward` (e.g. the gradients of several bounds w.r.t. them).
+        """
+        weights, hidden, batch, act_cols = cache
+        with torch.no_grad():
+            return EnsembleVJP._backward(weights, hidden, batch, act_cols, cotangent)
+
+    @staticmethod
+    def _backward(weights, hidden, batch, act_cols, cotangent: Tensor) -> Tensor:
+        n, c = cotangent.shape[:2]
+        rows = cotangent[0, 0].numel() // cotangent.shape[-1]
+        # (N, C·B, ·) rows, so that every product is one bmm over the stacked weights.
+        g = cotangent.reshape(n, c * rows, cotangent.shape[-1])
+        for k in range(len(weights) - 1, 0, -1):
+            g = torch.bmm(g, weights[k])  # N, C·B, H_{k-1}
+            # ReLU's derivative at its output: 1 where positive (0 at 0, as autograd).
+            mask = (hidden[k - 1] > 0).unsqueeze(1)  # N, 1, B, H
+            g = (g.view(n, c, rows, -1) * mask).view(n, c * rows, -1)
+        g = torch.bmm(g, weights[0][..., act_cols])  # N, C·B, A
+        return g.sum(0).reshape(c, *batch, g.shape[-1])
