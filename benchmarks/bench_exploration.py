@@ -14,7 +14,7 @@ actor, with the thread count.
 :func:`~coxq_torchrl.modules.cudagraph_policy` (``tensordict.nn.CudaGraphModule``).
 
     python benchmarks/bench_exploration.py [--batch 1 16] [--iters 200] [--rounds 7]
-        [--threads 1] [--device cpu|cuda] [--cudagraphs]
+        [--threads 1] [--device cpu|cuda] [--cudagraphs] [--clock wall|cpu]
 """
 
 from __future__ import annotations
@@ -51,6 +51,7 @@ def interleaved_ms(
     iters: int,
     rounds: int,
     device: torch.device,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> dict[str, float]:
     """Median over ``rounds`` of each candidate's mean per-call time (ms), interleaved."""
     times: dict[str, list[float]] = {name: [] for name in candidates}
@@ -64,11 +65,11 @@ def interleaved_ms(
             for name, fn in candidates.items():
                 batch = [x.clone() for x in inputs]
                 _sync(device)
-                start = time.perf_counter()
+                start = clock()
                 for x in batch:
                     fn(x)
                 _sync(device)
-                times[name].append((time.perf_counter() - start) / iters)
+                times[name].append((clock() - start) / iters)
     return {name: statistics.median(t) * 1e3 for name, t in times.items()}
 
 
@@ -79,6 +80,9 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=7, help="interleaved rounds (median)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
+    parser.add_argument("--clock", choices=["wall", "cpu"], default="wall",
+                        help="wall time, or this thread's CPU time (steadier on a loaded CPU "
+                        "machine; not for --device cuda)")
     parser.add_argument("--cudagraphs", action="store_true",
                         help="also time the policies wrapped in CudaGraphModule (CUDA only)")
     args = parser.parse_args()
@@ -86,6 +90,9 @@ def main() -> None:
         parser.error("--device cuda asked for but CUDA is not available")
     if args.cudagraphs and args.device != "cuda":
         parser.error("--cudagraphs needs --device cuda (CUDA graphs replay GPU kernels)")
+    if args.clock == "cpu" and (args.device == "cuda" or args.threads != 1):
+        parser.error("--clock cpu measures one CPU thread: use it with --device cpu --threads 1")
+    clock = time.perf_counter if args.clock == "wall" else time.thread_time
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     device = torch.device(args.device)
@@ -95,7 +102,7 @@ def main() -> None:
                        cost_limit=2.5, num_qvalue_nets=N, num_quantiles=M).to(device)
     print(f"device {device}; torch threads: {torch.get_num_threads()}; obs {OBS}, act {ACT}, "
           f"{N}+{N} critics x {M} quantiles, 256x256 MLPs; median of {args.rounds} interleaved "
-          f"rounds of {args.iters} calls")
+          f"rounds of {args.iters} calls; {args.clock} clock")
     for batch in args.batch:
         shape = [batch] if batch > 1 else []
         td = TensorDict(
@@ -109,7 +116,7 @@ def main() -> None:
             candidates[f"COXExploration {mode}"] = policy
             if args.cudagraphs:
                 candidates[f"COXExploration {mode} +graph"] = cudagraph_policy(policy)
-        result = interleaved_ms(candidates, td, args.iters, args.rounds, device)
+        result = interleaved_ms(candidates, td, args.iters, args.rounds, device, clock)
         plain = result["plain actor"]
         print(f"\nbatch {batch}:")
         for name, t in result.items():

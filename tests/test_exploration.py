@@ -596,7 +596,7 @@ def test_hand_written_gradients_match_autograd(float64, kwargs):
     grads_fast, q_fast = fast._bound_gradients(td, loc)
     grads_slow, q_slow = slow._bound_gradients(td, loc)
     assert torch.equal(q_fast, q_slow)
-    torch.testing.assert_close(grads_fast, grads_slow, rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(torch.stack(list(grads_fast)), grads_slow, rtol=1e-10, atol=1e-12)
     torch.testing.assert_close(fast.shifted_loc(td), slow.shifted_loc(td), rtol=1e-10, atol=1e-12)
 
 

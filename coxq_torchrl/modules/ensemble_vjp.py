@@ -67,16 +67,25 @@ class EnsembleVJP:
         self.action_index = self.in_keys.index(action_key)
         # (weight key, bias key) per Linear; a ReLU between each consecutive pair.
         self.layers = tuple(layers)
-        # The parameters of the last TensorDict read, looked up once: optimiser steps,
-        # load_state_dict and .to() all keep these Parameter objects (they act in place).
-        self._cached: tuple[TensorDictBase, list[tuple[Tensor, Tensor]]] | None = None
+        # The parameters of the last TensorDict read and the views the forward uses, looked
+        # up once. Optimiser steps and load_state_dict write in place, so the views stay
+        # live; .to() swaps a parameter's storage, which the data pointers detect.
+        self._cached: tuple | None = None
 
-    def _parameters(self, params: TensorDictBase) -> list[tuple[Tensor, Tensor]]:
+    def _parameters(self, params: TensorDictBase) -> list[tuple[Tensor, Tensor, Tensor]]:
+        """``(weight, weight.mT, bias.unsqueeze(-2))`` per layer, from ``params``."""
         cached = self._cached
-        if cached is None or cached[0] is not params:
-            cached = (params, [(params.get(w), params.get(b)) for w, b in self.layers])
+        if (
+            cached is None
+            or cached[0] is not params
+            or any(p.data_ptr() != ptr for p, ptr in zip(cached[1], cached[2], strict=True))
+        ):
+            tensors = [(params.get(w), params.get(b)) for w, b in self.layers]
+            flat = [t for pair in tensors for t in pair]
+            views = [(w, w.mT, b.unsqueeze(-2)) for w, b in tensors]
+            cached = (params, flat, [t.data_ptr() for t in flat], views)
             self._cached = cached
-        return cached[1]
+        return cached[3]
 
     def __getstate__(self) -> dict:
         # Collector workers rebuild the cache from their own copy of the parameters.
@@ -126,10 +135,8 @@ class EnsembleVJP:
         layers = self._parameters(params)
         last = len(layers) - 1
         with torch.no_grad():  # no graph to the parameters
-            for k, (weight, bias) in enumerate(layers):
-                x = torch.baddbmm(
-                    bias.unsqueeze(-2), x.expand(weight.shape[0], -1, -1), weight.mT
-                )
+            for k, (weight, weight_t, bias) in enumerate(layers):
+                x = torch.baddbmm(bias, x.expand(weight.shape[0], -1, -1), weight_t)
                 weights.append(weight)
                 if k < last:
                     x = torch.relu(x)
@@ -156,8 +163,12 @@ class EnsembleVJP:
         g = cotangent.reshape(n, c * rows, cotangent.shape[-1])
         for k in range(len(weights) - 1, 0, -1):
             g = torch.bmm(g, weights[k])  # N, C·B, H_{k-1}
-            # ReLU's derivative at its output: 1 where positive (0 at 0, as autograd).
-            mask = (hidden[k - 1] > 0).unsqueeze(1)  # N, 1, B, H
-            g = (g.view(n, c, rows, -1) * mask).view(n, c * rows, -1)
+            # ReLU's backward at its output, as autograd runs it: g where h > 0, else 0.
+            h = hidden[k - 1]  # N, B, H
+            if c == 1:
+                g = torch.ops.aten.threshold_backward(g, h, 0)
+            else:
+                g = torch.ops.aten.threshold_backward(g.view(n, c, rows, -1), h.unsqueeze(1), 0)
+                g = g.view(n, c * rows, -1)
         g = torch.bmm(g, weights[0][..., act_cols])  # N, C·B, A
         return g.sum(0).reshape(c, *batch, g.shape[-1])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Literal
 
 import torch
@@ -14,7 +15,12 @@ from torchrl.modules import ProbabilisticActor, TanhNormal
 
 from coxq_torchrl.modules.critic_source import ExplorationCritics
 from coxq_torchrl.modules.ensemble_vjp import EnsembleVJP
-from coxq_torchrl.modules.geometry import adaptive_step, policy_mgda, shift_loc, sigma_norm
+from coxq_torchrl.modules.geometry import (
+    _adaptive_step_and_norm,
+    policy_mgda,
+    shift_loc,
+    sigma_norm,
+)
 from coxq_torchrl.objectives.bounds import (
     cost_cvar,
     cost_lower_bound,
@@ -279,8 +285,9 @@ class COXExplorationModule(TensorDictModuleBase):
         eps = torch.finfo(u.dtype).eps
         raw = torch.tanh(u)
         t = raw.clamp(-1 + eps, 1 - eps)
-        # clamp passes the gradient where its input is inside [min, max]; tanh' = 1 − tanh².
-        slope = (1 - raw * raw) * ((raw >= -1 + eps) & (raw <= 1 - eps))
+        # clamp passes the gradient where its input is inside [min, max], i.e. where it left
+        # the input as it was; tanh' = 1 − tanh².
+        slope = (1 - raw * raw) * (t == raw)
         if self._unit_bounds:
             return t, slope
         low = self._low.to(u.device, u.dtype)
@@ -345,15 +352,15 @@ class COXExplorationModule(TensorDictModuleBase):
     def _shift(
         self, tensordict: TensorDictBase, loc: Tensor, scale: Tensor
     ) -> tuple[Tensor, dict[str, Tensor]]:
-        direction, eta, violated, mgda = self._direction_and_step(tensordict, loc, scale)
         with torch.no_grad():
             var = scale**2
+            direction, eta, violated, mgda, norm = self._direction_and_step(tensordict, loc, var)
             shifted = shift_loc(loc, direction, var, eta)
             diagnostics = {
                 "eta": eta.unsqueeze(-1),
                 "cap_violated": violated.unsqueeze(-1),
                 "mgda_active": mgda.unsqueeze(-1),
-                "shift_norm": (eta * sigma_norm(direction, var)).unsqueeze(-1),
+                "shift_norm": (eta * norm).unsqueeze(-1),  # ‖η Σ v‖_{Σ⁻¹} = η ‖v‖_Σ
             }
         return shifted, diagnostics
 
@@ -363,9 +370,11 @@ class COXExplorationModule(TensorDictModuleBase):
             return torch.full_like(like, self.delta)
         return delta.reshape(like.shape).to(like.dtype)
 
-    def _bound_gradients(self, tensordict: TensorDictBase, loc: Tensor) -> tuple[Tensor, Tensor]:
-        """``(grads, q_c)``: ``[∇_u Q_r^UB, −∇_u Q_c^LB(, ∇_u Q_c^mean)]`` stacked on dim 0
-        (the last only in mode ``"cox"``) at ``u = μ_T``, and the cost quantiles there."""
+    def _bound_gradients(
+        self, tensordict: TensorDictBase, loc: Tensor
+    ) -> tuple[Sequence[Tensor], Tensor]:
+        """``(grads, q_c)``: ``[∇_u Q_r^UB, −∇_u Q_c^LB(, ∇_u Q_c^mean)]`` (the last only in
+        mode ``"cox"``) at ``u = μ_T``, each shaped like ``loc``, and the cost quantiles."""
         if self._vjps is not None:
             return self._bound_gradients_by_hand(tensordict, loc)
         loss = self.loss
@@ -395,7 +404,7 @@ class COXExplorationModule(TensorDictModuleBase):
 
     def _bound_gradients_by_hand(
         self, tensordict: TensorDictBase, loc: Tensor
-    ) -> tuple[Tensor, Tensor]:
+    ) -> tuple[Sequence[Tensor], Tensor]:
         """:meth:`_bound_gradients` without autograd: the bounds' gradients w.r.t. the
         quantiles in closed form, pulled back through the critics by :class:`EnsembleVJP`
         (one batched backward for the cost ensemble's two cotangents) and ``d tanh``."""
@@ -403,18 +412,17 @@ class COXExplorationModule(TensorDictModuleBase):
         vjp_r, vjp_c = self._vjps
         with torch.no_grad():
             action, slope = self._squash_with_grad(loc)
-            q_r, cache_r = vjp_r.forward(tensordict, action, loss.qvalue_network_params)
-            q_c, cache_c = vjp_c.forward(tensordict, action, loss.cost_qvalue_network_params)
-            for signal, q in (("reward", q_r), ("cost", q_c)):
-                if q.shape[-1] != loss.num_quantiles:
-                    raise ValueError(
-                        f"the {signal} critic outputs {q.shape[-1]} quantiles but the loss "
-                        f"expects num_quantiles={loss.num_quantiles}."
-                    )
+            # Each ensemble's backward right after its forward, while its weights (1.3 MB of
+            # 256x256 layers for 5 critics) are still in cache.
+            q_r, cache = vjp_r.forward(tensordict, action, loss.qvalue_network_params)
+            self._check_num_quantiles(q_r, "reward")
             ct_r = reward_upper_bound_grad(
                 q_r, self.beta_r, correction=self._correction, spread=self.reward_ub_spread,
                 fraction=self.reward_ub_fraction,
             )
+            g_r = vjp_r.backward(cache, ct_r.unsqueeze(1))
+            q_c, cache = vjp_c.forward(tensordict, action, loss.cost_qvalue_network_params)
+            self._check_num_quantiles(q_c, "cost")
             ct_c = -cost_lower_bound_grad(
                 q_c, self.cost_lb_fraction, self.beta_c, correction=self._correction,
                 tail=self.cost_lb_tail,
@@ -423,17 +431,21 @@ class COXExplorationModule(TensorDictModuleBase):
                 ct_c = torch.stack([ct_c, cost_mean_grad(q_c)], dim=1)
             else:
                 ct_c = ct_c.unsqueeze(1)
-            grads = torch.cat(
-                [vjp_r.backward(cache_r, ct_r.unsqueeze(1)), vjp_c.backward(cache_c, ct_c)]
+            g_c = vjp_c.backward(cache, ct_c)
+            return (g_r[0] * slope, *(g_c * slope)), q_c
+
+    def _check_num_quantiles(self, q: Tensor, signal: str) -> None:
+        if q.shape[-1] != self.loss.num_quantiles:
+            raise ValueError(
+                f"the {signal} critic outputs {q.shape[-1]} quantiles but the loss expects "
+                f"num_quantiles={self.loss.num_quantiles}."
             )
-            return grads * slope, q_c
 
     def _direction_and_step(
-        self, tensordict: TensorDictBase, loc: Tensor, scale: Tensor
-    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """``(v, η, cap violated, MGDA changed v)`` per sample (steps 1-4 above)."""
+        self, tensordict: TensorDictBase, loc: Tensor, var: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+        """``(v, η, cap violated, MGDA changed v, ‖v‖_Σ)`` per sample (steps 1-4 above)."""
         loss = self.loss
-        var = scale**2
         grads, q_c0 = self._bound_gradients(tensordict, loc)
         with torch.no_grad():
             g_r, g_c = grads[0], grads[1]
@@ -449,7 +461,7 @@ class COXExplorationModule(TensorDictModuleBase):
                 norm = sigma_norm(direction, var)
                 eta = torch.where(norm > 0, delta / norm.clamp_min(1e-30), torch.zeros_like(norm))
                 violated = excess >= 0
-                return direction, eta, violated, torch.zeros_like(violated)
+                return direction, eta, violated, torch.zeros_like(violated), norm
             cvar = cost_cvar(q_c0, loss.cvar_fraction)
             excess = cvar - loss.cost_limit
             if self.rectify == "cap":
@@ -469,9 +481,10 @@ class COXExplorationModule(TensorDictModuleBase):
             if self.mgda == "always" or loc.device.type != "cpu" or bool(violated.any()):
                 projected, changed = policy_mgda(g_r, g_c, weight, var)
                 direction = torch.where(projects.unsqueeze(-1), projected, direction)
-            eta = adaptive_step(direction, grads[2], var, slack, delta,
-                                stop_when_rising=self.rising_step == "zero")
-        return direction, eta, violated, projects & changed
+            eta, norm = _adaptive_step_and_norm(
+                direction, grads[2], var, slack, delta, self.rising_step == "zero"
+            )
+        return direction, eta, violated, projects & changed, norm
 
 
 def _loc_scale_module(actor: ProbabilisticActor) -> TensorDictModule | None:

@@ -79,6 +79,9 @@ def sigma_norm(x: Tensor, var: Tensor) -> Tensor:
         tensor(5.)
     """
     sq = sigma_inner(x, x, var)
+    if not (torch.is_grad_enabled() and (x.requires_grad or var.requires_grad)):
+        # Same values (sqrt(0) = 0); the guard below only keeps the gradient at 0 finite.
+        return sq.sqrt()
     pos = sq > 0
     root = torch.sqrt(torch.where(pos, sq, torch.ones_like(sq)))
     return torch.where(pos, root, torch.zeros_like(sq))
@@ -222,6 +225,18 @@ def adaptive_step(
     _check_last_dims(v=v, g_m=g_m, var=var)
     if isinstance(delta, (int, float)) and delta < 0:
         raise ValueError(f"delta must be >= 0, got {delta}.")
+    return _adaptive_step_and_norm(v, g_m, var, slack, delta, stop_when_rising)[0]
+
+
+def _adaptive_step_and_norm(
+    v: Tensor,
+    g_m: Tensor,
+    var: Tensor,
+    slack: Tensor | float,
+    delta: Tensor | float,
+    stop_when_rising: bool = False,
+) -> tuple[Tensor, Tensor]:
+    """:func:`adaptive_step` (inputs unchecked) and ``‖v‖_Σ``, which callers reuse."""
     r = _as_tensor(slack, v)
     delta = _as_tensor(delta, v)
     norm = sigma_norm(v, var)
@@ -232,9 +247,9 @@ def adaptive_step(
     rising = s > 0
     ratio = r / torch.where(rising, s, torch.ones_like(s))
     if stop_when_rising:
-        return torch.where(rising, torch.zeros_like(eta_kl), eta_kl)
+        return torch.where(rising, torch.zeros_like(eta_kl), eta_kl), norm
     capped = torch.where(r > 0, torch.minimum(eta_kl, ratio), torch.zeros_like(eta_kl))
-    return torch.where(rising, capped, eta_kl)
+    return torch.where(rising, capped, eta_kl), norm
 
 
 def shift_loc(loc: Tensor, v: Tensor, var: Tensor, eta: Tensor | float) -> Tensor:

@@ -155,24 +155,18 @@ def _spread_grad(x_N: Tensor, beta: float, correction: int) -> Tensor:
     autograd's ``std`` backward gives.
     """
     n = x_N.shape[0]
-    std = x_N.std(dim=0, correction=correction, keepdim=True)
-    centred = x_N - x_N.mean(dim=0, keepdim=True)
-    scale = torch.where(std > 0, beta / ((n - correction) * std), torch.zeros_like(std))
+    std, mean = torch.std_mean(x_N, dim=0, correction=correction, keepdim=True)
+    centred = x_N - mean
+    scale = ((beta / (n - correction)) / std).masked_fill(std == 0, 0.0)
     return centred * scale + 1.0 / n
 
 
-def _into_slots(grad_tail: Tensor, q_NBM: Tensor, fraction: float, tail: str) -> Tensor:
+def _into_slots(grad_tail: Tensor, q_NBM: Tensor, tail: str) -> Tensor:
     """``grad_tail`` (over the slots of :func:`_slots`) placed into zeros shaped like ``q``."""
-    m = q_NBM.shape[-1]
-    k = grad_tail.shape[-1]
-    if k == m:
+    pad = q_NBM.shape[-1] - grad_tail.shape[-1]
+    if pad == 0:
         return grad_tail
-    out = grad_tail.new_zeros(q_NBM.shape)
-    if tail == "upper":
-        out[..., m - k :] = grad_tail
-    else:
-        out[..., :k] = grad_tail
-    return out
+    return torch.nn.functional.pad(grad_tail, (pad, 0) if tail == "upper" else (0, pad))
 
 
 def reward_upper_bound_grad(
@@ -201,9 +195,9 @@ def reward_upper_bound_grad(
     k = tail_NBK.shape[-1]
     if spread == "critic_means":
         per_critic = _spread_grad(tail_NBK.mean(dim=-1), beta, correction) / k
-        return _into_slots(per_critic.unsqueeze(-1).expand_as(tail_NBK), q_NBM, fraction, "upper")
+        return _into_slots(per_critic.unsqueeze(-1).expand_as(tail_NBK), q_NBM, "upper")
     if spread == "per_slot":
-        return _into_slots(_spread_grad(tail_NBK, beta, correction) / k, q_NBM, fraction, "upper")
+        return _into_slots(_spread_grad(tail_NBK, beta, correction) / k, q_NBM, "upper")
     raise ValueError(f"spread must be 'critic_means' or 'per_slot', got {spread!r}.")
 
 
@@ -224,7 +218,7 @@ def cost_lower_bound_grad(
     """
     tail_NBT = _slots(q_NBM, fraction, tail)
     grad = _spread_grad(tail_NBT, -beta, correction) / tail_NBT.shape[-1]
-    return _into_slots(grad, q_NBM, fraction, tail)
+    return _into_slots(grad, q_NBM, tail)
 
 
 def cost_mean_grad(q_NBM: Tensor) -> Tensor:
