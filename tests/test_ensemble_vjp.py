@@ -101,3 +101,19 @@ def test_reads_the_parameters_live():
     other = params.clone()
     other["module", "2", "bias"].add_(1.0)  # another TensorDict is read afresh
     torch.testing.assert_close(vjp.forward(td, action, other)[0], before + 2.0)
+
+
+def test_follows_a_parameter_whose_storage_was_swapped():
+    # Module.to() and friends rebind ``param.data``: the cached views must not go stale.
+    critic = make_quantile_critic(OBS, ACT, M, num_cells=[8])
+    params = torch.stack([TensorDict.from_module(critic)] * 2).clone()
+    params = params.apply(lambda t: torch.nn.Parameter(t.detach()))
+    vjp = EnsembleVJP.from_plan(stacked_mlp_plan(critic, params), "action")
+    td = TensorDict(observation=torch.randn(B, OBS), batch_size=[B])
+    action = torch.randn(B, ACT)
+    before, _ = vjp.forward(td, action, params)
+    bias = params["module", "2", "bias"]
+    weight = params["module", "0", "weight"]
+    bias.data = bias.data + 1.0
+    weight.data = weight.data.clone()
+    torch.testing.assert_close(vjp.forward(td, action, params)[0], before + 1.0)

@@ -1,0 +1,79 @@
+"""The trainer's collection policy: what it registers, and its CUDA-graph wrapper on the CPU."""
+
+import warnings
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+from torchrl.data import Bounded
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from coxq_torchrl.modules import (
+    COXExplorationModule,
+    CudaGraphPolicy,
+    cudagraph_policy,
+    make_quantile_critic,
+    make_tanh_normal_actor,
+)
+from coxq_torchrl.objectives import TQCCostLoss
+from coxq_torchrl.trainers import builders
+from coxq_torchrl.trainers.config import validate_config
+
+CONFIGS = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
+
+
+def compose_cfg(overrides=()):
+    with initialize_config_dir(str(CONFIGS), version_base="1.3"):
+        cfg = compose("config", ["env=ToyHazard-v0", "algo.hidden=[8]", "frames=20000",
+                                 "collector.frames_per_batch=2", *overrides])
+    return validate_config(cfg)
+
+
+@pytest.mark.parametrize("workers, registered", [(0, False), (2, True)])
+def test_make_policy_registers_the_critics_only_for_collector_workers(workers, registered):
+    cfg = compose_cfg([f"collector.workers={workers}"])
+    env = builders.make_train_env(cfg)
+    try:
+        actor, loss, _ = builders.make_loss(cfg, env, torch.device("cpu"))
+    finally:
+        env.close()
+    policy = builders.make_policy(cfg, actor, loss)
+    assert isinstance(policy, COXExplorationModule)  # device=cpu: never a CUDA graph
+    assert policy.register_critics is registered and policy.loss is loss
+    keys = set(policy.state_dict())
+    assert {f"actor.{k}" for k in actor.state_dict()} <= keys
+    assert any(k.startswith("loss.") for k in keys) is registered
+
+
+def _policy():
+    torch.manual_seed(0)
+    actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[8])
+    critic = lambda: make_quantile_critic(3, 2, 4, num_cells=[8])  # noqa: E731
+    loss = TQCCostLoss(actor, critic(), critic(), cost_limit=1.0, num_qvalue_nets=2,
+                       num_quantiles=4, top_quantiles_to_drop_per_net=1,
+                       bottom_cost_quantiles_to_drop_per_net=1)
+    return COXExplorationModule(actor, loss, mode="cox", delta=0.5)
+
+
+def test_cudagraph_policy_without_cuda_runs_the_policy_and_keeps_its_interface():
+    policy = _policy()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # CudaGraphModule warns that there is no CUDA
+        wrapped = cudagraph_policy(policy, warmup=2)
+    assert isinstance(wrapped, CudaGraphPolicy)
+    assert (wrapped.in_keys, wrapped.out_keys) == (policy.in_keys, policy.out_keys)
+    assert (wrapped.mode, wrapped.delta) == ("cox", 0.5)  # the wrapped policy's settings
+    assert [id(p) for p in wrapped.parameters()] == [id(p) for p in policy.parameters()]
+    td = TensorDict(observation=torch.randn(4, 3), batch_size=[4])
+    for kind in (ExplorationType.RANDOM, ExplorationType.DETERMINISTIC):
+        with set_exploration_type(kind):
+            torch.manual_seed(1)
+            got = wrapped(td.clone())
+            torch.manual_seed(1)
+            expected = policy(td.clone())
+        torch.testing.assert_close(got["action"], expected["action"])
+        assert not got["action"].requires_grad
+    with pytest.raises(ValueError, match="warmup must be an integer >= 1, got 0"):
+        cudagraph_policy(policy, warmup=0)
