@@ -26,6 +26,7 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 
 from coxq_torchrl.trainers import Trainer
+from coxq_torchrl.trainers.signals import Interrupted
 
 CONFIGS = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
 
@@ -33,8 +34,12 @@ CONFIGS = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
 def measure(
     env: str, num_envs: int, utd: float, warmup: int, frames: int, threads: int, device: str,
     extra: list[str],
-) -> tuple[float, float, int, int]:
-    """``(frames/s, updates/s, frames, updates)`` of the training phase of one run."""
+) -> tuple[float, float, int, int, bool]:
+    """``(frames/s, updates/s, frames, updates, stopped)`` of the training phase of one run.
+
+    ``stopped``: a SIGTERM/SIGINT (e.g. ``timeout``) ended the run early; the rates are those
+    of the part that ran.
+    """
     overrides = [
         f"env={env}", f"frames={warmup + frames}", f"collector.warmup_frames={warmup}",
         f"collector.num_envs={num_envs}", f"collector.frames_per_batch={num_envs}",
@@ -58,8 +63,11 @@ def measure(
                              updates=trainer.updates)
 
         trainer._update = timed_update
+        stopped = False
         try:
             trainer.run()
+        except Interrupted:  # the trainer finished its step and stopped on the signal
+            stopped = True
         finally:
             trainer.close()
         if "start" not in marks:
@@ -67,7 +75,7 @@ def measure(
         elapsed = time.perf_counter() - marks["start"]
         done_frames = trainer.frames - int(marks["frames"])
         done_updates = trainer.updates - int(marks["updates"])
-        return done_frames / elapsed, done_updates / elapsed, done_frames, done_updates
+        return done_frames / elapsed, done_updates / elapsed, done_frames, done_updates, stopped
 
 
 def main() -> None:
@@ -97,11 +105,15 @@ def main() -> None:
         warmup = -(-args.warmup // num_envs) * num_envs
         frames = -(-args.frames // num_envs) * num_envs
         for utd in args.utd:
-            fps, ups, n_frames, n_updates = measure(
+            fps, ups, n_frames, n_updates, stopped = measure(
                 args.env, num_envs, utd, warmup, frames, args.threads, args.device, extra
             )
+            note = "; stopped by a signal, partial run" if stopped else ""
             print(f"  num_envs={num_envs:3d} utd={utd:<5g} {fps:8.2f} frames/s  "
-                  f"{ups:8.2f} updates/s  ({n_frames} frames, {n_updates} updates timed)")
+                  f"{ups:8.2f} updates/s  ({n_frames} frames, {n_updates} updates timed{note})",
+                  flush=True)
+            if stopped:
+                raise SystemExit(143)
 
 
 if __name__ == "__main__":

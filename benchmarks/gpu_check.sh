@@ -30,8 +30,9 @@ if (( DRY )); then
   T_UPDATE=180; T_EXPLORE=120; T_TRAIN=240
 else
   DEVICE=cuda
-  # 140 + 80 + 230 s: the whole check stays under 8 minutes even if every step times out.
-  T_UPDATE=140; T_EXPLORE=80; T_TRAIN=230
+  # 120 + 70 + 200 s (+20 s grace each to stop): the whole check stays under 8 minutes even
+  # if every step times out.
+  T_UPDATE=120; T_EXPLORE=70; T_TRAIN=200
   if ! "$PY" -c 'import sys, torch; sys.exit(not torch.cuda.is_available())'; then
     echo "gpu_check: CUDA is not available to $PY (use --dry-run for the CPU check)" >&2
     exit 2
@@ -46,7 +47,8 @@ run_step() {  # name, timeout (s), command...
   echo
   echo "=== $name (timeout ${limit}s): $*"
   local start=$SECONDS
-  timeout "$limit" "$@"
+  # SIGTERM first: the training benchmark then prints the part of its run that finished.
+  timeout -k 20 "$limit" "$@"
   local rc=$?
   echo "=== $name: exit $rc after $((SECONDS - start)) s"
   if (( rc == 124 )); then echo "=== $name: TIMED OUT"; fi
