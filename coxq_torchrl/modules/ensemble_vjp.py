@@ -119,8 +119,8 @@ class EnsembleVJP:
     ) -> tuple[Tensor, tuple]:
         """Quantiles ``(N, *B, M)`` at ``action`` and what :meth:`backward` needs.
 
-        ``tensordict`` holds the non-action inputs; ``action`` has shape ``(*B, A)``. The
-        parameters are used detached (no graph is built).
+        ``tensordict`` holds the non-action inputs; ``action`` has shape ``(*B, A)``. It runs
+        under ``torch.no_grad()``: no graph is built, to the parameters or to ``action``.
         """
         inputs = [
             action if i == self.action_index else tensordict.get(k)
