@@ -636,3 +636,24 @@ def test_exploration_follows_optimiser_steps_and_loaded_weights():
         p.data.add_(torch.randn_like(p) * 0.1)
     loss.load_state_dict(other.state_dict())
     torch.testing.assert_close(policy.shifted_loc(td)[1], reference.shifted_loc(td)[1])
+
+
+def test_hand_written_gradients_match_autograd_with_scaled_action_bounds(float64):
+    # Action bounds other than [-1, 1]: the squash's slope includes (high − low) / 2.
+    torch.manual_seed(3)
+    spec = Bounded(torch.tensor([-2.0, 0.0]), torch.tensor([0.5, 3.0]), (ACT,))
+    actor = make_tanh_normal_actor(OBS, spec, num_cells=[16])
+    critic = lambda: make_quantile_critic(OBS, ACT, M, num_cells=[16])  # noqa: E731
+    loss = TQCCostLoss(actor, critic(), critic(), cost_limit=0.5, num_qvalue_nets=N,
+                       num_quantiles=M, top_quantiles_to_drop_per_net=1,
+                       bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
+    fast = COXExplorationModule(actor, loss, mode="cox", delta=0.8)
+    slow = COXExplorationModule(actor, AutogradCritics(loss), mode="cox", delta=0.8)
+    td = TensorDict(observation=torch.randn(64, OBS) * 3, batch_size=[64])
+    loc = fast.shifted_loc(td)[0]
+    grads_fast, _ = fast._bound_gradients(td, loc)
+    grads_slow, _ = slow._bound_gradients(td, loc)
+    torch.testing.assert_close(torch.stack(list(grads_fast)), grads_slow, rtol=1e-10, atol=1e-12)
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        action = fast(td.clone())["action"]
+    assert ((action > spec.space.low) & (action < spec.space.high)).all()

@@ -232,6 +232,7 @@ class COXExplorationModule(TensorDictModuleBase):
         self._low = torch.as_tensor(kwargs.get("low", -1.0), dtype=torch.float32)
         self._high = torch.as_tensor(kwargs.get("high", 1.0), dtype=torch.float32)
         self._unit_bounds = bool((self._low == -1).all() and (self._high == 1).all())
+        self._bounds_cache: dict[tuple, tuple[Tensor, Tensor]] = {}
         self.actor = actor
         if register_critics:
             self.loss = loss
@@ -276,9 +277,18 @@ class COXExplorationModule(TensorDictModuleBase):
         t = torch.tanh(u).clamp(-1 + eps, 1 - eps)
         if self._unit_bounds:
             return t
-        low = self._low.to(u.device, u.dtype)
-        high = self._high.to(u.device, u.dtype)
+        low, high = self._bounds_like(u)
         return low + (high - low) * (t + 1) / 2
+
+    def _bounds_like(self, u: Tensor) -> tuple[Tensor, Tensor]:
+        """The action bounds on ``u``'s device and dtype, copied there once: no host-to-device
+        copy per step (which a CUDA-graph capture would also refuse)."""
+        key = (u.device, u.dtype)
+        cached = self._bounds_cache.get(key)
+        if cached is None:
+            cached = (self._low.to(u.device, u.dtype), self._high.to(u.device, u.dtype))
+            self._bounds_cache[key] = cached
+        return cached
 
     def _squash_with_grad(self, u: Tensor) -> tuple[Tensor, Tensor]:
         """``(_squash(u), d_squash/du)``, the derivative as autograd gives it (elementwise)."""
@@ -290,8 +300,7 @@ class COXExplorationModule(TensorDictModuleBase):
         slope = (1 - raw * raw) * (t == raw)
         if self._unit_bounds:
             return t, slope
-        low = self._low.to(u.device, u.dtype)
-        high = self._high.to(u.device, u.dtype)
+        low, high = self._bounds_like(u)
         return low + (high - low) * (t + 1) / 2, slope * ((high - low) / 2)
 
     def _write_diagnostics(self, tensordict: TensorDictBase, **values: Tensor) -> None:
