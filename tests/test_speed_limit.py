@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import doctest
+import importlib
 import math
+import pkgutil
 import subprocess
 import sys
 from pathlib import Path
@@ -118,8 +120,18 @@ def test_registry_entry(name):
 
 
 def test_docstring_examples():
-    result = doctest.testmod(speed_limit_module, verbose=False)
-    assert result.attempted > 0 and result.failed == 0
+    prefix = speed_limit_module.__name__ + "."
+    names = [speed_limit_module.__name__] + [
+        m.name for m in pkgutil.iter_modules(speed_limit_module.__path__, prefix)
+    ]
+    for name in names:
+        result = doctest.testmod(importlib.import_module(name), verbose=False)
+        assert result.failed == 0, name
+    # Every task class carries its own runnable example.
+    base = speed_limit_module.SpeedLimitEnv
+    classes = (SpeedLimit1DEnv, SpeedLimit2DEnv, SpeedLimitChainEnv, base)
+    for cls in classes:
+        assert doctest.DocTestFinder().find(cls)[0].examples, cls.__name__
 
 
 # ----------------------------------------------------------------------------- dynamics

@@ -1,4 +1,4 @@
-# Speed-limit CMDP family (coxq_torchrl/envs/speed_limit.py): pure torch, natively batched,
+# Speed-limit CMDP family (coxq_torchrl/envs/speed_limit/): pure torch, natively batched,
 # 200-step episodes, cost 1 above the speed limit (full throttle pays 187 per episode).
 name: ???
 cost_limit: null     # D, episodic cost limit; null = the task registry's 5 (2.5 % of the steps)
