@@ -465,3 +465,17 @@ def test_linear_delta_clamps_at_delta_min():
 def test_bad_new_arguments(kwargs, name):
     with pytest.raises(ValueError, match=name):
         CostRecentBudget(cost_limit=1.0, gamma=0.99, **kwargs)
+
+
+def test_state_dict_keys_and_dtypes_are_the_checkpoint_format():
+    # Checkpoints written before the update rule moved to transforms/delta_adaptation.py hold
+    # exactly these entries; a renamed or re-homed buffer would break loading them.
+    state = CostRecentBudget(cost_limit=1.0, gamma=0.9, window=5).state_dict()
+    f64, i64 = torch.float64, torch.int64
+    assert {k: (tuple(v.shape), v.dtype) for k, v in state.items()} == {
+        "_costs": ((5,), f64), "_fill": ((), i64), "_next": ((), i64),
+        "_log_delta": ((), f64), "_adam_m": ((), f64), "_adam_v": ((), f64),
+        "_adam_t": ((), i64), "_collected": ((), i64),
+    }
+    assert list(state) == ["_costs", "_fill", "_next", "_log_delta", "_adam_m", "_adam_v",
+                           "_adam_t", "_collected"]

@@ -12,28 +12,12 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
 from coxq_torchrl.transforms.cost_signal import missing_cost_error
+from coxq_torchrl.transforms.delta_adaptation import ADAM_BETAS, ADAM_EPS, DeltaAdaptation
 
 __all__ = ["CostRecentBudget"]
 
-ADAM_BETAS = (0.9, 0.999)
-ADAM_EPS = 1e-8
 
-
-def _number(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} must be a real number, got {value!r}.")
-    return float(value)
-
-
-def _check(name: str, value: Any, allowed: str, ok) -> float:
-    """``float(value)`` if ``ok(value)`` holds (NaN never does), else a ``ValueError``."""
-    value = _number(name, value)
-    if math.isnan(value) or not ok(value):
-        raise ValueError(f"{name} must be in {allowed}, got {value!r}.")
-    return value
-
-
-class CostRecentBudget(Transform):
+class CostRecentBudget(DeltaAdaptation, Transform):
     """Adapt the exploration radius δ to the cost of the most recently collected transitions.
 
     COX-Q's exploration shifts the policy mean within a Mahalanobis ball of radius δ
@@ -167,75 +151,18 @@ class CostRecentBudget(Transform):
         betas: tuple[float, float] = ADAM_BETAS,
         eps: float = ADAM_EPS,
     ) -> None:
-        self.cost_limit = _check("cost_limit", cost_limit, "[0, inf)", lambda x: 0 <= x < math.inf)
-        self.gamma = _check("gamma", gamma, "[0, 1)", lambda x: 0 <= x < 1)
-        if isinstance(window, bool) or not isinstance(window, int) or window < 1:
-            raise ValueError(f"window must be an integer in [1, inf), got {window!r}.")
-        self.lr = _check("lr", lr, "(0, inf)", lambda x: 0 < x < math.inf)
-        self.delta_max = _check("delta_max", delta_max, "(0, inf)", lambda x: 0 < x < math.inf)
-        if parametrization not in ("log", "linear"):
-            raise ValueError(
-                f"parametrization must be 'log' or 'linear', got {parametrization!r}."
-            )
-        self.parametrization = parametrization
-        if parametrization == "linear":
-            self.delta_min = _check(
-                "delta_min", delta_min, f"(0, delta_max={self.delta_max}) with 'linear'",
-                lambda x: 0 < x < self.delta_max,
-            )
-        else:
-            self.delta_min = _check(
-                "delta_min", delta_min, f"[0, delta_max={self.delta_max})",
-                lambda x: 0 <= x < self.delta_max,
-            )
-        delta_init = _check(
-            "delta_init",
-            delta_init,
-            f"[delta_min={self.delta_min}, delta_max={self.delta_max}] and > 0",
-            lambda x: 0 < x and self.delta_min <= x <= self.delta_max,
+        delta_init = self._check_settings(
+            cost_limit=cost_limit, gamma=gamma, window=window, lr=lr, delta_init=delta_init,
+            delta_max=delta_max, delta_min=delta_min, parametrization=parametrization,
+            target=target, step_every=step_every, frozen=frozen, unfreeze_after=unfreeze_after,
+            betas=betas, eps=eps,
         )
-        self.target = (
-            self.cost_limit
-            if target is None
-            else _check("target", target, "[0, inf) or None", lambda x: 0 <= x < math.inf)
-        )
-        if isinstance(step_every, bool) or not isinstance(step_every, int) or step_every < 1:
-            raise ValueError(f"step_every must be an integer in [1, inf), got {step_every!r}.")
-        self.step_every = step_every
-        if not isinstance(frozen, bool):
-            raise ValueError(f"frozen must be a bool, got {frozen!r}.")
-        if unfreeze_after is not None and (
-            isinstance(unfreeze_after, bool)
-            or not isinstance(unfreeze_after, int)
-            or unfreeze_after < 0
-        ):
-            raise ValueError(
-                f"unfreeze_after must be None or an integer in [0, inf), got {unfreeze_after!r}."
-            )
-        self.unfreeze_after = unfreeze_after
-        if not isinstance(betas, (tuple, list)) or len(betas) != 2:
-            raise ValueError(f"betas must be a pair (beta1, beta2) in [0, 1), got {betas!r}.")
-        beta1 = _check("betas[0]", betas[0], "[0, 1)", lambda x: 0 <= x < 1)
-        beta2 = _check("betas[1]", betas[1], "[0, 1)", lambda x: 0 <= x < 1)
-        self.eps = _check("eps", eps, "(0, inf)", lambda x: 0 < x < math.inf)
-
         super().__init__(in_keys=[cost_key], out_keys=[delta_key])
         self.cost_key = cost_key
         self.delta_key = delta_key
-        self.window = window
-        self.betas = (beta1, beta2)
-        self.frozen = frozen
         self._event_shape_cache: torch.Size | None = None
 
-        f64 = torch.float64
-        self.register_buffer("_costs", torch.zeros(window, dtype=f64))
-        self.register_buffer("_fill", torch.zeros((), dtype=torch.int64))
-        self.register_buffer("_next", torch.zeros((), dtype=torch.int64))
-        self.register_buffer("_log_delta", torch.tensor(math.log(delta_init), dtype=f64))
-        self.register_buffer("_adam_m", torch.zeros((), dtype=f64))
-        self.register_buffer("_adam_v", torch.zeros((), dtype=f64))
-        self.register_buffer("_adam_t", torch.zeros((), dtype=torch.int64))
-        self.register_buffer("_collected", torch.zeros((), dtype=torch.int64))
+        self._register_state(window, delta_init)
 
     @classmethod
     def from_loss(cls, loss: Any, *, gamma: float, **kwargs: Any) -> CostRecentBudget:
@@ -266,68 +193,6 @@ class CostRecentBudget(Transform):
             )
         return cls(cost_limit=float(limit), gamma=gamma, **kwargs)
 
-    # ----------------------------------------------------------------------------- read-only
-    @property
-    def delta(self) -> float:
-        """The current exploration radius δ."""
-        return math.exp(self._log_delta.item())
-
-    @property
-    def window_fill(self) -> int:
-        """How many transitions the window holds (at most ``window``)."""
-        return int(self._fill.item())
-
-    @property
-    def collected(self) -> int:
-        """How many transitions this transform has seen collected."""
-        return int(self._collected.item())
-
-    @property
-    def recent_cost(self) -> float:
-        """c̄: the mean cost in the window on the Q scale (``/ (1 − γ)``); NaN while empty."""
-        fill = self.window_fill
-        if fill == 0:
-            return math.nan
-        return self._costs[:fill].mean().item() / (1.0 - self.gamma)
-
-    # ------------------------------------------------------------------------------- control
-    def freeze(self) -> CostRecentBudget:
-        """Stop adapting δ (the window keeps recording costs; cancels ``unfreeze_after``).
-
-        Returns ``self``.
-        """
-        self.frozen = True
-        self.unfreeze_after = None
-        return self
-
-    def unfreeze(self) -> CostRecentBudget:
-        """Resume adapting δ. Returns ``self``."""
-        self.frozen = False
-        return self
-
-    def observe(self, costs: torch.Tensor) -> CostRecentBudget:
-        """Account transitions collected elsewhere: push ``costs`` into the window (flattened,
-        in order), then take the Adam steps they are owed, exactly as an env step of that many
-        transitions does.
-
-        This is how one δ serves several collector processes: the budget lives in the main
-        process, unattached to the workers' envs, and is fed each collected batch one time step
-        at a time (:func:`~coxq_torchrl.collectors.make_collector` does it). Returns ``self``.
-
-        Examples:
-            >>> budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=8, frozen=False)
-            >>> budget = budget.observe(torch.zeros(4, 1))  # 4 transitions under budget
-            >>> budget.window_fill, budget.collected, budget.delta > math.e
-            (4, 4, True)
-        """
-        if not isinstance(costs, torch.Tensor):
-            raise ValueError(f"costs must be a torch.Tensor, got {type(costs).__name__}.")
-        collected = costs.detach().reshape(-1)
-        if collected.numel():
-            self._push(collected)
-            self._adam_steps(self._steps_for(collected.numel()))
-        return self
-
     def clone(self) -> CostRecentBudget:
         # ``Transform.clone`` shares the buffer tensors, and this transform updates them in
         # place: give the copy its own state.
@@ -335,73 +200,6 @@ class CostRecentBudget(Transform):
         for name, buf in self._buffers.items():
             other._buffers[name] = None if buf is None else buf.clone()
         return other
-
-    # -------------------------------------------------------------------------------- update
-    def _push(self, costs: torch.Tensor) -> None:
-        """Append a flat vector of costs to the ring buffer (oldest entries are overwritten)."""
-        n = costs.numel()
-        size = self.window
-        if n >= size:
-            # Only the latest ``size`` survive; the write position advances as if all n were
-            # written one by one.
-            start = (self._next.item() + n) % size
-            idx = (torch.arange(size, device=self._costs.device) + start) % size
-            self._costs[idx] = costs[-size:].to(self._costs)
-        else:
-            idx = (torch.arange(n, device=self._costs.device) + self._next.item()) % size
-            self._costs[idx] = costs.to(self._costs)
-        self._next.fill_((self._next.item() + n) % size)
-        self._fill.fill_(min(size, self._fill.item() + n))
-
-    def _steps_for(self, n: int) -> int:
-        """Adam steps owed for ``n`` newly collected transitions (advances the count)."""
-        before = self._collected.item()
-        self._collected.fill_(before + n)
-        first = before + 1
-        if self.frozen:
-            if self.unfreeze_after is None or before + n <= self.unfreeze_after:
-                return 0
-            # The transitions after the unfreeze_after-th are the first adapted ones.
-            first = max(first, self.unfreeze_after + 1)
-            self.frozen = False
-        last = before + n
-        every = self.step_every
-        # Transition k (1-based) triggers a step when k is a multiple of step_every.
-        return last // every - (first - 1) // every
-
-    def _adam_steps(self, n: int) -> None:
-        """``n`` sequential Adam steps for L = δ (c̄ − d*), c̄ fixed, each followed by the clamp."""
-        fill = self._fill.item()
-        if n == 0 or fill == 0:
-            return
-        excess = self._costs[:fill].mean().item() / (1.0 - self.gamma) - self.target
-        beta1, beta2 = self.betas
-        lr, eps = self.lr, self.eps
-        linear = self.parametrization == "linear"
-        lo, hi = self.delta_min, self.delta_max
-        if linear:
-            x = math.exp(self._log_delta.item())
-        else:
-            x = self._log_delta.item()
-            lo = math.log(lo) if lo > 0 else -math.inf
-            hi = math.log(hi)
-        m = self._adam_m.item()
-        v = self._adam_v.item()
-        t = self._adam_t.item()
-        for _ in range(n):
-            grad = excess if linear else math.exp(x) * excess
-            t += 1
-            m = beta1 * m + (1.0 - beta1) * grad
-            v = beta2 * v + (1.0 - beta2) * grad * grad
-            # torch.optim.Adam's arithmetic: lr / bc1 * m / (sqrt(v) / sqrt(bc2) + eps).
-            bias1 = 1.0 - beta1**t
-            bias2 = 1.0 - beta2**t
-            x -= (lr / bias1) * m / (math.sqrt(v) / math.sqrt(bias2) + eps)
-            x = min(max(x, lo), hi)
-        self._log_delta.fill_(math.log(x) if linear else x)
-        self._adam_m.fill_(m)
-        self._adam_v.fill_(v)
-        self._adam_t.fill_(t)
 
     # ---------------------------------------------------------------------------- env hooks
     def _event_shape(self) -> torch.Size:
