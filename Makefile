@@ -48,9 +48,11 @@ test: $(if $(SKIP_DRIVING),$(STAMP),$(DRIVING_STAMP))
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow $(PYTEST_ARGS)
 
-# The SMARTS driving tests alone (they need the `driving` extra, installed here).
+# The SMARTS driving tests alone (they need the `driving` extra, installed here): every test
+# marked `driving` under tests/ (a module opts in with `pytestmark = pytest.mark.driving`). This
+# -m replaces the `-m 'not slow'` of pyproject's addopts, so driving tests marked slow run too.
 test-driving: $(DRIVING_STAMP)
-	$(BIN)/python -m pytest -m "driving" tests/test_driving_env.py $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m driving $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_toy_hazard.py
