@@ -24,6 +24,7 @@ import math
 import multiprocessing as mp
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -73,6 +74,63 @@ def _run_config(run_dir: str | Path) -> dict[str, Any]:
     return load_checkpoint_state(latest_checkpoint(run_dir))["config"]
 
 
+def _play_episode(env, policy, recorder=None):
+    """Play one episode of a single (unbatched) env; returns its last step's ``"next"`` td."""
+    td = env.reset()
+    while True:
+        td = env.step(policy(td))
+        if recorder is not None:
+            recorder.frame()
+        nxt = td["next"]
+        if nxt["done"].all():
+            return nxt
+        td = nxt
+
+
+def _episode_row(last) -> dict[str, Any]:
+    """An episode's return, cost and length, read from its last step's ``"next"`` td."""
+    return {
+        "return": last["episode_reward"].item(),
+        "cost": last["episode_cost"].item(),
+        "length": int(last["step_count"].item()),
+    }
+
+
+def _check_counts(**counts: Any) -> None:
+    """A ``ValueError`` naming the first count that is not an integer ``>= 1``."""
+    for key, value in counts.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{key} must be an integer >= 1, got {value!r}.")
+
+
+def _run_workers(
+    worker: Callable[[dict[str, Any]], list[dict[str, Any]]],
+    job: dict[str, Any],
+    *,
+    episodes: int,
+    workers: int,
+    seed: int,
+) -> tuple[list[dict[str, Any]], float]:
+    """Split ``episodes`` over ``workers`` jobs and run them; ``(episodes, wall seconds)``.
+
+    Worker ``k`` gets ``job`` with ``"seed": seed + k``, ``"episodes"`` its share and
+    ``"worker": k``; one worker runs in this process, more in spawned processes (each builds
+    its env from a clean interpreter). The episodes come back in worker order.
+    """
+    workers = min(workers, episodes)
+    shares = [episodes // workers + (k < episodes % workers) for k in range(workers)]
+    jobs = [
+        {**job, "seed": seed + k, "episodes": n, "worker": k} for k, n in enumerate(shares)
+    ]
+    start = time.perf_counter()
+    if workers == 1:
+        results = [worker(jobs[0])]
+    else:
+        with mp.get_context("spawn").Pool(workers) as pool:
+            results = pool.map(worker, jobs)
+    return [e for r in results for e in r], time.perf_counter() - start
+
+
 def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
     import torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -93,22 +151,10 @@ def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
         episodes = []
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             for episode in range(job["episodes"]):
-                td = env.reset()
-                while True:
-                    td = env.step(policy(td))
-                    if recorder is not None:
-                        recorder.frame()
-                    nxt = td["next"]
-                    if nxt["done"].all():
-                        break
-                    td = nxt
+                nxt = _play_episode(env, policy, recorder)
                 if recorder is not None:
                     recorder.save(episode)
-                row = {
-                    "return": nxt["episode_reward"].item(),
-                    "cost": nxt["episode_cost"].item(),
-                    "length": int(nxt["step_count"].item()),
-                }
+                row = _episode_row(nxt)
                 if driving:
                     from coxq_torchrl.trainers.evaluate_driving import _outcome
 
@@ -170,9 +216,7 @@ def evaluate_run(
         ValueError: a bad count, or ``video_dir`` for a task that does not render.
         FileNotFoundError, CheckpointError: no usable checkpoint under ``run_dir``.
     """
-    for key, value in (("episodes", episodes), ("workers", workers)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{key} must be an integer >= 1, got {value!r}.")
+    _check_counts(episodes=episodes, workers=workers)
     cfg = _run_config(run_dir)  # fails fast on a missing or damaged checkpoint
     env, kwargs = cfg["env"]["name"], dict(cfg["env"]["kwargs"])
     if video_dir is not None:
@@ -180,22 +224,12 @@ def evaluate_run(
 
         kwargs.update(render_kwargs(env))
         Path(video_dir).mkdir(parents=True, exist_ok=True)
-    workers = min(workers, episodes)
-    shares = [episodes // workers + (k < episodes % workers) for k in range(workers)]
-    jobs = [
-        {"run_dir": str(run_dir), "env": env, "kwargs": kwargs, "seed": seed + k,
-         "episodes": n, "worker": k, "video_dir": None if video_dir is None else str(video_dir)}
-        for k, n in enumerate(shares)
-    ]
-    start = time.perf_counter()
-    if workers == 1:
-        results = [_worker(jobs[0])]
-    else:
-        with mp.get_context("spawn").Pool(workers) as pool:
-            results = pool.map(_worker, jobs)
-    summary = summarise_episodes([e for r in results for e in r])
+    job = {"run_dir": str(run_dir), "env": env, "kwargs": kwargs,
+           "video_dir": None if video_dir is None else str(video_dir)}
+    played, wall_s = _run_workers(_worker, job, episodes=episodes, workers=workers, seed=seed)
+    summary = summarise_episodes(played)
     summary.update(env=env, cost_limit=cfg["env"]["cost_limit"], run_dir=str(run_dir),
-                   wall_s=time.perf_counter() - start)
+                   wall_s=wall_s)
     return summary
 
 

@@ -24,11 +24,11 @@ import argparse
 import json
 import logging
 import math
-import multiprocessing as mp
 import sys
-import time
 from pathlib import Path
 from typing import Any
+
+from coxq_torchrl.trainers.evaluate import _check_counts, _episode_row, _play_episode, _run_workers
 
 __all__ = ["OUTCOMES", "evaluate_driving", "main", "summarise"]
 
@@ -69,21 +69,8 @@ def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
         episodes = []
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             for _ in range(job["episodes"]):
-                td = env.reset()
-                while True:
-                    td = env.step(policy(td))
-                    nxt = td["next"]
-                    if nxt["done"].item():
-                        break
-                    td = nxt
-                episodes.append(
-                    {
-                        "outcome": _outcome(nxt),
-                        "return": nxt["episode_reward"].item(),
-                        "cost": nxt["episode_cost"].item(),
-                        "length": int(nxt["step_count"].item()),
-                    }
-                )
+                nxt = _play_episode(env, policy)
+                episodes.append({"outcome": _outcome(nxt), **_episode_row(nxt)})
         return episodes
     finally:
         env.close()
@@ -146,33 +133,19 @@ def evaluate_driving(
 
     if env not in available_envs("driving"):
         raise ValueError(f"env must be one of {available_envs('driving')}, got {env!r}.")
-    for key, value in (("episodes", episodes), ("workers", workers)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{key} must be an integer >= 1, got {value!r}.")
+    _check_counts(episodes=episodes, workers=workers)
     if policy not in ("route", "stationary"):
         raise ValueError(f"policy must be 'route' or 'stationary', got {policy!r}.")
-    workers = min(workers, episodes)
-    shares = [episodes // workers + (k < episodes % workers) for k in range(workers)]
-    jobs = [
-        {
-            "env": env,
-            "kwargs": dict(kwargs or {}),
-            "seed": seed + k,
-            "episodes": n,
-            "policy": policy,
-            "run_dir": None if run_dir is None else str(run_dir),
-        }
-        for k, n in enumerate(shares)
-    ]
-    start = time.perf_counter()
-    if workers == 1:
-        results = [_worker(jobs[0])]
-    else:
-        # spawn: every worker starts its own SMARTS/SUMO from a clean interpreter.
-        with mp.get_context("spawn").Pool(workers) as pool:
-            results = pool.map(_worker, jobs)
-    summary = summarise([e for r in results for e in r])
-    summary["wall_s"] = time.perf_counter() - start
+    job = {
+        "env": env,
+        "kwargs": dict(kwargs or {}),
+        "policy": policy,
+        "run_dir": None if run_dir is None else str(run_dir),
+    }
+    # Spawned workers: every one starts its own SMARTS/SUMO from a clean interpreter.
+    played, wall_s = _run_workers(_worker, job, episodes=episodes, workers=workers, seed=seed)
+    summary = summarise(played)
+    summary["wall_s"] = wall_s
     return summary
 
 
