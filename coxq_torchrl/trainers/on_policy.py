@@ -16,7 +16,6 @@ step saved, a resumed run continues the interrupted episodes and collects the sa
 from __future__ import annotations
 
 import collections
-import copy
 import logging
 import math
 from pathlib import Path
@@ -172,17 +171,11 @@ class OnPolicyTrainer(Trainer):
     def _load_learner_state(self, state: dict[str, Any]) -> None:
         self.nets.load_state_dict(state["nets"])
         self.pid.load_state_dict(state["pid"])
-        for name, opt in self.optimizers.items():
-            opt.load_state_dict(state["optimizers"][name])
+        self._load_loop_state(state)  # the optimisers first: the scheduler's state follows them
         if self.scheduler is not None:
             self.scheduler.load_state_dict(state["scheduler"])
         self.recent_costs.extend(state["recent_costs"])
-        self.train_env.transform.load_state_dict(copy.deepcopy(state["env_transform"]))
-        self.frames, self.updates = state["frames"], state["updates"]
-        self.iterations, self.evals = state["iterations"], state["evals"]
-        self.metrics.load_state_dict(state["metrics"])
-        self.timers.update(state["timers"])
-        self.last_eval = dict(state.get("last_eval", {}))
+        self.iterations = state["iterations"]
 
     # ------------------------------------------------------------------ loop pieces
     def _make_collector(self) -> Collector:

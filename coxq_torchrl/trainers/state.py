@@ -99,17 +99,22 @@ class ResumableTrainer:
 
     def _load_learner_state(self, state: dict[str, Any]) -> None:
         self.loss.load_state_dict(state["loss"])
+        self._load_loop_state(state)
+        self.utd_carry = state["utd_carry"]
+        if not load_replay(self.replay, self.resume_from):
+            log.warning("resuming without a saved replay buffer: the run will not be exact")
+
+    def _load_loop_state(self, state: dict[str, Any]) -> None:
+        """What every learner restores: optimisers, env transforms, counters, metrics, timers."""
         for name, opt in self.optimizers.items():
             opt.load_state_dict(state["optimizers"][name])
         # A copy: VecNormV2 adopts the loaded tensors and updates them in place.
         self.train_env.transform.load_state_dict(copy.deepcopy(state["env_transform"]))
         self.frames, self.updates = state["frames"], state["updates"]
-        self.evals, self.utd_carry = state["evals"], state["utd_carry"]
+        self.evals = state["evals"]
         self.metrics.load_state_dict(state["metrics"])
         self.timers.update(state["timers"])
         self.last_eval = dict(state.get("last_eval", {}))
-        if not load_replay(self.replay, self.resume_from):
-            log.warning("resuming without a saved replay buffer: the run will not be exact")
 
     def _load_collector_state(self, collector, state: dict[str, Any]) -> None:
         # After the collector's own reset: put the envs and the carried step back.
