@@ -612,7 +612,8 @@ def test_policy_parameters_are_the_actors_only():
     registered = COXExplorationModule(actor, loss, mode="cox", register_critics=True)
     assert {id(p) for p in registered.parameters()} == actor_params | {
         id(p) for p in loss.parameters()}
-    assert "loss.lagrange_param" in registered.state_dict()
+    assert set(registered.state_dict()) == {f"actor.{k}" for k in actor.state_dict()} | {
+        f"loss.{k}" for k in loss.state_dict()}  # λ and the critics included
     assert policy.loss is loss and registered.loss is loss
 
 
