@@ -74,6 +74,7 @@ class ExplorationShift:
     def _shift(
         self, tensordict: TensorDictBase, loc: Tensor, scale: Tensor
     ) -> tuple[Tensor, dict[str, Tensor]]:
+        """``(μ_E, diagnostics)`` for ``μ_T = loc`` and ``σ = scale`` (steps 1-5)."""
         with torch.no_grad():
             var = scale**2
             direction, eta, violated, mgda, norm = self._direction_and_step(tensordict, loc, var)
