@@ -233,7 +233,7 @@ def test_driving_preset_reaches_the_parts_on_any_env(tmp_path):
         ("algo.exploration.cap_bound=max", r"'algo.exploration.cap_bound' must be one of"),
         ("algo.exploration.rectify=soft", r"'algo.exploration.rectify' must be one of"),
         ("optim.policy_delay=0", r"'optim.policy_delay' must be an integer >= 1"),
-        ("algo.log_lambda_min=1.0", r"below exp\(algo.log_lambda_min=1.0\)"),
+        ("algo.log_lambda_min=1.0", r"algo.lambda_init=1.0 is below exp\(log_lambda_min=1.0\)"),
     ],
 )
 def test_new_keys_are_validated(override, message):
