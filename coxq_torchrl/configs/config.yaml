@@ -31,6 +31,8 @@ optim:
   policy_delay: 1      # actor, alpha, lambda step every policy_delay-th update (critics: all)
   lambda_frozen_updates: 0  # lambda takes no step during the first this-many updates
   compile: false       # torch.compile the loss and its backward
+  precision: fp32      # fp32 | bf16 (bf16 matrix products, fp32 weights, optimiser and losses)
+  cudagraphs: false    # device=cuda only: replay the update as a CUDA graph
 
 replay:
   size: null           # capacity in transitions; null = frames (keep the whole run)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import torch
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from tensordict.utils import NestedKey
 from torch import nn
@@ -11,6 +12,28 @@ from torchrl.data import TensorSpec
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
 __all__ = ["make_tanh_normal_actor", "make_quantile_critic"]
+
+
+class Float32OutputMLP(MLP):
+    """``torchrl.modules.MLP`` whose output is float32 when it ran in half precision.
+
+    Under bf16 autocast (``optim.precision=bf16``) the layers multiply in bf16; what reads the
+    output (the Tanh-Normal's log-prob, quantile losses, reductions) then still works in
+    float32. Same parameters and state dict as ``MLP``.
+
+    Examples:
+        >>> import torch
+        >>> mlp = Float32OutputMLP(in_features=3, out_features=2, num_cells=[4])
+        >>> with torch.autocast("cpu", dtype=torch.bfloat16):
+        ...     mlp(torch.randn(5, 3)).dtype
+        torch.float32
+    """
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        out = super().forward(*inputs)
+        if out.dtype in (torch.bfloat16, torch.float16):
+            out = out.float()
+        return out
 
 
 def _check_cells(num_cells: Sequence[int]) -> list[int]:
@@ -45,11 +68,14 @@ def make_tanh_normal_actor(
         raise ValueError(f"observation_dim must be >= 1, got {observation_dim}.")
     action_dim = action_spec.shape[-1]
     net = nn.Sequential(
-        MLP(
+        Float32OutputMLP(
             in_features=observation_dim,
             out_features=2 * action_dim,
             num_cells=_check_cells(num_cells),
             activation_class=nn.ReLU,
+            # In place: the matrix product before it does not need its output for backward,
+            # so this saves an allocation and a pass per layer.
+            activation_kwargs={"inplace": True},
         ),
         NormalParamExtractor(),
     )
@@ -88,10 +114,11 @@ def make_quantile_critic(
     """
     if num_quantiles < 1:
         raise ValueError(f"num_quantiles must be >= 1, got {num_quantiles}.")
-    mlp = MLP(
+    mlp = Float32OutputMLP(
         in_features=observation_dim + action_dim,
         out_features=num_quantiles,
         num_cells=_check_cells(num_cells),
         activation_class=nn.ReLU,
+        activation_kwargs={"inplace": True},  # see make_tanh_normal_actor
     )
     return ValueOperator(mlp, in_keys=[observation_key, action_key])

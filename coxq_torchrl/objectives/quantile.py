@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Literal
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -17,6 +18,22 @@ __all__ = [
     "quantile_huber_loss",
     "quantile_huber_loss_pairwise",
 ]
+
+
+def _sorted_last(x: Tensor) -> Tensor:
+    """``x`` sorted ascending along its last dim (values only).
+
+    Constants on the CPU go through NumPy's sort, which is about 20x faster than
+    ``torch.sort`` for rows of ~100 atoms on one thread (same values: a sort is unique).
+    """
+    if (
+        x.device.type == "cpu"
+        and not x.requires_grad
+        and x.dtype in (torch.float32, torch.float64)
+        and not torch.compiler.is_compiling()
+    ):
+        return torch.from_numpy(np.sort(x.detach().numpy(), axis=-1))
+    return x.sort(dim=-1).values
 
 
 def quantile_midpoints(num_quantiles: int, *, device=None, dtype=None) -> Tensor:
@@ -59,7 +76,7 @@ def truncated_pooled_atoms(
             f"{n * m} pooled atoms and at least one must remain."
         )
     pooled_BK = quantiles_NBM.movedim(0, -2).flatten(-2)
-    sorted_BK = pooled_BK.sort(dim=-1).values
+    sorted_BK = _sorted_last(pooled_BK)
     if side == "top":
         return sorted_BK[..., : n * m - drop]
     return sorted_BK[..., drop:]
@@ -77,6 +94,70 @@ def quantile_huber_loss_pairwise(pred_NBM: Tensor, target_BK: Tensor, kappa: flo
     huber = torch.where(abs_delta <= kappa, 0.5 * delta**2, kappa * (abs_delta - 0.5 * kappa))
     weight = (tau_M.unsqueeze(-1) - (delta.detach() < 0).to(delta.dtype)).abs()
     return (weight * huber).mean(dim=(-1, -2))
+
+
+class _QuantileHuberClosedForm(torch.autograd.Function):
+    """Closed-form loss per prediction and its analytic gradient, in one pass, no graph."""
+
+    @staticmethod
+    def forward(ctx, pred_NBM: Tensor, target_BK: Tensor, kappa: float, targets_sorted: bool):
+        n, m, k = pred_NBM.shape[0], pred_NBM.shape[-1], target_BK.shape[-1]
+        batch = pred_NBM.shape[1:-1]
+        b = batch.numel()
+        # Targets are constants: sorted, centred and summed once per sample, in float64 so that
+        # the prefix sums of squares keep their precision (cheap: B·K numbers).
+        t_BK = target_BK.reshape(b, k).to(torch.float64)
+        if not targets_sorted:
+            t_BK = _sorted_last(t_BK)
+        centre_B1 = t_BK.mean(dim=-1, keepdim=True)
+        t_BK = (t_BK - centre_B1).contiguous()
+        zeros = t_BK.new_zeros(b, 1)
+        # [Σ_{k<j} t_k for j = 0..K, then Σ_{k<j} t_k² for j = 0..K]: one gather reads both.
+        sums = torch.cat([zeros, t_BK.cumsum(-1), zeros, (t_BK * t_BK).cumsum(-1)], dim=-1)
+        total1 = sums[:, k : k + 1]
+
+        p = (pred_NBM.reshape(n, b, m).to(torch.float64) - centre_B1).permute(1, 0, 2)
+        p = p.reshape(b, n * m)
+        # One search for the three edges p − κ, p, p + κ. Ties at an edge may fall on either
+        # side: the Huber pieces agree there in value and slope, so the result does not change.
+        idx = torch.searchsorted(t_BK, torch.cat([p - kappa, p, p + kappa], dim=1))
+        got = sums.gather(1, torch.cat([idx, idx + (k + 1)], dim=1))
+        s_lo, s_mid, s_hi, q_lo, q_mid, q_hi = got.chunk(6, dim=1)
+        n_lo, n_mid, n_hi = idx.to(torch.float64).chunk(3, dim=1)
+        # Ranges [0, lo): linear below; [lo, mid): quadratic below; [mid, hi): quadratic
+        # above; [hi, K): linear above. Count n, Σ t (s) and Σ t² (q) of each.
+        n_b, s_b, q_b = n_mid - n_lo, s_mid - s_lo, q_mid - q_lo
+        n_c, s_c, q_c = n_hi - n_mid, s_hi - s_mid, q_hi - q_mid
+        n_d, s_d = k - n_hi, total1 - s_hi
+        half_k2 = 0.5 * kappa * kappa
+        lin_a = n_lo * p - s_lo  # Σ (p − t) over the linear range below
+        lin_b = n_b * p - s_b  # Σ (p − t), quadratic below
+        lin_c = n_c * p - s_c  # Σ (p − t), quadratic above
+        lin_d = s_d - n_d * p  # Σ (t − p), linear above
+        below = kappa * lin_a - half_k2 * n_lo + 0.5 * (q_b - p * (s_b + s_b - n_b * p))
+        above = 0.5 * (q_c - p * (s_c + s_c - n_c * p)) + kappa * lin_d - half_k2 * n_d
+        d_below = kappa * n_lo + lin_b
+        d_above = lin_c - kappa * n_d
+
+        tau_P = quantile_midpoints(m, device=p.device, dtype=torch.float64).repeat(n)
+        one_minus_tau = 1 - tau_P
+        loss_BP = one_minus_tau * below + tau_P * above
+        # ∂/∂p of the per-critic mean over M quantiles and K atoms
+        grad_BP = (one_minus_tau * d_below + tau_P * d_above) / (k * m)
+        loss_NB = loss_BP.reshape(b, n, m).sum(-1).transpose(0, 1) / (k * m)
+        out_dtype = pred_NBM.dtype if pred_NBM.dtype in (torch.float32, torch.float64) else (
+            torch.float32
+        )
+        grad_NBM = grad_BP.reshape(b, n, m).transpose(0, 1).to(pred_NBM.dtype)
+        ctx.save_for_backward(grad_NBM)
+        ctx.pred_shape = pred_NBM.shape
+        return loss_NB.reshape(n, *batch).to(out_dtype)
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        (grad_NBM,) = ctx.saved_tensors
+        g = grad_out.reshape(ctx.pred_shape[0], -1, 1).to(grad_NBM.dtype)
+        return (grad_NBM * g).reshape(ctx.pred_shape), None, None, None
 
 
 def quantile_huber_loss(
@@ -98,10 +179,13 @@ def quantile_huber_loss(
     targets of each sample are sorted once, and for each prediction the atoms fall into four
     ranges: ``t < p−κ`` (linear, weight 1−τ), ``p−κ ≤ t < p`` (quadratic, 1−τ), ``p ≤ t ≤ p+κ``
     (quadratic, τ) and ``t > p+κ`` (linear, τ). Each range's sum of Huber terms is a closed
-    form of its count, ``Σ t`` and ``Σ t²``, read from prefix sums at ``searchsorted``
-    positions, so the cost is ``O(N·B·M·log K)`` and autograd differentiates the closed form
-    exactly. The prefix sums are taken in float64 around each sample's mean atom, so the
-    quadratic terms do not lose precision to cancellation; the result has the input's dtype.
+    form of its count, ``Σ t`` and ``Σ t²``, read from prefix sums at the positions of one
+    ``searchsorted`` of ``p − κ, p, p + κ``, so the cost is ``O(N·B·M·log K)``. The gradient
+    is the closed form's derivative, computed in the same pass (a custom autograd function, so
+    no graph of the ~30 elementwise steps is kept). The arithmetic is float64 around each
+    sample's mean atom, so the quadratic terms do not lose precision to cancellation; the
+    result has the input's dtype (float32 for half-precision inputs), the gradient the
+    prediction's.
 
     Args:
         pred_NBM: predicted quantiles, critics first, quantiles last (``N, *B, M``).
@@ -117,14 +201,13 @@ def quantile_huber_loss(
         >>> pred = torch.tensor([[[0.0, 1.0]]], requires_grad=True)  # N=1, B=1, M=2
         >>> target = torch.tensor([[0.5]])
         >>> loss = quantile_huber_loss(pred, target)
-        >>> loss  # τ = (0.25, 0.75): (0.25 · huber(0.5) + (1 − 0.75) · huber(−0.5)) / 2
-        tensor([[0.0312]], grad_fn=<ToCopyBackward0>)
+        >>> loss.detach()  # τ = (0.25, 0.75): (0.25 · huber(0.5) + (1 − 0.75) · huber(−0.5)) / 2
+        tensor([[0.0312]])
         >>> torch.allclose(loss, quantile_huber_loss_pairwise(pred, target))
         True
     """
     if not kappa > 0:
         raise ValueError(f"kappa must be > 0, got {kappa!r}.")
-    n, m, k = pred_NBM.shape[0], pred_NBM.shape[-1], target_BK.shape[-1]
     batch = pred_NBM.shape[1:-1]
     if target_BK.shape[:-1] != batch:
         raise ValueError(
@@ -132,41 +215,6 @@ def quantile_huber_loss(
             f"{tuple(batch)} (pred shape {tuple(pred_NBM.shape)}, target shape "
             f"{tuple(target_BK.shape)})."
         )
-    b = batch.numel()
-    t_BK = target_BK.detach().reshape(b, k).to(torch.float64)
-    if not targets_sorted:
-        t_BK = t_BK.sort(dim=-1).values
-    centre_B1 = t_BK.mean(dim=-1, keepdim=True)
-    t_BK = (t_BK - centre_B1).contiguous()
-    zeros = t_BK.new_zeros(b, 1)
-    sum1 = torch.cat([zeros, t_BK.cumsum(-1)], dim=-1)  # sum1[:, j] = Σ_{k<j} t_k
-    sum2 = torch.cat([zeros, (t_BK**2).cumsum(-1)], dim=-1)
-
-    # predictions as (B, N·M) rows so that searchsorted pairs each row with its sample's atoms
-    p_BP = (pred_NBM.reshape(n, b, m).to(torch.float64) - centre_B1).permute(1, 0, 2)
-    p_BP = p_BP.reshape(b, n * m)
-    p_detached = p_BP.detach().contiguous()
-    lo = torch.searchsorted(t_BK, p_detached - kappa)  # #{t < p − κ}
-    mid = torch.searchsorted(t_BK, p_detached)  # #{t < p}
-    hi = torch.searchsorted(t_BK, p_detached + kappa, right=True)  # #{t ≤ p + κ}
-
-    def range_stats(start: Tensor, stop: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Count, Σ t and Σ t² of the atoms at sorted positions [start, stop)."""
-        return (
-            (stop - start).to(torch.float64),
-            sum1.gather(1, stop) - sum1.gather(1, start),
-            sum2.gather(1, stop) - sum2.gather(1, start),
-        )
-
-    n_a, s_a, _ = range_stats(torch.zeros_like(lo), lo)
-    n_b, s_b, q_b = range_stats(lo, mid)
-    n_c, s_c, q_c = range_stats(mid, hi)
-    n_d, s_d, _ = range_stats(hi, torch.full_like(hi, k))
-    p = p_BP
-    below = kappa * (n_a * p - s_a) - 0.5 * kappa**2 * n_a + 0.5 * (q_b - 2 * p * s_b + n_b * p**2)
-    above = 0.5 * (q_c - 2 * p * s_c + n_c * p**2) + kappa * (s_d - n_d * p) - 0.5 * kappa**2 * n_d
-
-    tau_P = quantile_midpoints(m, device=p.device, dtype=torch.float64).repeat(n)
-    loss_BP = ((1 - tau_P) * below + tau_P * above) / k
-    loss_NB = loss_BP.reshape(b, n, m).mean(-1).transpose(0, 1)
-    return loss_NB.reshape(n, *batch).to(pred_NBM.dtype)
+    return _QuantileHuberClosedForm.apply(
+        pred_NBM, target_BK.detach(), float(kappa), bool(targets_sorted)
+    )

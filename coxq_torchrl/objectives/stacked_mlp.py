@@ -47,6 +47,7 @@ class StackedMLPPlan:
         batch = x.shape[:-1]
         n = params.batch_size[0] if params.batch_size else None
         x = x.reshape(1, -1, x.shape[-1])
+        prev = None  # the kind of the previous step
         for step in self.steps:
             if step[0] == "linear":
                 weight = params.get(step[1])
@@ -62,8 +63,14 @@ class StackedMLPPlan:
                     if detach:
                         bias = bias.detach()
                     x = torch.baddbmm(bias.unsqueeze(-2), x.expand(n, -1, -1), w)
+            elif isinstance(step[1], nn.ReLU) and prev == "linear":
+                # In place: the matrix product before it does not need its output for backward.
+                x = torch.relu_(x)
             else:
                 x = step[1](x)
+            prev = step[0]
+        if x.dtype in (torch.bfloat16, torch.float16):
+            x = x.float()  # bf16 autocast: matrix products only; losses read float32
         return x.reshape(x.shape[0], *batch, x.shape[-1])
 
 

@@ -234,6 +234,8 @@ SCHEMA: dict[str, Any] = {
         "policy_delay": _int(1),
         "lambda_frozen_updates": _int(0),
         "compile": _bool,
+        "precision": _choice("fp32", "bf16"),
+        "cudagraphs": _bool,
     },
     "replay": {"size": _positive_int_or_null, "memmap": _bool},
     "eval": {"every_frames": _int(0), "episodes": _int(1)},

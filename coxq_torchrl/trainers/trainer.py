@@ -41,6 +41,7 @@ from coxq_torchrl.trainers.metrics import MAY_BE_UNDEFINED, METRICS, TrainMetric
 from coxq_torchrl.trainers.progress import make_progress_bar, restart_rate
 from coxq_torchrl.trainers.resume import resume_config
 from coxq_torchrl.trainers.signals import Interrupted, StopOnSignal
+from coxq_torchrl.trainers.update_step import make_grad_step
 from coxq_torchrl.transforms import CostRecentBudget, NonFiniteSignalError
 from coxq_torchrl.utils import seed_everything
 
@@ -151,7 +152,8 @@ class Trainer:
             shutil.rmtree(scratch, ignore_errors=True)
             storage = LazyMemmapStorage(size, scratch_dir=scratch)
         else:
-            storage = LazyTensorStorage(size)
+            # On a GPU the buffer lives there: sampling needs no host-to-device copy.
+            storage = LazyTensorStorage(size, device=self.device)
         return TensorDictReplayBuffer(
             storage=storage,
             batch_size=self.cfg["optim"]["batch_size"],
@@ -177,17 +179,14 @@ class Trainer:
         return get_logger(lcfg["backend"], str(self.run_dir / "logs"), name, **kwargs)
 
     def _make_grad_step(self):
-        loss = self.loss
-
-        def grad_step(batch: TensorDictBase) -> TensorDictBase:
-            out = loss(batch)
-            total = sum(v for k, v in out.items() if k.startswith("loss_"))
-            total.backward()
-            return out.detach()
-
-        if self.cfg["optim"]["compile"]:
-            return torch.compile(grad_step, dynamic=False)
-        return grad_step
+        optim = self.cfg["optim"]
+        return make_grad_step(
+            self.loss,
+            compile=optim["compile"],
+            precision=optim["precision"],
+            cudagraphs=optim["cudagraphs"],
+            device=self.device,
+        )
 
     def _make_collector(self):
         cfg, col = self.cfg, self.cfg["collector"]
@@ -321,11 +320,15 @@ class Trainer:
         n_updates, self.utd_carry = int(self.utd_carry), self.utd_carry - int(self.utd_carry)
         delay = self.cfg["optim"]["policy_delay"]
         lambda_frozen = self.cfg["optim"]["lambda_frozen_updates"]
-        for _ in range(n_updates):
+        # A CUDA graph keeps its gradient buffers: zero them in place. It also checks the
+        # update once per batch (after its last update), so the GPU never waits on the host.
+        graphs = self.cfg["optim"]["cudagraphs"]
+        for i in range(n_updates):
             sample = self.replay.sample().to(self.device)
             out = self._grad_step(sample)
-            check_update(out, self.optimizers, frame=self.frames, update=self.updates,
-                         last_checkpoint=self.last_checkpoint)
+            if not graphs or i == n_updates - 1:
+                check_update(out, self.optimizers, frame=self.frames, update=self.updates,
+                             last_checkpoint=self.last_checkpoint)
             # Critics step every update; actor, α and λ every policy_delay-th (λ not at all
             # during the first lambda_frozen_updates); unused gradients are dropped.
             policy_step = (self.updates + 1) % delay == 0
@@ -334,7 +337,7 @@ class Trainer:
                     policy_step and not (name == "lambda" and self.updates < lambda_frozen)
                 ):
                     opt.step()
-                opt.zero_grad(set_to_none=True)
+                opt.zero_grad(set_to_none=not graphs)
             self.updater.step()
             self.updates += 1
         if n_updates:
