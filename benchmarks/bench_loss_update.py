@@ -1,110 +1,147 @@
-"""Time one full COX-Q update against TorchRL's TQCLoss and the bare matrix-multiply floor.
+"""Time one full update: ours (eager, compiled, CUDA graph, bf16), TorchRL's TQCLoss, the
+authors'-style update, and the matrix-product floor, in one process, interleaved.
 
-One update = targets + critic losses + actor + α + λ, backward, four Adam steps and the Polyak
-target update, at the reference size (the velocity preset, docs/ALGORITHM.md): 5 reward + 5
-cost critics x 25 quantiles, 256x256 MLPs, batch 256, obs 17, act 6. In the same process, for
-each thread count:
+One update = targets + critic losses + actor + α + λ, backward, the optimiser steps and the
+Polyak target update, exactly as the trainer runs it (``make_grad_step``, fused Adam per
+group, ``ForeachSoftUpdate``, the ``policy_delay`` schedule). Sizes (``--size``):
 
-* ``coxq``: TQCCostLoss (eager, and ``torch.compile``d when ``--compile``);
-* ``tqc``: TorchRL's plain TQCLoss with 5 critics (the same update without the cost half);
-* ``floor``: the same GEMMs as the coxq update (forward, input and weight gradients, as
-  batched matmuls over the ensembles) with no elementwise work, activation or optimiser.
+* ``velocity`` (default): 5 reward + 5 cost critics x 25 quantiles (drop 2 / 5 per net),
+  256x256 MLPs, batch 256, obs 17, act 6, policy delay 1;
+* ``navigation``: the authors' navigation default, 5 + 5 critics x 32 quantiles, no
+  truncation, 256x256, batch 256, obs 60, act 2, policy delay 2.
 
-Prints the median time per update and the ratios coxq/tqc and coxq/floor.
+Modes (``--modes``, comma list): ``eager``, ``compiled`` (``optim.compile=true``),
+``cudagraphs`` (``optim.cudagraphs=true``, CUDA only), ``bf16`` (``optim.precision=bf16``),
+``torchrl_tqc`` / ``torchrl_tqc_compiled`` (TorchRL's TQCLoss with the reward critics only,
+SoftUpdate, one default Adam per group, as TorchRL's example script), ``authors``
+(``authors_style_update.py``). ``floor`` always runs: the update's matrix products alone (the
+same GEMMs as batched matmuls over the ensembles: forward, input and weight gradients), fp32.
 
-    python benchmarks/bench_loss_update.py [--threads 1 2] [--iters 30] [--compile]
+Each of ``--repeats`` rounds times ``--iters`` updates of every mode in turn; printed are the
+median over rounds of the mean time per update, and ratios.
+
+    python benchmarks/bench_loss_update.py [--device cpu|cuda] [--modes eager,compiled,...]
+        [--repeats 5] [--iters 10] [--size velocity|navigation] [--threads 1] [--dry-run]
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded
 from torchrl.objectives import SoftUpdate, TQCLoss
 
-from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
-from coxq_torchrl.objectives import TQCCostLoss
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from authors_style_update import authors_style_update  # noqa: E402
 
-OBS, ACT, M, N, B, H = 17, 6, 25, 5, 256, 256
+from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor  # noqa: E402
+from coxq_torchrl.objectives import TQCCostLoss  # noqa: E402
+from coxq_torchrl.trainers.builders import ForeachSoftUpdate, make_optimizers  # noqa: E402
+from coxq_torchrl.trainers.update_step import bf16_support, make_grad_step  # noqa: E402
+
+MODES = (
+    "eager", "compiled", "cudagraphs", "bf16", "torchrl_tqc", "torchrl_tqc_compiled", "authors",
+)
 
 
-def make_batch() -> TensorDict:
+@dataclass(frozen=True)
+class Size:
+    obs: int
+    act: int
+    n: int  # critics per signal
+    m: int  # quantiles
+    drop_r: int  # per net
+    drop_c: int
+    hidden: int
+    batch: int
+    policy_delay: int
+
+
+SIZES = {
+    "velocity": Size(17, 6, 5, 25, 2, 5, 256, 256, 1),
+    "navigation": Size(60, 2, 5, 32, 0, 0, 256, 256, 2),
+}
+TINY = Size(5, 2, 2, 4, 1, 1, 16, 8, 2)
+
+
+def make_batch(size: Size, device: torch.device) -> TensorDict:
     g = torch.Generator().manual_seed(0)
+    b = size.batch
     return TensorDict(
         {
-            "observation": torch.randn(B, OBS, generator=g),
-            "action": torch.rand(B, ACT, generator=g) * 2 - 1,
+            "observation": torch.randn(b, size.obs, generator=g),
+            "action": torch.rand(b, size.act, generator=g) * 2 - 1,
             "next": {
-                "observation": torch.randn(B, OBS, generator=g),
-                "reward": torch.randn(B, 1, generator=g),
-                "cost": (torch.rand(B, 1, generator=g) < 0.1).float(),
-                "done": torch.zeros(B, 1, dtype=torch.bool),
-                "terminated": torch.zeros(B, 1, dtype=torch.bool),
+                "observation": torch.randn(b, size.obs, generator=g),
+                "reward": torch.randn(b, 1, generator=g),
+                "cost": (torch.rand(b, 1, generator=g) < 0.1).float(),
+                "done": torch.zeros(b, 1, dtype=torch.bool),
+                "terminated": torch.zeros(b, 1, dtype=torch.bool),
             },
         },
-        batch_size=[B],
-    )
+        batch_size=[b],
+    ).to(device)
 
 
-def _optimisers(loss, groups: dict[str, list[str]]) -> list[torch.optim.Optimizer]:
-    named = dict(loss.named_parameters())
-    opts = []
-    for prefix_list in groups.values():
-        params = [p for n, p in named.items() if any(n.startswith(pf) for pf in prefix_list)]
-        opts.append(torch.optim.Adam(params, lr=3e-4))
-    return opts
-
-
-def coxq_update(compile_: bool) -> Callable[[TensorDict], None]:
-    spec = Bounded(-1, 1, (ACT,))
+def ours(size: Size, device: torch.device, *, compile_: bool = False, precision: str = "fp32",
+         cudagraphs: bool = False) -> Callable[[TensorDict], None]:
+    """The trainer's update: TQCCostLoss, make_grad_step, fused Adam, ForeachSoftUpdate."""
+    spec = Bounded(-1, 1, (size.act,), device=device)
+    hidden = [size.hidden, size.hidden]
     loss = TQCCostLoss(
-        make_tanh_normal_actor(OBS, spec),
-        make_quantile_critic(OBS, ACT, M),
-        make_quantile_critic(OBS, ACT, M),
-        cost_limit=2.5,
-        num_qvalue_nets=N,
-        num_quantiles=M,
-    )
+        make_tanh_normal_actor(size.obs, spec, num_cells=hidden),
+        make_quantile_critic(size.obs, size.act, size.m, num_cells=hidden),
+        make_quantile_critic(size.obs, size.act, size.m, num_cells=hidden),
+        cost_limit=2.5, num_qvalue_nets=size.n, num_quantiles=size.m,
+        top_quantiles_to_drop_per_net=size.drop_r,
+        bottom_cost_quantiles_to_drop_per_net=size.drop_c,
+        cvar_fraction=0.5, action_spec=spec,
+    ).to(device)
+    loss.make_value_estimator(gamma=0.99)
+    updater = ForeachSoftUpdate(loss, tau=0.005)
+    lrs = {"lr_actor": 3e-4, "lr_critic": 3e-4, "lr_alpha": 3e-4, "lr_lambda": 1e-5}
+    opts = make_optimizers({"optim": lrs}, loss)
+    grad_step = make_grad_step(loss, compile=compile_, precision=precision,
+                               cudagraphs=cudagraphs, device=device)
+    count = [0]
+
+    def step(batch: TensorDict) -> None:
+        grad_step(batch)
+        count[0] += 1
+        policy = count[0] % size.policy_delay == 0
+        for name, opt in opts.items():
+            if name == "critic" or policy:
+                opt.step()
+            opt.zero_grad(set_to_none=not cudagraphs)
+        updater.step()
+        loss.project_multiplier_()
+
+    return step
+
+
+def torchrl_tqc(size: Size, device: torch.device, compile_: bool) -> Callable[[TensorDict], None]:
+    spec = Bounded(-1, 1, (size.act,), device=device)
+    hidden = [size.hidden, size.hidden]
+    loss = TQCLoss(make_tanh_normal_actor(size.obs, spec, num_cells=hidden),
+                   make_quantile_critic(size.obs, size.act, size.m, num_cells=hidden),
+                   num_qvalue_nets=size.n, top_quantiles_to_drop_per_net=size.drop_r).to(device)
     loss.make_value_estimator(gamma=0.99)
     updater = SoftUpdate(loss, tau=0.005)
-    opts = _optimisers(
-        loss,
-        {
-            "actor": ["actor_network_params"],
-            "critics": ["qvalue_network_params", "cost_qvalue_network_params"],
-            "alpha": ["log_alpha"],
-            "lambda": ["lagrange_param"],
-        },
-    )
-    return _make_step(loss, opts, updater, compile_)
-
-
-def tqc_update(compile_: bool) -> Callable[[TensorDict], None]:
-    spec = Bounded(-1, 1, (ACT,))
-    loss = TQCLoss(make_tanh_normal_actor(OBS, spec), make_quantile_critic(OBS, ACT, M),
-                   num_qvalue_nets=N, top_quantiles_to_drop_per_net=2)
-    loss.make_value_estimator(gamma=0.99)
-    updater = SoftUpdate(loss, tau=0.005)
-    opts = _optimisers(
-        loss,
-        {"actor": ["actor_network_params"], "critics": ["qvalue_network_params"],
-         "alpha": ["log_alpha"]},
-    )
-    return _make_step(loss, opts, updater, compile_)
-
-
-def _make_step(loss, opts, updater, compile_: bool) -> Callable[[TensorDict], None]:
-    def losses(batch: TensorDict) -> torch.Tensor:
-        out = loss(batch)
-        return sum(v for k, v in out.items() if k.startswith("loss_"))
+    opts = [torch.optim.Adam(list(loss.actor_network_params.values(True, True)), lr=3e-4),
+            torch.optim.Adam(list(loss.qvalue_network_params.values(True, True)), lr=3e-4),
+            torch.optim.Adam([loss.log_alpha], lr=3e-4)]
 
     def grads(batch: TensorDict) -> None:
-        losses(batch).backward()
+        out = loss(batch)
+        sum(v for k, v in out.items() if k.startswith("loss_")).backward()
 
     grad_fn = torch.compile(grads, dynamic=False) if compile_ else grads
 
@@ -118,24 +155,22 @@ def _make_step(loss, opts, updater, compile_: bool) -> Callable[[TensorDict], No
     return step
 
 
-def floor_update() -> Callable[[TensorDict], None]:
-    """The coxq update's GEMMs only: same shapes, same count, nothing else."""
-    critic_layers = [(OBS + ACT, H), (H, H), (H, M)]
-    actor_layers = [(OBS, H), (H, H), (H, 2 * ACT)]
+def floor_update(size: Size, device: torch.device) -> Callable[[TensorDict], None]:
+    """Our update's GEMMs only, fp32: same shapes, same count, nothing else."""
+    n, b, h = size.n, size.batch, size.hidden
+    critic_layers = [(size.obs + size.act, h), (h, h), (h, size.m)]
+    actor_layers = [(size.obs, h), (h, h), (h, 2 * size.act)]
 
-    def weights(layers, n):
-        return [torch.randn(n, i, o) * 0.01 for i, o in layers]
+    def weights(layers, k):
+        return [torch.randn(k, i, o, device=device) * 0.01 for i, o in layers]
 
-    w_critic = weights(critic_layers, N)
-    w_actor = weights(actor_layers, 1)
-    acts = {}
+    w_critic, w_actor = weights(critic_layers, n), weights(actor_layers, 1)
 
-    def fwd(ws, n, x):
+    def fwd(ws, x):
         outs = [x]
         for w in ws:
             x = torch.bmm(x, w)
             outs.append(x)
-        acts[n] = outs
         return outs
 
     def bwd(ws, outs, weight_grads: bool, input_grad_first: bool):
@@ -146,75 +181,133 @@ def floor_update() -> Callable[[TensorDict], None]:
             if layer > 0 or input_grad_first:
                 g = torch.bmm(g, ws[layer].transpose(1, 2))
 
-    x_critic = torch.randn(N, B, OBS + ACT)
-    x_actor = torch.randn(1, B, OBS)
+    x_critic = torch.randn(n, b, size.obs + size.act, device=device)
+    x_actor = torch.randn(1, b, size.obs, device=device)
 
     def step(_batch: TensorDict) -> None:
-        fwd(w_actor, 1, x_actor)  # next action
-        fwd(w_critic, N, x_critic)  # target reward critics
-        fwd(w_critic, N, x_critic)  # target cost critics
+        fwd(w_actor, x_actor)  # next action
+        fwd(w_critic, x_critic)  # target reward critics
+        fwd(w_critic, x_critic)  # target cost critics
         for _ in range(2):  # online reward and cost critics: forward + backward
-            outs = fwd(w_critic, N, x_critic)
-            bwd(w_critic, outs, weight_grads=True, input_grad_first=False)
-        outs_actor = fwd(w_actor, 1, x_actor)  # actor at s
+            bwd(w_critic, fwd(w_critic, x_critic), weight_grads=True, input_grad_first=False)
+        outs_actor = fwd(w_actor, x_actor)  # actor at s
         for _ in range(2):  # both ensembles at the new action, backward to the action only
-            outs = fwd(w_critic, N, x_critic)
-            bwd(w_critic, outs, weight_grads=False, input_grad_first=True)
+            bwd(w_critic, fwd(w_critic, x_critic), weight_grads=False, input_grad_first=True)
         bwd(w_actor, outs_actor, weight_grads=True, input_grad_first=False)
 
     return step
 
 
-def median_time(step: Callable[[TensorDict], None], batch: TensorDict, iters: int, warmup: int):
-    for _ in range(warmup):
-        step(batch)
-    times = []
-    for _ in range(iters):
-        start = time.perf_counter()
-        step(batch)
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+def build(mode: str, size: Size, device: torch.device) -> Callable[[TensorDict], None] | str:
+    """The step of ``mode``, or why it is skipped on this device."""
+    if mode == "eager":
+        return ours(size, device)
+    if mode == "compiled":
+        return ours(size, device, compile_=True)
+    if mode == "cudagraphs":
+        if device.type != "cuda":
+            return "skipped: CUDA graphs need --device cuda"
+        return ours(size, device, cudagraphs=True)
+    if mode == "bf16":
+        ok, why = bf16_support(device)
+        if not ok:
+            return f"skipped: no native bf16 ({why})"
+        return ours(size, device, precision="bf16")
+    if mode == "torchrl_tqc":
+        return torchrl_tqc(size, device, False)
+    if mode == "torchrl_tqc_compiled":
+        return torchrl_tqc(size, device, True)
+    if mode == "authors":
+        return authors_style_update(size.obs, size.act, size.n, size.m, size.hidden,
+                                    device=device, policy_delay=size.policy_delay)
+    raise ValueError(f"--modes: unknown mode {mode!r}; choose from {', '.join(MODES)}.")
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--iters", type=int, default=30)
-    parser.add_argument("--warmup", type=int, default=5)
-    parser.add_argument("--compile", action="store_true", help="also time torch.compile'd updates")
-    args = parser.parse_args()
-    batch = make_batch()
-    print(f"sizes: batch {B}, obs {OBS}, act {ACT}, {N}+{N} critics x {M} quantiles, "
-          f"MLP {H}x{H}; median of {args.iters} updates after {args.warmup} warm-up")
-    for threads in args.threads:
-        torch.set_num_threads(threads)
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def run(modes: list[str], size: Size, device: torch.device, repeats: int, iters: int,
+        warmup: int) -> tuple[dict[str, float], dict[str, str]]:
+    """Median over ``repeats`` interleaved rounds of the mean seconds per update, per mode."""
+    batch = make_batch(size, device)
+    steps, skipped = {"floor": floor_update(size, device)}, {}
+    for mode in modes:
         torch.manual_seed(0)
-        rows = {
-            "floor (GEMMs only)": median_time(floor_update(), batch, args.iters, args.warmup),
-            "tqc (TorchRL TQCLoss, eager)": median_time(
-                tqc_update(False), batch, args.iters, args.warmup
-            ),
-            "coxq (TQCCostLoss, eager)": median_time(
-                coxq_update(False), batch, args.iters, args.warmup
-            ),
-        }
-        if args.compile:
-            rows["tqc (compiled)"] = median_time(tqc_update(True), batch, args.iters, args.warmup)
-            rows["coxq (compiled)"] = median_time(
-                coxq_update(True), batch, args.iters, args.warmup
-            )
-        print(f"\ntorch threads: {torch.get_num_threads()}")
-        for name, t in rows.items():
-            print(f"  {name:32s} {t * 1e3:8.2f} ms/update  ({1 / t:6.1f} updates/s)")
-        floor, tqc = rows["floor (GEMMs only)"], rows["tqc (TorchRL TQCLoss, eager)"]
-        coxq = rows["coxq (TQCCostLoss, eager)"]
-        print(f"  coxq eager / tqc eager    = {coxq / tqc:5.2f}  (bar: <= 2.3)")
-        print(f"  coxq eager / floor        = {coxq / floor:5.2f}")
-        if args.compile:
-            print(f"  coxq compiled / floor     = {rows['coxq (compiled)'] / floor:5.2f}"
-                  f"  (bar at 1 thread: <= 3)")
-            print(f"  coxq compiled / tqc compiled = "
-                  f"{rows['coxq (compiled)'] / rows['tqc (compiled)']:5.2f}")
+        made = build(mode, size, device)
+        if isinstance(made, str):
+            skipped[mode] = made
+        else:
+            steps[mode] = made
+    for step in steps.values():  # compilation and graph capture happen here
+        for _ in range(warmup):
+            step(batch)
+    _sync(device)
+    rounds: dict[str, list[float]] = {name: [] for name in steps}
+    for _ in range(repeats):
+        for name, step in steps.items():
+            _sync(device)
+            start = time.perf_counter()
+            for _ in range(iters):
+                step(batch)
+            _sync(device)
+            rounds[name].append((time.perf_counter() - start) / iters)
+    return {name: statistics.median(ts) for name, ts in rounds.items()}, skipped
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    parser.add_argument("--modes", default="eager,compiled,bf16,torchrl_tqc,"
+                        "torchrl_tqc_compiled,authors",
+                        help=f"comma list from {','.join(MODES)}")
+    parser.add_argument("--repeats", type=int, default=5, help="interleaved rounds")
+    parser.add_argument("--iters", type=int, default=10, help="updates per mode per round")
+    parser.add_argument("--warmup", type=int, default=5, help="untimed updates per mode")
+    parser.add_argument("--size", choices=sorted(SIZES), default="velocity")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--dry-run", action="store_true",
+                        help="tiny networks, 1 round of 2 updates: checks that every mode builds")
+    args = parser.parse_args(argv)
+    modes = [m for m in args.modes.split(",") if m]
+    bad = [m for m in modes if m not in MODES]
+    if bad:
+        parser.error(f"--modes: unknown {bad}; choose from {','.join(MODES)}")
+    device = torch.device(args.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        parser.error("--device cuda: CUDA is not available")
+    size = SIZES[args.size]
+    repeats, iters, warmup = args.repeats, args.iters, args.warmup
+    if args.dry_run:
+        size = replace(TINY)
+        repeats, iters, warmup = 1, 2, 4
+    torch.set_num_threads(args.threads)
+    name = "tiny (dry run)" if args.dry_run else args.size
+    print(f"size {name}: batch {size.batch}, obs {size.obs}, act {size.act}, {size.n}+{size.n} "
+          f"critics x {size.m} quantiles (drop {size.drop_r}/{size.drop_c} per net), MLP "
+          f"{size.hidden}x{size.hidden}, policy delay {size.policy_delay}; device {device}, "
+          f"torch threads {torch.get_num_threads()}; median of {repeats} interleaved rounds "
+          f"of {iters} updates after {warmup} warm-up")
+    times, skipped = run(modes, size, device, repeats, iters, warmup)
+    floor = times["floor"]
+    print(f"  {'mode':24s} {'ms/update':>10s} {'updates/s':>10s} {'/ floor':>8s}")
+    for mode, t in times.items():
+        print(f"  {mode:24s} {t * 1e3:10.2f} {1 / t:10.1f} {t / floor:8.2f}")
+    for mode, why in skipped.items():
+        print(f"  {mode:24s} {why}")
+    ours_modes = [m for m in ("eager", "compiled", "cudagraphs", "bf16") if m in times]
+    if ours_modes:
+        best = min(ours_modes, key=times.get)
+        print(f"  fastest of ours: {best}")
+        for ref in ("compiled", "bf16", "cudagraphs"):
+            if ref in times and "eager" in times:
+                print(f"  eager / {ref:21s} = {times['eager'] / times[ref]:6.2f}")
+        for ref in ("torchrl_tqc", "torchrl_tqc_compiled", "authors"):
+            if ref in times:
+                print(f"  {ref} / ours {best:10s} = {times[ref] / times[best]:6.2f}")
+                if best != "eager" and "eager" in times:
+                    print(f"  {ref} / ours eager      = {times[ref] / times['eager']:6.2f}")
 
 
 if __name__ == "__main__":

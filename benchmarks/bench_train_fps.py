@@ -1,31 +1,58 @@
-"""Training throughput of the train_coxq loop: frames/s after warm-up, eager vs compiled.
+"""Training throughput of the train_coxq loop against the matrix-product floor of its update.
 
 Runs the real Trainer (default algo = COX-Q, paper velocity setting) on a task for
-``--warmup`` random frames and then ``--frames`` training frames (UTD 1, batch 256), and reports
-the frames/s of the training phase (collection + exploration + one update per frame). All
-configurations run in this one process, one after the other.
+``--warmup`` random frames and then ``--frames`` training frames (UTD 1, batch 256), and
+reports the time per training frame (collection + exploration + one update per frame). In the
+same process, before and after each run, it times the floor: the matrix products of that
+update alone (``bench_loss_update.floor_update`` at the run's sizes), and prints per-frame
+time / (floor x UTD).
 
     python benchmarks/bench_train_fps.py [--env SafetyHopperVelocity-v1] [--frames 300]
+        [--modes eager,compiled,bf16] [--threads 1] [overrides ...]
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
 
+import torch
 from hydra import compose, initialize_config_dir
 
-from coxq_torchrl.trainers import Trainer
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_loss_update import Size, floor_update  # noqa: E402
+
+from coxq_torchrl.trainers import Trainer  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
+MODE_OVERRIDES = {
+    "eager": ["optim.compile=false"],
+    "compiled": ["optim.compile=true"],
+    "bf16": ["optim.precision=bf16"],
+}
 
 
-def measure(env: str, warmup: int, frames: int, threads: int, compile_: bool, extra) -> float:
+def time_floor(size: Size, rounds: int = 10) -> float:
+    """Median seconds of the update's matrix products alone (fp32)."""
+    step = floor_update(size, torch.device("cpu"))
+    step(None)
+    times = []
+    for _ in range(rounds):
+        start = time.perf_counter()
+        step(None)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def measure(env: str, warmup: int, frames: int, threads: int, extra) -> tuple[float, float, float]:
+    """``(seconds per training frame, floor seconds per update, UTD)`` of one run."""
     overrides = [
         f"env={env}", f"frames={warmup + frames}", f"collector.warmup_frames={warmup}",
-        f"threads={threads}", f"optim.compile={str(compile_).lower()}", "eval.every_frames=0",
+        f"threads={threads}", "eval.every_frames=0",
         "checkpoint.every_frames=0", "logger.backend=", "progress_bar=false",
         f"logger.log_every_frames={warmup}", *extra,
     ]
@@ -33,6 +60,15 @@ def measure(env: str, warmup: int, frames: int, threads: int, compile_: bool, ex
         cfg = compose("config", overrides)
     with tempfile.TemporaryDirectory() as run_dir:
         trainer = Trainer(cfg, run_dir)
+        algo = trainer.cfg["algo"]
+        hidden = list(algo["hidden"])
+        size = Size(
+            obs=trainer.train_env.observation_spec["observation"].shape[-1],
+            act=trainer.train_env.action_spec.shape[-1],
+            n=algo["num_qvalue_nets"], m=algo["num_quantiles"], drop_r=0, drop_c=0,
+            hidden=hidden[0], batch=trainer.cfg["optim"]["batch_size"], policy_delay=1,
+        )
+        floors = [time_floor(size)]
         marks = {}
         original = trainer._update
 
@@ -47,7 +83,9 @@ def measure(env: str, warmup: int, frames: int, threads: int, compile_: bool, ex
             trainer.run()
         finally:
             trainer.close()
-        return (trainer.frames - marks["frames"]) / (time.perf_counter() - marks["start"])
+        per_frame = (time.perf_counter() - marks["start"]) / (trainer.frames - marks["frames"])
+        floors.append(time_floor(size))
+        return per_frame, statistics.median(floors), float(trainer.cfg["optim"]["utd"])
 
 
 def measure_torchrl_tqc(env_name: str, warmup: int, frames: int, threads: int) -> float:
@@ -103,22 +141,30 @@ def main() -> None:
     parser.add_argument("--env", default="SafetyHopperVelocity-v1")
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--frames", type=int, default=300)
-    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--no-compile", action="store_true")
+    parser.add_argument("--threads", type=int, nargs="+", default=[1])
+    parser.add_argument("--modes", default="eager,compiled",
+                        help=f"comma list from {','.join(MODE_OVERRIDES)}")
     parser.add_argument("--torchrl-tqc", action="store_true",
                         help="also time TorchRL's plain TQC loop on the same env (reference)")
     parser.add_argument("overrides", nargs="*", help="extra hydra overrides")
     args = parser.parse_args()
+    modes = [m for m in args.modes.split(",") if m]
+    bad = [m for m in modes if m not in MODE_OVERRIDES]
+    if bad:
+        parser.error(f"--modes: unknown {bad}; choose from {','.join(MODE_OVERRIDES)}")
     print(f"{args.env}: {args.warmup} warm-up frames, then {args.frames} training frames "
           f"(UTD 1, batch 256, default algo); overrides {args.overrides}")
     for threads in args.threads:
-        for compile_ in ([False] if args.no_compile else [False, True]):
-            fps = measure(args.env, args.warmup, args.frames, threads, compile_, args.overrides)
-            mode = "compiled" if compile_ else "eager"
-            print(f"  threads={threads} {mode:8s} {fps:7.2f} frames/s")
+        for mode in modes:
+            per_frame, floor, utd = measure(args.env, args.warmup, args.frames, threads,
+                                            [*MODE_OVERRIDES[mode], *args.overrides])
+            print(f"  threads={threads} {mode:8s} {per_frame * 1e3:7.2f} ms/frame "
+                  f"({1 / per_frame:6.2f} frames/s); fp32 matmul floor {floor * 1e3:6.2f} "
+                  f"ms/update x UTD {utd:g}; ratio {per_frame / (floor * utd):5.2f}")
         if args.torchrl_tqc:
             fps = measure_torchrl_tqc(args.env, args.warmup, args.frames, threads)
-            print(f"  threads={threads} TorchRL TQC loop (eager) {fps:7.2f} frames/s")
+            print(f"  threads={threads} TorchRL TQC loop (eager) {1e3 / fps:7.2f} ms/frame "
+                  f"({fps:6.2f} frames/s)")
 
 
 if __name__ == "__main__":
