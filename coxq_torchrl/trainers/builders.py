@@ -120,7 +120,8 @@ class ForeachSoftUpdate(SoftUpdate):
     """TorchRL's ``SoftUpdate`` (``θ' ← θ' + τ(θ − θ')``) as one ``torch._foreach_lerp_`` call.
 
     Same values as :class:`~torchrl.objectives.SoftUpdate`, which lerps one TensorDict leaf at
-    a time; one fused call over every target leaf halves the target update's time.
+    a time; one fused call over every target leaf takes about 70 % of its time (one thread,
+    10 critics of 256x256).
 
     Examples:
         >>> import torch
@@ -230,9 +231,9 @@ def make_optimizers(cfg: dict[str, Any], loss) -> dict[str, torch.optim.Optimize
     """One Adam per parameter group: actor, critics (reward + cost), α, λ.
 
     Fused Adam (one kernel over all tensors of a group): the same update as the default
-    per-tensor loop at a third of its time. Four fused optimisers cost the same as one over
-    four named groups, and separate ones keep the per-group schedule (``policy_delay``,
-    ``lambda_frozen_updates``) and the checkpoint layout simple.
+    per-tensor loop (the CPU default) at about 40 % of its time. Four fused optimisers cost
+    the same as one over four named groups, and separate ones keep the per-group schedule
+    (``policy_delay``, ``lambda_frozen_updates``) and the checkpoint layout simple.
     """
     optim = cfg["optim"]
     groups = {
