@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
@@ -60,6 +61,7 @@ def make_replay_buffer(
     keys: Sequence[NestedKey],
     memmap_dir: str | Path | None = None,
     env: EnvBase | None = None,
+    device: torch.device | str = "cpu",
 ) -> TensorDictReplayBuffer:
     """A uniform ``TensorDictReplayBuffer`` of ``size`` transitions holding only ``keys``.
 
@@ -81,6 +83,8 @@ def make_replay_buffer(
         memmap_dir: keep the storage in memory-mapped files in this directory
             (``LazyMemmapStorage``); ``None``: in memory (``LazyTensorStorage``).
         env: the training env, to follow its observation normalisation (``None``: none).
+        device: where an in-memory storage lives; on a GPU, sampling then needs no
+            host-to-device copy (memory-mapped storage stays on the CPU).
 
     Raises:
         ValueError: ``size``, ``batch_size`` or ``keys`` out of range.
@@ -102,7 +106,7 @@ def make_replay_buffer(
     if not keys:
         raise ValueError("keys must name at least one entry (pass loss.in_keys), got [].")
     storage = (
-        LazyTensorStorage(size)
+        LazyTensorStorage(size, device=torch.device(device))
         if memmap_dir is None
         else LazyMemmapStorage(size, scratch_dir=Path(memmap_dir))
     )
