@@ -166,3 +166,13 @@ def test_resume_from_code_of_a_checkpoint_saved_before_newer_keys(tmp_path):
         assert trainer.frames == 60 and trainer.cfg["optim"]["precision"] == "fp32"
     finally:
         trainer.close()
+
+
+def test_how_the_update_runs_may_change_on_resume():
+    saved = {"optim": {"compile": False, "precision": "fp32", "cudagraphs": False, "lr_actor": 1},
+             "checkpoint": {"resume": None}}
+    requested = {"optim": {"compile": True, "precision": "bf16", "cudagraphs": False,
+                           "lr_actor": 1}, "checkpoint": {"resume": "r"}}
+    out = resume_config(saved, requested, ["optim.compile=true", "optim.precision=bf16"])
+    assert out["optim"] == {"compile": True, "precision": "bf16", "cudagraphs": False,
+                            "lr_actor": 1}

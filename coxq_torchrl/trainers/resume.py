@@ -2,7 +2,8 @@
 
 ``python train_coxq.py checkpoint.resume=<run dir>`` continues that run as it was configured;
 the command line may change only keys that cannot break the run's continuity (how long it
-runs, how often it logs, evaluates and checkpoints, threads and device). Any other key given
+runs, how often it logs, evaluates and checkpoints, threads, device and how the update is
+executed: compiled, bf16 or as a CUDA graph). Any other key given
 with a value other than the saved one is an error that lists every differing key.
 """
 
@@ -21,6 +22,9 @@ SAFE_ON_RESUME = (
     "frames",
     "threads",
     "device",
+    "optim.compile",  # how the same update is executed, not what it computes
+    "optim.precision",
+    "optim.cudagraphs",
     "progress_bar",
     "logger.log_every_frames",
     "logger.project",
