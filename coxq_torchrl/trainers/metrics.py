@@ -37,7 +37,8 @@ METRICS: dict[str, tuple[str, str]] = {
     "constraint/lambda": ("log", "Lagrange multiplier λ after the last update"),
     "constraint/q_cost_cvar": (
         "log", "mean Q_c^CVaR(s, a) over the last update's batch (buffer actions)"),
-    "constraint/cost_limit_q": ("log", "d = (D / T) / (1 − γ), the limit on the Q scale"),
+    "constraint/cost_limit_q": (
+        "log", "d, the limit on the Q scale: algo.cost_limit_q when set, else (D / T) / (1 − γ)"),
     "constraint/penalty_weight": (
         "log", "mean actor penalty weight max(0, λ + c (Q_c^CVaR(s, a) − d)) in the last update"),
     "cox/delta": ("log", "exploration radius δ after the last collected step"),
