@@ -30,6 +30,9 @@ def cfg(*overrides):
      r"task registry\)"),
     (["env=ToyHazard-v0", "env.horizon=50", "+env.kwargs.horizon=20"],
      r"env.horizon=50 but ToyHazard-v0 truncates its episodes at 20 steps \(env.kwargs.horizon\)"),
+    (["env=ToyHazard-v0", "optim.cudagraphs=true"],
+     r"optim.cudagraphs=true needs device=cuda: CUDA graphs capture GPU kernels; got "
+     r"device='cpu'"),
 ])
 def test_configs_that_train_nothing_are_rejected_before_building(overrides, message,
                                                                  monkeypatch, tmp_path):

@@ -215,6 +215,7 @@ def _component_checks(cfg: Mapping[str, Any]) -> None:
     from coxq_torchrl.objectives.multiplier import LagrangeMultiplier
     from coxq_torchrl.objectives.pid_lagrangian import PIDLagrangian
     from coxq_torchrl.trainers.builders import cost_limit_q
+    from coxq_torchrl.trainers.update_step import check_update_options
     from coxq_torchrl.transforms import CostRecentBudget
 
     algo = cfg["algo"]
@@ -227,6 +228,9 @@ def _component_checks(cfg: Mapping[str, Any]) -> None:
         _component("algo.", lambda: LagrangeMultiplier(
             algo["lambda_init"], parametrisation=algo["multiplier"],
             lambda_max=algo["lambda_max"], log_lambda_min=algo["log_lambda_min"]))
+    optim = cfg["optim"]
+    _component("", lambda: check_update_options(  # its messages name optim.* already
+        optim["precision"], optim["cudagraphs"], cfg["device"]))
     budget = {k: v for k, v in algo["exploration"]["budget"].items() if k != "enabled"}
     _component("algo.exploration.budget.", lambda: CostRecentBudget(
         cost_limit=cost_limit_q(cfg), gamma=cfg["env"]["gamma"], **budget))
