@@ -4,15 +4,14 @@ SIGKILL) and a slow learning test of both baselines on the toy CMDP."""
 
 import math
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from sigkill_resume import assert_resume_after_sigkill_matches
 from tensordict import TensorDict
 from torch import nn
 from torchrl.modules import ValueOperator
@@ -293,50 +292,13 @@ def test_script_smoke_on_mujoco(tmp_path):
     assert "finished 64 frames" in proc.stdout + proc.stderr
 
 
-def _scalars(run_dir):
-    """metrics.csv's rows per metric (a resume cuts it back to the checkpoint's frame)."""
-    out = {}
-    for line in Path(run_dir, "metrics.csv").read_text().splitlines()[1:]:
-        name = line.split(",")[1]
-        if not name.startswith("time/"):  # wall-clock timings differ between runs
-            out.setdefault(name, []).append(line)
-    return out
-
-
 def test_resume_after_sigkill_matches_an_uninterrupted_run(tmp_path):
     # Rollouts of 30 steps per env end mid-episode (toy episodes last up to 50 steps), so the
     # resumed run must continue the interrupted episodes from the saved env state.
     args = [*TINY, "frames=1200", "collector.frames_per_batch=60", "optim.batch_size=30",
             "checkpoint.every_frames=360", "eval.every_frames=360", "logger.log_every_frames=60",
             "logger.backend=csv"]
-    full = tmp_path / "full"
-    proc = _run_script([*args, f"hydra.run.dir={full}"], cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-
-    killed = tmp_path / "killed"
-    child = subprocess.Popen(
-        [sys.executable, str(SCRIPT), *args, f"hydra.run.dir={killed}"],
-        cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )
-    pointer = killed / "checkpoints" / "latest"
-    deadline = time.monotonic() + 240
-    while not pointer.exists() and child.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    child.send_signal(signal.SIGKILL)
-    child.wait(timeout=30)
-    assert pointer.exists(), "the run ended before writing a checkpoint"
-    checkpoint_frames = int(pointer.read_text().strip().split("_")[1])
-    assert checkpoint_frames < 1200, "the kill must interrupt the run"
-
-    proc = _run_script(
-        [*args, f"checkpoint.resume={killed}", f"hydra.run.dir={tmp_path / 'resume_call'}"],
-        cwd=tmp_path,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    expected, got = _scalars(full), _scalars(killed)
-    assert expected.keys() == got.keys()
-    for name in expected:
-        assert got[name] == expected[name], f"{name} differs after resuming at {checkpoint_frames}"
+    assert_resume_after_sigkill_matches(args, tmp_path, _run_script, frames=1200, wait_s=240)
 
 
 def test_resume_rejects_another_rollout_length(tmp_path):

@@ -3,14 +3,13 @@ table, determinism, and exact resume after SIGKILL."""
 
 import math
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
+from sigkill_resume import assert_resume_after_sigkill_matches
 
 from coxq_torchrl.trainers import METRICS, ConfigError, Trainer, builders, metrics_table_markdown
 from coxq_torchrl.trainers.config import schema_for, validate_config
@@ -304,48 +303,11 @@ def test_same_seed_same_losses_for_200_updates(tmp_path):
 # ---------------------------------------------------------------------------- resume
 
 
-def _scalars(run_dir):
-    """metrics.csv's rows per metric (a resume cuts it back to the checkpoint's frame)."""
-    out = {}
-    for line in Path(run_dir, "metrics.csv").read_text().splitlines()[1:]:
-        name = line.split(",")[1]
-        if not name.startswith("time/"):  # wall-clock timings differ between runs
-            out.setdefault(name, []).append(line)
-    return out
-
-
 def test_resume_after_sigkill_matches_an_uninterrupted_run(tmp_path):
     args = [*TINY, "algo.num_qvalue_nets=2", "frames=1200", "collector.warmup_frames=100",
             "checkpoint.every_frames=300", "eval.every_frames=300", "logger.log_every_frames=50",
             "logger.backend=csv"]
-    full = tmp_path / "full"
-    proc = _run_script([*args, f"hydra.run.dir={full}"], cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-
-    killed = tmp_path / "killed"
-    child = subprocess.Popen(
-        [sys.executable, str(SCRIPT), *args, f"hydra.run.dir={killed}"],
-        cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )
-    pointer = killed / "checkpoints" / "latest"
-    deadline = time.monotonic() + 180
-    while not pointer.exists() and child.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    child.send_signal(signal.SIGKILL)
-    child.wait(timeout=30)
-    assert pointer.exists(), "the run ended before writing a checkpoint"
-    checkpoint_frames = int(pointer.read_text().strip().split("_")[1])
-    assert checkpoint_frames < 1200, "the kill must interrupt the run"
-
-    proc = _run_script(
-        [*args, f"checkpoint.resume={killed}", f"hydra.run.dir={tmp_path / 'resume_call'}"],
-        cwd=tmp_path,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    expected, got = _scalars(full), _scalars(killed)
-    assert expected.keys() == got.keys()
-    for name in expected:
-        assert got[name] == expected[name], f"{name} differs after resuming at {checkpoint_frames}"
+    assert_resume_after_sigkill_matches(args, tmp_path, _run_script, frames=1200, wait_s=180)
 
 
 def test_resume_rejects_a_different_algo(tmp_path):
