@@ -83,9 +83,19 @@ class EnsembleVJP:
             tensors = [(params.get(w), params.get(b)) for w, b in self.layers]
             flat = [t for pair in tensors for t in pair]
             views = [(w, w.mT, b.unsqueeze(-2)) for w, b in tensors]
-            cached = (params, flat, [t.data_ptr() for t in flat], views)
+            # The first layer's action columns (the backward's last product), per column slice.
+            cached = (params, flat, [t.data_ptr() for t in flat], views, {})
             self._cached = cached
         return cached[3]
+
+    def _action_columns(self, cols: slice) -> Tensor:
+        """``W_1[..., cols]`` of the parameters :meth:`_parameters` read last (a view)."""
+        by_cols = self._cached[4]
+        key = (cols.start, cols.stop)
+        view = by_cols.get(key)
+        if view is None:
+            view = by_cols[key] = self._cached[3][0][0][..., cols]
+        return view
 
     def __getstate__(self) -> dict:
         # Collector workers rebuild the cache from their own copy of the parameters.
@@ -114,35 +124,48 @@ class EnsembleVJP:
             return None
         return cls(plan.in_keys, action_key, layers)
 
-    def forward(
-        self, tensordict: TensorDictBase, action: Tensor, params: TensorDictBase
-    ) -> tuple[Tensor, tuple]:
-        """Quantiles ``(N, *B, M)`` at ``action`` and what :meth:`backward` needs.
+    def inputs(self, tensordict: TensorDictBase, action: Tensor) -> tuple[Tensor, slice]:
+        """The critics' concatenated input at ``action``, ``(*B, F)``, and its action columns.
 
-        ``tensordict`` holds the non-action inputs; ``action`` has shape ``(*B, A)``. It runs
-        under ``torch.no_grad()``: no graph is built, to the parameters or to ``action``.
+        Ensembles with the same input keys can share it (:meth:`forward` takes it as ``x``).
         """
         inputs = [
             action if i == self.action_index else tensordict.get(k)
             for i, k in enumerate(self.in_keys)
         ]
-        x = torch.cat(inputs, dim=-1)
-        batch = x.shape[:-1]
-        x = x.reshape(1, -1, x.shape[-1])
         start = sum(t.shape[-1] for t in inputs[: self.action_index])
-        act_cols = slice(start, start + action.shape[-1])
-        weights, hidden = [], []
+        return torch.cat(inputs, dim=-1), slice(start, start + action.shape[-1])
+
+    def forward(
+        self,
+        tensordict: TensorDictBase | None,
+        action: Tensor | None,
+        params: TensorDictBase,
+        *,
+        x: tuple[Tensor, slice] | None = None,
+    ) -> tuple[Tensor, tuple]:
+        """Quantiles ``(N, *B, M)`` at ``action`` and what :meth:`backward` needs.
+
+        ``tensordict`` holds the non-action inputs; ``action`` has shape ``(*B, A)``; or ``x``
+        is their :meth:`inputs` (then both may be ``None``). It runs under
+        ``torch.no_grad()``: no graph is built, to the parameters or to ``action``.
+        """
+        inputs, act_cols = self.inputs(tensordict, action) if x is None else x
+        batch = inputs.shape[:-1]
+        h = inputs.reshape(1, -1, inputs.shape[-1])
         layers = self._parameters(params)
-        last = len(layers) - 1
+        hidden = []
         with torch.no_grad():  # no graph to the parameters
-            for k, (weight, weight_t, bias) in enumerate(layers):
-                x = torch.baddbmm(bias, x.expand(weight.shape[0], -1, -1), weight_t)
-                weights.append(weight)
-                if k < last:
-                    x = torch.relu(x)
-                    hidden.append(x)
-        q = x.reshape(x.shape[0], *batch, x.shape[-1])
-        return q, (weights, hidden, batch, act_cols)
+            weight, weight_t, bias = layers[0]
+            h = torch.baddbmm(bias, h.expand(weight.shape[0], -1, -1), weight_t)
+            for _, weight_t, bias in layers[1:]:
+                # In place: the backward reads ReLU's output, never its input.
+                h = torch.relu_(h)
+                hidden.append(h)
+                h = torch.baddbmm(bias, h, weight_t)
+        weights = [w for w, _, _ in layers[1:]]
+        q = h if len(batch) == 1 else h.reshape(h.shape[0], *batch, h.shape[-1])
+        return q, (weights, hidden, batch, self._action_columns(act_cols))
 
     @staticmethod
     def backward(cache: tuple, cotangent: Tensor) -> Tensor:
@@ -151,24 +174,21 @@ class EnsembleVJP:
         ``cotangent`` has shape ``(N, C, *B, M)``: ``C`` cotangents of the ``(N, *B, M)``
         quantiles of :meth:`forward` (e.g. the gradients of several bounds w.r.t. them).
         """
-        weights, hidden, batch, act_cols = cache
-        with torch.no_grad():
-            return EnsembleVJP._backward(weights, hidden, batch, act_cols, cotangent)
-
-    @staticmethod
-    def _backward(weights, hidden, batch, act_cols, cotangent: Tensor) -> Tensor:
+        weights, hidden, batch, w_act = cache
         n, c = cotangent.shape[:2]
         rows = cotangent[0, 0].numel() // cotangent.shape[-1]
-        # (N, C·B, ·) rows, so that every product is one bmm over the stacked weights.
-        g = cotangent.reshape(n, c * rows, cotangent.shape[-1])
-        for k in range(len(weights) - 1, 0, -1):
-            g = torch.bmm(g, weights[k])  # N, C·B, H_{k-1}
-            # ReLU's backward at its output, as autograd runs it: g where h > 0, else 0.
-            h = hidden[k - 1]  # N, B, H
-            if c == 1:
-                g = torch.ops.aten.threshold_backward(g, h, 0)
-            else:
-                g = torch.ops.aten.threshold_backward(g.view(n, c, rows, -1), h.unsqueeze(1), 0)
-                g = g.view(n, c * rows, -1)
-        g = torch.bmm(g, weights[0][..., act_cols])  # N, C·B, A
-        return g.sum(0).reshape(c, *batch, g.shape[-1])
+        with torch.no_grad():
+            # (N, C·B, ·) rows, so that every product is one bmm over the stacked weights.
+            g = cotangent.reshape(n, c * rows, cotangent.shape[-1])
+            for k in range(len(weights) - 1, -1, -1):
+                g = torch.bmm(g, weights[k])  # N, C·B, H_k
+                # ReLU's backward at its output, as autograd runs it: g where h > 0, else 0.
+                h = hidden[k]  # N, B, H_k
+                if c == 1 or rows == 1:  # (N, C, H) against (N, 1, H): broadcasts
+                    g = torch.ops.aten.threshold_backward(g, h, 0)
+                else:
+                    g = torch.ops.aten.threshold_backward(
+                        g.view(n, c, rows, -1), h.unsqueeze(1), 0
+                    ).view(n, c * rows, -1)
+            g = torch.bmm(g, w_act)  # N, C·B, A
+            return g.sum(0).reshape(c, *batch, g.shape[-1])

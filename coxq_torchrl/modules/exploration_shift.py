@@ -10,7 +10,7 @@ through ``critic_quantiles``; both give the same gradients to rounding.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 from tensordict import TensorDictBase
@@ -19,17 +19,12 @@ from torch import Tensor
 
 from coxq_torchrl.modules.critic_source import ExplorationCritics
 from coxq_torchrl.modules.ensemble_vjp import EnsembleVJP
-from coxq_torchrl.modules.geometry import (
-    _adaptive_step_and_norm,
-    policy_mgda,
-    shift_loc,
-    sigma_norm,
-)
+from coxq_torchrl.modules.geometry import project_to_cone
 from coxq_torchrl.modules.squash import TanhSquash
 from coxq_torchrl.objectives.bounds import (
+    _cost_lower_bound_grad,
     cost_cvar,
     cost_lower_bound,
-    cost_lower_bound_grad,
     cost_mean,
     cost_mean_grad,
     cost_tail_mean,
@@ -78,20 +73,26 @@ class ExplorationShift:
         with torch.no_grad():
             var = scale**2
             direction, eta, violated, mgda, norm = self._direction_and_step(tensordict, loc, var)
-            shifted = shift_loc(loc, direction, var, eta)
+            eta_1 = eta.unsqueeze(-1)
             diagnostics = {
-                "eta": eta.unsqueeze(-1),
+                "eta": eta_1,
                 "cap_violated": violated.unsqueeze(-1),
-                "mgda_active": mgda.unsqueeze(-1),
+                "mgda_active": (
+                    torch.zeros_like(eta_1, dtype=torch.bool) if mgda is None
+                    else mgda.unsqueeze(-1)
+                ),
                 "shift_norm": (eta * norm).unsqueeze(-1),  # ‖η Σ v‖_{Σ⁻¹} = η ‖v‖_Σ
             }
-        return shifted, diagnostics
+            # shift_loc's μ_T + η Σ v, with its operations in its order.
+            return loc + eta_1 * var * direction, diagnostics
 
     def _delta(self, tensordict: TensorDictBase, like: Tensor) -> Tensor:
+        """δ per sample, shaped ``like.shape[:-1]`` in ``like``'s dtype."""
         delta = tensordict.get(self.delta_key, None)
         if delta is None:
-            return torch.full_like(like, self.delta)
-        return delta.reshape(like.shape).to(like.dtype)
+            return like.new_full(like.shape[:-1], self.delta)
+        delta = delta.reshape(like.shape[:-1])
+        return delta if delta.dtype == like.dtype else delta.to(like.dtype)
 
     def _bound_gradients(
         self, tensordict: TensorDictBase, loc: Tensor
@@ -99,7 +100,8 @@ class ExplorationShift:
         """``(grads, q_c)``: ``[∇_u Q_r^UB, −∇_u Q_c^LB(, ∇_u Q_c^mean)]`` (the last only in
         mode ``"cox"``) at ``u = μ_T``, each shaped like ``loc``, and the cost quantiles."""
         if self._vjps is not None:
-            return self._bound_gradients_by_hand(tensordict, loc)
+            grads, q_c, _ = self._bound_gradients_by_hand(tensordict, loc)
+            return grads, q_c
         loss = self.loss
         batch = tensordict.batch_size
         copies = 3 if self.mode == "cox" else 2
@@ -126,36 +128,48 @@ class ExplorationShift:
         return grads, q_c[:, 0].detach()
 
     def _bound_gradients_by_hand(
-        self, tensordict: TensorDictBase, loc: Tensor
-    ) -> tuple[Sequence[Tensor], Tensor]:
+        self,
+        tensordict: TensorDictBase,
+        loc: Tensor,
+        between: Callable[[Tensor], object] | None = None,
+    ) -> tuple[Sequence[Tensor], Tensor, object]:
         """:meth:`_bound_gradients` without autograd: the bounds' gradients w.r.t. the
         quantiles in closed form, pulled back through the critics by :class:`EnsembleVJP`
-        (one batched backward for the cost ensemble's two cotangents) and ``d tanh``."""
+        (one batched backward for the cost ensemble's two cotangents) and ``d tanh``.
+
+        ``between(q_c)``, if given, runs between the forward and the backward passes (its
+        result is returned third): at batch 1 every small operation right after the critics'
+        matrix products pays for the cache that their weights (1.3 MB per ensemble) flushed,
+        so the small work that needs only the quantiles is done there, all at once.
+        """
         loss = self.loss
         vjp_r, vjp_c = self._vjps
         with torch.no_grad():
             action, slope = self._squash.with_grad(loc)
-            # Each ensemble's backward right after its forward, while its weights (1.3 MB of
-            # 256x256 layers for 5 critics) are still in cache.
-            q_r, cache = vjp_r.forward(tensordict, action, loss.qvalue_network_params)
+            # One concatenated input for both ensembles when they read the same keys.
+            x = vjp_r.inputs(tensordict, action)
+            q_r, cache_r = vjp_r.forward(None, None, loss.qvalue_network_params, x=x)
             self._check_num_quantiles(q_r, "reward")
+            if vjp_c.in_keys != vjp_r.in_keys:
+                x = vjp_c.inputs(tensordict, action)
+            q_c, cache_c = vjp_c.forward(None, None, loss.cost_qvalue_network_params, x=x)
+            self._check_num_quantiles(q_c, "cost")
             ct_r = reward_upper_bound_grad(
                 q_r, self.beta_r, correction=self._correction, spread=self.reward_ub_spread,
                 fraction=self.reward_ub_fraction,
             )
-            g_r = vjp_r.backward(cache, ct_r.unsqueeze(1))
-            q_c, cache = vjp_c.forward(tensordict, action, loss.cost_qvalue_network_params)
-            self._check_num_quantiles(q_c, "cost")
-            ct_c = -cost_lower_bound_grad(
-                q_c, self.cost_lb_fraction, self.beta_c, correction=self._correction,
-                tail=self.cost_lb_tail,
+            # −∇Q_c^LB with the sign in its last division (the bits of negating it).
+            ct_c = _cost_lower_bound_grad(
+                q_c, self.cost_lb_fraction, self.beta_c, self._correction, self.cost_lb_tail, -1
             )
             if self.mode == "cox":
                 ct_c = torch.stack([ct_c, cost_mean_grad(q_c)], dim=1)
             else:
                 ct_c = ct_c.unsqueeze(1)
-            g_c = vjp_c.backward(cache, ct_c)
-            return (g_r[0] * slope, *(g_c * slope)), q_c
+            extra = None if between is None else between(q_c)
+            g_r = vjp_r.backward(cache_r, ct_r.unsqueeze(1))
+            g_c = vjp_c.backward(cache_c, ct_c)
+            return (g_r[0] * slope, *(g_c * slope)), q_c, extra
 
     def _check_num_quantiles(self, q: Tensor, signal: str) -> None:
         if q.shape[-1] != self.loss.num_quantiles:
@@ -164,50 +178,86 @@ class ExplorationShift:
                 f"num_quantiles={self.loss.num_quantiles}."
             )
 
+    def _cost_terms(
+        self, tensordict: TensorDictBase, loc: Tensor, q_c0: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor | None, Tensor]:
+        """What the cost quantiles and δ alone decide: ``(δ, weight, slack, flag)``.
+
+        ``"cox"``: ``λ_in`` (step 2), Lemma 2's slack and whether the cap is violated.
+        ``"optimistic"``: the penalty weight ``w``, no slack, and whether ``Q_c ≥ d``.
+        """
+        loss = self.loss
+        lam = loss.multiplier
+        delta = self._delta(tensordict, loc)
+        if self.mode == "optimistic":
+            # ORAC: the actor's own penalty weight max(0, λ + c(Q_c − d)), with Q_c over the
+            # slots of Q_c^LB.
+            value = cost_tail_mean(q_c0, self.cost_lb_fraction, self.cost_lb_tail)
+            excess = value - loss.cost_limit
+            return delta, (lam + self.penalty_coef * excess).clamp_min(0.0), None, excess >= 0
+        cvar = cost_cvar(q_c0, loss.cvar_fraction)
+        excess = cvar - loss.cost_limit
+        if self.rectify == "cap":
+            weight = lam + self.penalty_coef * excess.clamp_min(0.0)
+        else:
+            weight = (lam + self.penalty_coef * excess).clamp_min(0.0)
+        # The cap and Lemma 2's slack: Q_c^CVaR (or Q_c^mean) against d (or cap_limit).
+        cap_value = cvar if self.cap_bound == "cvar" else cost_mean(q_c0)
+        cap_limit = loss.cost_limit if self.cap_limit is None else self.cap_limit
+        slack = cap_limit - cap_value
+        return delta, weight, slack, slack <= 0
+
     def _direction_and_step(
         self, tensordict: TensorDictBase, loc: Tensor, var: Tensor
-    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-        """``(v, η, cap violated, MGDA changed v, ‖v‖_Σ)`` per sample (steps 1-4 above)."""
-        loss = self.loss
-        grads, q_c0 = self._bound_gradients(tensordict, loc)
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor | None, Tensor]:
+        """``(v, η, cap violated, MGDA changed v, ‖v‖_Σ)`` per sample (steps 1-4 above); the
+        fourth is ``None`` where Policy-MGDA did not run (it changed nothing)."""
         with torch.no_grad():
-            g_r, g_c = grads[0], grads[1]
-            lam = loss.multiplier
-            delta = self._delta(tensordict, g_r[..., 0])
-            if self.mode == "optimistic":
-                # ORAC: the actor's own penalty weight max(0, λ + c(Q_c − d)), with Q_c over
-                # the slots of Q_c^LB, and the full KL step.
-                value = cost_tail_mean(q_c0, self.cost_lb_fraction, self.cost_lb_tail)
-                excess = value - loss.cost_limit
-                w = (lam + self.penalty_coef * excess).clamp_min(0.0)
-                direction = g_r + w.unsqueeze(-1) * g_c
-                norm = sigma_norm(direction, var)
-                eta = torch.where(norm > 0, delta / norm.clamp_min(1e-30), torch.zeros_like(norm))
-                violated = excess >= 0
-                return direction, eta, violated, torch.zeros_like(violated), norm
-            cvar = cost_cvar(q_c0, loss.cvar_fraction)
-            excess = cvar - loss.cost_limit
-            if self.rectify == "cap":
-                weight = lam + self.penalty_coef * excess.clamp_min(0.0)
+            if self._vjps is not None:
+                grads, _, terms = self._bound_gradients_by_hand(
+                    tensordict, loc, lambda q_c: self._cost_terms(tensordict, loc, q_c)
+                )
             else:
-                weight = (lam + self.penalty_coef * excess).clamp_min(0.0)
-            # The cap and Lemma 2's slack: Q_c^CVaR (or Q_c^mean) against d (or cap_limit).
-            cap_value = cvar if self.cap_bound == "cvar" else cost_mean(q_c0)
-            cap_limit = loss.cost_limit if self.cap_limit is None else self.cap_limit
-            slack = cap_limit - cap_value
-            violated = slack <= 0
+                grads, q_c0 = self._bound_gradients(tensordict, loc)
+                terms = self._cost_terms(tensordict, loc, q_c0)
+            delta, weight, slack, violated = terms
+            g_r, g_c = grads[0], grads[1]
+            # v = g_r + λ_in g_c (or + w g_c), as policy_mgda forms it before projecting.
             direction = g_r + weight.unsqueeze(-1) * g_c
-            changed = torch.zeros_like(violated)
-            projects = violated if self.mgda == "violated" else torch.ones_like(violated)
+            if self.mode == "optimistic":  # the full KL step
+                norm = (direction * var * direction).sum(-1).sqrt()  # sigma_norm, no grad
+                eta = torch.where(norm > 0, delta / norm.clamp_min(1e-30), torch.zeros_like(norm))
+                return direction, eta, violated, None, norm
+            changed = None
+            if self.mgda == "always":
+                direction, changed = project_to_cone(direction, g_r, g_c, var)
             # On the CPU, collection runs eagerly, so skipping the projection when no state is
             # over the cap is worth the host sync; elsewhere (and in a CUDA graph) no sync.
-            if self.mgda == "always" or loc.device.type != "cpu" or bool(violated.any()):
-                projected, changed = policy_mgda(g_r, g_c, weight, var)
-                direction = torch.where(projects.unsqueeze(-1), projected, direction)
-            eta, norm = _adaptive_step_and_norm(
+            elif loc.device.type != "cpu" or bool(violated.any()):
+                projected, changed = project_to_cone(direction, g_r, g_c, var)
+                direction = torch.where(violated.unsqueeze(-1), projected, direction)
+                changed = violated & changed
+            eta, norm = _lemma2_step_and_norm(
                 direction, grads[2], var, slack, delta, self.rising_step == "zero"
             )
-        return direction, eta, violated, projects & changed, norm
+        return direction, eta, violated, changed, norm
+
+
+def _lemma2_step_and_norm(
+    v: Tensor, g_m: Tensor, var: Tensor, slack: Tensor, delta: Tensor, stop_when_rising: bool
+) -> tuple[Tensor, Tensor]:
+    """:func:`~coxq_torchrl.modules.geometry.adaptive_step` and ``‖v‖_Σ`` on tensors of one
+    shape (no grad), to the bit: the same products, sums and divisions in the same order,
+    without its guards' extra operations (each value a guard replaces is never selected)."""
+    norm = (v * var * v).sum(-1).sqrt()  # sigma_norm(v, var)
+    nonzero = norm > 0
+    eta_kl = torch.where(nonzero, delta / norm, 0.0)
+    s = (g_m * var * v).sum(-1)  # sigma_inner(g_m, v, var)
+    rising = s > 0
+    if stop_when_rising:
+        return torch.where(rising, 0.0, eta_kl), norm
+    capped = torch.where(slack > 0, torch.minimum(eta_kl, slack / s), 0.0)
+    return torch.where(rising, capped, eta_kl), norm
 
 
 def ensemble_vjps(loss: ExplorationCritics) -> tuple[EnsembleVJP, EnsembleVJP] | None:

@@ -54,7 +54,7 @@ def _slots(q_NBM: Tensor, fraction: float, tail: str = "upper") -> Tensor:
     """The upper (or lower) ``ceil(fraction · M)`` quantile slots, by index."""
     k = cvar_tail_size(q_NBM.shape[-1], fraction)
     if tail == "upper":
-        return q_NBM[..., q_NBM.shape[-1] - k :]
+        return q_NBM if k == q_NBM.shape[-1] else q_NBM[..., q_NBM.shape[-1] - k :]
     if tail == "lower":
         return q_NBM[..., :k]
     raise ValueError(f"tail must be 'upper' or 'lower', got {tail!r}.")
@@ -161,12 +161,15 @@ def _spread_grad(x_N: Tensor, beta: float, correction: int) -> Tensor:
     return centred * scale + 1.0 / n
 
 
-def _into_slots(grad_tail: Tensor, q_NBM: Tensor, tail: str) -> Tensor:
-    """``grad_tail`` (over the slots of :func:`_slots`) placed into zeros shaped like ``q``."""
+def _into_slots(grad_tail: Tensor, q_NBM: Tensor, tail: str, zero: float = 0.0) -> Tensor:
+    """``grad_tail`` (over the slots of :func:`_slots`) placed into zeros shaped like ``q``
+    (``zero``: ``0.0``, or ``-0.0`` for a negated gradient, the bits of ``−0.0``)."""
     pad = q_NBM.shape[-1] - grad_tail.shape[-1]
     if pad == 0:
         return grad_tail
-    return torch.nn.functional.pad(grad_tail, (pad, 0) if tail == "upper" else (0, pad))
+    return torch.nn.functional.pad(
+        grad_tail, (pad, 0) if tail == "upper" else (0, pad), value=zero
+    )
 
 
 def reward_upper_bound_grad(
@@ -216,9 +219,18 @@ def cost_lower_bound_grad(
         <BLANKLINE>
                 [[ 0., -1.]]])
     """
+    return _cost_lower_bound_grad(q_NBM, fraction, beta, correction, tail, 1)
+
+
+def _cost_lower_bound_grad(
+    q_NBM: Tensor, fraction: float, beta: float, correction: int, tail: str, sign: int
+) -> Tensor:
+    """``sign · ∂ Q_c^LB / ∂q`` (``sign`` ±1) with the sign taken in the last division, one
+    operation fewer than negating: ``x / (−T)`` is ``−(x / T)`` to the bit (IEEE division rounds
+    symmetrically), and the slots outside get ``−0.0`` as a negation of ``0.0`` would."""
     tail_NBT = _slots(q_NBM, fraction, tail)
-    grad = _spread_grad(tail_NBT, -beta, correction) / tail_NBT.shape[-1]
-    return _into_slots(grad, q_NBM, tail)
+    grad = _spread_grad(tail_NBT, -beta, correction) / (sign * tail_NBT.shape[-1])
+    return _into_slots(grad, q_NBM, tail, 0.0 if sign > 0 else -0.0)
 
 
 def cost_mean_grad(q_NBM: Tensor) -> Tensor:
