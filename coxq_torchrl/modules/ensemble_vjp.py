@@ -72,8 +72,9 @@ class EnsembleVJP:
         # live; .to() swaps a parameter's storage, which the data pointers detect.
         self._cached: tuple | None = None
 
-    def _parameters(self, params: TensorDictBase) -> list[tuple[Tensor, Tensor, Tensor]]:
-        """``(weight, weight.mT, bias.unsqueeze(-2))`` per layer, from ``params``."""
+    def _parameters(self, params: TensorDictBase) -> tuple:
+        """``(layers, weights)`` from ``params``: ``(weight, weight.mT, bias.unsqueeze(-2))`` per
+        layer and the weights after the first (what the backward multiplies by)."""
         cached = self._cached
         if (
             cached is None
@@ -83,18 +84,19 @@ class EnsembleVJP:
             tensors = [(params.get(w), params.get(b)) for w, b in self.layers]
             flat = [t for pair in tensors for t in pair]
             views = [(w, w.mT, b.unsqueeze(-2)) for w, b in tensors]
-            # The first layer's action columns (the backward's last product), per column slice.
-            cached = (params, flat, [t.data_ptr() for t in flat], views, {})
+            # The last item: the first layer's action columns by column slice, filled lazily.
+            cached = (params, flat, [t.data_ptr() for t in flat], views,
+                      [w for w, _ in tensors[1:]], {})
             self._cached = cached
-        return cached[3]
+        return cached
 
-    def _action_columns(self, cols: slice) -> Tensor:
-        """``W_1[..., cols]`` of the parameters :meth:`_parameters` read last (a view)."""
-        by_cols = self._cached[4]
+    @staticmethod
+    def _action_columns(cached: tuple, cols: slice) -> Tensor:
+        """``W_1[..., cols]`` of the parameters of ``cached`` (a view, looked up once)."""
         key = (cols.start, cols.stop)
-        view = by_cols.get(key)
+        view = cached[5].get(key)
         if view is None:
-            view = by_cols[key] = self._cached[3][0][0][..., cols]
+            view = cached[5][key] = cached[3][0][0][..., cols]
         return view
 
     def __getstate__(self) -> dict:
@@ -150,22 +152,27 @@ class EnsembleVJP:
         is their :meth:`inputs` (then both may be ``None``). It runs under
         ``torch.no_grad()``: no graph is built, to the parameters or to ``action``.
         """
-        inputs, act_cols = self.inputs(tensordict, action) if x is None else x
-        batch = inputs.shape[:-1]
-        h = inputs.reshape(1, -1, inputs.shape[-1])
-        layers = self._parameters(params)
-        hidden = []
         with torch.no_grad():  # no graph to the parameters
-            weight, weight_t, bias = layers[0]
-            h = torch.baddbmm(bias, h.expand(weight.shape[0], -1, -1), weight_t)
-            for _, weight_t, bias in layers[1:]:
-                # In place: the backward reads ReLU's output, never its input.
-                h = torch.relu_(h)
-                hidden.append(h)
-                h = torch.baddbmm(bias, h, weight_t)
-        weights = [w for w, _, _ in layers[1:]]
+            return self._forward(self.inputs(tensordict, action) if x is None else x, params)
+
+    def _forward(self, x: tuple[Tensor, slice], params: TensorDictBase) -> tuple[Tensor, tuple]:
+        """:meth:`forward` on :meth:`inputs`, in the caller's grad mode (no_grad)."""
+        inputs, act_cols = x
+        batch = inputs.shape[:-1]
+        cached = self._parameters(params)
+        layers = cached[3]
+        weight, weight_t, bias = layers[0]
+        h = torch.baddbmm(
+            bias, inputs.reshape(1, -1, inputs.shape[-1]).expand(weight.shape[0], -1, -1), weight_t
+        )
+        hidden = []
+        for _, weight_t, bias in layers[1:]:
+            # In place: the backward reads ReLU's output, never its input.
+            h = torch.relu_(h)
+            hidden.append(h)
+            h = torch.baddbmm(bias, h, weight_t)
         q = h if len(batch) == 1 else h.reshape(h.shape[0], *batch, h.shape[-1])
-        return q, (weights, hidden, batch, self._action_columns(act_cols))
+        return q, (cached[4], hidden, batch, self._action_columns(cached, act_cols))
 
     @staticmethod
     def backward(cache: tuple, cotangent: Tensor) -> Tensor:
@@ -174,21 +181,27 @@ class EnsembleVJP:
         ``cotangent`` has shape ``(N, C, *B, M)``: ``C`` cotangents of the ``(N, *B, M)``
         quantiles of :meth:`forward` (e.g. the gradients of several bounds w.r.t. them).
         """
-        weights, hidden, batch, w_act = cache
         n, c = cotangent.shape[:2]
-        rows = cotangent[0, 0].numel() // cotangent.shape[-1]
         with torch.no_grad():
-            # (N, C·B, ·) rows, so that every product is one bmm over the stacked weights.
-            g = cotangent.reshape(n, c * rows, cotangent.shape[-1])
-            for k in range(len(weights) - 1, -1, -1):
-                g = torch.bmm(g, weights[k])  # N, C·B, H_k
-                # ReLU's backward at its output, as autograd runs it: g where h > 0, else 0.
-                h = hidden[k]  # N, B, H_k
-                if c == 1 or rows == 1:  # (N, C, H) against (N, 1, H): broadcasts
-                    g = torch.ops.aten.threshold_backward(g, h, 0)
-                else:
-                    g = torch.ops.aten.threshold_backward(
-                        g.view(n, c, rows, -1), h.unsqueeze(1), 0
-                    ).view(n, c * rows, -1)
-            g = torch.bmm(g, w_act)  # N, C·B, A
-            return g.sum(0).reshape(c, *batch, g.shape[-1])
+            return EnsembleVJP._backward(
+                cache, cotangent.reshape(n, -1, cotangent.shape[-1]), c
+            )
+
+    @staticmethod
+    def _backward(cache: tuple, g: Tensor, c: int) -> Tensor:
+        """:meth:`backward` for the cotangents as ``(N, C·B, M)`` rows (cotangent-major), in the
+        caller's grad mode (no_grad)."""
+        weights, hidden, batch, w_act = cache
+        n, rows = g.shape[0], g.shape[1] // c
+        # Every product is one bmm over the stacked weights.
+        for k in range(len(weights) - 1, -1, -1):
+            g = torch.bmm(g, weights[k])  # N, C·B, H_k
+            # ReLU's backward at its output, as autograd runs it: g where h > 0, else 0.
+            if c == 1 or rows == 1:  # (N, C, H) against (N, 1, H) broadcasts
+                g = torch.ops.aten.threshold_backward(g, hidden[k], 0)
+            else:
+                g = torch.ops.aten.threshold_backward(
+                    g.view(n, c, rows, -1), hidden[k].unsqueeze(1), 0
+                ).view(n, c * rows, -1)
+        g = torch.bmm(g, w_act).sum(0)  # C·B, A
+        return g if len(batch) == 0 else g.reshape(c, *batch, g.shape[-1])

@@ -293,7 +293,9 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
         if self.mode == "none" or exploration_type() != ExplorationType.RANDOM:
             return self._no_shift(tensordict)
         loc, scale = self._dist_params(tensordict)
-        shifted, diagnostics = self._shift(tensordict, loc.detach(), scale.detach())
+        if loc.requires_grad or scale.requires_grad:  # collectors run under no_grad already
+            loc, scale = loc.detach(), scale.detach()
+        shifted, diagnostics = self._shift(tensordict, loc, scale)
         with torch.no_grad():
             # Sampling tanh(N(μ_E, Σ_T)) directly: the TanhNormal the actor would build
             # around μ_E, without rebuilding the distribution object every step.

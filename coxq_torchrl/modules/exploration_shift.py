@@ -10,7 +10,7 @@ through ``critic_quantiles``; both give the same gradients to rounding.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import torch
 from tensordict import TensorDictBase
@@ -72,7 +72,14 @@ class ExplorationShift:
         """``(μ_E, diagnostics)`` for ``μ_T = loc`` and ``σ = scale`` (steps 1-5)."""
         with torch.no_grad():
             var = scale**2
-            direction, eta, violated, mgda, norm = self._direction_and_step(tensordict, loc, var)
+            if self._vjps is not None:
+                grads, _, terms = self._gradients_by_hand(tensordict, loc)
+            else:
+                grads, q_c0 = self._bound_gradients(tensordict, loc)
+                terms = self._cost_terms(tensordict, loc, q_c0)
+            direction, eta, violated, mgda, norm = self._direction_and_step(
+                grads, terms, loc, var
+            )
             eta_1 = eta.unsqueeze(-1)
             diagnostics = {
                 "eta": eta_1,
@@ -100,7 +107,8 @@ class ExplorationShift:
         """``(grads, q_c)``: ``[∇_u Q_r^UB, −∇_u Q_c^LB(, ∇_u Q_c^mean)]`` (the last only in
         mode ``"cox"``) at ``u = μ_T``, each shaped like ``loc``, and the cost quantiles."""
         if self._vjps is not None:
-            grads, q_c, _ = self._bound_gradients_by_hand(tensordict, loc)
+            with torch.no_grad():
+                grads, q_c, _ = self._gradients_by_hand(tensordict, loc)
             return grads, q_c
         loss = self.loss
         batch = tensordict.batch_size
@@ -127,49 +135,50 @@ class ExplorationShift:
             (grads,) = torch.autograd.grad(objective, u)
         return grads, q_c[:, 0].detach()
 
-    def _bound_gradients_by_hand(
-        self,
-        tensordict: TensorDictBase,
-        loc: Tensor,
-        between: Callable[[Tensor], object] | None = None,
-    ) -> tuple[Sequence[Tensor], Tensor, object]:
-        """:meth:`_bound_gradients` without autograd: the bounds' gradients w.r.t. the
-        quantiles in closed form, pulled back through the critics by :class:`EnsembleVJP`
-        (one batched backward for the cost ensemble's two cotangents) and ``d tanh``.
+    def _gradients_by_hand(
+        self, tensordict: TensorDictBase, loc: Tensor
+    ) -> tuple[Sequence[Tensor], Tensor, tuple]:
+        """``(grads, q_c, cost terms)`` without autograd, in the caller's no_grad: the bounds'
+        gradients w.r.t. the quantiles in closed form, pulled back through the critics by
+        :class:`EnsembleVJP` (one batched backward for the cost ensemble's two cotangents) and
+        ``d tanh``, and :meth:`_cost_terms`.
 
-        ``between(q_c)``, if given, runs between the forward and the backward passes (its
-        result is returned third): at batch 1 every small operation right after the critics'
-        matrix products pays for the cache that their weights (1.3 MB per ensemble) flushed,
-        so the small work that needs only the quantiles is done there, all at once.
+        Both forwards come first, then every small operation that needs only the quantiles
+        (the cotangents, λ_in, the slack), then both backwards: at batch 1 a small operation
+        right after the critics' matrix products pays for the cache that their weights
+        (1.3 MB per ensemble) flushed, so the small ones are done together.
         """
         loss = self.loss
         vjp_r, vjp_c = self._vjps
-        with torch.no_grad():
-            action, slope = self._squash.with_grad(loc)
-            # One concatenated input for both ensembles when they read the same keys.
-            x = vjp_r.inputs(tensordict, action)
-            q_r, cache_r = vjp_r.forward(None, None, loss.qvalue_network_params, x=x)
-            self._check_num_quantiles(q_r, "reward")
-            if vjp_c.in_keys != vjp_r.in_keys:
-                x = vjp_c.inputs(tensordict, action)
-            q_c, cache_c = vjp_c.forward(None, None, loss.cost_qvalue_network_params, x=x)
-            self._check_num_quantiles(q_c, "cost")
-            ct_r = reward_upper_bound_grad(
-                q_r, self.beta_r, correction=self._correction, spread=self.reward_ub_spread,
-                fraction=self.reward_ub_fraction,
-            )
-            # −∇Q_c^LB with the sign in its last division (the bits of negating it).
-            ct_c = _cost_lower_bound_grad(
-                q_c, self.cost_lb_fraction, self.beta_c, self._correction, self.cost_lb_tail, -1
-            )
-            if self.mode == "cox":
-                ct_c = torch.stack([ct_c, cost_mean_grad(q_c)], dim=1)
-            else:
-                ct_c = ct_c.unsqueeze(1)
-            extra = None if between is None else between(q_c)
-            g_r = vjp_r.backward(cache_r, ct_r.unsqueeze(1))
-            g_c = vjp_c.backward(cache_c, ct_c)
-            return (g_r[0] * slope, *(g_c * slope)), q_c, extra
+        action, slope = self._squash.with_grad(loc)
+        # One concatenated input for both ensembles when they read the same keys.
+        x = vjp_r.inputs(tensordict, action)
+        q_r, cache_r = vjp_r._forward(x, loss.qvalue_network_params)
+        self._check_num_quantiles(q_r, "reward")
+        if vjp_c.in_keys != vjp_r.in_keys:
+            x = vjp_c.inputs(tensordict, action)
+        q_c, cache_c = vjp_c._forward(x, loss.cost_qvalue_network_params)
+        self._check_num_quantiles(q_c, "cost")
+        ct_r = reward_upper_bound_grad(
+            q_r, self.beta_r, correction=self._correction, spread=self.reward_ub_spread,
+            fraction=self.reward_ub_fraction,
+        )
+        # −∇Q_c^LB with the sign in its last division (the bits of negating it).
+        ct_c = _cost_lower_bound_grad(
+            q_c, self.cost_lb_fraction, self.beta_c, self._correction, self.cost_lb_tail, -1
+        )
+        cotangents = 1
+        if self.mode == "cox":
+            ct_c = torch.stack([ct_c, cost_mean_grad(q_c)], dim=1)
+            cotangents = 2
+        terms = self._cost_terms(tensordict, loc, q_c)
+        # (N, C·B, M) rows for the backward: (N, B, M) and (N, 2, M) already are.
+        n, m = q_c.shape[0], q_c.shape[-1]
+        g_r = EnsembleVJP._backward(cache_r, ct_r if ct_r.dim() == 3 else ct_r.reshape(n, -1, m), 1)
+        if ct_c.dim() != 3:
+            ct_c = ct_c.reshape(n, -1, m)
+        g_c = EnsembleVJP._backward(cache_c, ct_c, cotangents)
+        return (g_r[0] * slope, *(g_c * slope)), q_c, terms
 
     def _check_num_quantiles(self, q: Tensor, signal: str) -> None:
         if q.shape[-1] != self.loss.num_quantiles:
@@ -208,38 +217,31 @@ class ExplorationShift:
         return delta, weight, slack, slack <= 0
 
     def _direction_and_step(
-        self, tensordict: TensorDictBase, loc: Tensor, var: Tensor
+        self, grads: Sequence[Tensor], terms: tuple, loc: Tensor, var: Tensor
     ) -> tuple[Tensor, Tensor, Tensor, Tensor | None, Tensor]:
-        """``(v, η, cap violated, MGDA changed v, ‖v‖_Σ)`` per sample (steps 1-4 above); the
-        fourth is ``None`` where Policy-MGDA did not run (it changed nothing)."""
-        with torch.no_grad():
-            if self._vjps is not None:
-                grads, _, terms = self._bound_gradients_by_hand(
-                    tensordict, loc, lambda q_c: self._cost_terms(tensordict, loc, q_c)
-                )
-            else:
-                grads, q_c0 = self._bound_gradients(tensordict, loc)
-                terms = self._cost_terms(tensordict, loc, q_c0)
-            delta, weight, slack, violated = terms
-            g_r, g_c = grads[0], grads[1]
-            # v = g_r + λ_in g_c (or + w g_c), as policy_mgda forms it before projecting.
-            direction = g_r + weight.unsqueeze(-1) * g_c
-            if self.mode == "optimistic":  # the full KL step
-                norm = (direction * var * direction).sum(-1).sqrt()  # sigma_norm, no grad
-                eta = torch.where(norm > 0, delta / norm.clamp_min(1e-30), torch.zeros_like(norm))
-                return direction, eta, violated, None, norm
-            changed = None
-            if self.mgda == "always":
-                direction, changed = project_to_cone(direction, g_r, g_c, var)
-            # On the CPU, collection runs eagerly, so skipping the projection when no state is
-            # over the cap is worth the host sync; elsewhere (and in a CUDA graph) no sync.
-            elif loc.device.type != "cpu" or bool(violated.any()):
-                projected, changed = project_to_cone(direction, g_r, g_c, var)
-                direction = torch.where(violated.unsqueeze(-1), projected, direction)
-                changed = violated & changed
-            eta, norm = _lemma2_step_and_norm(
-                direction, grads[2], var, slack, delta, self.rising_step == "zero"
-            )
+        """``(v, η, cap violated, MGDA changed v, ‖v‖_Σ)`` per sample (steps 3-4 above) from
+        the gradients and :meth:`_cost_terms`; the fourth is ``None`` where Policy-MGDA did not
+        run (it changed nothing)."""
+        delta, weight, slack, violated = terms
+        g_r, g_c = grads[0], grads[1]
+        # v = g_r + λ_in g_c (or + w g_c), as policy_mgda forms it before projecting.
+        direction = g_r + weight.unsqueeze(-1) * g_c
+        if self.mode == "optimistic":  # the full KL step
+            norm = (direction * var * direction).sum(-1).sqrt()  # sigma_norm, no grad
+            eta = torch.where(norm > 0, delta / norm.clamp_min(1e-30), torch.zeros_like(norm))
+            return direction, eta, violated, None, norm
+        changed = None
+        if self.mgda == "always":
+            direction, changed = project_to_cone(direction, g_r, g_c, var)
+        # On the CPU, collection runs eagerly, so skipping the projection when no state is
+        # over the cap is worth the host sync; elsewhere (and in a CUDA graph) no sync.
+        elif loc.device.type != "cpu" or bool(violated.any()):
+            projected, changed = project_to_cone(direction, g_r, g_c, var)
+            direction = torch.where(violated.unsqueeze(-1), projected, direction)
+            changed = violated & changed
+        eta, norm = _lemma2_step_and_norm(
+            direction, grads[2], var, slack, delta, self.rising_step == "zero"
+        )
         return direction, eta, violated, changed, norm
 
 

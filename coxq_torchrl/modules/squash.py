@@ -49,8 +49,9 @@ class TanhSquash:
         raw = torch.tanh(u)
         t = raw.clamp(-1 + eps, 1 - eps)
         # clamp passes the gradient where its input is inside [min, max], i.e. where it left
-        # the input as it was; tanh' = 1 − tanh².
-        slope = (1 - raw * raw) * (t == raw)
+        # the input as it was; tanh' = 1 − tanh² (rsub: what ``1 - x`` runs, without the
+        # Python wrapper of Tensor.__rsub__).
+        slope = torch.rsub(raw * raw, 1) * (t == raw)
         if self._unit_bounds:
             return t, slope
         low, high = self._bounds_like(u)

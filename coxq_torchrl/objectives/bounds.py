@@ -157,7 +157,9 @@ def _spread_grad(x_N: Tensor, beta: float, correction: int) -> Tensor:
     n = x_N.shape[0]
     std, mean = torch.std_mean(x_N, dim=0, correction=correction, keepdim=True)
     centred = x_N - mean
-    scale = ((beta / (n - correction)) / std).masked_fill(std == 0, 0.0)
+    # (β/(N−c)) / std as Tensor.__rtruediv__ computes it (reciprocal, then the product),
+    # without its Python wrapper.
+    scale = torch.mul(torch.reciprocal(std), beta / (n - correction)).masked_fill(std == 0, 0.0)
     return centred * scale + 1.0 / n
 
 
