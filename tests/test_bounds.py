@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from coxq_torchrl.objectives.bounds import (
+    _bound_cotangents,
     cost_cvar,
     cost_lower_bound,
     cost_lower_bound_grad,
@@ -308,3 +309,39 @@ def test_bound_grads_reject_bad_shapes_of_spread_and_tail():
         reward_upper_bound_grad(q, 1.0, spread="slots")
     with pytest.raises(ValueError, match="tail must be 'upper' or 'lower'"):
         cost_lower_bound_grad(q, 0.5, 1.0, tail="middle")
+
+
+def _bits(t: torch.Tensor) -> bytes:
+    return t.contiguous().view(torch.uint8).numpy().tobytes()
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("correction", [0, 1])
+@pytest.mark.parametrize("spread", ["critic_means", "per_slot"])
+@pytest.mark.parametrize(("reward_fraction", "cost_fraction", "tail"),
+                         [(1.0, 13 / 25, "upper"), (0.4, 0.25, "lower"), (1.0, 1.0, "upper")])
+@pytest.mark.parametrize("batch", [(), (1,), (16,)])
+def test_bound_cotangents_in_one_pass_are_the_separate_gradients_to_the_bit(
+    dtype, correction, spread, reward_fraction, cost_fraction, tail, batch
+):
+    # Exploration computes ∇Q_r^UB and −∇Q_c^LB in one pass; each must be bitwise the
+    # function's own (the exploration outputs are pinned bit for bit), zeros' signs included.
+    gen = torch.Generator().manual_seed(len(batch) + correction)
+    q_r = torch.randn(5, *batch, 25, generator=gen).to(dtype)
+    q_c = torch.randn(5, *batch, 25, generator=gen).to(dtype) * 0.1
+    q_c[:, ..., 3] = 0.5  # one slot where the critics agree: std 0
+    constants: dict = {}
+    for _ in range(2):  # the second call reads the cached factors
+        ct_r, ct_c = _bound_cotangents(
+            q_r, q_c, 4.0, 3.0, correction=correction, spread=spread,
+            reward_fraction=reward_fraction, cost_fraction=cost_fraction, cost_tail=tail,
+            constants=constants,
+        )
+        expected_r = reward_upper_bound_grad(q_r, 4.0, correction=correction, spread=spread,
+                                             fraction=reward_fraction)
+        expected_c = -cost_lower_bound_grad(q_c, cost_fraction, 3.0, correction=correction,
+                                            tail=tail)
+        assert ct_r.shape == q_r.shape and ct_c.shape == q_c.shape
+        assert _bits(ct_r) == _bits(expected_r)
+        assert _bits(ct_c) == _bits(expected_c)
+    assert len(constants) == 1

@@ -254,6 +254,7 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
         # The actor's own submodule, looked up once (not registered a second time).
         self.__dict__["_params_module"] = _loc_scale_module(actor)
         self._vjps = ensemble_vjps(loss)
+        self._cotangent_constants: dict = {}  # the bounds' per-column factors, per dtype
         self.in_keys = [
             k for k in dict.fromkeys([*actor.in_keys, delta_key]) if k not in ("loc", "scale")
         ]

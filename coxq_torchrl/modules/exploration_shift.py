@@ -22,14 +22,13 @@ from coxq_torchrl.modules.ensemble_vjp import EnsembleVJP
 from coxq_torchrl.modules.geometry import project_to_cone
 from coxq_torchrl.modules.squash import TanhSquash
 from coxq_torchrl.objectives.bounds import (
-    _cost_lower_bound_grad,
+    _bound_cotangents,
     cost_cvar,
     cost_lower_bound,
     cost_mean,
     cost_mean_grad,
     cost_tail_mean,
     reward_upper_bound,
-    reward_upper_bound_grad,
 )
 from coxq_torchrl.objectives.stacked_mlp import stacked_mlp_plan
 from coxq_torchrl.objectives.tqc_cost import TQCCostLoss
@@ -65,6 +64,7 @@ class ExplorationShift:
     _correction: int
     _squash: TanhSquash
     _vjps: tuple[EnsembleVJP, EnsembleVJP] | None
+    _cotangent_constants: dict
 
     def _shift(
         self, tensordict: TensorDictBase, loc: Tensor, scale: Tensor
@@ -159,13 +159,12 @@ class ExplorationShift:
             x = vjp_c.inputs(tensordict, action)
         q_c, cache_c = vjp_c._forward(x, loss.cost_qvalue_network_params)
         self._check_num_quantiles(q_c, "cost")
-        ct_r = reward_upper_bound_grad(
-            q_r, self.beta_r, correction=self._correction, spread=self.reward_ub_spread,
-            fraction=self.reward_ub_fraction,
-        )
-        # −∇Q_c^LB with the sign in its last division (the bits of negating it).
-        ct_c = _cost_lower_bound_grad(
-            q_c, self.cost_lb_fraction, self.beta_c, self._correction, self.cost_lb_tail, -1
+        # ∇Q_r^UB and −∇Q_c^LB w.r.t. the quantiles, in one pass.
+        ct_r, ct_c = _bound_cotangents(
+            q_r, q_c, self.beta_r, self.beta_c, correction=self._correction,
+            spread=self.reward_ub_spread, reward_fraction=self.reward_ub_fraction,
+            cost_fraction=self.cost_lb_fraction, cost_tail=self.cost_lb_tail,
+            constants=self._cotangent_constants,
         )
         cotangents = 1
         if self.mode == "cox":

@@ -221,18 +221,67 @@ def cost_lower_bound_grad(
         <BLANKLINE>
                 [[ 0., -1.]]])
     """
-    return _cost_lower_bound_grad(q_NBM, fraction, beta, correction, tail, 1)
-
-
-def _cost_lower_bound_grad(
-    q_NBM: Tensor, fraction: float, beta: float, correction: int, tail: str, sign: int
-) -> Tensor:
-    """``sign · ∂ Q_c^LB / ∂q`` (``sign`` ±1) with the sign taken in the last division, one
-    operation fewer than negating: ``x / (−T)`` is ``−(x / T)`` to the bit (IEEE division rounds
-    symmetrically), and the slots outside get ``−0.0`` as a negation of ``0.0`` would."""
     tail_NBT = _slots(q_NBM, fraction, tail)
-    grad = _spread_grad(tail_NBT, -beta, correction) / (sign * tail_NBT.shape[-1])
-    return _into_slots(grad, q_NBM, tail, 0.0 if sign > 0 else -0.0)
+    grad = _spread_grad(tail_NBT, -beta, correction) / tail_NBT.shape[-1]
+    return _into_slots(grad, q_NBM, tail)
+
+
+def _bound_cotangents(
+    q_r: Tensor,
+    q_c: Tensor,
+    beta_r: float,
+    beta_c: float,
+    *,
+    correction: int,
+    spread: str,
+    reward_fraction: float,
+    cost_fraction: float,
+    cost_tail: str,
+    constants: dict,
+) -> tuple[Tensor, Tensor]:
+    """``(∂Q_r^UB/∂q_r, −∂Q_c^LB/∂q_c)``, bit for bit :func:`reward_upper_bound_grad` and the
+    negated :func:`cost_lower_bound_grad`, in one pass of the spread gradient.
+
+    Both are :func:`_spread_grad` along the critic dim, per column: the reward's critic means
+    (or slots) and the cost's chosen slots are set side by side and go through one
+    ``std_mean`` and one chain of elementwise operations, with the per-column factors
+    (``β_r/(N−c)``, ``k`` on the reward's columns; ``−β_c/(N−c)``, ``−T`` on the cost's)
+    as tensors. Each column's numbers are those of the separate calls: the reductions run
+    along dim 0 column by column, and a product or quotient with a float32 tensor holding a
+    factor is the one with that factor as a scalar. ``constants`` caches the factor tensors
+    per dtype, device and width (the caller keeps it).
+    """
+    r_tail = _slots(q_r, reward_fraction)
+    c_tail = _slots(q_c, cost_fraction, cost_tail)
+    if spread == "critic_means":
+        r_cols = r_tail.mean(dim=-1, keepdim=True)
+    elif spread == "per_slot":
+        r_cols = r_tail
+    else:
+        raise ValueError(f"spread must be 'critic_means' or 'per_slot', got {spread!r}.")
+    n, kr, t = q_r.shape[0], r_cols.shape[-1], c_tail.shape[-1]
+    key = (q_r.dtype, q_r.device, n, kr, t)
+    factors = constants.get(key)
+    if factors is None:
+        k = r_tail.shape[-1]
+        factor = [beta_r / (n - correction)] * kr + [-beta_c / (n - correction)] * t
+        divisor = [float(k)] * kr + [float(-t)] * t
+        factors = constants[key] = (
+            torch.tensor(factor, dtype=q_r.dtype, device=q_r.device),
+            torch.tensor(divisor, dtype=q_r.dtype, device=q_r.device),
+        )
+    x = torch.cat([r_cols, c_tail], dim=-1)
+    std, mean = torch.std_mean(x, dim=0, correction=correction, keepdim=True)
+    centred = x - mean
+    scale = torch.mul(torch.reciprocal(std), factors[0]).masked_fill(std == 0, 0.0)
+    grad = (centred * scale + 1.0 / n) / factors[1]
+    ct_r = grad[..., :kr]
+    if spread == "critic_means":
+        ct_r = ct_r.expand_as(r_tail)
+    return (
+        _into_slots(ct_r, q_r, "upper"),
+        _into_slots(grad[..., kr:], q_c, cost_tail, -0.0),
+    )
 
 
 def cost_mean_grad(q_NBM: Tensor) -> Tensor:
