@@ -13,29 +13,37 @@ actor, with the thread count.
 ``--cudagraphs`` (CUDA only) also times the exploration policies wrapped by
 :func:`~coxq_torchrl.modules.cudagraph_policy` (``tensordict.nn.CudaGraphModule``).
 
+``--baseline REF`` also times modes ``optimistic`` and ``cox`` of the package as it is at git
+revision ``REF`` (exported with ``git archive`` and imported under another name), in the same
+interleaved rounds: a before/after comparison that one change in machine load hits alike.
+
     python benchmarks/bench_exploration.py [--batch 1 16] [--iters 200] [--rounds 7]
-        [--threads 1] [--device cpu|cuda] [--cudagraphs] [--clock wall|cpu]
+        [--threads 1] [--device cpu|cuda] [--cudagraphs] [--clock wall|cpu] [--baseline REF]
 """
 
 from __future__ import annotations
 
 import argparse
+import atexit
+import importlib
+import io
+import shutil
 import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
 import time
 from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from coxq_torchrl.modules import (
-    COXExplorationModule,
-    cudagraph_policy,
-    make_quantile_critic,
-    make_tanh_normal_actor,
-)
-from coxq_torchrl.objectives import TQCCostLoss
+from coxq_torchrl.modules import COXExplorationModule, cudagraph_policy
 
 OBS, ACT, M, N = 17, 6, 25, 5
 
@@ -73,6 +81,41 @@ def interleaved_ms(
     return {name: statistics.median(t) * 1e3 for name, t in times.items()}
 
 
+def baseline_package(ref: str) -> ModuleType:
+    """``coxq_torchrl`` as it is at git revision ``ref``, imported as ``coxq_baseline``.
+
+    The package is exported to a temporary folder (removed at exit) and its absolute imports
+    renamed, so both versions live in one process.
+    """
+    root = Path(__file__).resolve().parents[1]
+    archive = subprocess.run(
+        ["git", "-C", str(root), "archive", ref, "coxq_torchrl"], check=True, capture_output=True
+    ).stdout
+    folder = Path(tempfile.mkdtemp(prefix="coxq_baseline_"))
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+        tar.extractall(folder, filter="data")
+    package = folder / "coxq_baseline"
+    (folder / "coxq_torchrl").rename(package)
+    for source in package.rglob("*.py"):
+        source.write_text(source.read_text().replace("coxq_torchrl", "coxq_baseline"))
+    sys.path.insert(0, str(folder))
+    return importlib.import_module("coxq_baseline")
+
+
+def build(package: ModuleType, device: torch.device) -> tuple:
+    """The reference actor and loss of ``package`` (``coxq_torchrl`` or a baseline), seeded."""
+    modules = importlib.import_module(f"{package.__name__}.modules")
+    objectives = importlib.import_module(f"{package.__name__}.objectives")
+    torch.manual_seed(0)
+    spec = Bounded(-1, 1, (ACT,), device=device)
+    actor = modules.make_tanh_normal_actor(OBS, spec).to(device)
+    critic = lambda: modules.make_quantile_critic(OBS, ACT, M)  # noqa: E731
+    loss = objectives.TQCCostLoss(actor, critic(), critic(), cost_limit=2.5, num_qvalue_nets=N,
+                                  num_quantiles=M).to(device)
+    return modules, actor, loss
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 16])
@@ -85,6 +128,8 @@ def main() -> None:
                         "machine; not for --device cuda)")
     parser.add_argument("--cudagraphs", action="store_true",
                         help="also time the policies wrapped in CudaGraphModule (CUDA only)")
+    parser.add_argument("--baseline", metavar="REF", default=None,
+                        help="also time modes optimistic and cox as of git revision REF")
     args = parser.parse_args()
     if args.device == "cuda" and not torch.cuda.is_available():
         parser.error("--device cuda asked for but CUDA is not available")
@@ -94,12 +139,11 @@ def main() -> None:
         parser.error("--clock cpu measures one CPU thread: use it with --device cpu --threads 1")
     clock = time.perf_counter if args.clock == "wall" else time.thread_time
     torch.set_num_threads(args.threads)
-    torch.manual_seed(0)
     device = torch.device(args.device)
-    spec = Bounded(-1, 1, (ACT,), device=device)
-    actor = make_tanh_normal_actor(OBS, spec).to(device)
-    loss = TQCCostLoss(actor, make_quantile_critic(OBS, ACT, M), make_quantile_critic(OBS, ACT, M),
-                       cost_limit=2.5, num_qvalue_nets=N, num_quantiles=M).to(device)
+    baseline = None
+    if args.baseline is not None:
+        baseline = build(baseline_package(args.baseline), device)
+    _, actor, loss = build(sys.modules["coxq_torchrl"], device)
     print(f"device {device}; torch threads: {torch.get_num_threads()}; obs {OBS}, act {ACT}, "
           f"{N}+{N} critics x {M} quantiles, 256x256 MLPs; median of {args.rounds} interleaved "
           f"rounds of {args.iters} calls; {args.clock} clock")
@@ -111,6 +155,11 @@ def main() -> None:
             batch_size=shape,
         ).to(device)
         candidates: dict[str, Callable] = {"plain actor": actor}
+        if baseline is not None:
+            modules, base_actor, base_loss = baseline
+            for mode in ("optimistic", "cox"):
+                candidates[f"{args.baseline} {mode}"] = modules.COXExplorationModule(
+                    base_actor, base_loss, mode=mode, delta=1.0)
         for mode in ("none", "optimistic", "cox"):
             policy = COXExplorationModule(actor, loss, mode=mode, delta=1.0)
             candidates[f"COXExploration {mode}"] = policy
