@@ -155,16 +155,20 @@ class EnsembleVJP:
         with torch.no_grad():  # no graph to the parameters
             return self._forward(self.inputs(tensordict, action) if x is None else x, params)
 
-    def _forward(self, x: tuple[Tensor, slice], params: TensorDictBase) -> tuple[Tensor, tuple]:
-        """:meth:`forward` on :meth:`inputs`, in the caller's grad mode (no_grad)."""
+    def _forward(
+        self, x: tuple[Tensor, slice], params: TensorDictBase, rows: Tensor | None = None
+    ) -> tuple[Tensor, tuple]:
+        """:meth:`forward` on :meth:`inputs`, in the caller's grad mode (no_grad). ``rows``:
+        the input as ``(N, B, F)`` rows, the last item of another ensemble's cache on the same
+        ``x`` (made here if ``None`` or not ``N`` deep)."""
         inputs, act_cols = x
         batch = inputs.shape[:-1]
         cached = self._parameters(params)
         layers = cached[3]
         weight, weight_t, bias = layers[0]
-        h = torch.baddbmm(
-            bias, inputs.reshape(1, -1, inputs.shape[-1]).expand(weight.shape[0], -1, -1), weight_t
-        )
+        if rows is None or rows.shape[0] != weight.shape[0]:
+            rows = inputs.reshape(1, -1, inputs.shape[-1]).expand(weight.shape[0], -1, -1)
+        h = torch.baddbmm(bias, rows, weight_t)
         hidden = []
         for _, weight_t, bias in layers[1:]:
             # In place: the backward reads ReLU's output, never its input.
@@ -172,7 +176,7 @@ class EnsembleVJP:
             hidden.append(h)
             h = torch.baddbmm(bias, h, weight_t)
         q = h if len(batch) == 1 else h.reshape(h.shape[0], *batch, h.shape[-1])
-        return q, (cached[4], hidden, batch, self._action_columns(cached, act_cols))
+        return q, (cached[4], hidden, batch, self._action_columns(cached, act_cols), rows)
 
     @staticmethod
     def backward(cache: tuple, cotangent: Tensor) -> Tensor:
@@ -191,7 +195,7 @@ class EnsembleVJP:
     def _backward(cache: tuple, g: Tensor, c: int) -> Tensor:
         """:meth:`backward` for the cotangents as ``(N, C·B, M)`` rows (cotangent-major), in the
         caller's grad mode (no_grad)."""
-        weights, hidden, batch, w_act = cache
+        weights, hidden, batch, w_act = cache[:4]
         n, rows = g.shape[0], g.shape[1] // c
         # Every product is one bmm over the stacked weights.
         for k in range(len(weights) - 1, -1, -1):

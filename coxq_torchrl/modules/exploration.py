@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Literal
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import Tensor
@@ -263,8 +263,16 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
         ) + [(diagnostics_key, name) for name in DIAGNOSTICS]
 
     def _write_diagnostics(self, tensordict: TensorDictBase, **values: Tensor) -> None:
+        sub = tensordict.get(self.diagnostics_key, None)
+        if sub is None:  # one sub-TensorDict at once, not four nested writes
+            tensordict.set(
+                self.diagnostics_key,
+                TensorDict({name: values[name] for name in DIAGNOSTICS},
+                           batch_size=tensordict.batch_size, device=tensordict.device),
+            )
+            return
         for name in DIAGNOSTICS:
-            tensordict.set((self.diagnostics_key, name), values[name])
+            sub.set(name, values[name])
 
     def _no_shift(self, tensordict: TensorDictBase) -> TensorDictBase:
         out = self.actor(tensordict)

@@ -155,9 +155,11 @@ class ExplorationShift:
         x = vjp_r.inputs(tensordict, action)
         q_r, cache_r = vjp_r._forward(x, loss.qvalue_network_params)
         self._check_num_quantiles(q_r, "reward")
-        if vjp_c.in_keys != vjp_r.in_keys:
+        if vjp_c.in_keys == vjp_r.in_keys:  # the same input rows
+            q_c, cache_c = vjp_c._forward(x, loss.cost_qvalue_network_params, cache_r[4])
+        else:
             x = vjp_c.inputs(tensordict, action)
-        q_c, cache_c = vjp_c._forward(x, loss.cost_qvalue_network_params)
+            q_c, cache_c = vjp_c._forward(x, loss.cost_qvalue_network_params)
         self._check_num_quantiles(q_c, "cost")
         # ∇Q_r^UB and −∇Q_c^LB w.r.t. the quantiles, in one pass.
         ct_r, ct_c = _bound_cotangents(
@@ -177,7 +179,8 @@ class ExplorationShift:
         if ct_c.dim() != 3:
             ct_c = ct_c.reshape(n, -1, m)
         g_c = EnsembleVJP._backward(cache_c, ct_c, cotangents)
-        return (g_r[0] * slope, *(g_c * slope)), q_c, terms
+        # d tanh on all three gradients at once.
+        return (torch.cat([g_r, g_c]) * slope).unbind(0), q_c, terms
 
     def _check_num_quantiles(self, q: Tensor, signal: str) -> None:
         if q.shape[-1] != self.loss.num_quantiles:
@@ -203,15 +206,16 @@ class ExplorationShift:
             value = cost_tail_mean(q_c0, self.cost_lb_fraction, self.cost_lb_tail)
             excess = value - loss.cost_limit
             return delta, (lam + self.penalty_coef * excess).clamp_min(0.0), None, excess >= 0
+        cost_limit = loss.cost_limit
         cvar = cost_cvar(q_c0, loss.cvar_fraction)
-        excess = cvar - loss.cost_limit
+        excess = cvar - cost_limit
         if self.rectify == "cap":
             weight = lam + self.penalty_coef * excess.clamp_min(0.0)
         else:
             weight = (lam + self.penalty_coef * excess).clamp_min(0.0)
         # The cap and Lemma 2's slack: Q_c^CVaR (or Q_c^mean) against d (or cap_limit).
         cap_value = cvar if self.cap_bound == "cvar" else cost_mean(q_c0)
-        cap_limit = loss.cost_limit if self.cap_limit is None else self.cap_limit
+        cap_limit = cost_limit if self.cap_limit is None else self.cap_limit
         slack = cap_limit - cap_value
         return delta, weight, slack, slack <= 0
 
