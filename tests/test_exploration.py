@@ -14,6 +14,8 @@ from torchrl.modules import MLP, ValueOperator
 
 from coxq_torchrl.envs import make_env
 from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
+from coxq_torchrl.modules.exploration_shift import _lemma2_step_and_norm
+from coxq_torchrl.modules.geometry import adaptive_step, sigma_norm
 from coxq_torchrl.objectives import TQCCostLoss, cost_lower_bound, reward_upper_bound
 from coxq_torchrl.transforms import CostRecentBudget
 
@@ -658,3 +660,32 @@ def test_hand_written_gradients_match_autograd_with_scaled_action_bounds(float64
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         action = fast(td.clone())["action"]
     assert ((action > spec.space.low) & (action < spec.space.high)).all()
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("stop_when_rising", [False, True])
+def test_lean_lemma2_step_is_adaptive_step_to_the_bit(dtype, stop_when_rising):
+    # The shift's Lemma 2 step leaves out adaptive_step's guards; its numbers must be the same
+    # bits, on every branch: zero directions, s = 0, s < 0, slack 0 / negative / positive,
+    # δ = 0 and steps capped by r/s.
+    gen = torch.Generator().manual_seed(5)
+    v = torch.randn(64, 6, generator=gen).to(dtype)
+    g_m = torch.randn(64, 6, generator=gen).to(dtype)
+    var = torch.rand(64, 6, generator=gen).to(dtype) + 0.01
+    slack = torch.randn(64, generator=gen).to(dtype)
+    delta = torch.rand(64, generator=gen).to(dtype) * 2
+    v[0] = 0.0  # no direction
+    g_m[1] = 0.0  # s = 0
+    slack[2:5] = 0.0
+    delta[5] = 0.0
+    g_m[6] = v[6] / var[6]  # s > 0 with a small slack: capped by r/s
+    slack[6] = 1e-3
+    eta, norm = _lemma2_step_and_norm(v, g_m, var, slack, delta, stop_when_rising)
+    expected = adaptive_step(v, g_m, var, slack, delta, stop_when_rising=stop_when_rising)
+    assert eta.dtype == dtype and norm.dtype == dtype
+    assert torch.equal(eta.view(torch.uint8), expected.view(torch.uint8))
+    assert torch.equal(norm.view(torch.uint8), sigma_norm(v, var).view(torch.uint8))
+    sign = (g_m * var * v).sum(-1)
+    assert (sign > 0).any() and (sign < 0).any() and (eta == 0).any()
+    if not stop_when_rising:
+        assert 0 < eta[6] < delta[6] / norm[6]  # the r/s branch is taken
