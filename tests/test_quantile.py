@@ -15,6 +15,8 @@ import pytest
 import torch
 
 from coxq_torchrl.objectives.quantile import (
+    _argsort_rows,
+    _edge_positions,
     quantile_huber_loss,
     quantile_huber_loss_pairwise,
     quantile_midpoints,
@@ -113,6 +115,18 @@ def test_ties_random_grid_closed_form_matches_pairwise():
         lp, gp = _loss_and_grad(quantile_huber_loss_pairwise, pred, target, kappa)
         torch.testing.assert_close(lc, lp, rtol=1e-12, atol=1e-12)
         torch.testing.assert_close(gc, gp, rtol=1e-12, atol=1e-12)
+
+
+def test_edge_positions_match_a_plain_search_with_ties():
+    # The loss searches p − κ, p, p + κ in ascending order and puts the positions back; they
+    # must be exactly torch.searchsorted's (left side), ties included (half-integer grid).
+    gen = torch.Generator().manual_seed(1)
+    target = (torch.randint(-8, 9, (6, 13), generator=gen).double() / 2).sort(-1).values
+    pred = torch.randint(-8, 9, (6, 10), generator=gen).double() / 2
+    for kappa in (0.5, 1.0):
+        got = _edge_positions(target, pred, _argsort_rows(pred.float()), kappa)
+        want = torch.searchsorted(target, torch.cat([pred - kappa, pred, pred + kappa], 1))
+        assert torch.equal(got, want)
 
 
 # ---------------------------------------------------------------- random agreement

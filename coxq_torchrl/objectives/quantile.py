@@ -96,6 +96,35 @@ def quantile_huber_loss_pairwise(pred_NBM: Tensor, target_BK: Tensor, kappa: flo
     return (weight * huber).mean(dim=(-1, -2))
 
 
+def _argsort_rows(x_BP: Tensor) -> Tensor:
+    """Per-row ascending order of ``x_BP`` (int64), ties in any order.
+
+    On the CPU, NumPy's argsort (about 10x faster than ``torch.argsort`` for rows of ~100
+    values on one thread); elsewhere, and under ``torch.compile``, torch's.
+    """
+    if x_BP.device.type == "cpu" and not torch.compiler.is_compiling() and x_BP.dtype in (
+        torch.float32,
+        torch.float64,
+    ):
+        return torch.from_numpy(np.argsort(x_BP.detach().numpy(), axis=-1))
+    return x_BP.argsort(dim=-1)
+
+
+def _edge_positions(t_BK: Tensor, p_BP: Tensor, p_order_BP: Tensor, kappa: float) -> Tensor:
+    """``searchsorted(t, [p − κ, p, p + κ])`` per row, shape ``(B, 3P)`` (int64).
+
+    The queries are searched in ascending order and the positions put back: a binary search
+    over sorted queries takes the same branches as its neighbour's, which makes it about four
+    times faster than over queries in random order (same positions: the search is exact).
+    """
+    p_sorted = p_BP.gather(1, p_order_BP)
+    queries = torch.cat([p_sorted - kappa, p_sorted, p_sorted + kappa], dim=1)
+    found = torch.searchsorted(t_BK, queries)
+    width = p_BP.shape[1]
+    order3 = torch.cat([p_order_BP, p_order_BP + width, p_order_BP + 2 * width], dim=1)
+    return torch.empty_like(found).scatter_(1, order3, found)
+
+
 class _QuantileHuberClosedForm(torch.autograd.Function):
     """Closed-form loss per prediction and its analytic gradient, in one pass, no graph."""
 
@@ -114,30 +143,34 @@ class _QuantileHuberClosedForm(torch.autograd.Function):
         zeros = t_BK.new_zeros(b, 1)
         # [Σ_{k<j} t_k for j = 0..K, then Σ_{k<j} t_k² for j = 0..K]: one gather reads both.
         sums = torch.cat([zeros, t_BK.cumsum(-1), zeros, (t_BK * t_BK).cumsum(-1)], dim=-1)
-        total1 = sums[:, k : k + 1]
 
-        p = (pred_NBM.reshape(n, b, m).to(torch.float64) - centre_B1).permute(1, 0, 2)
-        p = p.reshape(b, n * m)
-        # One search for the three edges p − κ, p, p + κ. Ties at an edge may fall on either
-        # side: the Huber pieces agree there in value and slope, so the result does not change.
-        idx = torch.searchsorted(t_BK, torch.cat([p - kappa, p, p + kappa], dim=1))
+        p32 = pred_NBM.detach().reshape(n, b, m).permute(1, 0, 2).reshape(b, n * m)
+        p = p32.to(torch.float64) - centre_B1
+        # p − c is monotone in p, so the float32 predictions' order sorts the queries.
+        # Ties at an edge may fall on either side: the Huber pieces agree there in value and
+        # slope, so the result does not change.
+        idx = _edge_positions(t_BK, p, _argsort_rows(p32), kappa)  # lo | mid | hi
         got = sums.gather(1, torch.cat([idx, idx + (k + 1)], dim=1))
-        s_lo, s_mid, s_hi, q_lo, q_mid, q_hi = got.chunk(6, dim=1)
-        n_lo, n_mid, n_hi = idx.to(torch.float64).chunk(3, dim=1)
-        # Ranges [0, lo): linear below; [lo, mid): quadratic below; [mid, hi): quadratic
-        # above; [hi, K): linear above. Count n, Σ t (s) and Σ t² (q) of each.
-        n_b, s_b, q_b = n_mid - n_lo, s_mid - s_lo, q_mid - q_lo
-        n_c, s_c, q_c = n_hi - n_mid, s_hi - s_mid, q_hi - q_mid
-        n_d, s_d = k - n_hi, total1 - s_hi
+        # Count n_j, Σ t (s_j) and Σ t² (q_j) below each edge j ∈ {lo, mid, hi}, as (B, 3, P).
+        s_j = got[:, : 3 * n * m].view(b, 3, n * m)
+        q_j = got[:, 3 * n * m :].view(b, 3, n * m)
+        n_j = idx.view(b, 3, n * m).to(torch.float64)
+        p3 = p.unsqueeze(1)
+        # G_j = Σ_{t<edge j} (p − t) and F_j = Σ_{t<edge j} (t − p)²: the quadratic ranges
+        # [lo, mid) and [mid, hi) are differences of them; F_j' = 2 G_j.
+        g_j = torch.mul(n_j, p3).sub_(s_j)
+        f_j = (g_j - s_j).mul_(p3).add_(q_j)
+        g_lo, g_mid, g_hi = g_j.unbind(1)
+        f_lo, f_mid, f_hi = f_j.unbind(1)
+        n_lo, _, n_hi = n_j.unbind(1)
+        n_d = k - n_hi
+        # Linear ranges [0, lo) and [hi, K): κ|t − p| − κ²/2 each.
+        s_d = sums[:, k : k + 1] - s_j[:, 2]
         half_k2 = 0.5 * kappa * kappa
-        lin_a = n_lo * p - s_lo  # Σ (p − t) over the linear range below
-        lin_b = n_b * p - s_b  # Σ (p − t), quadratic below
-        lin_c = n_c * p - s_c  # Σ (p − t), quadratic above
-        lin_d = s_d - n_d * p  # Σ (t − p), linear above
-        below = kappa * lin_a - half_k2 * n_lo + 0.5 * (q_b - p * (s_b + s_b - n_b * p))
-        above = 0.5 * (q_c - p * (s_c + s_c - n_c * p)) + kappa * lin_d - half_k2 * n_d
-        d_below = kappa * n_lo + lin_b
-        d_above = lin_c - kappa * n_d
+        below = kappa * g_lo - half_k2 * n_lo + 0.5 * (f_mid - f_lo)
+        above = 0.5 * (f_hi - f_mid) + kappa * (s_d - n_d * p) - half_k2 * n_d
+        d_below = kappa * n_lo + (g_mid - g_lo)
+        d_above = (g_hi - g_mid) - kappa * n_d
 
         tau_P = quantile_midpoints(m, device=p.device, dtype=torch.float64).repeat(n)
         one_minus_tau = 1 - tau_P
