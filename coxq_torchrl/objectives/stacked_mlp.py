@@ -6,7 +6,10 @@ collection time (one state, ten critics, several calls per step). For the common
 a ``ValueOperator`` over an ``nn.Sequential`` of ``nn.Linear`` layers and stateless
 activations (``torchrl.modules.MLP``), the same function is a chain of ``baddbmm`` over the
 stacked parameters. :func:`stacked_mlp_plan` recognises that architecture and returns a plan;
-anything else returns ``None`` and callers keep the vmap path.
+anything else returns ``None`` and callers keep the vmap path. ReLU MLPs with biases (the
+critics of :func:`~coxq_torchrl.modules.make_quantile_critic`) run as one autograd node,
+:func:`~coxq_torchrl.objectives.fused_mlp.stacked_relu_mlp` (same values), except under
+autocast.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
+
+from coxq_torchrl.objectives.fused_mlp import stacked_relu_mlp
 
 __all__ = ["StackedMLPPlan", "stacked_mlp_plan"]
 
@@ -34,6 +39,8 @@ class StackedMLPPlan:
     out_key: NestedKey
     # ("linear", weight key, bias key or None) or ("act", module)
     steps: tuple[tuple, ...]
+    # Linear layers with biases separated by nn.ReLU: stacked_relu_mlp outside autocast.
+    fused: bool = False
 
     def __call__(
         self, tensordict: TensorDictBase, params: TensorDictBase, detach: bool = False
@@ -45,6 +52,15 @@ class StackedMLPPlan:
         """
         x = torch.cat([tensordict.get(k) for k in self.in_keys], dim=-1)
         batch = x.shape[:-1]
+        if self.fused and not torch.is_autocast_enabled(x.device.type):
+            layers = self.steps[0::2]
+            weights = [params.get(step[1]) for step in layers]
+            biases = [params.get(step[2]) for step in layers]
+            if detach:
+                weights = [w.detach() for w in weights]
+                biases = [b.detach() for b in biases]
+            x = stacked_relu_mlp(x.reshape(-1, x.shape[-1]), weights, biases)
+            return x.reshape(x.shape[0], *batch, x.shape[-1])
         n = params.batch_size[0] if params.batch_size else None
         x = x.reshape(1, -1, x.shape[-1])
         prev = None  # the kind of the previous step
@@ -104,4 +120,9 @@ def stacked_mlp_plan(network: TensorDictModule, params: TensorDictBase) -> Stack
             return None
     if not steps or steps[0][0] != "linear":
         return None
-    return StackedMLPPlan(tuple(network.in_keys), network.out_keys[0], tuple(steps))
+    fused = (
+        len(steps) % 2 == 1
+        and all(step[0] == "linear" and step[2] is not None for step in steps[0::2])
+        and all(type(step[1]) is nn.ReLU for step in steps[1::2])
+    )
+    return StackedMLPPlan(tuple(network.in_keys), network.out_keys[0], tuple(steps), fused)
