@@ -156,27 +156,26 @@ class _QuantileHuberClosedForm(torch.autograd.Function):
         q_j = got[:, 3 * n * m :].view(b, 3, n * m)
         n_j = idx.view(b, 3, n * m).to(torch.float64)
         p3 = p.unsqueeze(1)
-        # G_j = Σ_{t<edge j} (p − t) and F_j = Σ_{t<edge j} (t − p)²: the quadratic ranges
-        # [lo, mid) and [mid, hi) are differences of them; F_j' = 2 G_j.
+        # G_j = Σ_{t<edge j} (p − t) and F_j = Σ_{t<edge j} (t − p)², with F_j' = 2 G_j. The
+        # quadratic ranges [lo, mid) and [mid, hi) are differences of F; each linear atom adds
+        # κ|t − p| − κ²/2, below the edge lo and from hi to the last atom.
         g_j = torch.mul(n_j, p3).sub_(s_j)
         f_j = (g_j - s_j).mul_(p3).add_(q_j)
-        g_lo, g_mid, g_hi = g_j.unbind(1)
-        f_lo, f_mid, f_hi = f_j.unbind(1)
-        n_lo, _, n_hi = n_j.unbind(1)
-        n_d = k - n_hi
-        # Linear ranges [0, lo) and [hi, K): κ|t − p| − κ²/2 each.
-        s_d = sums[:, k : k + 1] - s_j[:, 2]
-        half_k2 = 0.5 * kappa * kappa
-        below = kappa * g_lo - half_k2 * n_lo + 0.5 * (f_mid - f_lo)
-        above = 0.5 * (f_hi - f_mid) + kappa * (s_d - n_d * p) - half_k2 * n_d
-        d_below = kappa * n_lo + (g_mid - g_lo)
-        d_above = (g_hi - g_mid) - kappa * n_d
-
+        # loss = (1 − τ)·below + τ·above is then Σ_j (a_j F_j + c_j G_j + e_j n_j) plus the part
+        # of the range above that reaches to the last atom, τκ(Σt − K p − κK/2).
         tau_P = quantile_midpoints(m, device=p.device, dtype=torch.float64).repeat(n)
         one_minus_tau = 1 - tau_P
-        loss_BP = one_minus_tau * below + tau_P * above
+        zero = torch.zeros_like(tau_P)
+        half_k2 = 0.5 * kappa * kappa
+        a_j = torch.stack([-0.5 * one_minus_tau, 0.5 * (one_minus_tau - tau_P), 0.5 * tau_P])
+        c_j = torch.stack([kappa * one_minus_tau, zero, kappa * tau_P])
+        e_j = torch.stack([-half_k2 * one_minus_tau, zero, half_k2 * tau_P])
+        terms = (f_j * a_j).addcmul_(g_j, c_j).addcmul_(n_j, e_j)
+        tail_BP = (sums[:, k : k + 1] - 0.5 * kappa * k).sub(p, alpha=k).mul_(kappa * tau_P)
+        loss_BP = terms.sum(1).add_(tail_BP)
         # ∂/∂p of the per-critic mean over M quantiles and K atoms
-        grad_BP = (one_minus_tau * d_below + tau_P * d_above) / (k * m)
+        grad_BP = (g_j * (2 * a_j)).addcmul_(n_j, c_j).sum(1).sub_(kappa * k * tau_P)
+        grad_BP = grad_BP.div_(k * m)
         loss_NB = loss_BP.reshape(b, n, m).sum(-1).transpose(0, 1) / (k * m)
         out_dtype = pred_NBM.dtype if pred_NBM.dtype in (torch.float32, torch.float64) else (
             torch.float32
