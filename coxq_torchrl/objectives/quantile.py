@@ -6,6 +6,7 @@ Shape suffixes: ``N`` critics, ``B`` batch (any number of dims), ``M`` quantiles
 
 from __future__ import annotations
 
+import functools
 from typing import Literal
 
 import numpy as np
@@ -113,9 +114,13 @@ def _argsort_rows(x_BP: Tensor) -> Tensor:
 def _edge_positions(t_BK: Tensor, p_BP: Tensor, p_order_BP: Tensor, kappa: float) -> Tensor:
     """``searchsorted(t, [p − κ, p, p + κ])`` per row, shape ``(B, 3P)`` (int64).
 
-    The queries are searched in ascending order and the positions put back: a binary search
-    over sorted queries takes the same branches as its neighbour's, which makes it about four
-    times faster than over queries in random order (same positions: the search is exact).
+    The queries are searched in ascending order and the positions put back (same positions:
+    the search is exact). A binary search for sorted queries mostly takes its neighbour's
+    branches: measured on one thread at B=256, 3·125 queries into 115 atoms, the search is
+    about 1.8x faster than for the same queries in random order, and the whole loss (forward
+    and backward) about 20 % faster when the predictions spread across the atoms. When they
+    do not (untrained critics, all queries on one side of most atoms) the branches are
+    predictable anyway and the sort costs about 5 % of the loss.
     """
     p_sorted = p_BP.gather(1, p_order_BP)
     queries = torch.cat([p_sorted - kappa, p_sorted, p_sorted + kappa], dim=1)
@@ -123,6 +128,32 @@ def _edge_positions(t_BK: Tensor, p_BP: Tensor, p_order_BP: Tensor, kappa: float
     width = p_BP.shape[1]
     order3 = torch.cat([p_order_BP, p_order_BP + width, p_order_BP + 2 * width], dim=1)
     return torch.empty_like(found).scatter_(1, order3, found)
+
+
+def _edge_coefficients_uncached(m: int, n: int, kappa: float, device) -> tuple[Tensor, ...]:
+    tau_P = quantile_midpoints(m, device=device, dtype=torch.float64).repeat(n)
+    one_minus_tau = 1 - tau_P
+    zero = torch.zeros_like(tau_P)
+    half_k2 = 0.5 * kappa * kappa
+    a_j = torch.stack([-0.5 * one_minus_tau, 0.5 * (one_minus_tau - tau_P), 0.5 * tau_P])
+    c_j = torch.stack([kappa * one_minus_tau, zero, kappa * tau_P])
+    e_j = torch.stack([-half_k2 * one_minus_tau, zero, half_k2 * tau_P])
+    return kappa * tau_P, a_j, 2 * a_j, c_j, e_j
+
+
+_edge_coefficients_cached = functools.lru_cache(maxsize=16)(_edge_coefficients_uncached)
+
+
+def _edge_coefficients(m: int, n: int, kappa: float, device) -> tuple[Tensor, ...]:
+    """Per prediction (``P = N·M``, critic-major), the weights of the closed form, float64.
+
+    ``κτ`` (``P``) and, per edge ``lo | mid | hi`` (``3, P``), the weights of ``F_j``
+    (``a_j``), of its derivative ``2 G_j`` (``2 a_j``), of ``G_j`` (``c_j``) and of ``n_j``
+    (``e_j``). Constants of the loss's shape, so cached (read-only: never modified in place).
+    """
+    if torch.compiler.is_compiling():
+        return _edge_coefficients_uncached(m, n, kappa, device)
+    return _edge_coefficients_cached(m, n, kappa, torch.device(device))
 
 
 class _QuantileHuberClosedForm(torch.autograd.Function):
@@ -163,18 +194,12 @@ class _QuantileHuberClosedForm(torch.autograd.Function):
         f_j = (g_j - s_j).mul_(p3).add_(q_j)
         # loss = (1 − τ)·below + τ·above is then Σ_j (a_j F_j + c_j G_j + e_j n_j) plus the part
         # of the range above that reaches to the last atom, τκ(Σt − K p − κK/2).
-        tau_P = quantile_midpoints(m, device=p.device, dtype=torch.float64).repeat(n)
-        one_minus_tau = 1 - tau_P
-        zero = torch.zeros_like(tau_P)
-        half_k2 = 0.5 * kappa * kappa
-        a_j = torch.stack([-0.5 * one_minus_tau, 0.5 * (one_minus_tau - tau_P), 0.5 * tau_P])
-        c_j = torch.stack([kappa * one_minus_tau, zero, kappa * tau_P])
-        e_j = torch.stack([-half_k2 * one_minus_tau, zero, half_k2 * tau_P])
+        kappa_tau_P, a_j, two_a_j, c_j, e_j = _edge_coefficients(m, n, kappa, p.device)
         terms = (f_j * a_j).addcmul_(g_j, c_j).addcmul_(n_j, e_j)
-        tail_BP = (sums[:, k : k + 1] - 0.5 * kappa * k).sub(p, alpha=k).mul_(kappa * tau_P)
+        tail_BP = (sums[:, k : k + 1] - 0.5 * kappa * k).sub(p, alpha=k).mul_(kappa_tau_P)
         loss_BP = terms.sum(1).add_(tail_BP)
         # ∂/∂p of the per-critic mean over M quantiles and K atoms
-        grad_BP = (g_j * (2 * a_j)).addcmul_(n_j, c_j).sum(1).sub_(kappa * k * tau_P)
+        grad_BP = (g_j * two_a_j).addcmul_(n_j, c_j).sum(1).sub_(kappa_tau_P, alpha=k)
         grad_BP = grad_BP.div_(k * m)
         loss_NB = loss_BP.reshape(b, n, m).sum(-1).transpose(0, 1) / (k * m)
         out_dtype = pred_NBM.dtype if pred_NBM.dtype in (torch.float32, torch.float64) else (
