@@ -122,12 +122,12 @@ def _edge_positions(t_BK: Tensor, p_BP: Tensor, p_order_BP: Tensor, kappa: float
     do not (untrained critics, all queries on one side of most atoms) the branches are
     predictable anyway and the sort costs about 5 % of the loss.
     """
-    p_sorted = p_BP.gather(1, p_order_BP)
-    queries = torch.cat([p_sorted - kappa, p_sorted, p_sorted + kappa], dim=1)
-    found = torch.searchsorted(t_BK, queries)
-    width = p_BP.shape[1]
-    order3 = torch.cat([p_order_BP, p_order_BP + width, p_order_BP + 2 * width], dim=1)
-    return torch.empty_like(found).scatter_(1, order3, found)
+    b, width = p_BP.shape
+    edges = torch.tensor([-kappa, 0.0, kappa], dtype=p_BP.dtype, device=p_BP.device)
+    queries = p_BP.gather(1, p_order_BP).unsqueeze(1) + edges.view(1, 3, 1)  # (B, 3, P)
+    found = torch.searchsorted(t_BK, queries.view(b, 3 * width)).view(b, 3, width)
+    order = p_order_BP.unsqueeze(1).expand(b, 3, width)
+    return torch.empty_like(found).scatter_(2, order, found).view(b, 3 * width)
 
 
 def _edge_coefficients_uncached(m: int, n: int, kappa: float, device) -> tuple[Tensor, ...]:
