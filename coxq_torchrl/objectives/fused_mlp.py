@@ -11,8 +11,8 @@ with a hand-written backward:
   only the layers' outputs are kept: they are both what the weight gradient multiplies and
   the ReLU's mask;
 * backward: the gradient through each ReLU is ``threshold_backward`` on the saved output,
-  each weight gradient one batched product already in ``W``'s layout, each bias gradient a
-  sum over the batch.
+  in place on the product that made it (no new buffer per layer), each weight gradient one
+  batched product already in ``W``'s layout, each bias gradient a sum over the batch.
 
 The values and gradients are bit-identical to the plain chain's (same products, same
 summation order; the tests check it). It is for float32/float64 without autocast: under bf16
@@ -63,8 +63,9 @@ class _StackedReLUMLP(torch.autograd.Function):
             if needs[2 + 2 * layer]:
                 grads[2 * layer + 1] = g.sum(1)
             if layer > 0:
-                # Through the ReLU: zero where its saved output is.
-                g = torch.ops.aten.threshold_backward(torch.bmm(g, weights[layer]), h_in, 0)
+                # Through the ReLU: zeroed in place where its saved output is.
+                g = torch.bmm(g, weights[layer])
+                torch.ops.aten.threshold_backward.grad_input(g, h_in, 0, grad_input=g)
             elif needs[0]:
                 grad_x = torch.bmm(g, weights[0]).sum(0)
         return grad_x, *grads
