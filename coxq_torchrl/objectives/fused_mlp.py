@@ -1,8 +1,8 @@
 """One autograd node for an ensemble of ReLU MLPs over stacked parameters.
 
 :class:`~coxq_torchrl.objectives.stacked_mlp.StackedMLPPlan` evaluates ``N`` critics as a
-chain of batched matrix products. Through autograd that chain is some twenty nodes per pass
-(bias views, transposes, the expand of the shared input, ReLUs), and each weight gradient
+chain of batched matrix products. Through autograd that chain is about a dozen nodes per pass
+(bias views, transposes, the expand of the shared input, products, ReLUs), and each weight gradient
 comes out transposed (autograd differentiates ``Wᵀ``), so accumulating it into ``.grad``
 costs one more copy per layer. Here the whole ensemble is one :class:`torch.autograd.Function`
 with a hand-written backward:
@@ -14,8 +14,8 @@ with a hand-written backward:
   in place on the product that made it (no new buffer per layer), each weight gradient one
   batched product already in ``W``'s layout, each bias gradient a sum over the batch.
 
-The values and gradients are bit-identical to the plain chain's (same products, same
-summation order; the tests check it). It is for float32/float64 without autocast: under bf16
+The values and gradients are the plain chain's, bit for bit in the tests (the same products
+with the same operands). It is for float32/float64 without autocast: under bf16
 autocast the same Function (weights cast once per call) measured no faster than the plain
 chain that autocast casts, so :class:`StackedMLPPlan` keeps the plain chain there.
 """
