@@ -6,6 +6,7 @@ Shape suffixes: ``N`` critics, ``B`` batch (any number of dims), ``M`` quantiles
 
 from __future__ import annotations
 
+import functools
 from typing import Literal
 
 import numpy as np
@@ -96,6 +97,65 @@ def quantile_huber_loss_pairwise(pred_NBM: Tensor, target_BK: Tensor, kappa: flo
     return (weight * huber).mean(dim=(-1, -2))
 
 
+def _argsort_rows(x_BP: Tensor) -> Tensor:
+    """Per-row ascending order of ``x_BP`` (int64), ties in any order.
+
+    On the CPU, NumPy's argsort (about 10x faster than ``torch.argsort`` for rows of ~100
+    values on one thread); elsewhere, and under ``torch.compile``, torch's.
+    """
+    if x_BP.device.type == "cpu" and not torch.compiler.is_compiling() and x_BP.dtype in (
+        torch.float32,
+        torch.float64,
+    ):
+        return torch.from_numpy(np.argsort(x_BP.detach().numpy(), axis=-1))
+    return x_BP.argsort(dim=-1)
+
+
+def _edge_positions(t_BK: Tensor, p_BP: Tensor, p_order_BP: Tensor, kappa: float) -> Tensor:
+    """``searchsorted(t, [p − κ, p, p + κ])`` per row, shape ``(B, 3P)`` (int64).
+
+    The queries are searched in ascending order and the positions put back (same positions:
+    the search is exact). A binary search for sorted queries mostly takes its neighbour's
+    branches: measured on one thread at B=256, 3·125 queries into 115 atoms, the search is
+    about 1.8x faster than for the same queries in random order, and the whole loss (forward
+    and backward) about 20 % faster when the predictions spread across the atoms. When they
+    do not (untrained critics, all queries on one side of most atoms) the branches are
+    predictable anyway and the sort costs about 5 % of the loss.
+    """
+    b, width = p_BP.shape
+    edges = torch.tensor([-kappa, 0.0, kappa], dtype=p_BP.dtype, device=p_BP.device)
+    queries = p_BP.gather(1, p_order_BP).unsqueeze(1) + edges.view(1, 3, 1)  # (B, 3, P)
+    found = torch.searchsorted(t_BK, queries.view(b, 3 * width)).view(b, 3, width)
+    order = p_order_BP.unsqueeze(1).expand(b, 3, width)
+    return torch.empty_like(found).scatter_(2, order, found).view(b, 3 * width)
+
+
+def _edge_coefficients_uncached(m: int, n: int, kappa: float, device) -> tuple[Tensor, ...]:
+    tau_P = quantile_midpoints(m, device=device, dtype=torch.float64).repeat(n)
+    one_minus_tau = 1 - tau_P
+    zero = torch.zeros_like(tau_P)
+    half_k2 = 0.5 * kappa * kappa
+    a_j = torch.stack([-0.5 * one_minus_tau, 0.5 * (one_minus_tau - tau_P), 0.5 * tau_P])
+    c_j = torch.stack([kappa * one_minus_tau, zero, kappa * tau_P])
+    e_j = torch.stack([-half_k2 * one_minus_tau, zero, half_k2 * tau_P])
+    return kappa * tau_P, a_j, 2 * a_j, c_j, e_j
+
+
+_edge_coefficients_cached = functools.lru_cache(maxsize=16)(_edge_coefficients_uncached)
+
+
+def _edge_coefficients(m: int, n: int, kappa: float, device) -> tuple[Tensor, ...]:
+    """Per prediction (``P = N·M``, critic-major), the weights of the closed form, float64.
+
+    ``κτ`` (``P``) and, per edge ``lo | mid | hi`` (``3, P``), the weights of ``F_j``
+    (``a_j``), of its derivative ``2 G_j`` (``2 a_j``), of ``G_j`` (``c_j``) and of ``n_j``
+    (``e_j``). Constants of the loss's shape, so cached (read-only: never modified in place).
+    """
+    if torch.compiler.is_compiling():
+        return _edge_coefficients_uncached(m, n, kappa, device)
+    return _edge_coefficients_cached(m, n, kappa, torch.device(device))
+
+
 class _QuantileHuberClosedForm(torch.autograd.Function):
     """Closed-form loss per prediction and its analytic gradient, in one pass, no graph."""
 
@@ -114,36 +174,33 @@ class _QuantileHuberClosedForm(torch.autograd.Function):
         zeros = t_BK.new_zeros(b, 1)
         # [Σ_{k<j} t_k for j = 0..K, then Σ_{k<j} t_k² for j = 0..K]: one gather reads both.
         sums = torch.cat([zeros, t_BK.cumsum(-1), zeros, (t_BK * t_BK).cumsum(-1)], dim=-1)
-        total1 = sums[:, k : k + 1]
 
-        p = (pred_NBM.reshape(n, b, m).to(torch.float64) - centre_B1).permute(1, 0, 2)
-        p = p.reshape(b, n * m)
-        # One search for the three edges p − κ, p, p + κ. Ties at an edge may fall on either
-        # side: the Huber pieces agree there in value and slope, so the result does not change.
-        idx = torch.searchsorted(t_BK, torch.cat([p - kappa, p, p + kappa], dim=1))
+        p32 = pred_NBM.detach().reshape(n, b, m).permute(1, 0, 2).reshape(b, n * m)
+        p = p32.to(torch.float64) - centre_B1
+        # p − c is monotone in p, so the float32 predictions' order sorts the queries.
+        # Ties at an edge may fall on either side: the Huber pieces agree there in value and
+        # slope, so the result does not change.
+        idx = _edge_positions(t_BK, p, _argsort_rows(p32), kappa)  # lo | mid | hi
         got = sums.gather(1, torch.cat([idx, idx + (k + 1)], dim=1))
-        s_lo, s_mid, s_hi, q_lo, q_mid, q_hi = got.chunk(6, dim=1)
-        n_lo, n_mid, n_hi = idx.to(torch.float64).chunk(3, dim=1)
-        # Ranges [0, lo): linear below; [lo, mid): quadratic below; [mid, hi): quadratic
-        # above; [hi, K): linear above. Count n, Σ t (s) and Σ t² (q) of each.
-        n_b, s_b, q_b = n_mid - n_lo, s_mid - s_lo, q_mid - q_lo
-        n_c, s_c, q_c = n_hi - n_mid, s_hi - s_mid, q_hi - q_mid
-        n_d, s_d = k - n_hi, total1 - s_hi
-        half_k2 = 0.5 * kappa * kappa
-        lin_a = n_lo * p - s_lo  # Σ (p − t) over the linear range below
-        lin_b = n_b * p - s_b  # Σ (p − t), quadratic below
-        lin_c = n_c * p - s_c  # Σ (p − t), quadratic above
-        lin_d = s_d - n_d * p  # Σ (t − p), linear above
-        below = kappa * lin_a - half_k2 * n_lo + 0.5 * (q_b - p * (s_b + s_b - n_b * p))
-        above = 0.5 * (q_c - p * (s_c + s_c - n_c * p)) + kappa * lin_d - half_k2 * n_d
-        d_below = kappa * n_lo + lin_b
-        d_above = lin_c - kappa * n_d
-
-        tau_P = quantile_midpoints(m, device=p.device, dtype=torch.float64).repeat(n)
-        one_minus_tau = 1 - tau_P
-        loss_BP = one_minus_tau * below + tau_P * above
+        # Count n_j, Σ t (s_j) and Σ t² (q_j) below each edge j ∈ {lo, mid, hi}, as (B, 3, P).
+        s_j = got[:, : 3 * n * m].view(b, 3, n * m)
+        q_j = got[:, 3 * n * m :].view(b, 3, n * m)
+        n_j = idx.view(b, 3, n * m).to(torch.float64)
+        p3 = p.unsqueeze(1)
+        # G_j = Σ_{t<edge j} (p − t) and F_j = Σ_{t<edge j} (t − p)², with F_j' = 2 G_j. The
+        # quadratic ranges [lo, mid) and [mid, hi) are differences of F; each linear atom adds
+        # κ|t − p| − κ²/2, below the edge lo and from hi to the last atom.
+        g_j = torch.mul(n_j, p3).sub_(s_j)
+        f_j = (g_j - s_j).mul_(p3).add_(q_j)
+        # loss = (1 − τ)·below + τ·above is then Σ_j (a_j F_j + c_j G_j + e_j n_j) plus the part
+        # of the range above that reaches to the last atom, τκ(Σt − K p − κK/2).
+        kappa_tau_P, a_j, two_a_j, c_j, e_j = _edge_coefficients(m, n, kappa, p.device)
+        terms = (f_j * a_j).addcmul_(g_j, c_j).addcmul_(n_j, e_j)
+        tail_BP = (sums[:, k : k + 1] - 0.5 * kappa * k).sub(p, alpha=k).mul_(kappa_tau_P)
+        loss_BP = terms.sum(1).add_(tail_BP)
         # ∂/∂p of the per-critic mean over M quantiles and K atoms
-        grad_BP = (one_minus_tau * d_below + tau_P * d_above) / (k * m)
+        grad_BP = (g_j * two_a_j).addcmul_(n_j, c_j).sum(1).sub_(kappa_tau_P, alpha=k)
+        grad_BP = grad_BP.div_(k * m)
         loss_NB = loss_BP.reshape(b, n, m).sum(-1).transpose(0, 1) / (k * m)
         out_dtype = pred_NBM.dtype if pred_NBM.dtype in (torch.float32, torch.float64) else (
             torch.float32
