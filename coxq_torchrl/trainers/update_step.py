@@ -1,5 +1,10 @@
 """The gradient step of the off-policy update: eager, ``torch.compile``d, bf16, CUDA graph.
 
+``optim.compile=true`` compiles the loss, the sum of its terms and their backward as one graph
+(``dynamic=False``), with the inductor options of
+:mod:`~coxq_torchrl.trainers.compile_options` (ReLU masks are recomputed in the backward, not
+stored as bool tensors, which inductor's CPU code writes and reads slowly).
+
 ``optim.precision=bf16`` runs the loss under ``torch.autocast(dtype=torch.bfloat16)``: the
 matrix products (the critics' and actor's layers) take bf16 inputs, while the weights, their
 gradients, the optimiser state and everything after the networks' outputs (targets, quantile
@@ -24,6 +29,8 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
+
+from coxq_torchrl.trainers.compile_options import inductor_options
 
 __all__ = [
     "PRECISIONS",
@@ -165,7 +172,9 @@ def make_grad_step(
 
     step = grad_step
     if compile:
-        step = torch.compile(step, dynamic=False)
+        # Inductor's options for this graph: see compile_options (bool masks are recomputed
+        # in the backward rather than stored, which is slow on the CPU).
+        step = torch.compile(step, dynamic=False, options=inductor_options())
     if cudagraphs:
         from tensordict.nn import CudaGraphModule
 

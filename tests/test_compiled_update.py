@@ -1,0 +1,122 @@
+"""``optim.compile=true``: the compiled update computes what the eager one does, and inductor's
+graph keeps no bool masks for the backward (slow to write and read on the CPU)."""
+
+from collections import Counter
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch.fx.experimental.proxy_tensor import make_fx
+from torch.utils.checkpoint import CheckpointPolicy
+from torchrl.data import Bounded
+
+from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
+from coxq_torchrl.objectives import TQCCostLoss
+from coxq_torchrl.trainers.compile_options import RecomputeBoolMasks, inductor_options
+from coxq_torchrl.trainers.update_step import make_grad_step
+
+OBS, ACT, M, B = 3, 2, 5, 32
+
+
+def _loss() -> TQCCostLoss:
+    torch.manual_seed(0)
+    spec = Bounded(-1, 1, (ACT,))
+    loss = TQCCostLoss(
+        make_tanh_normal_actor(OBS, spec, num_cells=[32, 32]),
+        make_quantile_critic(OBS, ACT, M, num_cells=[32, 32]),
+        make_quantile_critic(OBS, ACT, M, num_cells=[32, 32]),
+        cost_limit=1.0, num_qvalue_nets=2, num_quantiles=M,
+        top_quantiles_to_drop_per_net=1, bottom_cost_quantiles_to_drop_per_net=1,
+        cvar_fraction=0.6, action_spec=spec,
+    )
+    loss.make_value_estimator(gamma=0.9)
+    return loss
+
+
+def _batch(seed: int) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+    return TensorDict(
+        {
+            "observation": torch.randn(B, OBS, generator=g),
+            "action": torch.rand(B, ACT, generator=g) * 2 - 1,
+            "next": {
+                "observation": torch.randn(B, OBS, generator=g),
+                "reward": torch.randn(B, 1, generator=g),
+                "cost": (torch.rand(B, 1, generator=g) < 0.3).float(),
+                "done": torch.zeros(B, 1, dtype=torch.bool),
+                "terminated": torch.rand(B, 1, generator=g) < 0.1,
+            },
+        },
+        batch_size=[B],
+    )
+
+
+def _grads(loss: torch.nn.Module) -> dict[str, torch.Tensor]:
+    return {n: p.grad.clone() for n, p in loss.named_parameters() if p.grad is not None}
+
+
+# ---------------------------------------------------------------- the joint-graph pass
+
+
+def test_recompute_bool_masks_tags_only_bool_comparisons():
+    def f(x, n):
+        relu = x.clamp_min(0)
+        return torch.where(relu <= 0, 0.0, relu * 2), (n > 1).float(), x.sum() > 0
+
+    gm = make_fx(f, tracing_mode="fake")(torch.randn(4), torch.arange(4))
+    assert RecomputeBoolMasks()(gm.graph) == 3  # le on floats, gt on ints, gt on a scalar
+    tags = {n.name: n.meta.get("recompute") for n in gm.graph.nodes if n.op == "call_function"}
+    assert {k for k, v in tags.items() if v == CheckpointPolicy.MUST_RECOMPUTE} == {
+        "le", "gt", "gt_1"}
+    assert tags["clamp_min"] is None and tags["mul"] is None and tags["where"] is None
+    assert RecomputeBoolMasks().uuid() == RecomputeBoolMasks().uuid()
+    assert isinstance(inductor_options()["joint_custom_post_pass"], RecomputeBoolMasks)
+
+
+# ---------------------------------------------------------------- compiled against eager
+
+
+@pytest.fixture(scope="module")
+def eager_and_compiled():
+    """Two identical losses; three gradient steps of each (eager, compiled) on the same batches
+    and random draws; the compiled one records the dtypes its backward keeps."""
+    eager_loss, compiled_loss = _loss(), _loss()
+    eager, compiled = make_grad_step(eager_loss), make_grad_step(compiled_loss, compile=True)
+    saved: list[torch.dtype] = []
+
+    def pack(t):
+        saved.append(t.dtype)
+        return t
+
+    runs = {"eager": [], "compiled": []}
+    for i in range(3):
+        batch = _batch(i)
+        for name, step, loss in (("eager", eager, eager_loss),
+                                 ("compiled", compiled, compiled_loss)):
+            torch.manual_seed(100 + i)
+            if name == "compiled":
+                with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+                    out = step(batch)
+            else:
+                out = step(batch)
+            runs[name].append((out, _grads(loss)))
+            loss.zero_grad(set_to_none=True)
+    return runs, Counter(saved)
+
+
+def test_compiled_step_gives_the_eager_losses_and_gradients(eager_and_compiled):
+    runs, _ = eager_and_compiled
+    for (out_e, grads_e), (out_c, grads_c) in zip(runs["eager"], runs["compiled"], strict=True):
+        assert set(out_e.keys()) == set(out_c.keys())
+        for key in out_e.keys():
+            torch.testing.assert_close(out_c[key], out_e[key], rtol=1e-5, atol=1e-6, msg=key)
+        assert grads_e.keys() == grads_c.keys() and len(grads_e) > 10
+        for name, g in grads_e.items():
+            torch.testing.assert_close(grads_c[name], g, rtol=1e-4, atol=1e-6, msg=name)
+
+
+def test_compiled_backward_keeps_no_bool_masks(eager_and_compiled):
+    # Without RecomputeBoolMasks, the partitioner keeps one bool mask per ReLU (8 per step here).
+    _, saved = eager_and_compiled
+    assert saved[torch.float32] > 0
+    assert torch.bool not in saved, saved
