@@ -28,7 +28,7 @@ from contextlib import nullcontext
 from pathlib import Path
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 
 from coxq_torchrl.trainers.compile_options import inductor_options
 
@@ -172,9 +172,7 @@ def make_grad_step(
 
     step = grad_step
     if compile:
-        # Inductor's options for this graph: see compile_options (bool masks are recomputed
-        # in the backward rather than stored, which is slow on the CPU).
-        step = torch.compile(step, dynamic=False, options=inductor_options())
+        step = _compiled_grad_step(loss, precision, device)
     if cudagraphs:
         from tensordict.nn import CudaGraphModule
 
@@ -182,3 +180,30 @@ def make_grad_step(
             warnings.simplefilter("ignore", category=UserWarning)
             step = CudaGraphModule(step, warmup=warmup, in_keys=[], out_keys=[])
     return step
+
+
+def _compiled_grad_step(
+    loss: torch.nn.Module, precision: str, device: torch.device | str
+) -> Callable[[TensorDictBase], TensorDictBase]:
+    """The compiled step: one graph for the loss and the sum of its terms (its backward is
+    compiled with it by AOTAutograd), called from a plain function that runs ``backward``.
+
+    Compiling around ``backward`` would break the graph there and make Dynamo rebuild the
+    output TensorDict and compile its ``detach``, one small frame per entry; a graph that
+    takes the batch and returns tensors costs one guard check and one call.
+    """
+
+    def loss_and_total(batch: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        with matmul_autocast(precision, device):
+            out = loss(batch)
+        total = sum(v for k, v in out.items() if k.startswith("loss_"))
+        return total, {k: v.detach() for k, v in out.items()}
+
+    forward = torch.compile(loss_and_total, dynamic=False, options=inductor_options())
+
+    def grad_step(batch: TensorDictBase) -> TensorDictBase:
+        total, values = forward(batch)
+        total.backward()
+        return TensorDict(values, batch_size=[])
+
+    return grad_step
