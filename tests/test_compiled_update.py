@@ -2,20 +2,22 @@
 graph keeps no bool masks for the backward (slow to write and read on the CPU)."""
 
 from collections import Counter
+from types import SimpleNamespace
 
 import pytest
 import torch
 from tensordict import TensorDict
+from torch._dynamo.utils import counters
 from torch.fx.experimental.proxy_tensor import make_fx
 from torch.utils.checkpoint import CheckpointPolicy
 from torchrl.data import Bounded
 
 from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
-from coxq_torchrl.objectives import TQCCostLoss
+from coxq_torchrl.objectives import TQCCostLoss, _numpy_sort
 from coxq_torchrl.trainers.compile_options import RecomputeBoolMasks, inductor_options
 from coxq_torchrl.trainers.update_step import make_grad_step
 
-OBS, ACT, M, B = 3, 2, 5, 32
+OBS, ACT, M, B = 3, 1, 5, 32  # one action: as the speed-limit tasks (spec bounds broadcast)
 
 
 def _loss() -> TQCCostLoss:
@@ -79,16 +81,26 @@ def test_recompute_bool_masks_tags_only_bool_comparisons():
 @pytest.fixture(scope="module")
 def eager_and_compiled():
     """Two identical losses; three gradient steps of each (eager, compiled) on the same batches
-    and random draws; the compiled one records the dtypes its backward keeps."""
+    and random draws; the compiled one records the dtypes its backward keeps, the graphs
+    Dynamo compiled and the sorts NumPy ran inside them."""
     eager_loss, compiled_loss = _loss(), _loss()
     eager, compiled = make_grad_step(eager_loss), make_grad_step(compiled_loss, compile=True)
     saved: list[torch.dtype] = []
+    numpy_sorts = []
+    real_sort = _numpy_sort.np.sort
+
+    def counting_sort(*args, **kwargs):
+        numpy_sorts.append(args[0].shape)
+        return real_sort(*args, **kwargs)
 
     def pack(t):
         saved.append(t.dtype)
         return t
 
     runs = {"eager": [], "compiled": []}
+    counters.clear()
+    mp = pytest.MonkeyPatch()
+    mp.setattr(_numpy_sort, "np", SimpleNamespace(sort=counting_sort))  # the custom op's only
     for i in range(3):
         batch = _batch(i)
         for name, step, loss in (("eager", eager, eager_loss),
@@ -101,11 +113,12 @@ def eager_and_compiled():
                 out = step(batch)
             runs[name].append((out, _grads(loss)))
             loss.zero_grad(set_to_none=True)
-    return runs, Counter(saved)
+    mp.undo()
+    return runs, Counter(saved), dict(counters["stats"]), numpy_sorts
 
 
 def test_compiled_step_gives_the_eager_losses_and_gradients(eager_and_compiled):
-    runs, _ = eager_and_compiled
+    runs, *_ = eager_and_compiled
     for (out_e, grads_e), (out_c, grads_c) in zip(runs["eager"], runs["compiled"], strict=True):
         assert set(out_e.keys()) == set(out_c.keys())
         for key in out_e.keys():
@@ -117,6 +130,19 @@ def test_compiled_step_gives_the_eager_losses_and_gradients(eager_and_compiled):
 
 def test_compiled_backward_keeps_no_bool_masks(eager_and_compiled):
     # Without RecomputeBoolMasks, the partitioner keeps one bool mask per ReLU (8 per step here).
-    _, saved = eager_and_compiled
+    _, saved, *_ = eager_and_compiled
     assert saved[torch.float32] > 0
     assert torch.bool not in saved, saved
+
+
+def test_compiled_step_compiles_one_graph_once(eager_and_compiled):
+    # The first call runs eagerly (TorchRL's lazily created loss state), so the next calls
+    # reuse one graph: no graph break at backward, no recompilation on changed guards.
+    _, _, stats, _ = eager_and_compiled
+    assert stats.get("unique_graphs") == 1, stats
+
+
+def test_compiled_graph_sorts_target_atoms_with_numpy(eager_and_compiled):
+    # Two compiled steps x (reward, cost) pools of 2 critics x 5 quantiles per sample.
+    *_, numpy_sorts = eager_and_compiled
+    assert numpy_sorts == [(B, 2 * M)] * 4

@@ -12,6 +12,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from coxq_torchrl.objectives._numpy_sort import numpy_sort_last
+
 __all__ = [
     "quantile_midpoints",
     "truncated_pooled_atoms",
@@ -24,14 +26,16 @@ def _sorted_last(x: Tensor) -> Tensor:
     """``x`` sorted ascending along its last dim (values only).
 
     Constants on the CPU go through NumPy's sort, which is about 20x faster than
-    ``torch.sort`` for rows of ~100 atoms on one thread (same values: a sort is unique).
+    ``torch.sort`` for rows of ~100 atoms on one thread (same values: a sort is unique);
+    in a compiled graph through the same sort as a custom op.
     """
     if (
         x.device.type == "cpu"
         and not x.requires_grad
         and x.dtype in (torch.float32, torch.float64)
-        and not torch.compiler.is_compiling()
     ):
+        if torch.compiler.is_compiling():
+            return numpy_sort_last(x)
         return torch.from_numpy(np.sort(x.detach().numpy(), axis=-1))
     return x.sort(dim=-1).values
 

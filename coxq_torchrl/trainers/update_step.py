@@ -199,10 +199,15 @@ def _compiled_grad_step(
         total = sum(v for k, v in out.items() if k.startswith("loss_"))
         return total, {k: v.detach() for k, v in out.items()}
 
-    forward = torch.compile(loss_and_total, dynamic=False, options=inductor_options())
+    compiled = torch.compile(loss_and_total, dynamic=False, options=inductor_options())
+    forward = [loss_and_total]
 
     def grad_step(batch: TensorDictBase) -> TensorDictBase:
-        total, values = forward(batch)
+        total, values = forward[0](batch)
+        # The first call runs eagerly: TorchRL's losses create state on first use (SAC's
+        # target-entropy buffer, a contiguous copy of the action spec's bounds), which would
+        # fail the first graph's guards and compile the step a second time.
+        forward[0] = compiled
         total.backward()
         return TensorDict(values, batch_size=[])
 
