@@ -8,7 +8,10 @@ group, ``ForeachSoftUpdate``, the ``policy_delay`` schedule). Sizes (``--size``)
 * ``velocity`` (default): 5 reward + 5 cost critics x 25 quantiles (drop 2 / 5 per net),
   256x256 MLPs, batch 256, obs 17, act 6, policy delay 1;
 * ``navigation``: the authors' navigation default, 5 + 5 critics x 32 quantiles, no
-  truncation, 256x256, batch 256, obs 60, act 2, policy delay 2.
+  truncation, 256x256, batch 256, obs 60, act 2, policy delay 2;
+* ``speed_limit``: ``preset=speed_limit`` on SpeedLimit1D-v0, 2 + 2 critics x 25 quantiles
+  (drop 2 / 5 per net), 64x64, batch 128, obs 1, act 1, policy delay 1: small enough that
+  per-call overhead, not the matrix products, sets the time.
 
 Modes (``--modes``, comma list): ``eager``, ``compiled`` (``optim.compile=true``),
 ``cudagraphs`` (``optim.cudagraphs=true``, CUDA only), ``bf16`` (``optim.precision=bf16``),
@@ -21,7 +24,8 @@ Each of ``--repeats`` rounds times ``--iters`` updates of every mode in turn; pr
 median over rounds of the mean time per update, and ratios.
 
     python benchmarks/bench_loss_update.py [--device cpu|cuda] [--modes eager,compiled,...]
-        [--repeats 5] [--iters 10] [--size velocity|navigation] [--threads 1] [--dry-run]
+        [--repeats 5] [--iters 10] [--size velocity|navigation|speed_limit] [--threads 1]
+        [--dry-run]
 """
 
 from __future__ import annotations
@@ -68,6 +72,7 @@ class Size:
 SIZES = {
     "velocity": Size(17, 6, 5, 25, 2, 5, 256, 256, 1),
     "navigation": Size(60, 2, 5, 32, 0, 0, 256, 256, 2),
+    "speed_limit": Size(1, 1, 2, 25, 2, 5, 64, 128, 1),
 }
 TINY = Size(5, 2, 2, 4, 1, 1, 16, 8, 2)
 

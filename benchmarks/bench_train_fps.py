@@ -5,10 +5,12 @@ Runs the real Trainer (default algo = COX-Q, paper velocity setting) on a task f
 reports the time per training frame (collection + exploration + one update per frame). In the
 same process, before and after each run, it times the floor: the matrix products of that
 update alone (``bench_loss_update.floor_update`` at the run's sizes), and prints per-frame
-time / (floor x UTD).
+time / (floor x UTD). With ``--repeats N`` the modes run in turn N times (interleaved, so a
+change in the machine's load hits them alike) and the medians and their ratios to eager
+follow.
 
     python benchmarks/bench_train_fps.py [--env SafetyHopperVelocity-v1] [--frames 300]
-        [--modes eager,compiled,bf16] [--threads 1] [overrides ...]
+        [--modes eager,compiled,bf16] [--threads 1] [--repeats 1] [overrides ...]
 """
 
 from __future__ import annotations
@@ -144,6 +146,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, nargs="+", default=[1])
     parser.add_argument("--modes", default="eager,compiled",
                         help=f"comma list from {','.join(MODE_OVERRIDES)}")
+    parser.add_argument("--repeats", type=int, default=1,
+                        help="rounds of all modes, interleaved; medians are printed")
     parser.add_argument("--torchrl-tqc", action="store_true",
                         help="also time TorchRL's plain TQC loop on the same env (reference)")
     parser.add_argument("overrides", nargs="*", help="extra hydra overrides")
@@ -154,13 +158,27 @@ def main() -> None:
         parser.error(f"--modes: unknown {bad}; choose from {','.join(MODE_OVERRIDES)}")
     print(f"{args.env}: {args.warmup} warm-up frames, then {args.frames} training frames "
           f"(UTD 1, batch 256, default algo); overrides {args.overrides}")
+    if args.repeats < 1:
+        parser.error(f"--repeats must be >= 1, got {args.repeats}")
     for threads in args.threads:
-        for mode in modes:
-            per_frame, floor, utd = measure(args.env, args.warmup, args.frames, threads,
-                                            [*MODE_OVERRIDES[mode], *args.overrides])
-            print(f"  threads={threads} {mode:8s} {per_frame * 1e3:7.2f} ms/frame "
-                  f"({1 / per_frame:6.2f} frames/s); fp32 matmul floor {floor * 1e3:6.2f} "
-                  f"ms/update x UTD {utd:g}; ratio {per_frame / (floor * utd):5.2f}")
+        runs: dict[str, list[float]] = {mode: [] for mode in modes}
+        for _ in range(args.repeats):
+            for mode in modes:
+                per_frame, floor, utd = measure(args.env, args.warmup, args.frames, threads,
+                                                [*MODE_OVERRIDES[mode], *args.overrides])
+                runs[mode].append(per_frame)
+                print(f"  threads={threads} {mode:8s} {per_frame * 1e3:7.2f} ms/frame "
+                      f"({1 / per_frame:6.2f} frames/s); fp32 matmul floor "
+                      f"{floor * 1e3:6.2f} ms/update x UTD {utd:g}; ratio "
+                      f"{per_frame / (floor * utd):5.2f}", flush=True)
+        if args.repeats > 1:
+            medians = {mode: statistics.median(ts) for mode, ts in runs.items()}
+            for mode, t in medians.items():
+                line = (f"  threads={threads} median of {args.repeats} {mode:8s} "
+                        f"{t * 1e3:7.2f} ms/frame")
+                if mode != "eager" and "eager" in medians:
+                    line += f"; eager / {mode} = {medians['eager'] / t:5.2f}"
+                print(line)
         if args.torchrl_tqc:
             fps = measure_torchrl_tqc(args.env, args.warmup, args.frames, threads)
             print(f"  threads={threads} TorchRL TQC loop (eager) {1e3 / fps:7.2f} ms/frame "
