@@ -1,8 +1,9 @@
 """Training throughput of the train_coxq loop against the matrix-product floor of its update.
 
 Runs the real Trainer (default algo = COX-Q, paper velocity setting) on a task for
-``--warmup`` random frames and then ``--frames`` training frames (UTD 1, batch 256), and
-reports the time per training frame (collection + exploration + one update per frame). In the
+``--warmup`` random frames and then ``--frames`` training frames (UTD 1, batch 256 unless
+overridden), and reports the time per training frame (collection + exploration + one update
+per frame). In the
 same process, before and after each run, it times the floor: the matrix products of that
 update alone (``bench_loss_update.floor_update`` at the run's sizes), and prints per-frame
 time / (floor x UTD). With ``--repeats N`` the modes run in turn N times (interleaved, so a
@@ -157,7 +158,7 @@ def main() -> None:
     if bad:
         parser.error(f"--modes: unknown {bad}; choose from {','.join(MODE_OVERRIDES)}")
     print(f"{args.env}: {args.warmup} warm-up frames, then {args.frames} training frames "
-          f"(UTD 1, batch 256, default algo); overrides {args.overrides}")
+          f"(UTD, batch and algo from the config); overrides {args.overrides}")
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
     for threads in args.threads:

@@ -139,7 +139,9 @@ def make_grad_step(
 
     Args:
         loss: a TorchRL loss module whose output holds ``loss_*`` entries.
-        compile: ``torch.compile`` the step (``dynamic=False``).
+        compile: ``torch.compile`` the loss and the sum of its terms (``dynamic=False``, the
+            options of :mod:`~coxq_torchrl.trainers.compile_options`); ``backward`` runs the
+            compiled backward. The first call runs eagerly, the next ones compiled.
         precision: ``"fp32"`` or ``"bf16"`` (see the module docstring).
         cudagraphs: wrap the step in ``tensordict.nn.CudaGraphModule`` (CUDA only). The
             caller must then zero gradients in place (``zero_grad(set_to_none=False)``).
