@@ -8,8 +8,10 @@ the generated code that writes or reads a bool tensor is slow: with torch 2.13 o
 thread, ``x <= 0`` for 5x256x256 floats takes about 30x as long compiled as in eager, and the
 velocity-size update with those masks ran 3x slower than eager. :class:`RecomputeBoolMasks`
 marks every comparison that produces a bool tensor as "recompute in backward", so the backward
-recomputes the mask from the float it already has, inside a fused kernel, and no bool tensor is
-written to memory.
+recomputes the mask from the comparison's inputs (for a ReLU, the output it keeps anyway) inside
+a fused kernel, and no bool tensor is written to memory. Where those inputs were not kept
+already, the backward keeps them instead of the mask: more memory, which is cheap at these
+sizes.
 """
 
 from __future__ import annotations
