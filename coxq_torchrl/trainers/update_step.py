@@ -1,5 +1,10 @@
 """The gradient step of the off-policy update: eager, ``torch.compile``d, bf16, CUDA graph.
 
+``optim.compile=true`` compiles the loss, the sum of its terms and their backward as one graph
+(``dynamic=False``), with the inductor options of
+:mod:`~coxq_torchrl.trainers.compile_options` (ReLU masks are recomputed in the backward, not
+stored as bool tensors, which inductor's CPU code writes and reads slowly).
+
 ``optim.precision=bf16`` runs the loss under ``torch.autocast(dtype=torch.bfloat16)``: the
 matrix products (the critics' and actor's layers) take bf16 inputs, while the weights, their
 gradients, the optimiser state and everything after the networks' outputs (targets, quantile
@@ -23,7 +28,9 @@ from contextlib import nullcontext
 from pathlib import Path
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
+
+from coxq_torchrl.trainers.compile_options import inductor_options
 
 __all__ = [
     "PRECISIONS",
@@ -132,7 +139,9 @@ def make_grad_step(
 
     Args:
         loss: a TorchRL loss module whose output holds ``loss_*`` entries.
-        compile: ``torch.compile`` the step (``dynamic=False``).
+        compile: ``torch.compile`` the loss and the sum of its terms (``dynamic=False``, the
+            options of :mod:`~coxq_torchrl.trainers.compile_options`); ``backward`` runs the
+            compiled backward. The first call runs eagerly, the next ones compiled.
         precision: ``"fp32"`` or ``"bf16"`` (see the module docstring).
         cudagraphs: wrap the step in ``tensordict.nn.CudaGraphModule`` (CUDA only). The
             caller must then zero gradients in place (``zero_grad(set_to_none=False)``).
@@ -165,7 +174,7 @@ def make_grad_step(
 
     step = grad_step
     if compile:
-        step = torch.compile(step, dynamic=False)
+        step = _compiled_grad_step(loss, precision, device)
     if cudagraphs:
         from tensordict.nn import CudaGraphModule
 
@@ -173,3 +182,35 @@ def make_grad_step(
             warnings.simplefilter("ignore", category=UserWarning)
             step = CudaGraphModule(step, warmup=warmup, in_keys=[], out_keys=[])
     return step
+
+
+def _compiled_grad_step(
+    loss: torch.nn.Module, precision: str, device: torch.device | str
+) -> Callable[[TensorDictBase], TensorDictBase]:
+    """The compiled step: one graph for the loss and the sum of its terms (its backward is
+    compiled with it by AOTAutograd), called from a plain function that runs ``backward``.
+
+    Compiling around ``backward`` would break the graph there and make Dynamo rebuild the
+    output TensorDict and compile its ``detach``, one small frame per entry; a graph that
+    takes the batch and returns tensors costs one guard check and one call.
+    """
+
+    def loss_and_total(batch: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        with matmul_autocast(precision, device):
+            out = loss(batch)
+        total = sum(v for k, v in out.items() if k.startswith("loss_"))
+        return total, {k: v.detach() for k, v in out.items()}
+
+    compiled = torch.compile(loss_and_total, dynamic=False, options=inductor_options())
+    forward = [loss_and_total]
+
+    def grad_step(batch: TensorDictBase) -> TensorDictBase:
+        total, values = forward[0](batch)
+        # The first call runs eagerly: TorchRL's losses create state on first use (SAC's
+        # target-entropy buffer, a contiguous copy of the action spec's bounds), which would
+        # fail the first graph's guards and compile the step a second time.
+        forward[0] = compiled
+        total.backward()
+        return TensorDict(values, batch_size=[])
+
+    return grad_step
