@@ -6,7 +6,11 @@ The ``coxq-plot`` command (:mod:`coxq_torchrl.analysis.cli`) reads every run dir
 (:mod:`~coxq_torchrl.analysis.grouping`), aligns the seeds' curves and computes intervals
 (:mod:`~coxq_torchrl.analysis.stats`: Student-t with ``scipy.stats``, IQM and stratified
 bootstrap with ``rliable``), and writes figures (:mod:`~coxq_torchrl.analysis.figures`) and
-tables (:mod:`~coxq_torchrl.analysis.tables`).
+tables (:mod:`~coxq_torchrl.analysis.tables`); ``--claims`` adds the claims table
+(:mod:`~coxq_torchrl.analysis.claims` from the per-run measures of
+:mod:`~coxq_torchrl.analysis.run_measures`, markdown by
+:mod:`~coxq_torchrl.analysis.claims_markdown`) and its figures
+(:mod:`~coxq_torchrl.analysis.claims_figures`).
 
 Examples:
     >>> import numpy as np
@@ -15,6 +19,9 @@ Examples:
     (2.484138, 3.5)
 """
 
+from coxq_torchrl.analysis.claims import CLAIM_FIELDS, claims_table, write_claims
+from coxq_torchrl.analysis.claims_figures import make_claims_figures
+from coxq_torchrl.analysis.claims_markdown import claims_markdown, write_claims_markdown
 from coxq_torchrl.analysis.cli import main, plot_groups
 from coxq_torchrl.analysis.figures import make_figures
 from coxq_torchrl.analysis.grouping import Group, group_runs
@@ -37,18 +44,22 @@ from coxq_torchrl.analysis.tables import (
 )
 
 __all__ = [
+    "CLAIM_FIELDS",
     "Aggregate",
     "Group",
     "Run",
     "aggregate",
     "aggregate_table",
     "ci95_halfwidth",
+    "claims_markdown",
+    "claims_table",
     "find_runs",
     "group_runs",
     "iqm",
     "iqm_interval",
     "load_run",
     "main",
+    "make_claims_figures",
     "make_figures",
     "per_run",
     "plot_groups",
@@ -56,6 +67,8 @@ __all__ = [
     "summarize",
     "t_quantile_975",
     "write_aggregate",
+    "write_claims",
+    "write_claims_markdown",
     "write_runs",
     "write_summary",
 ]

@@ -8,10 +8,15 @@ Usage::
     coxq-plot multirun/... --group-by algo.name,env.name --band std
     coxq-plot multirun/... --group-by ""              # every run in one group
     coxq-plot multirun/... --aggregate                # + aggregate.csv: IQM over tasks and seeds
+    coxq-plot multirun/... --group-by algo.name --claims  # + the claims table and its figures
 
 Written to ``--out`` (default ``./plots``): ``eval_return.png``, ``eval_cost.png``,
 ``cumulative_cost.png`` (:mod:`~coxq_torchrl.analysis.figures`), ``summary.csv``, ``runs.csv``
-and, with ``--aggregate``, ``aggregate.csv`` (:mod:`~coxq_torchrl.analysis.tables`).
+and, with ``--aggregate``, ``aggregate.csv`` (:mod:`~coxq_torchrl.analysis.tables`); with
+``--claims``, also ``episode_cost.png``, ``diagnostics.png``
+(:mod:`~coxq_torchrl.analysis.claims_figures`), ``claims.csv``
+(:mod:`~coxq_torchrl.analysis.claims`) and ``claims.md``
+(:mod:`~coxq_torchrl.analysis.claims_markdown`).
 """
 
 from __future__ import annotations
@@ -23,6 +28,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from coxq_torchrl.analysis.claims import write_claims
+from coxq_torchrl.analysis.claims_figures import make_claims_figures
+from coxq_torchrl.analysis.claims_markdown import write_claims_markdown
 from coxq_torchrl.analysis.figures import make_figures, require_matplotlib
 from coxq_torchrl.analysis.grouping import Group, group_runs
 from coxq_torchrl.analysis.runs import find_runs, load_run
@@ -36,7 +44,7 @@ log = logging.getLogger("coxq_torchrl.analysis")
 
 def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
                 band: str = "minmax", dpi: int = 120, summary: bool = True,
-                aggregate: dict | None = None) -> list[Path]:
+                aggregate: dict | None = None, claims: dict | None = None) -> list[Path]:
     """Write the figures of ``make_figures`` as PNGs, ``summary.csv`` and ``runs.csv``.
 
     Args:
@@ -47,10 +55,14 @@ def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
         summary: also write ``summary.csv`` and ``runs.csv``.
         aggregate: if given, also write ``aggregate.csv``, with these options of
             :func:`~coxq_torchrl.analysis.tables.aggregate_table` (``{}``: its defaults).
+        claims: if given, also write ``episode_cost.png``, ``diagnostics.png`` (when any run
+            logs ``cox/*`` or the cost critic's estimate), ``claims.csv`` and ``claims.md``,
+            with these options of :func:`~coxq_torchrl.analysis.claims.claims_table`.
 
     Returns:
         the written files: ``eval_return.png``, ``eval_cost.png``, ``cumulative_cost.png``,
-        then ``summary.csv``, ``runs.csv`` (and ``aggregate.csv``).
+        then ``summary.csv``, ``runs.csv`` (and ``aggregate.csv``; then the claims' PNGs,
+        ``claims.csv``, ``claims.md``).
 
     Raises:
         ValueError, ImportError: as ``make_figures``; ValueError as ``aggregate_table``.
@@ -68,6 +80,12 @@ def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
         written.append(write_runs(groups, out / "runs.csv"))
     if aggregate is not None:
         written.append(write_aggregate(groups, out / "aggregate.csv", **aggregate))
+    if claims is not None:
+        for fname, fig in make_claims_figures(groups, band=band).items():
+            fig.savefig(out / fname, dpi=dpi)
+            written.append(out / fname)
+        path, rows = write_claims(groups, out / "claims.csv", **claims)
+        written += [path, write_claims_markdown(rows, out / "claims.md")]
     return written
 
 
@@ -79,7 +97,8 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Figures: eval_return.png, eval_cost.png, cumulative_cost.png; tables: "
                "summary.csv (per group), runs.csv (per run), aggregate.csv (--aggregate: per "
-               "method, IQM over tasks and seeds). Curves are means over seeds on the steps "
+               "method, IQM over tasks and seeds); --claims: claims.csv, claims.md, "
+               "episode_cost.png, diagnostics.png. Curves are means over seeds on the steps "
                "all seeds cover. A run dir holds .hydra/config.yaml and metrics.csv.")
     parser.add_argument("paths", nargs="+", metavar="RUN_DIR",
                         help="run dirs, or dirs below which to find them (multirun/, outputs/)")
@@ -104,12 +123,29 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
                              "millisecond each per score and method)")
     parser.add_argument("--bootstrap-seed", type=int, default=0,
                         help="seed of the bootstrap (default: 0)")
+    parser.add_argument("--claims", action="store_true",
+                        help="also write the claims table (claims.csv, claims.md: per group, "
+                             "collection cost vs D, spikes, final eval return and cost, budget, "
+                             "COX diagnostics) and its figures episode_cost.png, diagnostics.png")
+    parser.add_argument("--settle-window", type=int, default=5,
+                        help="log intervals in the moving mean of episode cost whose settling "
+                             "under D claims.csv reports (default: 5)")
+    parser.add_argument("--final-evals", type=int, default=1,
+                        help="claims.csv's final eval return and cost: the mean of the last "
+                             "this many evals (default: 1, the last eval)")
+    parser.add_argument("--reference", default="coxq",
+                        help="claims.csv's paired return difference is each group's minus this "
+                             "group's (a label or a grouping value; default: coxq)")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress (INFO)")
     args = parser.parse_args(argv)
     if args.dpi < 1:
         parser.error(f"--dpi must be >= 1, got {args.dpi}")
     if args.reps < 1:
         parser.error(f"--reps must be >= 1, got {args.reps}")
+    for flag, value in (("--settle-window", args.settle_window),
+                        ("--final-evals", args.final_evals)):
+        if value < 1:
+            parser.error(f"{flag} must be >= 1, got {value}")
     if args.bootstrap_seed < 0:
         parser.error(f"--bootstrap-seed must be >= 0, got {args.bootstrap_seed}")
     if args.group_by is not None:
@@ -125,6 +161,9 @@ def main(argv: list[str] | None = None) -> None:
         log.setLevel(logging.INFO)
     aggregate = (dict(method_key=args.method_key, task_key=args.task_key, reps=args.reps,
                       seed=args.bootstrap_seed) if args.aggregate else None)
+    claims = (dict(window=args.settle_window, final_evals=args.final_evals,
+                   reference=args.reference, reps=args.reps, seed=args.bootstrap_seed)
+              if args.claims else None)
     try:
         require_matplotlib()
         run_dirs = find_runs(args.paths)
@@ -140,7 +179,7 @@ def main(argv: list[str] | None = None) -> None:
         log.info("%d run(s) in %d group(s): %s", len(runs), len(groups),
                  "; ".join(f"{g.label} (n={len(g.runs)})" for g in groups))
         written = plot_groups(groups, args.out, band=args.band, dpi=args.dpi,
-                              aggregate=aggregate)
+                              aggregate=aggregate, claims=claims)
     except (ValueError, ImportError) as err:
         raise SystemExit(f"coxq-plot: error: {err}") from None
     # The command's result goes to stdout; diagnostics stay on the root logger (stderr).

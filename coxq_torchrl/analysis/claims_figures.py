@@ -1,0 +1,147 @@
+"""The figures behind the claims table (``coxq-plot --claims``), next to the learning curves.
+
+- ``episode_cost.png``: ``train/episode_cost`` (mean cost of the training episodes that ended
+  in each log interval: the collection cost per episode) over training per group, with a dashed
+  line at each limit D and a dotted one where the warm-up ends (the paper's collection-cost
+  figure);
+- ``diagnostics.png``, four panels, each leaving out the groups that do not log its metrics:
+  ``cox/cap_violated_frac`` and ``cox/mgda_active_frac`` (fraction of policy steps in each log
+  interval where the cost cap is violated / Policy-MGDA changes the shift), ``cox/delta`` (the
+  exploration radius δ), and the cost critic's estimate ``constraint/q_cost_cvar`` (solid)
+  against ``cox/recent_cost`` (dotted: recent-window mean cost / (1 − γ), a proxy of the realised
+  discounted cost on the collected data) and the limit d (``constraint/cost_limit_q``, dashed
+  black). The figure is not written when no run logs any of them (e.g. SAC-Lag alone).
+
+Curves and bands as in :mod:`~coxq_torchrl.analysis.figures` (mean over seeds on the steps all
+of them cover; band min–max or mean ± std).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+from coxq_torchrl.analysis import run_measures as rm
+from coxq_torchrl.analysis.figures import (
+    _aggregate_groups,
+    _collect,
+    _colors,
+    _draw,
+    _new_axes,
+    require_matplotlib,
+)
+from coxq_torchrl.analysis.grouping import Group
+from coxq_torchrl.analysis.runs import Series
+from coxq_torchrl.analysis.stats import BANDS
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["make_claims_figures"]
+
+log = logging.getLogger(__name__)
+
+PANELS = (
+    (rm.CAP_VIOLATED, "Cap violated: Q_c^CVaR(s, tanh μ) ≥ d",
+     "fraction of policy steps per log interval"),
+    (rm.MGDA_ACTIVE, "Policy-MGDA active (changed the shift)",
+     "fraction of policy steps per log interval"),
+    (rm.DELTA, "Exploration radius δ (after the last step)", "δ"),
+)
+Q_PANEL_TITLE = ("Cost critic's estimate vs. realised cost\nsolid: constraint/q_cost_cvar (batch "
+                 "mean); dotted: cox/recent_cost; dashed: d")
+Q_PANEL_YLABEL = ("Q_c^CVaR; recent cost / (1 − γ), proxy of the\nrealised discounted cost "
+                  "(Q scale)")
+
+
+def _series_of(groups: Sequence[Group], metric: str) -> dict[int, list[Series]]:
+    """Per group index, the series of its runs that log ``metric`` (groups without: absent)."""
+    out: dict[int, list[Series]] = {}
+    for i, group in enumerate(groups):
+        series = [s for r in group.runs if (s := r.series(metric)) is not None]
+        if series:
+            out[i] = series
+    return out
+
+
+def _episode_cost_figure(groups: Sequence[Group], band: str, colors: list[str]) -> Figure:
+    fname = "episode_cost.png"
+    aggs = _aggregate_groups(groups, _collect(groups, rm.EPISODE_COST, fname), band, fname)
+    fig, ax = _new_axes("Collection cost per training episode",
+                        "train/episode_cost (mean of the episodes ended per log interval)",
+                        band)
+    for i, agg in aggs.items():
+        _draw(ax, agg, colors[i], groups[i].label)
+    limits = sorted({d for g in groups for d in g.cost_limits})
+    if not limits:
+        raise ValueError(f"no run config has env.cost_limit (the limit D of {fname})")
+    for d in limits:
+        ax.axhline(d, color="black", ls="--", lw=1.2, label=f"cost limit D = {d:g}")
+    warmups = sorted({rm.warmup_frames(r) for g in groups for r in g.runs} - {0.0})
+    for w in warmups:
+        ax.axvline(w, color="grey", ls=":", lw=1.0, label=f"end of warm-up ({w:g} frames)")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def _diagnostics_figure(groups: Sequence[Group], band: str, colors: list[str]) -> Figure | None:
+    metrics = [m for m, _, _ in PANELS] + [rm.Q_COST, rm.RECENT_COST]
+    found = {m: _series_of(groups, m) for m in metrics}
+    if not any(found.values()):
+        log.info("no run logs %s; diagnostics.png not written", ", ".join(metrics))
+        return None
+    fname = "diagnostics.png"
+    Figure, FigureCanvasAgg = require_matplotlib()
+    fig = Figure(figsize=(13, 8.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, 2).ravel()
+    fig.suptitle(f"COX diagnostics over training; line: mean over seeds; shaded: {BANDS[band]}",
+                 fontsize=11)
+    for ax, (metric, title, ylabel) in zip(axes, PANELS, strict=False):
+        ax.set_title(f"{title}\n{metric}", fontsize=9)
+        ax.set_ylabel(ylabel)
+        for i, agg in _aggregate_groups(groups, found[metric], band, fname).items():
+            _draw(ax, agg, colors[i], groups[i].label)
+    ax = axes[3]
+    ax.set_title(Q_PANEL_TITLE, fontsize=9)
+    ax.set_ylabel(Q_PANEL_YLABEL)
+    for i, agg in _aggregate_groups(groups, found[rm.Q_COST], band, fname).items():
+        _draw(ax, agg, colors[i], f"{groups[i].label}: q_cost_cvar")
+    for i, agg in _aggregate_groups(groups, found[rm.RECENT_COST], band, fname).items():
+        ax.plot(agg.steps, agg.mean, color=colors[i], ls=":", lw=1.6,
+                label=f"{groups[i].label}: recent_cost (n={agg.n})")
+    limits_q = sorted({float(v) for series in _series_of(groups, rm.COST_LIMIT_Q).values()
+                       for _, values in series for v in values})
+    for d in limits_q:
+        ax.axhline(d, color="black", ls="--", lw=1.2, label=f"d = {d:.4g}")
+    for ax in axes:
+        ax.set_xlabel("frames (collected transitions)")
+        ax.grid(alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize=7)
+        else:
+            ax.text(0.5, 0.5, "not logged by any run", ha="center", va="center",
+                    transform=ax.transAxes)
+    return fig
+
+
+def make_claims_figures(groups: Sequence[Group], band: str = "minmax") -> dict[str, Figure]:
+    """Build ``episode_cost.png`` and (when any run logs its metrics) ``diagnostics.png``.
+
+    Raises:
+        ValueError: no groups, an unknown band, no run with ``train/episode_cost`` or no
+            limit D.
+        ImportError: matplotlib is not installed.
+    """
+    if band not in BANDS:
+        raise ValueError(f"unknown band {band!r}; choose one of {sorted(BANDS)}")
+    if not groups:
+        raise ValueError("no groups to plot")
+    require_matplotlib()
+    colors = _colors(len(groups))
+    figures = {"episode_cost.png": _episode_cost_figure(groups, band, colors)}
+    diagnostics = _diagnostics_figure(groups, band, colors)
+    if diagnostics is not None:
+        figures["diagnostics.png"] = diagnostics
+    return figures
