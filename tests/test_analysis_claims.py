@@ -46,7 +46,10 @@ COXQ1 = {
     "cox/mgda_active_frac": [(200, 0.0), (300, 0.0), (400, 0.0), (500, 0.0)],
 }
 TQC = {
+    # no COX exploration: the trainer logs the cap and MGDA fractions as 0, which must not count
     0: {"train/episode_cost": [(200, 1.0), (300, 1.0), (400, 1.0), (500, 1.0)],
+        "cox/cap_violated_frac": [(200, 0.0), (300, 0.0), (400, 0.0), (500, 0.0)],
+        "cox/mgda_active_frac": [(200, 0.0), (300, 0.0), (400, 0.0), (500, 0.0)],
         "eval/return": [(500, 20.0)], "eval/cost": [(500, 2.0)],
         "train/cumulative_cost": [(500, 5.0)], "train/budget_cumulative": [(500, 20.0)]},
     1: {"train/episode_cost": [(200, 3.0), (300, 3.0), (400, 1.0), (500, 1.0)],
@@ -59,8 +62,10 @@ TQC = {
 
 def make_run(run_dir: Path, metrics: dict, *, seed: int, algo: str) -> Path:
     """A run dir as train_coxq.py writes it: .hydra/config.yaml and metrics.csv."""
+    mode = {"coxq": "cox", "orac": "optimistic"}.get(algo, "none")
     cfg = {"seed": seed, "frames": 500, "env": {"name": "ToyHazard-v0", "cost_limit": 2.0},
-           "algo": {"name": algo}, "collector": {"warmup_frames": 100}}
+           "algo": {"name": algo, "exploration": {"mode": mode}},
+           "collector": {"warmup_frames": 100}}
     (run_dir / ".hydra").mkdir(parents=True)
     OmegaConf.save(OmegaConf.create(cfg), run_dir / ".hydra" / "config.yaml")
     rows = sorted((s, name, v) for name, series in metrics.items() for s, v in series)
@@ -103,6 +108,11 @@ def test_run_measures_hand_computed(sweep):
     assert rm.final_value(run0, "eval/return", last=7) == 5.5  # fewer evals than asked: all
     assert rm.cost_over_budget(run0) == 1.5                   # 30 / 20
     assert rm.mean_after_warmup(run0, rm.CAP_VIOLATED) == pytest.approx(0.15)  # 0.4 .2 0 0
+    assert rm.cox_mean_after_warmup(run0, rm.CAP_VIOLATED) == pytest.approx(0.15)
+    tqc0 = load_run(sweep / "2")                               # mode none, logs zeros
+    assert rm.mean_after_warmup(tqc0, rm.CAP_VIOLATED) == 0.0
+    assert not rm.has_cox_exploration(tqc0) and rm.has_cox_exploration(run0)
+    assert math.isnan(rm.cox_mean_after_warmup(tqc0, rm.MGDA_ACTIVE))
     # q - recent at 200 300 400 500: -2.5 -2 1 1.5; halves split at F/2 = 250
     assert rm.q_cost_gap(run0, 1) == -2.5
     assert rm.q_cost_gap(run0, 2) == pytest.approx(0.5 / 3)
@@ -154,7 +164,8 @@ def test_claims_table_hand_computed(sweep):
     gap1, gap2 = rows["q_cost_gap_first_half", "coxq"], rows["q_cost_gap_second_half", "coxq"]
     assert (gap1["n"], gap1["mean"], gap2["n"]) == (1, -2.5, 1)
     assert math.isnan(gap1["ci95"])                                        # one seed
-    # groups that do not log cox/* have no (f) rows; the reference has no paired row
+    # groups without COX exploration have no (f) rows (tqc_lag's logged zeros are left out);
+    # the reference has no paired row
     assert {q for q, g in rows if g == "tqc_lag" and rows[q, g]["claim"] == "f"} == set()
     assert ("final_eval_return_minus_coxq", "coxq") not in rows
 

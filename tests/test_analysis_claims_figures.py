@@ -40,6 +40,7 @@ def test_episode_cost_figure_mean_limit_and_warmup(sweep):
 
 
 def test_diagnostics_panels_skip_groups_without_the_metric(sweep):
+    # tqc_lag logs the cap and MGDA fractions (as zeros) without COX exploration: left out
     axes = make_claims_figures(_groups(sweep))["diagnostics.png"].axes
     assert len(axes) == 4
     cap, mgda, delta, q = axes

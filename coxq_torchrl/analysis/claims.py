@@ -34,7 +34,8 @@ logged curve are over its log intervals, unweighted):
 (e) budget: ``cumulative_cost_over_budget`` (IQM) the last ``train/cumulative_cost`` / the last
   ``train/budget_cumulative`` (D × episodes).
 (f) diagnostics: ``cap_violated_frac_mean``, ``mgda_active_frac_mean`` the mean of
-  ``cox/cap_violated_frac``, ``cox/mgda_active_frac`` after the warm-up;
+  ``cox/cap_violated_frac``, ``cox/mgda_active_frac`` after the warm-up, over the runs with
+  COX exploration (``algo.exploration.mode=cox``: the others have no cap and no MGDA);
   ``q_cost_gap_first_half``, ``q_cost_gap_second_half`` the mean of
   ``constraint/q_cost_cvar − cox/recent_cost`` over the logs at frames ≤ F/2 and > F/2 (F the
   run's last logged frame); ``cox/recent_cost`` (recent mean cost / (1 − γ)) is a proxy of the
@@ -132,11 +133,13 @@ def _quantities(window: int, final_evals: int) -> list[_Quantity]:
                   "last train/cumulative_cost / last train/budget_cumulative (D x episodes)",
                   rm.cost_over_budget, iqm=True),
         _Quantity("f", "cap_violated_frac_mean",
-                  f"mean over log intervals of cox/cap_violated_frac {after}",
-                  lambda run: rm.mean_after_warmup(run, rm.CAP_VIOLATED)),
+                  f"mean over log intervals of cox/cap_violated_frac {after}; runs with "
+                  "COX exploration only (algo.exploration.mode=cox)",
+                  lambda run: rm.cox_mean_after_warmup(run, rm.CAP_VIOLATED)),
         _Quantity("f", "mgda_active_frac_mean",
-                  f"mean over log intervals of cox/mgda_active_frac {after}",
-                  lambda run: rm.mean_after_warmup(run, rm.MGDA_ACTIVE)),
+                  f"mean over log intervals of cox/mgda_active_frac {after}; runs with "
+                  "COX exploration only (algo.exploration.mode=cox)",
+                  lambda run: rm.cox_mean_after_warmup(run, rm.MGDA_ACTIVE)),
         *(_Quantity("f", f"q_cost_gap_{name}_half",
                     "mean of constraint/q_cost_cvar - cox/recent_cost (recent mean cost / "
                     "(1 - gamma), a proxy of the realised discounted cost on the collected "

@@ -6,7 +6,8 @@
   figure);
 - ``diagnostics.png``, four panels, each leaving out the groups that do not log its metrics:
   ``cox/cap_violated_frac`` and ``cox/mgda_active_frac`` (fraction of policy steps in each log
-  interval where the cost cap is violated / Policy-MGDA changes the shift), ``cox/delta`` (the
+  interval where the cost cap is violated / Policy-MGDA changes the shift; runs with COX
+  exploration only, ``algo.exploration.mode=cox``, as the others have neither), ``cox/delta`` (the
   exploration radius δ), and the cost critic's estimate ``constraint/q_cost_cvar`` (solid)
   against ``cox/recent_cost`` (dotted: recent-window mean cost / (1 − γ), a proxy of the realised
   discounted cost on the collected data) and the limit d (``constraint/cost_limit_q``, dashed
@@ -56,10 +57,13 @@ Q_PANEL_YLABEL = ("Q_c^CVaR; recent cost / (1 − γ), proxy of the\nrealised di
 
 
 def _series_of(groups: Sequence[Group], metric: str) -> dict[int, list[Series]]:
-    """Per group index, the series of its runs that log ``metric`` (groups without: absent)."""
+    """Per group index, the series of its runs that log ``metric`` (groups without: absent);
+    the cap and MGDA fractions only from runs with COX exploration."""
+    cox_only = metric in (rm.CAP_VIOLATED, rm.MGDA_ACTIVE)
     out: dict[int, list[Series]] = {}
     for i, group in enumerate(groups):
-        series = [s for r in group.runs if (s := r.series(metric)) is not None]
+        series = [s for r in group.runs if (s := r.series(metric)) is not None
+                  and (not cox_only or rm.has_cox_exploration(r))]
         if series:
             out[i] = series
     return out

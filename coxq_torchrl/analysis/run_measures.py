@@ -13,6 +13,8 @@ every statistic of a logged series is over its *log intervals* (one value per
 - :func:`final_value`: the mean of the last ``last`` logged values of a metric;
 - :func:`cost_over_budget`: last ``train/cumulative_cost`` / last budget D × episodes;
 - :func:`mean_after_warmup`: the mean of a metric's values after the warm-up;
+- :func:`cox_mean_after_warmup`: the same for the cap and MGDA fractions, for COX exploration
+  only (:func:`has_cox_exploration`);
 - :func:`q_cost_gap`: mean ``constraint/q_cost_cvar − cox/recent_cost`` in the first or second
   half of training.
 
@@ -37,7 +39,8 @@ from coxq_torchrl.analysis.runs import Run, Series
 
 __all__ = [
     "CAP_VIOLATED", "COST_LIMIT_Q", "EPISODE_COST", "MGDA_ACTIVE", "Q_COST", "RECENT_COST",
-    "after_warmup", "cost_over_budget", "final_value", "last_frame", "mean_after_warmup",
+    "after_warmup", "cost_over_budget", "cox_mean_after_warmup", "final_value",
+    "has_cox_exploration", "last_frame", "mean_after_warmup",
     "q_cost_gap", "settle_frame", "train_cost_over_limit", "train_cost_within_limit_frac",
     "warmup_frames",
 ]
@@ -159,6 +162,22 @@ def mean_after_warmup(run: Run, metric: str) -> float:
     """The mean over log intervals of ``metric``'s values after the warm-up (NaN: none)."""
     series = after_warmup(run, metric)
     return math.nan if series is None else float(series[1].mean())
+
+
+def has_cox_exploration(run: Run) -> bool:
+    """Whether the run explores with COX (``algo.exploration.mode`` is ``cox``, or unset).
+
+    Only COX has a cost cap and Policy-MGDA; a run with another mode (``none``,
+    ``optimistic``) logs ``cox/cap_violated_frac`` and ``cox/mgda_active_frac`` as 0 on every
+    policy step, values that say nothing about a cap it does not have.
+    """
+    mode = run.get("algo.exploration.mode")
+    return mode is None or mode == "cox"
+
+
+def cox_mean_after_warmup(run: Run, metric: str) -> float:
+    """:func:`mean_after_warmup` of ``metric`` for a run with COX exploration, else NaN."""
+    return mean_after_warmup(run, metric) if has_cox_exploration(run) else math.nan
 
 
 def last_frame(run: Run) -> float:
