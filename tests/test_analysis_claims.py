@@ -7,6 +7,7 @@ import csv
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
@@ -19,6 +20,7 @@ from coxq_torchrl.analysis import (
     main,
 )
 from coxq_torchrl.analysis import run_measures as rm
+from coxq_torchrl.analysis.runs import Run
 
 T975_1 = 12.706204736174707  # t_{0.975, 1}
 
@@ -51,7 +53,9 @@ TQC = {
         "cox/cap_violated_frac": [(200, 0.0), (300, 0.0), (400, 0.0), (500, 0.0)],
         "cox/mgda_active_frac": [(200, 0.0), (300, 0.0), (400, 0.0), (500, 0.0)],
         "eval/return": [(500, 20.0)], "eval/cost": [(500, 2.0)],
-        "train/cumulative_cost": [(500, 5.0)], "train/budget_cumulative": [(500, 20.0)]},
+        "constraint/q_cost_cvar": [(200, 1.0), (300, 1.0), (400, 2.0), (500, 2.0)],
+        "train/cumulative_cost": [(200, 2.0), (300, 4.0), (400, 4.0), (500, 5.0)],
+        "train/budget_cumulative": [(500, 20.0)]},
     1: {"train/episode_cost": [(200, 3.0), (300, 3.0), (400, 1.0), (500, 1.0)],
         "eval/return": [(500, 16.0)], "eval/cost": [(500, 5.0)],
         "train/cumulative_cost": [(500, 20.0)], "train/budget_cumulative": [(500, 20.0)]},
@@ -63,7 +67,8 @@ TQC = {
 def make_run(run_dir: Path, metrics: dict, *, seed: int, algo: str) -> Path:
     """A run dir as train_coxq.py writes it: .hydra/config.yaml and metrics.csv."""
     mode = {"coxq": "cox", "orac": "optimistic"}.get(algo, "none")
-    cfg = {"seed": seed, "frames": 500, "env": {"name": "ToyHazard-v0", "cost_limit": 2.0},
+    cfg = {"seed": seed, "frames": 500,
+           "env": {"name": "ToyHazard-v0", "cost_limit": 2.0, "gamma": 0.9},
            "algo": {"name": algo, "exploration": {"mode": mode}},
            "collector": {"warmup_frames": 100}}
     (run_dir / ".hydra").mkdir(parents=True)
@@ -117,6 +122,17 @@ def test_run_measures_hand_computed(sweep):
     assert rm.q_cost_gap(run0, 1) == -2.5
     assert rm.q_cost_gap(run0, 2) == pytest.approx(0.5 / 3)
     assert math.isnan(rm.q_cost_gap(run1, 1))                 # seed 1 logs neither
+    # the interval proxy, 1 - γ = 0.1: tqc_lag seed 0 pays 2 2 0 1 in 200 100 100 100 frames
+    steps, proxy = rm.interval_cost_q(tqc0)
+    assert steps.tolist() == [200, 300, 400, 500]
+    assert proxy == pytest.approx([0.1, 0.2, 0.0, 0.1])
+    assert rm.q_cost_gap(tqc0, 1, "interval") == pytest.approx(0.9)       # 1 - 0.1 at 200
+    assert rm.q_cost_gap(tqc0, 2, "interval") == pytest.approx((0.8 + 2.0 + 1.9) / 3)
+    # seed 0 of coxq: cumulative cost logged at 250 and 500 only, q at 200..500: frame 500
+    assert math.isnan(rm.q_cost_gap(run0, 1, "interval"))
+    assert rm.q_cost_gap(run0, 2, "interval") == pytest.approx(3.0 - 18 / 250 / 0.1)
+    no_gamma = Run(Path("r"), {}, {"train/cumulative_cost": (np.array([1.0]), np.array([1.0]))})
+    assert rm.interval_cost_q(no_gamma) is None
     assert math.isnan(rm.train_cost_over_limit(load_run(sweep / "4")))  # no episode cost
 
 
@@ -128,6 +144,8 @@ def test_run_measures_reject_bad_options(sweep):
         rm.train_cost_over_limit(run, "median")
     with pytest.raises(ValueError, match=r"half must be 1 or 2, got 3"):
         rm.q_cost_gap(run, 3)
+    with pytest.raises(ValueError, match=r"realised must be 'recent' or 'interval', got 'q'"):
+        rm.q_cost_gap(run, 1, "q")
     with pytest.raises(ValueError, match=r"last must be an integer >= 1, got 0"):
         rm.final_value(run, "eval/return", last=0)
 
@@ -164,9 +182,14 @@ def test_claims_table_hand_computed(sweep):
     gap1, gap2 = rows["q_cost_gap_first_half", "coxq"], rows["q_cost_gap_second_half", "coxq"]
     assert (gap1["n"], gap1["mean"], gap2["n"]) == (1, -2.5, 1)
     assert math.isnan(gap1["ci95"])                                        # one seed
-    # groups without COX exploration have no (f) rows (tqc_lag's logged zeros are left out);
-    # the reference has no paired row
-    assert {q for q, g in rows if g == "tqc_lag" and rows[q, g]["claim"] == "f"} == set()
+    # the interval proxy exists for every algorithm (values in test_run_measures_hand_computed)
+    assert rows["q_cost_gap_interval_second_half", "tqc_lag"]["mean"] == pytest.approx(4.7 / 3)
+    assert rows["q_cost_gap_interval_second_half", "coxq"]["n"] == 1       # seed 1: no q
+    assert ("q_cost_gap_interval_first_half", "coxq") not in rows          # no common frame
+    # groups without COX exploration have no cap or MGDA rows (tqc_lag's logged zeros are left
+    # out) and no recent-cost gap; the reference has no paired row
+    assert {q for q, g in rows if g == "tqc_lag" and rows[q, g]["claim"] == "f"} == {
+        "q_cost_gap_interval_first_half", "q_cost_gap_interval_second_half"}
     assert ("final_eval_return_minus_coxq", "coxq") not in rows
 
 

@@ -42,24 +42,35 @@ def test_episode_cost_figure_mean_limit_and_warmup(sweep):
 def test_diagnostics_panels_skip_groups_without_the_metric(sweep):
     # tqc_lag logs the cap and MGDA fractions (as zeros) without COX exploration: left out
     axes = make_claims_figures(_groups(sweep))["diagnostics.png"].axes
-    assert len(axes) == 4
-    cap, mgda, delta, q = axes
-    for ax in (cap, mgda, delta, q):
+    assert len(axes) == 6
+    cap, mgda, delta, recent, interval, gap = axes
+    for ax in (cap, mgda, delta, recent):
         assert not any("tqc_lag" in str(ln.get_label()) for ln in ax.lines)
     # cap: seed 0 0.4 0.2 0 0, seed 1 0.1 each, on 200..500
     assert _line(cap, "algo.name=coxq (n=2)")[1] == pytest.approx([0.25, 0.15, 0.05, 0.05])
     assert _line(mgda, "algo.name=coxq (n=2)")[1] == pytest.approx([0.1, 0.05, 0.0, 0.05])
     assert _line(delta, "algo.name=coxq (n=1)")[1].tolist() == [2.0, 1.0, 0.5, 0.5, 0.5]
-    assert _line(q, "algo.name=coxq: q_cost_cvar (n=1)")[1].tolist() == [0.5, 1.0, 2.0, 3.0]
-    steps, recent = _line(q, "algo.name=coxq: recent_cost (n=1)")
-    assert (steps.tolist(), recent.tolist()) == ([100, 200, 300, 400, 500],
+    assert _line(recent, "algo.name=coxq: q_cost_cvar (n=1)")[1].tolist() == [0.5, 1, 2, 3]
+    steps, values = _line(recent, "algo.name=coxq: recent_cost (n=1)")
+    assert (steps.tolist(), values.tolist()) == ([100, 200, 300, 400, 500],
                                                  [0.0, 3.0, 3.0, 1.0, 1.5])
-    assert _line(q, "d = 2.5")[1].tolist() == [2.5, 2.5]
-    assert "proxy of the\nrealised discounted cost" in q.get_ylabel()
+    assert _line(recent, "d = 2.5")[1].tolist() == [2.5, 2.5]
+    assert "proxy of the\nrealised discounted cost" in recent.get_ylabel()
+    # every group against the interval's cost per step / (1 - γ), 1 - γ = 0.1
+    assert _line(interval, "algo.name=tqc_lag: q_cost_cvar (n=1)")[1].tolist() == [1, 1, 2, 2]
+    assert _line(interval, "algo.name=tqc_lag: interval cost / (1 − γ) (n=1)")[1] == \
+        pytest.approx([0.1, 0.2, 0.0, 0.1])
+    # coxq: seed 0 pays 12 and 18 in 250 frames each, seed 1 10 in 500: common frame 500
+    steps, values = _line(interval, "algo.name=coxq: interval cost / (1 − γ) (n=2)")
+    assert steps.tolist() == [500] and values == pytest.approx([(0.72 + 0.2) / 2])
+    assert "proxy\nof the realised discounted cost" in interval.get_ylabel()
+    assert _line(gap, "algo.name=tqc_lag (n=1)")[1] == pytest.approx([0.9, 0.8, 2.0, 1.9])
+    steps, values = _line(gap, "algo.name=coxq (n=1)")                  # seed 0 only: frame 500
+    assert steps.tolist() == [500] and values == pytest.approx([3.0 - 0.72])
 
 
 def test_no_diagnostics_without_cox_metrics_and_errors(tmp_path):
-    make_run(tmp_path / "0", TQC[0], seed=0, algo="tqc_lag")
+    make_run(tmp_path / "0", TQC[1], seed=1, algo="tqc_lag")  # no cox/ nor constraint/ metric
     assert list(make_claims_figures(_groups(tmp_path))) == ["episode_cost.png"]
     with pytest.raises(ValueError, match=r"unknown band 'iqr'"):
         make_claims_figures(_groups(tmp_path), band="iqr")

@@ -40,7 +40,10 @@ logged curve are over its log intervals, unweighted):
   ``constraint/q_cost_cvar − cox/recent_cost`` over the logs at frames ≤ F/2 and > F/2 (F the
   run's last logged frame); ``cox/recent_cost`` (recent mean cost / (1 − γ)) is a proxy of the
   realised discounted cost on the collected data, so a negative gap means the cost critic
-  estimates less than the agent pays.
+  estimates less than the agent pays; ``q_cost_gap_interval_first_half``, ``..._second_half``
+  the same with the log interval's collection cost per step / (1 − γ) (from
+  ``train/cumulative_cost``, :func:`~coxq_torchrl.analysis.run_measures.interval_cost_q`) in
+  place of ``cox/recent_cost``: a proxy every algorithm has.
 
 A row is written only where at least one seed of the group has the quantity (groups that do
 not log ``cox/*`` have no (f) rows).
@@ -146,6 +149,12 @@ def _quantities(window: int, final_evals: int) -> list[_Quantity]:
                     f"data) over the logs {after} at frames {side} F/2, F the run's last "
                     "logged frame; < 0: the cost critic estimates less than is paid",
                     lambda run, half=half: rm.q_cost_gap(run, half))
+          for half, name, side in ((1, "first", "<="), (2, "second", ">"))),
+        *(_Quantity("f", f"q_cost_gap_interval_{name}_half",
+                    "mean of constraint/q_cost_cvar - (the log interval's collection cost per "
+                    "step, from train/cumulative_cost) / (1 - gamma), the same proxy for every "
+                    f"algorithm, over the logs {after} at frames {side} F/2",
+                    lambda run, half=half: rm.q_cost_gap(run, half, "interval"))
           for half, name, side in ((1, "first", "<="), (2, "second", ">"))),
     ]
 

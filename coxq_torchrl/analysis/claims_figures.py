@@ -4,14 +4,19 @@
   in each log interval: the collection cost per episode) over training per group, with a dashed
   line at each limit D and a dotted one where the warm-up ends (the paper's collection-cost
   figure);
-- ``diagnostics.png``, four panels, each leaving out the groups that do not log its metrics:
+- ``diagnostics.png``, six panels, each leaving out the groups that do not log its metrics:
   ``cox/cap_violated_frac`` and ``cox/mgda_active_frac`` (fraction of policy steps in each log
   interval where the cost cap is violated / Policy-MGDA changes the shift; runs with COX
   exploration only, ``algo.exploration.mode=cox``, as the others have neither), ``cox/delta`` (the
   exploration radius δ), and the cost critic's estimate ``constraint/q_cost_cvar`` (solid)
   against ``cox/recent_cost`` (dotted: recent-window mean cost / (1 − γ), a proxy of the realised
   discounted cost on the collected data) and the limit d (``constraint/cost_limit_q``, dashed
-  black). The figure is not written when no run logs any of them (e.g. SAC-Lag alone).
+  black), for the groups that log ``cox/recent_cost`` (COX's cost budget); the same estimate
+  for every group against each log interval's collection cost per step / (1 − γ) (dotted,
+  :func:`~coxq_torchrl.analysis.run_measures.interval_cost_q`, from ``train/cumulative_cost``:
+  the same proxy for every algorithm), and their difference (< 0: the critic estimates less
+  than the agent pays). The figure is not written when no run logs any of the ``cox/`` or
+  ``constraint/`` metrics above.
 
 Curves and bands as in :mod:`~coxq_torchrl.analysis.figures` (mean over seeds on the steps all
 of them cover; band min–max or mean ± std).
@@ -20,8 +25,10 @@ of them cover; band min–max or mean ± std).
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 from coxq_torchrl.analysis import run_measures as rm
 from coxq_torchrl.analysis.figures import (
@@ -33,7 +40,7 @@ from coxq_torchrl.analysis.figures import (
     require_matplotlib,
 )
 from coxq_torchrl.analysis.grouping import Group
-from coxq_torchrl.analysis.runs import Series
+from coxq_torchrl.analysis.runs import Run, Series
 from coxq_torchrl.analysis.stats import BANDS
 
 if TYPE_CHECKING:
@@ -52,6 +59,13 @@ PANELS = (
 )
 Q_PANEL_TITLE = ("Cost critic's estimate vs. realised cost\nsolid: constraint/q_cost_cvar (batch "
                  "mean); dotted: cox/recent_cost; dashed: d")
+INTERVAL_PANEL_TITLE = ("Cost critic's estimate vs. each log interval's collection cost\nsolid: "
+                        "constraint/q_cost_cvar; dotted: Δ cumulative cost / Δ frames / (1 − γ); "
+                        "dashed: d")
+INTERVAL_PANEL_YLABEL = ("Q_c^CVaR; interval cost per step / (1 − γ), proxy\nof the realised "
+                         "discounted cost (Q scale)")
+GAP_PANEL_TITLE = ("Cost critic minus realised-cost proxy (< 0: underestimates)\n"
+                   "q_cost_cvar − Δ cumulative cost / Δ frames / (1 − γ)")
 Q_PANEL_YLABEL = ("Q_c^CVaR; recent cost / (1 − γ), proxy of the\nrealised discounted cost "
                   "(Q scale)")
 
@@ -89,6 +103,32 @@ def _episode_cost_figure(groups: Sequence[Group], band: str, colors: list[str]) 
     return fig
 
 
+def _interval_gap(run: Run) -> Series | None:
+    """``constraint/q_cost_cvar`` minus :func:`~.run_measures.interval_cost_q` where both are."""
+    q, proxy = run.series(rm.Q_COST), rm.interval_cost_q(run)
+    if q is None or proxy is None:
+        return None
+    common, iq, ip = np.intersect1d(q[0], proxy[0], assume_unique=True, return_indices=True)
+    return (common, q[1][iq] - proxy[1][ip]) if common.size else None
+
+
+def _by_getter(groups: Sequence[Group],
+               getter: Callable[[Run], Series | None]) -> dict[int, list[Series]]:
+    out: dict[int, list[Series]] = {}
+    for i, group in enumerate(groups):
+        series = [s for r in group.runs if (s := getter(r)) is not None]
+        if series:
+            out[i] = series
+    return out
+
+
+def _limit_q_lines(ax, groups: Sequence[Group]) -> None:
+    limits_q = sorted({float(v) for series in _series_of(groups, rm.COST_LIMIT_Q).values()
+                       for _, values in series for v in values})
+    for d in limits_q:
+        ax.axhline(d, color="black", ls="--", lw=1.2, label=f"d = {d:.4g}")
+
+
 def _diagnostics_figure(groups: Sequence[Group], band: str, colors: list[str]) -> Figure | None:
     metrics = [m for m, _, _ in PANELS] + [rm.Q_COST, rm.RECENT_COST]
     found = {m: _series_of(groups, m) for m in metrics}
@@ -97,28 +137,50 @@ def _diagnostics_figure(groups: Sequence[Group], band: str, colors: list[str]) -
         return None
     fname = "diagnostics.png"
     Figure, FigureCanvasAgg = require_matplotlib()
-    fig = Figure(figsize=(13, 8.5), layout="constrained")
+    fig = Figure(figsize=(18, 9), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(2, 2).ravel()
-    fig.suptitle(f"COX diagnostics over training; line: mean over seeds; shaded: {BANDS[band]}",
-                 fontsize=11)
+    axes = fig.subplots(2, 3).ravel()
+    fig.suptitle("Exploration and cost-critic diagnostics over training; line: mean over seeds; "
+                 f"shaded: {BANDS[band]}", fontsize=11)
     for ax, (metric, title, ylabel) in zip(axes, PANELS, strict=False):
         ax.set_title(f"{title}\n{metric}", fontsize=9)
         ax.set_ylabel(ylabel)
         for i, agg in _aggregate_groups(groups, found[metric], band, fname).items():
             _draw(ax, agg, colors[i], groups[i].label)
+    # (3) the groups with COX's budget window: the critic against cox/recent_cost
     ax = axes[3]
     ax.set_title(Q_PANEL_TITLE, fontsize=9)
     ax.set_ylabel(Q_PANEL_YLABEL)
-    for i, agg in _aggregate_groups(groups, found[rm.Q_COST], band, fname).items():
+    with_recent = {i: s for i, s in found[rm.Q_COST].items() if i in found[rm.RECENT_COST]}
+    for i, agg in _aggregate_groups(groups, with_recent, band, fname).items():
         _draw(ax, agg, colors[i], f"{groups[i].label}: q_cost_cvar")
     for i, agg in _aggregate_groups(groups, found[rm.RECENT_COST], band, fname).items():
         ax.plot(agg.steps, agg.mean, color=colors[i], ls=":", lw=1.6,
                 label=f"{groups[i].label}: recent_cost (n={agg.n})")
-    limits_q = sorted({float(v) for series in _series_of(groups, rm.COST_LIMIT_Q).values()
-                       for _, values in series for v in values})
-    for d in limits_q:
-        ax.axhline(d, color="black", ls="--", lw=1.2, label=f"d = {d:.4g}")
+    if with_recent:
+        _limit_q_lines(ax, groups)
+    # (4) every group: the critic against the log interval's realised cost rate / (1 - γ)
+    ax = axes[4]
+    ax.set_title(INTERVAL_PANEL_TITLE, fontsize=9)
+    ax.set_ylabel(INTERVAL_PANEL_YLABEL)
+    for i, agg in _aggregate_groups(groups, found[rm.Q_COST], band, fname).items():
+        _draw(ax, agg, colors[i], f"{groups[i].label}: q_cost_cvar")
+    proxies = {i: s for i, s in _by_getter(groups, rm.interval_cost_q).items()
+               if i in found[rm.Q_COST]}
+    for i, agg in _aggregate_groups(groups, proxies, band, fname).items():
+        ax.plot(agg.steps, agg.mean, color=colors[i], ls=":", lw=1.6,
+                label=f"{groups[i].label}: interval cost / (1 − γ) (n={agg.n})")
+    if found[rm.Q_COST]:
+        _limit_q_lines(ax, groups)
+    # (5) their difference: < 0 where the critic estimates less than is being paid
+    ax = axes[5]
+    ax.set_title(GAP_PANEL_TITLE, fontsize=9)
+    ax.set_ylabel("q_cost_cvar − interval cost / (1 − γ)")
+    gaps = _by_getter(groups, _interval_gap)
+    for i, agg in _aggregate_groups(groups, gaps, band, fname).items():
+        _draw(ax, agg, colors[i], groups[i].label)
+    if gaps:
+        ax.axhline(0.0, color="black", lw=0.8)
     for ax in axes:
         ax.set_xlabel("frames (collected transitions)")
         ax.grid(alpha=0.3)

@@ -15,8 +15,10 @@ every statistic of a logged series is over its *log intervals* (one value per
 - :func:`mean_after_warmup`: the mean of a metric's values after the warm-up;
 - :func:`cox_mean_after_warmup`: the same for the cap and MGDA fractions, for COX exploration
   only (:func:`has_cox_exploration`);
-- :func:`q_cost_gap`: mean ``constraint/q_cost_cvar − cox/recent_cost`` in the first or second
-  half of training.
+- :func:`interval_cost_q`: the collection cost per step in each log interval / (1 − γ), from
+  ``train/cumulative_cost`` (every algorithm logs it);
+- :func:`q_cost_gap`: mean ``constraint/q_cost_cvar`` minus ``cox/recent_cost`` (or minus
+  :func:`interval_cost_q`) in the first or second half of training.
 
 Examples:
     >>> from pathlib import Path
@@ -40,7 +42,7 @@ from coxq_torchrl.analysis.runs import Run, Series
 __all__ = [
     "CAP_VIOLATED", "COST_LIMIT_Q", "EPISODE_COST", "MGDA_ACTIVE", "Q_COST", "RECENT_COST",
     "after_warmup", "cost_over_budget", "cox_mean_after_warmup", "final_value",
-    "has_cox_exploration", "last_frame", "mean_after_warmup",
+    "has_cox_exploration", "interval_cost_q", "last_frame", "mean_after_warmup",
     "q_cost_gap", "settle_frame", "train_cost_over_limit", "train_cost_within_limit_frac",
     "warmup_frames",
 ]
@@ -185,26 +187,54 @@ def last_frame(run: Run) -> float:
     return max(float(steps[-1]) for steps, _ in run.metrics.values())
 
 
-def q_cost_gap(run: Run, half: int) -> float:
-    """Mean of ``constraint/q_cost_cvar − cox/recent_cost`` over one half of training.
+def interval_cost_q(run: Run) -> Series | None:
+    """The realised collection cost per step of each log interval / (1 − γ), on the Q scale.
+
+    At each log of ``train/cumulative_cost``, ``(Δ cumulative cost / Δ frames) / (1 − γ)`` since
+    the previous log (since frame 0 at the first), γ = ``env.gamma``: the discounted cost that
+    interval's cost rate would give if it went on, a proxy of the realised discounted cost on
+    the data collected then (the scale of ``constraint/q_cost_cvar`` and d). ``None`` without
+    ``train/cumulative_cost`` or a γ in [0, 1).
+    """
+    series, gamma = run.series(CUMULATIVE_COST), run.get("env.gamma")
+    if series is None or not isinstance(gamma, int | float) or not 0 <= gamma < 1:
+        return None
+    steps, cum = series
+    rate = np.diff(cum, prepend=0.0) / np.diff(steps, prepend=0.0)
+    return steps, rate / (1.0 - float(gamma))
+
+
+def q_cost_gap(run: Run, half: int, realised: str = "recent") -> float:
+    """Mean of ``constraint/q_cost_cvar`` minus a realised-cost proxy over one half of training.
 
     Over the logs after the warm-up at which both are logged, ``half=1`` those at frames
-    ``≤ F / 2`` and ``half=2`` those ``> F / 2``, F the run's last logged frame. Both are on the
+    ``≤ F / 2`` and ``half=2`` those ``> F / 2``, F the run's last logged frame. All are on the
     Q scale: ``q_cost_cvar`` is the cost critics' CVaR estimate averaged over an update batch
-    of replayed (s, a), ``recent_cost`` the recent-window mean cost per step / (1 − γ), a proxy
-    of the realised discounted cost of the data being collected (the value a stationary cost
-    rate would give). Negative: the critic estimates less cost than the agent is paying.
+    of replayed (s, a); the proxy of the realised discounted cost on the data being collected
+    is ``cox/recent_cost`` (``realised="recent"``: COX's budget window's mean cost per step /
+    (1 − γ); only runs with the cost budget log it) or :func:`interval_cost_q`
+    (``realised="interval"``: the log interval's cost per step / (1 − γ), any run). Negative:
+    the critic estimates less cost than the agent is paying.
 
     Raises:
-        ValueError: ``half`` is not 1 or 2.
+        ValueError: ``half`` is not 1 or 2, or ``realised`` not ``"recent"``/``"interval"``.
     """
     if half not in (1, 2):
         raise ValueError(f"half must be 1 or 2, got {half!r}")
-    q, recent = after_warmup(run, Q_COST), after_warmup(run, RECENT_COST)
-    if q is None or recent is None:
+    if realised not in ("recent", "interval"):
+        raise ValueError(f"realised must be 'recent' or 'interval', got {realised!r}")
+    q = after_warmup(run, Q_COST)
+    if realised == "recent":
+        proxy = after_warmup(run, RECENT_COST)
+    else:
+        proxy = interval_cost_q(run)
+        if proxy is not None:
+            keep = proxy[0] > warmup_frames(run)
+            proxy = (proxy[0][keep], proxy[1][keep]) if keep.any() else None
+    if q is None or proxy is None:
         return math.nan
-    common, iq, ir = np.intersect1d(q[0], recent[0], assume_unique=True, return_indices=True)
-    gap = q[1][iq] - recent[1][ir]
+    common, iq, ir = np.intersect1d(q[0], proxy[0], assume_unique=True, return_indices=True)
+    gap = q[1][iq] - proxy[1][ir]
     middle = last_frame(run) / 2
     keep = common <= middle if half == 1 else common > middle
     return float(gap[keep].mean()) if keep.any() else math.nan
