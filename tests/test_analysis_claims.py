@@ -248,7 +248,8 @@ def test_cli_claims_writes_table_markdown_and_figures(sweep, tmp_path, capsys):
     main([str(sweep), "--out", str(out), "--group-by", "algo.name", "--claims",
           "--settle-window", "2", "--final-evals", "2", "--reps", "20", "--dpi", "30"])
     printed = capsys.readouterr().out
-    for name in ("episode_cost.png", "diagnostics.png", "claims.csv", "claims.md"):
+    for name in ("episode_cost.png", "diagnostics.png", "claims.csv", "claims.md",
+                 "claims_runs.csv"):
         assert str(out / name) in printed
     with open(out / "claims.csv", newline="") as fh:
         rows = {(r["quantity"], r["group"]): r for r in csv.DictReader(fh)}
@@ -256,6 +257,13 @@ def test_cli_claims_writes_table_markdown_and_figures(sweep, tmp_path, capsys):
     assert rows["train_cost_settle_frame", "algo.name=coxq"]["mean"] == "400.0"
     assert rows["q_cost_gap_first_half", "algo.name=coxq"]["ci95"] == "nan"
     assert (out / "claims.md").read_text().startswith("## Claims")
+    with open(out / "claims_runs.csv", newline="") as fh:
+        per_run = {(r["group"], r["seed"]): r for r in csv.DictReader(fh)}
+    assert len(per_run) == 5
+    coxq1 = per_run["algo.name=coxq", "1"]
+    assert (coxq1["run"], coxq1["train_cost_settle_frame"]) == (f"{sweep.name}/1", "nan")
+    assert float(coxq1["final_eval_return"]) == 8.5                  # (3 + 14) / 2
+    assert float(per_run["algo.name=coxq", "0"]["train_cost_settle_frame"]) == 400.0
 
 
 def test_cli_without_claims_writes_none_of_them(sweep, tmp_path):

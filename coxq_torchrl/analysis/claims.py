@@ -46,7 +46,9 @@ logged curve are over its log intervals, unweighted):
   place of ``cox/recent_cost``: a proxy every algorithm has.
 
 A row is written only where at least one seed of the group has the quantity (groups that do
-not log ``cox/*`` have no (f) rows).
+not log ``cox/*`` have no (f) rows). ``claims_runs.csv`` (:func:`claims_per_run`) holds the
+per-seed values behind the rows: one line per run, one column per quantity (NaN: not logged,
+or for ``train_cost_settle_frame`` never settled).
 
 Examples:
     >>> from pathlib import Path
@@ -78,7 +80,8 @@ from coxq_torchrl.analysis.grouping import Group, format_value
 from coxq_torchrl.analysis.runs import Run
 from coxq_torchrl.analysis.stats import ci95_halfwidth, iqm_interval
 
-__all__ = ["CLAIMS", "CLAIM_FIELDS", "claims_table", "write_claims"]
+__all__ = ["CLAIMS", "CLAIM_FIELDS", "claims_per_run", "claims_table", "write_claims",
+           "write_claims_per_run"]
 
 log = logging.getLogger(__name__)
 
@@ -268,6 +271,27 @@ def claims_table(groups: Sequence[Group], *, window: int = 5, final_evals: int =
                                  f"group minus that of {ref.label} (same seed)", group, diffs,
                                  detail, reps, seed, with_iqm=False))
     return rows
+
+
+def claims_per_run(groups: Sequence[Group], *, window: int = 5,
+                   final_evals: int = 1) -> list[dict[str, Any]]:
+    """One row per run: ``group``, ``seed``, ``run`` (its sweep folder and job) and the value of
+    every per-run quantity of :func:`claims_table` (not the paired difference)."""
+    quantities = _quantities(window, final_evals)
+    return [{"group": group.label, "seed": format_value(run.seed),
+             "run": "/".join(run.path.parts[-2:]),
+             **{q.name: q.measure(run) for q in quantities}}
+            for group in groups for run in group.runs]
+
+
+def write_claims_per_run(groups: Sequence[Group], path: str | os.PathLike[str], *,
+                         window: int = 5, final_evals: int = 1, **_: Any) -> Path:
+    """Write :func:`claims_per_run` as CSV (``claims_table``'s other options are ignored)."""
+    rows = claims_per_run(groups, window=window, final_evals=final_evals)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pd.DataFrame(rows).to_csv(path, index=False, na_rep="nan")
+    return path
 
 
 def write_claims(groups: Sequence[Group], path: str | os.PathLike[str],

@@ -14,7 +14,7 @@ Written to ``--out`` (default ``./plots``): ``eval_return.png``, ``eval_cost.png
 ``cumulative_cost.png`` (:mod:`~coxq_torchrl.analysis.figures`), ``summary.csv``, ``runs.csv``
 and, with ``--aggregate``, ``aggregate.csv`` (:mod:`~coxq_torchrl.analysis.tables`); with
 ``--claims``, also ``episode_cost.png``, ``diagnostics.png``
-(:mod:`~coxq_torchrl.analysis.claims_figures`), ``claims.csv``
+(:mod:`~coxq_torchrl.analysis.claims_figures`), ``claims.csv``, ``claims_runs.csv``
 (:mod:`~coxq_torchrl.analysis.claims`) and ``claims.md``
 (:mod:`~coxq_torchrl.analysis.claims_markdown`).
 """
@@ -28,7 +28,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from coxq_torchrl.analysis.claims import write_claims
+from coxq_torchrl.analysis.claims import write_claims, write_claims_per_run
 from coxq_torchrl.analysis.claims_figures import make_claims_figures
 from coxq_torchrl.analysis.claims_markdown import write_claims_markdown
 from coxq_torchrl.analysis.figures import make_figures, require_matplotlib
@@ -56,13 +56,14 @@ def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
         aggregate: if given, also write ``aggregate.csv``, with these options of
             :func:`~coxq_torchrl.analysis.tables.aggregate_table` (``{}``: its defaults).
         claims: if given, also write ``episode_cost.png``, ``diagnostics.png`` (when any run
-            logs ``cox/*`` or the cost critic's estimate), ``claims.csv`` and ``claims.md``,
-            with these options of :func:`~coxq_torchrl.analysis.claims.claims_table`.
+            logs ``cox/*`` or the cost critic's estimate), ``claims.csv``, ``claims.md`` and
+            ``claims_runs.csv`` (the per-seed values), with these options of
+            :func:`~coxq_torchrl.analysis.claims.claims_table`.
 
     Returns:
         the written files: ``eval_return.png``, ``eval_cost.png``, ``cumulative_cost.png``,
         then ``summary.csv``, ``runs.csv`` (and ``aggregate.csv``; then the claims' PNGs,
-        ``claims.csv``, ``claims.md``).
+        ``claims.csv``, ``claims.md``, ``claims_runs.csv``).
 
     Raises:
         ValueError, ImportError: as ``make_figures``; ValueError as ``aggregate_table``.
@@ -85,7 +86,8 @@ def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
             fig.savefig(out / fname, dpi=dpi)
             written.append(out / fname)
         path, rows = write_claims(groups, out / "claims.csv", **claims)
-        written += [path, write_claims_markdown(rows, out / "claims.md")]
+        written += [path, write_claims_markdown(rows, out / "claims.md"),
+                    write_claims_per_run(groups, out / "claims_runs.csv", **claims)]
     return written
 
 
@@ -98,8 +100,8 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
         epilog="Figures: eval_return.png, eval_cost.png, cumulative_cost.png; tables: "
                "summary.csv (per group), runs.csv (per run), aggregate.csv (--aggregate: per "
                "method, IQM over tasks and seeds); --claims: claims.csv, claims.md, "
-               "episode_cost.png, diagnostics.png. Curves are means over seeds on the steps "
-               "all seeds cover. A run dir holds .hydra/config.yaml and metrics.csv.")
+               "claims_runs.csv, episode_cost.png, diagnostics.png. Curves are means over "
+               "seeds on the steps all seeds cover. A run dir holds .hydra/config.yaml and metrics.csv.")
     parser.add_argument("paths", nargs="+", metavar="RUN_DIR",
                         help="run dirs, or dirs below which to find them (multirun/, outputs/)")
     parser.add_argument("--out", default="plots", help="output dir (default: ./plots)")
@@ -119,8 +121,9 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--task-key", default="env.name",
                         help="config key naming a task in aggregate.csv (default: env.name)")
     parser.add_argument("--reps", type=int, default=2000,
-                        help="bootstrap resamples of aggregate.csv (default: 2000; about a "
-                             "millisecond each per score and method)")
+                        help="bootstrap resamples of aggregate.csv and of claims.csv's IQM "
+                             "intervals (default: 2000; about a millisecond each per score and "
+                             "method)")
     parser.add_argument("--bootstrap-seed", type=int, default=0,
                         help="seed of the bootstrap (default: 0)")
     parser.add_argument("--claims", action="store_true",
