@@ -101,7 +101,8 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
                "summary.csv (per group), runs.csv (per run), aggregate.csv (--aggregate: per "
                "method, IQM over tasks and seeds); --claims: claims.csv, claims.md, "
                "claims_runs.csv, episode_cost.png, diagnostics.png. Curves are means over "
-               "seeds on the steps all seeds cover. A run dir holds .hydra/config.yaml and metrics.csv.")
+               "seeds on the steps all seeds cover. A run dir holds .hydra/config.yaml and "
+               "metrics.csv.")
     parser.add_argument("paths", nargs="+", metavar="RUN_DIR",
                         help="run dirs, or dirs below which to find them (multirun/, outputs/)")
     parser.add_argument("--out", default="plots", help="output dir (default: ./plots)")
