@@ -30,7 +30,9 @@ def sweep(tmp_path):
 def test_episode_cost_figure_mean_limit_and_warmup(sweep):
     figs = make_claims_figures(_groups(sweep))
     assert list(figs) == ["episode_cost.png", "diagnostics.png"]
-    ax = figs["episode_cost.png"].axes[0]
+    full, zoom = figs["episode_cost.png"].axes
+    assert zoom.get_ylim() == pytest.approx((-0.3, 6.0))                  # 3 D, D = 2
+    ax = zoom
     # seeds 0 (100..500: 50 6 1 1 0) and 1 (200..500: 2 2 8 4) on the common range 200..500
     steps, mean = _line(ax, "algo.name=coxq (n=2)")
     assert steps.tolist() == [200, 300, 400, 500] and mean.tolist() == [4.0, 1.5, 4.5, 2.0]

@@ -3,7 +3,8 @@
 - ``episode_cost.png``: ``train/episode_cost`` (mean cost of the training episodes that ended
   in each log interval: the collection cost per episode) over training per group, with a dashed
   line at each limit D and a dotted one where the warm-up ends (the paper's collection-cost
-  figure);
+  figure); left the full range, right the same zoomed to 0-3 D, where the spikes leave the
+  scale;
 - ``diagnostics.png``, six panels, each leaving out the groups that do not log its metrics:
   ``cox/cap_violated_frac`` and ``cox/mgda_active_frac`` (fraction of policy steps in each log
   interval where the cost cap is violated / Policy-MGDA changes the shift; runs with COX
@@ -36,7 +37,6 @@ from coxq_torchrl.analysis.figures import (
     _collect,
     _colors,
     _draw,
-    _new_axes,
     require_matplotlib,
 )
 from coxq_torchrl.analysis.grouping import Group
@@ -57,6 +57,7 @@ PANELS = (
      "fraction of policy steps per log interval"),
     (rm.DELTA, "Exploration radius δ (after the last step)", "δ"),
 )
+ZOOM = 3.0  # the right panel of episode_cost.png shows 0 to ZOOM × D
 Q_PANEL_TITLE = ("Cost critic's estimate vs. realised cost\nsolid: constraint/q_cost_cvar (batch "
                  "mean); dotted: cox/recent_cost; dashed: d")
 INTERVAL_PANEL_TITLE = ("Cost critic's estimate vs. each log interval's collection cost\nsolid: "
@@ -86,20 +87,30 @@ def _series_of(groups: Sequence[Group], metric: str) -> dict[int, list[Series]]:
 def _episode_cost_figure(groups: Sequence[Group], band: str, colors: list[str]) -> Figure:
     fname = "episode_cost.png"
     aggs = _aggregate_groups(groups, _collect(groups, rm.EPISODE_COST, fname), band, fname)
-    fig, ax = _new_axes("Collection cost per training episode",
-                        "train/episode_cost (mean of the episodes ended per log interval)",
-                        band)
-    for i, agg in aggs.items():
-        _draw(ax, agg, colors[i], groups[i].label)
     limits = sorted({d for g in groups for d in g.cost_limits})
     if not limits:
         raise ValueError(f"no run config has env.cost_limit (the limit D of {fname})")
-    for d in limits:
-        ax.axhline(d, color="black", ls="--", lw=1.2, label=f"cost limit D = {d:g}")
     warmups = sorted({rm.warmup_frames(r) for g in groups for r in g.runs} - {0.0})
-    for w in warmups:
-        ax.axvline(w, color="grey", ls=":", lw=1.0, label=f"end of warm-up ({w:g} frames)")
-    ax.legend(fontsize=8)
+    Figure, FigureCanvasAgg = require_matplotlib()
+    fig = Figure(figsize=(14, 4.8), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    fig.suptitle(f"Collection cost per training episode; line: mean over seeds; shaded: "
+                 f"{BANDS[band]}", fontsize=10)
+    for ax, title in zip(axes, ("full range", f"zoom: 0 to {ZOOM:g} × D"), strict=True):
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("frames (collected transitions)")
+        ax.set_ylabel("train/episode_cost (mean of the episodes ended per log interval)",
+                      fontsize=8)
+        ax.grid(alpha=0.3)
+        for i, agg in aggs.items():
+            _draw(ax, agg, colors[i], groups[i].label)
+        for d in limits:
+            ax.axhline(d, color="black", ls="--", lw=1.2, label=f"cost limit D = {d:g}")
+        for w in warmups:
+            ax.axvline(w, color="grey", ls=":", lw=1.0, label=f"end of warm-up ({w:g} frames)")
+    axes[1].set_ylim(-0.05 * ZOOM * limits[-1], ZOOM * limits[-1])
+    axes[0].legend(fontsize=8)
     return fig
 
 
