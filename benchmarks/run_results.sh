@@ -4,13 +4,16 @@
 #   PYTHON=...  the interpreter (default .venv/bin/python)
 #   JOBS=N      jobs at a time (default 1; each uses threads=1, i.e. one core)
 #   SKIP_COMPUTE=1  skip step 4 (the throughput benchmark; run it on an otherwise idle machine)
+#   STEPS="6 8"  run only these steps (default: all of 1-8; step 0 always runs)
 #   LAUNCHER="..."  hydra launcher overrides instead of joblib's (JOBS is then unused), e.g.
 #                   each sweep as a Slurm job array (docs/SWEEPS.md):
 #                   LAUNCHER="hydra/launcher=submitit_slurm hydra.launcher.partition=<partition>
 #                   hydra.launcher.timeout_min=120"
-# With JOBS=1 this takes about 3.5 h on one core: Hopper 12 runs x 10-15 min, toy 40 runs x
+# Steps 1-5 take about 3.5 h on one core (JOBS=1): Hopper 12 runs x 10-15 min, toy 40 runs x
 # 20-40 s, and step 5's six-algorithm toy comparison (20 runs x 25-95 s, CAL and CPPO-PID 10
-# runs x 30-60 s, docs/RESULTS.md §6).
+# runs x 30-60 s, docs/RESULTS.md §6). Step 6, the speed-limit grid, is 3 variants x 7
+# algorithms x 10 seeds = 210 runs of 2.5-4 min (about 12 core-hours); step 7, the Safe Velocity
+# grid, is 2 tasks x 5 algorithms x 5 seeds = 50 runs of 12-16 min (about 12 core-hours).
 # Runs are seeded (python, numpy, torch, envs): the CSVs should not depend on JOBS or on the
 # order of the jobs (checked on toy seed 0 and Hopper, docs/RESULTS.md §5); time/* always differ.
 set -euo pipefail
@@ -19,6 +22,8 @@ OUT="${1:-results}"
 PY="${PYTHON:-.venv/bin/python}"
 JOBS="${JOBS:-1}"
 mkdir -p "$OUT"
+STEPS="${STEPS:-1 2 3 4 5 6 7 8}"
+step() { [[ " $STEPS " == *" $1 "* ]]; }
 
 # 0. Version info of this checkout and interpreter.
 mkdir -p docs/results
@@ -33,28 +38,34 @@ COMMON=(checkpoint.every_frames=0 progress_bar=false threads=1)
 
 # 1. Ablation on Safe Velocity (SafetyHopperVelocity-v1, the default env) at a reduced budget:
 #    3000 uniform-random frames, then 10,000 frames with one update each; seeds 0-3.
+if step 1; then
 "$PY" train_coxq.py -m "${LAUNCH[@]}" \
     seed=0,1,2,3 algo=coxq,orac,tqc_lag frames=13000 collector.warmup_frames=3000 \
     eval.every_frames=2500 eval.episodes=5 logger.log_every_frames=1000 "${COMMON[@]}" \
     hydra.sweep.dir="$OUT/hopper_ablation"
+fi
 
 # 2. The toy CMDP: four variants x ten seeds with the toy preset (4000 frames each).
+if step 2; then
 "$PY" train_coxq.py -m "${LAUNCH[@]}" \
     env=ToyHazard-v0 preset=toy algo=coxq,orac,tqc_lag,sac_lag seed=0,1,2,3,4,5,6,7,8,9 \
     "${COMMON[@]}" hydra.sweep.dir="$OUT/toy"
+fi
 
 # 3. Figures, summary.csv (per algo: mean, std, 95 % t-interval) and runs.csv (per seed).
 #    Default grouping: runs whose configs differ only in the seed form one group (one per algo).
+if step 3; then
 "$PY" -m coxq_torchrl.analysis "$OUT/hopper_ablation" --out docs/results/hopper_ablation
 "$PY" -m coxq_torchrl.analysis "$OUT/toy" --out docs/results/toy
 #    The page's tables, from those summary.csv / runs.csv files.
 "$PY" benchmarks/results_tables.py docs/results/hopper_ablation --per-run \
     > docs/results/hopper_ablation/tables.md
 "$PY" benchmarks/results_tables.py docs/results/toy --per-run > docs/results/toy/tables.md
+fi
 
 # 4. Compute: training frames/s of the default config (eager, compiled; 1 and 2 threads) and
 #    TorchRL's plain TQC loop on the same task, in one command.
-if [ -z "${SKIP_COMPUTE:-}" ]; then
+if step 4 && [ -z "${SKIP_COMPUTE:-}" ]; then
     "$PY" benchmarks/bench_train_fps.py --frames 300 --torchrl-tqc | tee docs/results/compute.txt
 fi
 
@@ -63,6 +74,7 @@ fi
 #    tests/test_learning_baselines.py: CAL at the toy preset with a replay ratio of 2 (its own 10
 #    takes five times as long) and the authors' 4 cost critics; CPPO-PID, on-policy, at 80,000
 #    frames (rollouts of 2000 over 8 envs, constant lr, initial log std -1).
+if step 5; then
 "$PY" train_coxq.py -m "${LAUNCH[@]}" \
     env=ToyHazard-v0 preset=toy algo=coxq,orac,tqc_lag,sac_lag seed=0,1,2,3,4 \
     "${COMMON[@]}" hydra.sweep.dir="$OUT/toy6_offpolicy"
@@ -82,3 +94,58 @@ fi
     > docs/results/toy_baselines/tables.md
 "$PY" benchmarks/results_tables.py docs/results/toy_baselines/off_policy \
     > docs/results/toy_baselines/off_policy/tables.md
+fi
+
+# 6. The speed-limit family (docs/RESULTS.md §7), where reward and cost conflict on every step:
+#    SpeedLimit1D/2D/Chain x seven algorithms x seeds 0-9, seeds outer, so that a sweep cut short
+#    holds every algorithm for its first seeds. The five COX-Q-family algorithms at
+#    preset=speed_limit (20,000 frames, 2000 of them random); CAL at the same preset with a
+#    replay ratio of 2 (as in step 5); CPPO-PID, on-policy, at 200,000 frames (rollouts of 2000
+#    over 8 envs, constant lr, initial log std -1).
+SEEDS10=0,1,2,3,4,5,6,7,8,9
+SPEED_LIMIT_ENVS=(SpeedLimit1D-v0 SpeedLimit2D-v0 SpeedLimitChain-v0)
+if step 6; then
+for ENV in "${SPEED_LIMIT_ENVS[@]}"; do
+    "$PY" train_coxq.py -m "${LAUNCH[@]}" \
+        env="$ENV" preset=speed_limit seed="$SEEDS10" algo=coxq,orac,tqc_lag,sac_lag,orac_authors \
+        "${COMMON[@]}" hydra.sweep.dir="$OUT/speed_limit/$ENV/offpolicy"
+    "$PY" train_coxq.py -m "${LAUNCH[@]}" \
+        env="$ENV" preset=speed_limit seed="$SEEDS10" algo=cal optim.utd=2 \
+        "${COMMON[@]}" hydra.sweep.dir="$OUT/speed_limit/$ENV/cal"
+    "$PY" train_coxq.py -m "${LAUNCH[@]}" \
+        env="$ENV" seed="$SEEDS10" algo=cppo_pid frames=200000 collector.num_envs=8 \
+        collector.frames_per_batch=2000 algo.ppo.lr_decay=false algo.ppo.log_std_init=-1.0 \
+        eval.every_frames=50000 eval.episodes=10 logger.log_every_frames=2000 \
+        "${COMMON[@]}" hydra.sweep.dir="$OUT/speed_limit/$ENV/cppo_pid"
+done
+fi
+
+# 7. Safe Velocity, SafetyHalfCheetahVelocity-v1 and SafetyHopperVelocity-v1: five algorithms x
+#    seeds 0-4 at the budget of step 1 (3000 random frames, then 10,000 with one update each:
+#    12-16 min per run on one core, the largest that fits the grid into a day on two cores).
+if step 7; then
+for ENV in SafetyHalfCheetahVelocity-v1 SafetyHopperVelocity-v1; do
+    "$PY" train_coxq.py -m "${LAUNCH[@]}" \
+        env="$ENV" seed=0,1,2,3,4 algo=coxq,orac,tqc_lag,sac_lag,orac_authors frames=13000 \
+        collector.warmup_frames=3000 eval.every_frames=2500 eval.episodes=5 \
+        logger.log_every_frames=1000 "${COMMON[@]}" hydra.sweep.dir="$OUT/velocity/$ENV"
+done
+fi
+
+# 8. Figures, tables and the claims table of steps 6 and 7: per task (every algorithm of the
+#    task in one figure, grouped by algo.name) and aggregated across the tasks of each family.
+if step 8; then
+for ENV in "${SPEED_LIMIT_ENVS[@]}"; do
+    [ -d "$OUT/speed_limit/$ENV" ] || continue
+    "$PY" -m coxq_torchrl.analysis "$OUT/speed_limit/$ENV"/* --group-by algo.name \
+        --out "docs/results/speed_limit/$ENV"
+done
+#    IQM and stratified-bootstrap intervals over the three speed-limit tasks x seeds (rliable).
+[ -d "$OUT/speed_limit" ] && "$PY" -m coxq_torchrl.analysis "$OUT/speed_limit" \
+    --group-by algo.name,env.name --aggregate --out docs/results/speed_limit/aggregate
+for ENV in SafetyHalfCheetahVelocity-v1 SafetyHopperVelocity-v1; do
+    [ -d "$OUT/velocity/$ENV" ] || continue
+    "$PY" -m coxq_torchrl.analysis "$OUT/velocity/$ENV" --group-by algo.name \
+        --out "docs/results/velocity/$ENV"
+done
+fi
