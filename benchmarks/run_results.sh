@@ -137,7 +137,7 @@ fi
 if step 8; then
 for ENV in "${SPEED_LIMIT_ENVS[@]}"; do
     [ -d "$OUT/speed_limit/$ENV" ] || continue
-    "$PY" -m coxq_torchrl.analysis "$OUT/speed_limit/$ENV"/* --group-by algo.name \
+    "$PY" -m coxq_torchrl.analysis "$OUT/speed_limit/$ENV"/* --group-by algo.name --claims \
         --out "docs/results/speed_limit/$ENV"
 done
 #    IQM and stratified-bootstrap intervals over the three speed-limit tasks x seeds (rliable).
@@ -145,7 +145,7 @@ done
     --group-by algo.name,env.name --aggregate --out docs/results/speed_limit/aggregate
 for ENV in SafetyHalfCheetahVelocity-v1 SafetyHopperVelocity-v1; do
     [ -d "$OUT/velocity/$ENV" ] || continue
-    "$PY" -m coxq_torchrl.analysis "$OUT/velocity/$ENV" --group-by algo.name \
+    "$PY" -m coxq_torchrl.analysis "$OUT/velocity/$ENV" --group-by algo.name --claims \
         --out "docs/results/velocity/$ENV"
 done
 fi
