@@ -13,6 +13,7 @@ from hydra.errors import ConfigCompositionException
 from coxq_torchrl.configs import CONFIG_DIR
 from coxq_torchrl.configs.schema import SCHEMA_NAME, OptimConfig
 from coxq_torchrl.trainers import ConfigError, validate_config
+from coxq_torchrl.trainers.update_step import bf16_support
 
 
 def cfg(*overrides):
@@ -89,7 +90,12 @@ def test_keys_with_a_default_may_be_left_out_of_the_yaml():
         plain["optim"].pop(name)
     optim = validate_config(plain)["optim"]
     assert (optim["precision"], optim["cudagraphs"]) == ("fp32", False)
-    assert validate_config(cfg("optim.precision=bf16"))["optim"]["precision"] == "bf16"
+    if bf16_support("cpu")[0]:
+        assert validate_config(cfg("optim.precision=bf16"))["optim"]["precision"] == "bf16"
+    else:  # refused where the CPU would emulate bf16
+        with pytest.raises(ConfigError, match=r"optim.precision=bf16 on device='cpu', which has "
+                                              r"no native bf16 matrix units"):
+            validate_config(cfg("optim.precision=bf16"))
     with pytest.raises(ConfigError, match=r"config key 'optim.precision' must be one of "
                                           r"\['fp32', 'bf16'\], got 'fp16'"):
         validate_config(cfg("optim.precision=fp16"))

@@ -1,6 +1,7 @@
 """The ensemble ReLU MLP as one autograd node (coxq_torchrl/objectives/fused_mlp.py): its
 hand-written backward against finite differences (gradcheck, float64) and against autograd
-through the plain ``baddbmm`` chain (bit-identical in float32), how the critic plan routes to
+through the plain ``baddbmm`` chain (float32: values and input gradients bit-identical, weight
+gradients to the last bits), how the critic plan routes to
 it, and the refusals."""
 
 import pytest
@@ -61,10 +62,18 @@ def test_float32_values_and_gradients_are_bit_identical_to_autograd(x_grad, para
         outs.append(out.detach())
         grads.append([t.grad for t in (x, *ws, *bs)])
     assert torch.equal(outs[0], outs[1])
-    for plain, fused in zip(*grads, strict=True):
+    x_plain, *p_plain = grads[0]
+    x_fused, *p_fused = grads[1]
+    assert (x_plain is None) == (x_fused is None)
+    if x_plain is not None:  # the same products in the same order as autograd's
+        assert torch.equal(x_plain, x_fused)
+    for plain, fused in zip(p_plain, p_fused, strict=True):
         assert (plain is None) == (fused is None)
         if plain is not None:
-            assert torch.equal(plain, fused)
+            # The weight gradient is gᵀh here and (hᵀg)ᵀ in autograd: the same sums, but some
+            # BLAS kernels (AVX2 builds) accumulate the two layouts in another order, so they
+            # may differ in the last bits (bit-identical on AVX-512 builds).
+            torch.testing.assert_close(fused, plain, rtol=1e-6, atol=1e-7)
             assert fused.is_contiguous()
 
 

@@ -14,10 +14,12 @@ with a hand-written backward:
   in place on the product that made it (no new buffer per layer), each weight gradient one
   batched product already in ``W``'s layout, each bias gradient a sum over the batch.
 
-The values and gradients are the plain chain's, bit for bit in the tests (the same products
-with the same operands). It is for float32/float64 without autocast: under bf16
-autocast the same Function (weights cast once per call) measured no faster than the plain
-chain that autocast casts, so :class:`StackedMLPPlan` keeps the plain chain there.
+The values and the input gradient are the plain chain's bit for bit (the same products with
+the same operands); each weight gradient is ``gᵀh`` where autograd forms ``(hᵀg)ᵀ``, which
+some BLAS builds (AVX2) round differently in the last bits. It is for float32/float64 without
+autocast: under bf16 autocast the same Function (weights cast once per call) measured no
+faster than the plain chain that autocast casts, so :class:`StackedMLPPlan` keeps the plain
+chain there.
 """
 
 from __future__ import annotations
