@@ -59,7 +59,13 @@ def set_gym_counters(layer: Any, values: dict[str, Any]) -> None:
 def replay_inner_storage(replay: Any) -> Any:
     """The storage a replay buffer's storage wraps (``ReplayBuffer.storage._storage``: the
     tensordict of a ``LazyTensorStorage``/``LazyMemmapStorage``, TorchRL 0.15.0)."""
-    return replay.storage._storage
+    return storage_tensordict(replay.storage)
+
+
+def storage_tensordict(storage: Any) -> Any:
+    """The tensordict a ``LazyTensorStorage``/``LazyMemmapStorage`` writes into
+    (``Storage._storage``, TorchRL 0.15.0)."""
+    return storage._storage
 
 
 def set_replay_inner_storage(replay: Any, storage: Any) -> None:

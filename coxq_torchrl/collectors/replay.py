@@ -12,6 +12,7 @@ from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayB
 from torchrl.envs import EnvBase
 from torchrl.envs.transforms import Transform
 
+from coxq_torchrl.collectors.cost_sampler import CostPrioritizedSampler
 from coxq_torchrl.transforms.observation_norm import (
     RenormalizeObservation,
     find_observation_norm,
@@ -62,8 +63,10 @@ def make_replay_buffer(
     memmap_dir: str | Path | None = None,
     env: EnvBase | None = None,
     device: torch.device | str = "cpu",
+    cost_priority: float = 1.0,
+    cost_key: NestedKey = ("next", "cost"),
 ) -> TensorDictReplayBuffer:
-    """A uniform ``TensorDictReplayBuffer`` of ``size`` transitions holding only ``keys``.
+    """A ``TensorDictReplayBuffer`` of ``size`` transitions holding only ``keys``.
 
     ``replay.extend(batch)`` takes a collector batch as it comes (any batch shape) and stores
     the ``keys`` of each transition (:class:`StoreKeys`); ``replay.sample()`` returns
@@ -85,9 +88,14 @@ def make_replay_buffer(
         env: the training env, to follow its observation normalisation (``None``: none).
         device: where an in-memory storage lives; on a GPU, sampling then needs no
             host-to-device copy (memory-mapped storage stays on the CPU).
+        cost_priority: ``1`` (default): uniform sampling (TorchRL's ``RandomSampler``); else
+            a transition whose ``cost_key`` entry is positive is drawn this many times as
+            often as one without (:class:`~coxq_torchrl.collectors.CostPrioritizedSampler`).
+        cost_key: the stored cost entry ``cost_priority`` reads (one of ``keys``).
 
     Raises:
-        ValueError: ``size``, ``batch_size`` or ``keys`` out of range.
+        ValueError: ``size``, ``batch_size``, ``keys`` or ``cost_priority`` out of range, or
+            ``cost_priority != 1`` with ``cost_key`` not among ``keys``.
 
     Examples:
         >>> from coxq_torchrl.envs import make_env
@@ -105,6 +113,14 @@ def make_replay_buffer(
     keys = list(keys)
     if not keys:
         raise ValueError("keys must name at least one entry (pass loss.in_keys), got [].")
+    sampler = CostPrioritizedSampler(cost_priority, cost_key)  # validates cost_priority
+    if sampler.priority == 1.0:
+        sampler = None  # uniform: TensorDictReplayBuffer's default, RandomSampler
+    elif sampler.cost_key not in [unravel_key(k) for k in keys]:
+        raise ValueError(
+            f"cost_priority={cost_priority} reads the stored {sampler.cost_key}, which is "
+            f"not among keys={keys}; add it or use cost_priority=1."
+        )
     storage = (
         LazyTensorStorage(size, device=torch.device(device))
         if memmap_dir is None
@@ -114,6 +130,7 @@ def make_replay_buffer(
     replay = TensorDictReplayBuffer(
         storage=storage,
         batch_size=batch_size,
+        sampler=sampler,
         transform=None if norm is None else RenormalizeObservation(norm),
     )
     replay.append_transform(

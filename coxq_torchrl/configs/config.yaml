@@ -26,6 +26,7 @@ optim:
   batch_size: 256      # transitions per update
   lr_actor: 3.0e-4     # Adam learning rate of the actor
   lr_critic: 3.0e-4    # Adam learning rate of the reward and cost critics
+  lr_cost_critic: null # the cost critics' own learning rate; null = lr_critic
   lr_alpha: 3.0e-4     # Adam learning rate of log alpha
   lr_lambda: 1.0e-5    # Adam learning rate of the multiplier parameter
   tau: 0.005           # Polyak rate of the target critics, after every update
@@ -38,6 +39,7 @@ optim:
 replay:
   size: null           # capacity in transitions; null = frames (keep the whole run)
   memmap: false        # keep the buffer in memory-mapped files under the run dir
+  cost_priority: 1.0   # draw transitions with cost > 0 this many times as often (1: uniform)
 
 eval:
   every_frames: 10000  # evaluate after this many collected transitions (0 = never)

@@ -281,7 +281,8 @@ class CollectorConfig(Section):
 class OptimConfig(Section):
     """``optim``: update-to-data ratio, batch, learning rates, target rate and speed options.
 
-    ``precision`` (``fp32`` | ``bf16``) and ``cudagraphs`` have defaults: the YAML may omit them.
+    ``precision`` (``fp32`` | ``bf16``), ``cudagraphs`` and ``lr_cost_critic`` (null: the cost
+    critics share ``lr_critic``) have defaults: the YAML may omit them.
     """
 
     PATH: ClassVar[str] = "optim"
@@ -289,6 +290,7 @@ class OptimConfig(Section):
     batch_size: int = key(integer(1))
     lr_actor: float = key(number(0, lo_open=True))
     lr_critic: float = key(number(0, lo_open=True))
+    lr_cost_critic: float | None = key(number(0, lo_open=True, null=True), default=None)
     lr_alpha: float = key(number(0, lo_open=True))
     lr_lambda: float = key(number(0, lo_open=True))
     tau: float = key(number(0, 1, lo_open=True))
@@ -301,11 +303,15 @@ class OptimConfig(Section):
 
 @dataclass
 class ReplayConfig(Section):
-    """``replay``: the buffer's capacity (null = ``frames``) and storage."""
+    """``replay``: the buffer's capacity (null = ``frames``), storage and sampling.
+
+    ``cost_priority`` (default 1: uniform) may be omitted from the YAML.
+    """
 
     PATH: ClassVar[str] = "replay"
     size: int | None = key(int_or_null)
     memmap: bool = key()
+    cost_priority: float = key(number(0, lo_open=True), default=1.0)
 
 
 @dataclass

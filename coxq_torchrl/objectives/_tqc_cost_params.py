@@ -35,7 +35,13 @@ class CostLossParameters:
         self.lagrange.project_()
 
     def param_groups(
-        self, *, lr_actor: float, lr_critic: float, lr_alpha: float, lr_lambda: float
+        self,
+        *,
+        lr_actor: float,
+        lr_critic: float,
+        lr_alpha: float,
+        lr_lambda: float,
+        lr_cost_critic: float | None = None,
     ) -> list[dict]:
         """Optimiser parameter groups, one per learning rate, each named.
 
@@ -44,6 +50,11 @@ class CostLossParameters:
         cost critics together, the multiplier's parameter and ``log α`` (absent with
         ``fixed_alpha=True``). Target ensembles are not trained, so they are in no group. Pass
         them all to one optimiser (``torch.optim.Adam(groups)``) or one each.
+
+        With ``lr_cost_critic`` set, the cost critics leave ``"critic"`` for a group of their
+        own, ``{"name": "cost_critic", ...}``, placed right after it: a cost critic that learns
+        faster than the reward critic is one remedy for a cost estimate that lags behind the
+        realised cost early in training (docs/ALGORITHM.md, "Options beyond the paper").
 
         Examples:
             >>> import torch
@@ -60,6 +71,10 @@ class CostLossParameters:
             ...                            lr_lambda=1e-3)
             >>> [(g["name"], g["lr"]) for g in groups]
             [('actor', 0.0003), ('critic', 0.0003), ('lambda', 0.001), ('alpha', 0.0003)]
+            >>> [g["name"] for g in loss.param_groups(lr_actor=3e-4, lr_critic=3e-4,
+            ...                                       lr_alpha=3e-4, lr_lambda=1e-3,
+            ...                                       lr_cost_critic=1e-3)]
+            ['actor', 'critic', 'cost_critic', 'lambda', 'alpha']
             >>> optimisers = {g["name"]: torch.optim.Adam(g["params"], lr=g["lr"]) for g in groups}
         """
         for name, lr in (
@@ -67,21 +82,28 @@ class CostLossParameters:
             ("lr_critic", lr_critic),
             ("lr_alpha", lr_alpha),
             ("lr_lambda", lr_lambda),
+            *((("lr_cost_critic", lr_cost_critic),) if lr_cost_critic is not None else ()),
         ):
             if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not 0 < lr < math.inf:
                 raise ValueError(f"{name} must be a finite number > 0, got {lr!r}.")
+        reward_critics = list(self.qvalue_network_params.values(True, True))
+        cost_critics = list(self.cost_qvalue_network_params.values(True, True))
+        if lr_cost_critic is None:
+            critic_groups = [
+                {"name": "critic", "params": reward_critics + cost_critics, "lr": lr_critic}
+            ]
+        else:
+            critic_groups = [
+                {"name": "critic", "params": reward_critics, "lr": lr_critic},
+                {"name": "cost_critic", "params": cost_critics, "lr": lr_cost_critic},
+            ]
         groups = [
             {
                 "name": "actor",
                 "params": list(self.actor_network_params.values(True, True)),
                 "lr": lr_actor,
             },
-            {
-                "name": "critic",
-                "params": list(self.qvalue_network_params.values(True, True))
-                + list(self.cost_qvalue_network_params.values(True, True)),
-                "lr": lr_critic,
-            },
+            *critic_groups,
             {"name": "lambda", "params": [self.lagrange.param], "lr": lr_lambda},
         ]
         if isinstance(self.log_alpha, torch.nn.Parameter):  # a buffer with fixed_alpha

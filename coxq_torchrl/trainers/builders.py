@@ -245,6 +245,9 @@ def make_policy(cfg: dict[str, Any], actor, loss) -> COXExplorationModule | Cuda
 def make_optimizers(cfg: dict[str, Any], loss) -> dict[str, torch.optim.Optimizer]:
     """One Adam per parameter group: actor, critics (reward + cost), α, λ.
 
+    With ``optim.lr_cost_critic`` set, the cost critics get an Adam of their own
+    (``"cost_critic"``), stepped with the reward critics' on every update.
+
     Fused Adam (one kernel over all tensors of a group): the same update as the default
     per-tensor loop (the CPU default) at about 40 % of its time. Four fused optimisers cost
     the same as one over four named groups, and separate ones keep the per-group schedule
@@ -256,6 +259,7 @@ def make_optimizers(cfg: dict[str, Any], loss) -> dict[str, torch.optim.Optimize
         lr_critic=optim["lr_critic"],
         lr_alpha=optim["lr_alpha"],
         lr_lambda=optim["lr_lambda"],
+        lr_cost_critic=optim.get("lr_cost_critic"),
     )
     return {g["name"]: torch.optim.Adam(g["params"], lr=g["lr"], fused=True) for g in groups}
 

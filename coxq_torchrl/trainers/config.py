@@ -168,6 +168,14 @@ def _on_policy_checks(cfg: Mapping[str, Any]) -> None:
             f"collector.frames_per_batch={collector['frames_per_batch']} (the rollout) with "
             f"algo.loss=cppo_pid."
         )
+    for name, value in (("optim.lr_cost_critic", cfg["optim"].get("lr_cost_critic")),
+                        ("replay.cost_priority", cfg["replay"].get("cost_priority", 1.0))):
+        if value != (1.0 if name == "replay.cost_priority" else None):
+            raise ConfigError(
+                f"{name}={value!r} is an option of the off-policy algorithms; algo.loss=cppo_pid "
+                f"has no replay buffer and its critics share optim.lr_critic: leave {name} at "
+                f"its default ({'1.0' if name == 'replay.cost_priority' else 'null'})."
+            )
     if collector["workers"]:
         raise ConfigError(
             f"collector.workers={collector['workers']}: algo.loss=cppo_pid collects with "

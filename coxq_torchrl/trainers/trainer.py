@@ -17,6 +17,7 @@ from typing import Any
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
+from tensordict.utils import unravel_key
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.record.loggers import get_logger
@@ -38,6 +39,9 @@ from coxq_torchrl.transforms import CostRecentBudget, NonFiniteSignalError
 from coxq_torchrl.utils import seed_everything
 
 __all__ = ["Trainer"]
+
+# Optimisers that step on every update (the others wait for the policy_delay-th).
+CRITIC_GROUPS = ("critic", "cost_critic")
 
 log = logging.getLogger(__name__)
 
@@ -145,6 +149,8 @@ class Trainer(ResumableTrainer):
         return make_replay_buffer(
             size, self.cfg["optim"]["batch_size"], keys=self.loss.in_keys,
             memmap_dir=scratch, env=self.train_env, device=self.device,
+            cost_priority=self.cfg["replay"].get("cost_priority", 1.0),
+            cost_key=unravel_key(("next", self.loss.tensor_keys.cost)),
         )
 
     def _make_logger(self):
@@ -215,11 +221,12 @@ class Trainer(ResumableTrainer):
             if not graphs or i == n_updates - 1:
                 check_update(out, self.optimizers, frame=self.frames, update=self.updates,
                              last_checkpoint=self.last_checkpoint)
-            # Critics step every update; actor, α and λ every policy_delay-th (λ not at all
-            # during the first lambda_frozen_updates); unused gradients are dropped.
+            # Critics (reward, and cost with optim.lr_cost_critic) step every update; actor, α
+            # and λ every policy_delay-th (λ not at all during the first
+            # lambda_frozen_updates); unused gradients are dropped.
             policy_step = (self.updates + 1) % delay == 0
             for name, opt in self.optimizers.items():
-                if name == "critic" or (
+                if name in CRITIC_GROUPS or (
                     policy_step and not (name == "lambda" and self.updates < lambda_frozen)
                 ):
                     opt.step()
