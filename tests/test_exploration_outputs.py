@@ -8,9 +8,11 @@ action, ``loc``, ``scale`` and every ``("cox", ...)`` diagnostic, with their dty
 shapes. The stored hashes pin the module's numbers bit for bit, so a refactor of its code
 must leave them alone.
 
-Bit identity holds for one torch build on one kind of CPU kernel: the fixture records the
-torch version it was made with, and a different version skips. Refresh the fixture only for
-a deliberate numerical change: ``python tests/test_exploration_outputs.py --record``.
+Bit identity holds for one torch build on one kind of CPU kernel: there is one fixture per
+CPU capability (``torch.backends.cpu.get_cpu_capability()``: ``AVX512``, ``AVX2``), each
+recording the torch version it was made with; a different version, or a capability without a
+fixture, skips. Refresh (or add) the fixture of this machine's capability only for a
+deliberate numerical change: ``python tests/test_exploration_outputs.py --record``.
 """
 
 from __future__ import annotations
@@ -29,7 +31,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
 from coxq_torchrl.objectives import TQCCostLoss
 
-FIXTURE = Path(__file__).parent / "data" / "exploration_outputs.json"
+CAPABILITY = torch.backends.cpu.get_cpu_capability()
+FIXTURE = Path(__file__).parent / "data" / f"exploration_outputs_{CAPABILITY}.json"
 OBS, ACT, M, N = 3, 2, 4, 2
 PRESETS = {
     "cox": {"mode": "cox"},
@@ -114,7 +117,11 @@ SETUPS = [(scaled, critics) for scaled in (False, True) for critics in ("loss", 
 
 
 def _load() -> dict:
+    if not FIXTURE.exists():
+        pytest.skip(f"no fixture recorded on a CPU with capability {CAPABILITY} "
+                    f"(record one: python tests/test_exploration_outputs.py --record)")
     fixture = json.loads(FIXTURE.read_text())
+    assert fixture["cpu_capability"] == CAPABILITY
     if fixture["torch"] != torch.__version__:
         pytest.skip(f"fixture made with torch {fixture['torch']}, running {torch.__version__}")
     return fixture
@@ -142,4 +149,5 @@ def test_fixture_covers_states_over_and_under_the_cap():
 if __name__ == "__main__" and sys.argv[1:] == ["--record"]:
     torch.set_num_threads(1)
     cases = {f"scaled={s}/{c}": record(s, c) for s, c in SETUPS}
-    FIXTURE.write_text(json.dumps({"torch": torch.__version__, "cases": cases}, indent=1) + "\n")
+    FIXTURE.write_text(json.dumps({"torch": torch.__version__, "cpu_capability": CAPABILITY,
+                                   "cases": cases}, indent=1) + "\n")
