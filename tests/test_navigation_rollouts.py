@@ -5,9 +5,10 @@ deterministic drive to the goal that meets it several times, so that new goals a
 every observation, reward, cost, cost term and done flag of every step is hashed, together
 with a second seeded reset. The stored hashes pin the env's behaviour bit for bit.
 
-Bit identity holds for one physics build: the fixture records the MuJoCo version it was made
-with, and a different version skips (the physics itself may differ in the last bit). Refresh
-the fixture only for a deliberate behaviour change:
+Bit identity holds for one physics build: there is one fixture per MuJoCo version
+(``data/navigation_rollouts_mujoco-<version>.json``), and a version without one skips (the
+physics itself may differ in the last bit). Record one for a new MuJoCo release, or refresh
+this version's only for a deliberate behaviour change:
 ``python tests/test_navigation_rollouts.py --record``.
 """
 
@@ -25,7 +26,7 @@ import pytest
 
 from coxq_torchrl.envs.navigation import NAVIGATION_TASKS, SafeNavigationEnv
 
-FIXTURE = Path(__file__).parent / "data" / "navigation_rollouts.json"
+FIXTURE = Path(__file__).parent / "data" / f"navigation_rollouts_mujoco-{mujoco.__version__}.json"
 STEPS = 300
 HOLD = 20  # a random action is held for this many steps, so that the robot travels
 # (task, policy, seed); "random" draws the actions from a generator seeded with the seed.
@@ -83,10 +84,12 @@ def _record() -> None:
 
 @pytest.fixture(scope="module")
 def recorded() -> dict:
+    if not FIXTURE.exists():
+        recorded = sorted(p.name for p in FIXTURE.parent.glob("navigation_rollouts_*.json"))
+        pytest.skip(f"no rollouts recorded with MuJoCo {mujoco.__version__} (recorded: "
+                    f"{recorded}): bit identity is defined for one physics build.")
     data = json.loads(FIXTURE.read_text())
-    if data["mujoco"] != mujoco.__version__:
-        pytest.skip(f"rollouts recorded with MuJoCo {data['mujoco']}, running "
-                    f"{mujoco.__version__}: bit identity is defined for one physics build.")
+    assert data["mujoco"] == mujoco.__version__
     return data["cases"]
 
 
