@@ -498,3 +498,21 @@ def test_cli_aggregate_writes_aggregate_csv(tmp_path, capsys):
     assert rows[0]["n_runs"] == "4"
     with pytest.raises(SystemExit):  # argparse: --reps must be >= 1
         analysis.main([str(tmp_path / "runs"), "--aggregate", "--reps", "0"])
+
+
+def test_a_run_older_than_a_defaulted_key_groups_with_its_default(tmp_path):
+    # optim.lr_cost_critic and replay.cost_priority did not exist when the first run was made:
+    # it ran with what their defaults do, so it belongs with the run that states them.
+    make_run(tmp_path / "old", SEED0, seed=0, optim={"lr_critic": 1e-3}, replay={"size": None})
+    make_run(tmp_path / "new", SEED1, seed=1,
+             optim={"lr_critic": 1e-3, "lr_cost_critic": None},
+             replay={"size": None, "cost_priority": 1.0})
+    make_run(tmp_path / "prio", SEED1, seed=0,
+             optim={"lr_critic": 1e-3, "lr_cost_critic": None},
+             replay={"size": None, "cost_priority": 8.0})
+    groups = _groups(tmp_path)
+    assert [(g.label, g.seeds) for g in groups] == [
+        ("replay.cost_priority=1.0", [0, 1]), ("replay.cost_priority=8.0", [0])]
+    assert load_run(tmp_path / "old").config["optim"]["lr_cost_critic"] is None
+    # a config without the section gets nothing added
+    assert "optim" not in load_run(make_run(tmp_path / "bare", SEED0)).config

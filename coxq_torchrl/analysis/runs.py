@@ -181,7 +181,26 @@ def _load_config(run_dir: Path) -> dict[str, Any]:
         container = OmegaConf.to_container(cfg, resolve=False)
     if not isinstance(container, dict):
         raise ValueError(f"{path}: expected a mapping, got {type(container).__name__}")
+    _fill_key_defaults(container)
     return container
+
+
+def _fill_key_defaults(config: dict[str, Any]) -> None:
+    """Give a run made before a key existed that key's schema default, in place.
+
+    A key the schema defaults (``optim.lr_cost_critic``, ``replay.cost_priority``, ...) is what
+    such a run did, so it groups with newer runs that left the key at its default. Only keys
+    whose section the config has are filled.
+    """
+    from coxq_torchrl.configs.schema import key_defaults
+
+    for dotted, default in key_defaults().items():
+        *parents, last = dotted.split(".")
+        node = config
+        for part in parents:
+            node = node.get(part) if isinstance(node, dict) else None
+        if isinstance(node, dict) and last not in node:
+            node[last] = default
 
 
 def _float(text: str) -> float:

@@ -29,10 +29,12 @@ Examples:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, ClassVar
+import dataclasses
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar, get_type_hints
 
 from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
 
 from coxq_torchrl.configs.section import (
     ConfigError,
@@ -50,6 +52,7 @@ from coxq_torchrl.configs.section import (
 
 __all__ = [
     "ConfigError",
+    "key_defaults",
     "TrainConfig",
     "EnvConfig",
     "AlgoConfig",
@@ -370,3 +373,25 @@ def register_configs() -> None:
 
 
 register_configs()
+
+
+def key_defaults(section: type[Section] = TrainConfig, prefix: str = "") -> dict[str, Any]:
+    """Dotted keys the schema gives a default (``{"optim.precision": "fp32", ...}``).
+
+    These are the keys a config may omit: the keys added after runs were made, whose default
+    is what those runs did (``coxq-plot`` reads an older run's missing key as its default).
+
+    Examples:
+        >>> defaults = key_defaults()
+        >>> defaults["optim.precision"], defaults["replay.cost_priority"]
+        ('fp32', 1.0)
+    """
+    out: dict[str, Any] = {}
+    hints = get_type_hints(section)
+    for f in fields(section):
+        kind = hints[f.name]
+        if isinstance(kind, type) and issubclass(kind, Section):
+            out.update(key_defaults(kind, f"{prefix}{f.name}."))
+        elif f.default is not dataclasses.MISSING and f.default != MISSING:
+            out[prefix + f.name] = f.default
+    return out
