@@ -4,7 +4,7 @@
 #   PYTHON=...  the interpreter (default .venv/bin/python)
 #   JOBS=N      jobs at a time (default 1; each uses threads=1, i.e. one core)
 #   SKIP_COMPUTE=1  skip step 4 (the throughput benchmark; run it on an otherwise idle machine)
-#   STEPS="6 8"  run only these steps (default: all of 1-8; step 0 always runs)
+#   STEPS="6 8"  run only these steps (default: all of 1-9; step 0 always runs)
 #   LAUNCHER="..."  hydra launcher overrides instead of joblib's (JOBS is then unused), e.g.
 #                   each sweep as a Slurm job array (docs/SWEEPS.md):
 #                   LAUNCHER="hydra/launcher=submitit_slurm hydra.launcher.partition=<partition>
@@ -22,7 +22,7 @@ OUT="${1:-results}"
 PY="${PYTHON:-.venv/bin/python}"
 JOBS="${JOBS:-1}"
 mkdir -p "$OUT"
-STEPS="${STEPS:-1 2 3 4 5 6 7 8}"
+STEPS="${STEPS:-1 2 3 4 5 6 7 8 9}"
 step() { [[ " $STEPS " == *" $1 "* ]]; }
 
 # 0. Version info of this checkout and interpreter.
@@ -148,4 +148,21 @@ for ENV in SafetyHalfCheetahVelocity-v1 SafetyHopperVelocity-v1; do
     "$PY" -m coxq_torchrl.analysis "$OUT/velocity/$ENV" --group-by algo.name --claims \
         --out "docs/results/velocity/$ENV"
 done
+fi
+# 9. Remedies for COX-Q's early overshoot (docs/RESULTS.md §7.4), on SpeedLimit1D-v0, seeds 0-4,
+#    each against the faithful default with the same seeds: δ fixed at e (no macro-adaptation),
+#    the cost critics' own learning rate (3x the preset's 1e-3), cost transitions replayed 8x as
+#    often. 20 runs of 3-6 min; then their claims table.
+REMEDIES=("default:" "fixed_delta:algo.exploration.budget.enabled=false"
+          "lr_cost_critic:optim.lr_cost_critic=3e-3" "cost_priority:replay.cost_priority=8")
+if step 9; then
+for R in "${REMEDIES[@]}"; do
+    EXTRA=(); [ -z "${R#*:}" ] || EXTRA=("${R#*:}")
+    "$PY" train_coxq.py -m "${LAUNCH[@]}" \
+        env=SpeedLimit1D-v0 preset=speed_limit algo=coxq seed=0,1,2,3,4 "${EXTRA[@]}" \
+        "${COMMON[@]}" hydra.sweep.dir="$OUT/remedies/SpeedLimit1D-v0/${R%%:*}"
+done
+"$PY" -m coxq_torchrl.analysis "$OUT/remedies/SpeedLimit1D-v0"/* --claims \
+    --reference "algo.exploration.budget.enabled=true, optim.lr_cost_critic=null, replay.cost_priority=1.0" \
+    --out docs/results/speed_limit/remedies_1d
 fi
