@@ -6,13 +6,12 @@ from types import SimpleNamespace
 
 import pytest
 import torch
+from small_update import grads, small_loss, transitions
 from tensordict import TensorDict
 from torch._dynamo.utils import counters
 from torch.fx.experimental.proxy_tensor import make_fx
 from torch.utils.checkpoint import CheckpointPolicy
-from torchrl.data import Bounded
 
-from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
 from coxq_torchrl.objectives import TQCCostLoss, _numpy_sort
 from coxq_torchrl.trainers.compile_options import RecomputeBoolMasks, inductor_options
 from coxq_torchrl.trainers.update_step import make_grad_step
@@ -21,40 +20,14 @@ OBS, ACT, M, B = 3, 1, 5, 32  # one action: as the speed-limit tasks (spec bound
 
 
 def _loss() -> TQCCostLoss:
-    torch.manual_seed(0)
-    spec = Bounded(-1, 1, (ACT,))
-    loss = TQCCostLoss(
-        make_tanh_normal_actor(OBS, spec, num_cells=[32, 32]),
-        make_quantile_critic(OBS, ACT, M, num_cells=[32, 32]),
-        make_quantile_critic(OBS, ACT, M, num_cells=[32, 32]),
-        cost_limit=1.0, num_qvalue_nets=2, num_quantiles=M,
-        top_quantiles_to_drop_per_net=1, bottom_cost_quantiles_to_drop_per_net=1,
-        cvar_fraction=0.6, action_spec=spec,
-    )
-    loss.make_value_estimator(gamma=0.9)
-    return loss
+    return small_loss(OBS, ACT, M)
 
 
 def _batch(seed: int) -> TensorDict:
-    g = torch.Generator().manual_seed(seed)
-    return TensorDict(
-        {
-            "observation": torch.randn(B, OBS, generator=g),
-            "action": torch.rand(B, ACT, generator=g) * 2 - 1,
-            "next": {
-                "observation": torch.randn(B, OBS, generator=g),
-                "reward": torch.randn(B, 1, generator=g),
-                "cost": (torch.rand(B, 1, generator=g) < 0.3).float(),
-                "done": torch.zeros(B, 1, dtype=torch.bool),
-                "terminated": torch.rand(B, 1, generator=g) < 0.1,
-            },
-        },
-        batch_size=[B],
-    )
+    return transitions(B, OBS, ACT, seed, terminated=0.1)
 
 
-def _grads(loss: torch.nn.Module) -> dict[str, torch.Tensor]:
-    return {n: p.grad.clone() for n, p in loss.named_parameters() if p.grad is not None}
+_grads = grads
 
 
 # ---------------------------------------------------------------- the joint-graph pass

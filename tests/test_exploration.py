@@ -5,6 +5,7 @@ import math
 
 import pytest
 import torch
+from autograd_critics import AutogradCritics
 from tensordict import TensorDict
 from torch import nn
 from torchrl.collectors import Collector
@@ -553,26 +554,6 @@ def test_any_object_with_the_critic_interface():
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         out = policy(obs_td((3,)))
     assert out["cox", "cap_violated"].all()
-
-
-class AutogradCritics:
-    """The loss's critics behind the plain interface: the module differentiates them by autograd."""
-
-    def __init__(self, loss):
-        self._loss = loss
-        for name in ("cvar_fraction", "penalty_coef", "num_quantiles", "num_qvalue_nets"):
-            setattr(self, name, getattr(loss, name))
-
-    @property
-    def multiplier(self):
-        return self._loss.multiplier
-
-    @property
-    def cost_limit(self):
-        return self._loss.cost_limit
-
-    def critic_quantiles(self, tensordict, action=None, *, signal):
-        return self._loss.critic_quantiles(tensordict, action, signal=signal)
 
 
 @pytest.mark.parametrize(

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from autograd_critics import AutogradCritics
 from tensordict import TensorDict
 from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -45,26 +46,6 @@ PRESETS = {
     "orac": {"mode": "optimistic", "cost_lb_tail": "lower", "cost_lb_fraction": 0.25},
 }
 BATCHES = ((), (1,), (16,))
-
-
-class AutogradCritics:
-    """The loss's critics behind the plain interface: the module differentiates them by autograd."""
-
-    def __init__(self, loss):
-        self._loss = loss
-        for name in ("cvar_fraction", "penalty_coef", "num_quantiles", "num_qvalue_nets"):
-            setattr(self, name, getattr(loss, name))
-
-    @property
-    def multiplier(self):
-        return self._loss.multiplier
-
-    @property
-    def cost_limit(self):
-        return self._loss.cost_limit
-
-    def critic_quantiles(self, tensordict, action=None, *, signal):
-        return self._loss.critic_quantiles(tensordict, action, signal=signal)
 
 
 def _setup(scaled: bool):

@@ -8,15 +8,12 @@ from pathlib import Path
 
 import pytest
 import torch
-from tensordict import TensorDict
+from small_update import grads, small_loss, transitions
 from tensordict.nn import CudaGraphModule
-from torchrl.data import Bounded
 from torchrl.modules import MLP
 from torchrl.objectives import SoftUpdate
 
-from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
 from coxq_torchrl.modules.networks import Float32OutputMLP
-from coxq_torchrl.objectives import TQCCostLoss
 from coxq_torchrl.objectives.quantile import quantile_huber_loss, quantile_huber_loss_pairwise
 from coxq_torchrl.trainers import builders, update_step
 from coxq_torchrl.trainers.update_step import (
@@ -31,40 +28,14 @@ HAS_BF16 = bf16_support("cpu")[0]
 
 
 def _loss(seed=0):
-    torch.manual_seed(seed)
-    spec = Bounded(-1, 1, (ACT,))
-    loss = TQCCostLoss(
-        make_tanh_normal_actor(OBS, spec, num_cells=[32, 32]),
-        make_quantile_critic(OBS, ACT, M, num_cells=[32, 32]),
-        make_quantile_critic(OBS, ACT, M, num_cells=[32, 32]),
-        cost_limit=1.0, num_qvalue_nets=2, num_quantiles=M,
-        top_quantiles_to_drop_per_net=1, bottom_cost_quantiles_to_drop_per_net=1,
-        cvar_fraction=0.6, action_spec=spec,
-    )
-    loss.make_value_estimator(gamma=0.9)
-    return loss
+    return small_loss(OBS, ACT, M, seed)
 
 
 def _batch(b=16):
-    g = torch.Generator().manual_seed(1)
-    return TensorDict(
-        {
-            "observation": torch.randn(b, OBS, generator=g),
-            "action": torch.rand(b, ACT, generator=g) * 2 - 1,
-            "next": {
-                "observation": torch.randn(b, OBS, generator=g),
-                "reward": torch.randn(b, 1, generator=g),
-                "cost": (torch.rand(b, 1, generator=g) < 0.3).float(),
-                "done": torch.zeros(b, 1, dtype=torch.bool),
-                "terminated": torch.zeros(b, 1, dtype=torch.bool),
-            },
-        },
-        batch_size=[b],
-    )
+    return transitions(b, OBS, ACT, seed=1)
 
 
-def _grads(loss):
-    return {n: p.grad.clone() for n, p in loss.named_parameters() if p.grad is not None}
+_grads = grads
 
 
 # ---------------------------------------------------------------- refusals
