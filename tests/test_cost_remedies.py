@@ -208,3 +208,13 @@ def test_prioritised_run_trains_oversamples_and_resumes_exactly(tmp_path):
     finally:
         resumed.close()
     assert first + rest == expected
+
+
+def test_one_costly_transition_among_many_at_a_high_priority():
+    # P(costly) = 50·1 / (50·1 + 999) = 0.0477 (rejection keeps 1/50 of the cost-free candidates)
+    cost = torch.zeros(1000)
+    cost[123] = 0.5
+    torch.manual_seed(4)
+    drawn = _replay(cost, 50.0, batch_size=20000).sample()["i"]
+    assert drawn.numel() == 20000
+    assert (drawn == 123).float().mean().item() == pytest.approx(50 / 1049, abs=0.005)

@@ -33,8 +33,9 @@ class CostPrioritizedSampler(Sampler):
 
     With ``n`` stored transitions of which ``m`` have a positive cost, each draw is a costly
     transition with probability ``priority·m / (priority·m + n − m)`` and, within each kind,
-    uniform. Each ``sample`` reads the stored cost column once (``O(n)``: about 0.1 ms at
-    ``n = 20k``, a few ms at ``n = 1M``). The draws use the buffer's generator when it has one
+    uniform. The draws are exact rejection sampling from uniform candidates, reading only the
+    candidates' costs: a batch of ``B`` costs about ``B·max(priority, 1/priority)`` candidate
+    reads whatever ``n`` is. They use the buffer's generator when it has one
     (``ReplayBuffer(generator=...)``), else torch's global one, so seeded runs repeat.
 
     Args:
@@ -76,17 +77,27 @@ class CostPrioritizedSampler(Sampler):
         if n == 0:
             raise RuntimeError("CostPrioritizedSampler: cannot sample from an empty buffer.")
         data = storage_tensordict(storage)
-        if self.cost_key not in data.keys(True):
+        cost = data.get(self.cost_key, None)
+        if cost is None:
             raise KeyError(
                 f"CostPrioritizedSampler reads {self.cost_key} of the stored transitions; the "
                 f"storage holds {sorted(data.keys(True, True), key=str)}."
             )
-        cost = data.get(self.cost_key)[:n].reshape(n, -1)
-        costly = (cost > 0).any(-1)
-        # w_i = 1 + (priority - 1)·1[c_i > 0]: multinomial normalises the weights.
-        weights = costly.to(torch.float64).mul_(self.priority - 1.0).add_(1.0)
-        index = torch.multinomial(weights, batch_size, replacement=True, generator=self._rng)
-        return index.to(cost.device), {}
+        # Rejection sampling: a uniform candidate is kept with probability w_i / max(w), so the
+        # kept ones are i.i.d. with P(i) ∝ w_i, and only the candidates' costs are read (no
+        # pass over the buffer). At least min(w, 1/w) of the candidates are kept.
+        w = self.priority
+        keep_costly, keep_free = w / max(w, 1.0), 1.0 / max(w, 1.0)
+        chunk = math.ceil(1.25 * batch_size * max(w, 1.0 / w)) + 16
+        kept, have = [], 0
+        while have < batch_size:
+            index = torch.randint(n, (chunk,), generator=self._rng, device=cost.device)
+            costly = (cost[index].reshape(chunk, -1) > 0).any(-1)
+            threshold = torch.where(costly, keep_costly, keep_free)
+            uniform = torch.rand(chunk, generator=self._rng, device=cost.device)
+            kept.append(index[uniform < threshold])
+            have += kept[-1].numel()
+        return torch.cat(kept)[:batch_size], {}
 
     def _empty(self) -> None:
         pass
