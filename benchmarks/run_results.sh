@@ -13,9 +13,12 @@
 # 20-40 s, and step 5's six-algorithm toy comparison (20 runs x 25-95 s, CAL and CPPO-PID 10
 # runs x 30-60 s, docs/RESULTS.md §6). Step 6, the speed-limit grid, is 3 variants x 7
 # algorithms x 10 seeds = 210 runs of 2.5-4 min (about 12 core-hours); step 7, the Safe Velocity
-# grid, is 2 tasks x 5 algorithms x 5 seeds = 50 runs of 12-16 min (about 12 core-hours).
+# grid, is 2 tasks x 5 algorithms x 5 seeds = 50 runs of 12-16 min (about 12 core-hours); step
+# 9, four COX-Q variants on SpeedLimit1D-v0 x 10 seeds, is about 2.5 core-hours.
 # Runs are seeded (python, numpy, torch, envs): the CSVs should not depend on JOBS or on the
 # order of the jobs (checked on toy seed 0 and Hopper, docs/RESULTS.md §5); time/* always differ.
+# They do depend on the CPU's kernels (AVX-512 and AVX2 builds round some products differently):
+# compare runs made on one kind of machine.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-results}"
@@ -149,17 +152,17 @@ for ENV in SafetyHalfCheetahVelocity-v1 SafetyHopperVelocity-v1; do
         --out "docs/results/velocity/$ENV"
 done
 fi
-# 9. Remedies for COX-Q's early overshoot (docs/RESULTS.md §7.4), on SpeedLimit1D-v0, seeds 0-4,
+# 9. Remedies for COX-Q's early overshoot (docs/RESULTS.md §7.4), on SpeedLimit1D-v0, seeds 0-9,
 #    each against the faithful default with the same seeds: δ fixed at e (no macro-adaptation),
 #    the cost critics' own learning rate (3x the preset's 1e-3), cost transitions replayed 8x as
-#    often. 20 runs of 3-6 min; then their claims table.
+#    often. 40 runs of 3-6 min (about 2.5 core-hours); then their claims table.
 REMEDIES=("default:" "fixed_delta:algo.exploration.budget.enabled=false"
           "lr_cost_critic:optim.lr_cost_critic=3e-3" "cost_priority:replay.cost_priority=8")
 if step 9; then
 for R in "${REMEDIES[@]}"; do
     EXTRA=(); [ -z "${R#*:}" ] || EXTRA=("${R#*:}")
     "$PY" train_coxq.py -m "${LAUNCH[@]}" \
-        env=SpeedLimit1D-v0 preset=speed_limit algo=coxq seed=0,1,2,3,4 "${EXTRA[@]}" \
+        env=SpeedLimit1D-v0 preset=speed_limit algo=coxq seed="$SEEDS10" "${EXTRA[@]}" \
         "${COMMON[@]}" hydra.sweep.dir="$OUT/remedies/SpeedLimit1D-v0/${R%%:*}"
 done
 "$PY" -m coxq_torchrl.analysis "$OUT/remedies/SpeedLimit1D-v0"/* --claims \
