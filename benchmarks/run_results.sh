@@ -165,7 +165,11 @@ for R in "${REMEDIES[@]}"; do
         env=SpeedLimit1D-v0 preset=speed_limit algo=coxq seed="$SEEDS10" "${EXTRA[@]}" \
         "${COMMON[@]}" hydra.sweep.dir="$OUT/remedies/SpeedLimit1D-v0/${R%%:*}"
 done
-"$PY" -m coxq_torchrl.analysis "$OUT/remedies/SpeedLimit1D-v0"/* --claims \
-    --reference "algo.exploration.budget.enabled=true, optim.lr_cost_critic=null, replay.cost_priority=1.0" \
+K="algo.exploration.budget.enabled"
+"$PY" -m coxq_torchrl.analysis "$OUT/remedies/SpeedLimit1D-v0"/* --claims --reference default \
+    --name "$K=true, optim.lr_cost_critic=null, replay.cost_priority=1.0=default" \
+    --name "$K=false, optim.lr_cost_critic=null, replay.cost_priority=1.0=fixed_delta" \
+    --name "$K=true, optim.lr_cost_critic=0.003, replay.cost_priority=1.0=lr_cost_critic" \
+    --name "$K=true, optim.lr_cost_critic=null, replay.cost_priority=8.0=cost_priority" \
     --out docs/results/speed_limit/remedies_1d
 fi

@@ -516,3 +516,23 @@ def test_a_run_older_than_a_defaulted_key_groups_with_its_default(tmp_path):
     assert load_run(tmp_path / "old").config["optim"]["lr_cost_critic"] is None
     # a config without the section gets nothing added
     assert "optim" not in load_run(make_run(tmp_path / "bare", SEED0)).config
+
+
+def test_cli_names_groups(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    make_run(tmp_path / "runs" / "a", SEED0, seed=0, algo="coxq")
+    make_run(tmp_path / "runs" / "b", SEED1, seed=0, algo="tqc_lag")
+    out = tmp_path / "out"
+    analysis.main([str(tmp_path / "runs"), "--out", str(out), "--dpi", "40",
+                   "--name", "algo.name=coxq=COX-Q (ours)"])
+    rows = list(csv.DictReader((out / "summary.csv").read_text().splitlines()))
+    assert sorted(r["group"] for r in rows) == ["COX-Q (ours)", "algo.name=tqc_lag"]
+    with pytest.raises(SystemExit, match=r"--name: no group is labelled \['algo.name=orac'\]; "
+                                         r"the labels are \['algo.name=coxq'"):
+        analysis.main([str(tmp_path / "runs"), "--out", str(out), "--name", "algo.name=orac=x"])
+    with pytest.raises(SystemExit, match=r"--name gives two groups the same name"):
+        analysis.main([str(tmp_path / "runs"), "--out", str(out), "--name", "algo.name=coxq=x",
+                       "--name", "algo.name=tqc_lag=x"])
+    with pytest.raises(SystemExit):  # argparse: LABEL=NAME needed
+        analysis.main([str(tmp_path / "runs"), "--name", "justaname"])
+    assert "--name takes LABEL=NAME" in capsys.readouterr().err

@@ -9,6 +9,7 @@ Usage::
     coxq-plot multirun/... --group-by ""              # every run in one group
     coxq-plot multirun/... --aggregate                # + aggregate.csv: IQM over tasks and seeds
     coxq-plot multirun/... --group-by algo.name --claims  # + the claims table and its figures
+    coxq-plot multirun/... --name "replay.cost_priority=8.0=prioritised"  # a group's label
 
 Written to ``--out`` (default ``./plots``): ``eval_return.png``, ``eval_cost.png``,
 ``cumulative_cost.png`` (:mod:`~coxq_torchrl.analysis.figures`), ``summary.csv``, ``runs.csv``
@@ -140,6 +141,10 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--reference", default="coxq",
                         help="claims.csv's paired return difference is each group's minus this "
                              "group's (a label or a grouping value; default: coxq)")
+    parser.add_argument("--name", action="append", default=[], metavar="LABEL=NAME",
+                        help="show the group labelled LABEL (as the default labels read, e.g. "
+                             "'replay.cost_priority=8.0') as NAME in every table and figure; "
+                             "repeat for several groups")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress (INFO)")
     args = parser.parse_args(argv)
     if args.dpi < 1:
@@ -154,7 +159,28 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
         parser.error(f"--bootstrap-seed must be >= 0, got {args.bootstrap_seed}")
     if args.group_by is not None:
         args.group_by = [k for item in args.group_by for k in item.split(",") if k.strip()]
+    names = {}
+    for item in args.name:
+        label, sep, name = item.rpartition("=")
+        if not sep or not label or not name.strip():
+            parser.error(f"--name takes LABEL=NAME (a group's label, then its new name), "
+                         f"got {item!r}")
+        names[label] = name.strip()
+    args.name = names
     return args
+
+
+def rename_groups(groups: Sequence[Group], names: dict[str, str]) -> None:
+    """Relabel groups in place, ``{old label: new name}``; a label no group has is an error."""
+    labels = [g.label for g in groups]
+    unknown = [label for label in names if label not in labels]
+    if unknown:
+        raise ValueError(f"--name: no group is labelled {unknown}; the labels are {labels}")
+    for g in groups:
+        g.label = names.get(g.label, g.label)
+    new = [g.label for g in groups]
+    if len(set(new)) != len(new):
+        raise ValueError(f"--name gives two groups the same name: {new}")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -180,6 +206,7 @@ def main(argv: list[str] | None = None) -> None:
         if not runs:
             raise ValueError(f"none of the {len(run_dirs)} run dir(s) could be loaded")
         groups = group_runs(runs, args.group_by)
+        rename_groups(groups, args.name)
         log.info("%d run(s) in %d group(s): %s", len(runs), len(groups),
                  "; ".join(f"{g.label} (n={len(g.runs)})" for g in groups))
         written = plot_groups(groups, args.out, band=args.band, dpi=args.dpi,
