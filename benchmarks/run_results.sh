@@ -14,7 +14,8 @@
 # runs x 30-60 s, docs/RESULTS.md §6). Step 6, the speed-limit grid, is 3 variants x 7
 # algorithms x 10 seeds = 210 runs of 2.5-4 min (about 12 core-hours); step 7, the Safe Velocity
 # grid, is 2 tasks x 5 algorithms x 5 seeds = 50 runs of 12-16 min (about 12 core-hours); step
-# 9, four COX-Q variants on SpeedLimit1D-v0 x 10 seeds, is about 2.5 core-hours.
+# 9, four COX-Q variants on SpeedLimit1D-v0 x 10 seeds and two on SpeedLimit2D-v0 x 5, is about
+# 3 core-hours.
 # Runs are seeded (python, numpy, torch, envs): the CSVs should not depend on JOBS or on the
 # order of the jobs (checked on toy seed 0 and Hopper, docs/RESULTS.md §5); time/* always differ.
 # They do depend on the CPU's kernels (AVX-512 and AVX2 builds round some products differently):
@@ -172,4 +173,14 @@ K="algo.exploration.budget.enabled"
     --name "$K=true, optim.lr_cost_critic=0.003, replay.cost_priority=1.0=lr_cost_critic" \
     --name "$K=true, optim.lr_cost_critic=null, replay.cost_priority=8.0=cost_priority" \
     --out docs/results/speed_limit/remedies_1d
+#    The remedy that helped, on SpeedLimit2D-v0 against the default, seeds 0-4 (10 runs).
+for R in "default:" "cost_priority:replay.cost_priority=8"; do
+    EXTRA=(); [ -z "${R#*:}" ] || EXTRA=("${R#*:}")
+    "$PY" train_coxq.py -m "${LAUNCH[@]}" \
+        env=SpeedLimit2D-v0 preset=speed_limit algo=coxq seed=0,1,2,3,4 "${EXTRA[@]}" \
+        "${COMMON[@]}" hydra.sweep.dir="$OUT/remedies/SpeedLimit2D-v0/${R%%:*}"
+done
+"$PY" -m coxq_torchrl.analysis "$OUT/remedies/SpeedLimit2D-v0"/* --claims --reference default \
+    --name "replay.cost_priority=1.0=default" --name "replay.cost_priority=8.0=cost_priority" \
+    --out docs/results/speed_limit/remedies_2d
 fi
