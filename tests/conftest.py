@@ -8,7 +8,7 @@ the options a test changes; the plain fixtures are their defaults.
 
 import pytest
 import torch
-from tensordict import TensorDict
+from small_update import transitions
 from torchrl.data import Bounded
 
 from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
@@ -36,21 +36,7 @@ def _one_thread():
 
 def safe_batch_of(b: int = 8, seed: int = 0, obs_dim: int = OBS_DIM, act_dim: int = ACT_DIM):
     """``b`` random transitions with everything a safe off-policy loss reads (none terminal)."""
-    gen = torch.Generator().manual_seed(seed)
-    return TensorDict(
-        {
-            "observation": torch.randn(b, obs_dim, generator=gen),
-            "action": torch.rand(b, act_dim, generator=gen) * 2 - 1,
-            "next": {
-                "observation": torch.randn(b, obs_dim, generator=gen),
-                "reward": torch.randn(b, 1, generator=gen),
-                "cost": torch.rand(b, 1, generator=gen),
-                "done": torch.zeros(b, 1, dtype=torch.bool),
-                "terminated": torch.zeros(b, 1, dtype=torch.bool),
-            },
-        },
-        batch_size=[b],
-    )
+    return transitions(b, obs_dim, act_dim, seed, cost_rate=None)
 
 
 def actor_of(obs_dim: int = OBS_DIM, act_dim: int = ACT_DIM):

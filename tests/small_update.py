@@ -1,5 +1,5 @@
-"""A small COX-Q loss and a batch of transitions for it: shared by the update-step tests
-(eager, compiled, bf16, CUDA graph)."""
+"""A small COX-Q loss and random batches of transitions: shared by the update-step tests
+(eager, compiled, bf16, CUDA graph) and conftest's canonical safe batch."""
 
 import torch
 from tensordict import TensorDict
@@ -25,17 +25,27 @@ def small_loss(obs: int, act: int, m: int, seed: int = 0) -> TQCCostLoss:
     return loss
 
 
-def transitions(b: int, obs: int, act: int, seed: int, terminated: float = 0.0) -> TensorDict:
-    """``b`` random transitions; cost 1 with probability 0.3, terminal with ``terminated``."""
+def transitions(b: int, obs: int, act: int, seed: int, *, cost_rate: float | None = 0.3,
+                terminated: float = 0.0) -> TensorDict:
+    """``b`` random transitions with everything a safe off-policy loss reads.
+
+    Costs are 1 with probability ``cost_rate`` (``None``: uniform in ``[0, 1)``), and each
+    transition is terminal with probability ``terminated``.
+    """
     g = torch.Generator().manual_seed(seed)
+    obs_t, act_t = torch.randn(b, obs, generator=g), torch.rand(b, act, generator=g) * 2 - 1
+    next_obs, reward = torch.randn(b, obs, generator=g), torch.randn(b, 1, generator=g)
+    cost = torch.rand(b, 1, generator=g)
+    if cost_rate is not None:
+        cost = (cost < cost_rate).float()
     return TensorDict(
         {
-            "observation": torch.randn(b, obs, generator=g),
-            "action": torch.rand(b, act, generator=g) * 2 - 1,
+            "observation": obs_t,
+            "action": act_t,
             "next": {
-                "observation": torch.randn(b, obs, generator=g),
-                "reward": torch.randn(b, 1, generator=g),
-                "cost": (torch.rand(b, 1, generator=g) < 0.3).float(),
+                "observation": next_obs,
+                "reward": reward,
+                "cost": cost,
                 "done": torch.zeros(b, 1, dtype=torch.bool),
                 "terminated": torch.rand(b, 1, generator=g) < terminated,
             },

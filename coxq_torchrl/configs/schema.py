@@ -30,6 +30,7 @@ Examples:
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar, get_type_hints
 
@@ -375,8 +376,10 @@ def register_configs() -> None:
 register_configs()
 
 
+@functools.cache
 def key_defaults(section: type[Section] = TrainConfig, prefix: str = "") -> dict[str, Any]:
-    """Dotted keys the schema gives a default (``{"optim.precision": "fp32", ...}``).
+    """Dotted keys the schema gives a default (``{"optim.precision": "fp32", ...}``); cached,
+    so treat the mapping as read-only.
 
     These are the keys a config may omit: the keys added after runs were made, whose default
     is what those runs did (``coxq-plot`` reads an older run's missing key as its default).

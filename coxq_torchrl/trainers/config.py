@@ -30,6 +30,7 @@ from coxq_torchrl.configs.schema import (
     LOSSES,
     ConfigError,
     TrainConfig,
+    key_defaults,
 )
 from coxq_torchrl.envs import get_task
 
@@ -168,13 +169,15 @@ def _on_policy_checks(cfg: Mapping[str, Any]) -> None:
             f"collector.frames_per_batch={collector['frames_per_batch']} (the rollout) with "
             f"algo.loss=cppo_pid."
         )
-    for name, value in (("optim.lr_cost_critic", cfg["optim"].get("lr_cost_critic")),
-                        ("replay.cost_priority", cfg["replay"].get("cost_priority", 1.0))):
-        if value != (1.0 if name == "replay.cost_priority" else None):
+    defaults = key_defaults()
+    for section, key in (("optim", "lr_cost_critic"), ("replay", "cost_priority")):
+        value, default = cfg[section][key], defaults[f"{section}.{key}"]
+        if value != default:
             raise ConfigError(
-                f"{name}={value!r} is an option of the off-policy algorithms; algo.loss=cppo_pid "
-                f"has no replay buffer and its critics share optim.lr_critic: leave {name} at "
-                f"its default ({'1.0' if name == 'replay.cost_priority' else 'null'})."
+                f"{section}.{key}={value!r} is an option of the off-policy algorithms; "
+                f"algo.loss=cppo_pid has no replay buffer and its critics share "
+                f"optim.lr_critic: leave {section}.{key} at its default "
+                f"({'null' if default is None else default})."
             )
     if collector["workers"]:
         raise ConfigError(

@@ -149,7 +149,7 @@ class Trainer(ResumableTrainer):
         return make_replay_buffer(
             size, self.cfg["optim"]["batch_size"], keys=self.loss.in_keys,
             memmap_dir=scratch, env=self.train_env, device=self.device,
-            cost_priority=self.cfg["replay"].get("cost_priority", 1.0),
+            cost_priority=self.cfg["replay"]["cost_priority"],
             cost_key=unravel_key(("next", self.loss.tensor_keys.cost)),
         )
 
