@@ -13,12 +13,16 @@ actor, with the thread count.
 ``--cudagraphs`` (CUDA only) also times the exploration policies wrapped by
 :func:`~coxq_torchrl.modules.cudagraph_policy` (``tensordict.nn.CudaGraphModule``).
 
+``--compile`` also times modes ``optimistic`` and ``cox`` with ``compile=True`` (steps 1-5 as
+one ``torch.compile``d graph; compiled before the rounds start).
+
 ``--baseline REF`` also times modes ``optimistic`` and ``cox`` of the package as it is at git
 revision ``REF`` (exported with ``git archive`` and imported under another name), in the same
 interleaved rounds: a before/after comparison that one change in machine load hits alike.
 
     python benchmarks/bench_exploration.py [--batch 1 16] [--iters 200] [--rounds 7]
-        [--threads 1] [--device cpu|cuda] [--cudagraphs] [--clock wall|cpu] [--baseline REF]
+        [--threads 1] [--device cpu|cuda] [--cudagraphs] [--compile] [--clock wall|cpu]
+        [--baseline REF]
 """
 
 from __future__ import annotations
@@ -128,6 +132,8 @@ def main() -> None:
                         "machine; not for --device cuda)")
     parser.add_argument("--cudagraphs", action="store_true",
                         help="also time the policies wrapped in CudaGraphModule (CUDA only)")
+    parser.add_argument("--compile", action="store_true",
+                        help="also time modes optimistic and cox with compile=True")
     parser.add_argument("--baseline", metavar="REF", default=None,
                         help="also time modes optimistic and cox as of git revision REF")
     args = parser.parse_args()
@@ -165,6 +171,9 @@ def main() -> None:
             candidates[f"COXExploration {mode}"] = policy
             if args.cudagraphs:
                 candidates[f"COXExploration {mode} +graph"] = cudagraph_policy(policy)
+            if args.compile and mode != "none":
+                candidates[f"COXExploration {mode} compiled"] = COXExplorationModule(
+                    actor, loss, mode=mode, delta=1.0, compile=True)
         result = interleaved_ms(candidates, td, args.iters, args.rounds, device, clock)
         plain = result["plain actor"]
         print(f"\nbatch {batch}:")

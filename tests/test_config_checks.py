@@ -33,6 +33,9 @@ def cfg(*overrides):
     (["env=ToyHazard-v0", "optim.cudagraphs=true"],
      r"optim.cudagraphs=true needs device=cuda: CUDA graphs capture GPU kernels; got "
      r"device='cpu'"),
+    (["env=ToyHazard-v0", "algo=tqc_lag", "collector.compile_policy=true"],
+     r"collector.compile_policy=true has no effect with algo.loss=tqc_cost and "
+     r"algo.exploration.mode=none"),
 ])
 def test_configs_that_train_nothing_are_rejected_before_building(overrides, message,
                                                                  monkeypatch, tmp_path):

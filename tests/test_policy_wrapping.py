@@ -47,6 +47,19 @@ def test_make_policy_registers_the_critics_only_for_collector_workers(workers, r
     assert any(k.startswith("loss.") for k in keys) is registered
 
 
+@pytest.mark.parametrize("compile_policy", [False, True])
+def test_make_policy_compiles_the_shift_with_collector_compile_policy(compile_policy):
+    cfg = compose_cfg([f"collector.compile_policy={str(compile_policy).lower()}"])
+    env = builders.make_train_env(cfg)
+    try:
+        actor, loss, _ = builders.make_loss(cfg, env, torch.device("cpu"))
+    finally:
+        env.close()
+    policy = builders.make_policy(cfg, actor, loss)
+    assert policy.compile is compile_policy
+    assert (policy._compiled is not None) is compile_policy
+
+
 def _policy():
     torch.manual_seed(0)
     actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[8])

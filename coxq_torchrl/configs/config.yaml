@@ -20,6 +20,7 @@ collector:
   frames_per_batch: 1    # transitions per collector iteration; a multiple of num_envs
   workers: 0             # > 0: MultiSyncCollector with this many processes (else Collector)
   warmup_frames: 10000   # first transitions use uniform random actions
+  compile_policy: false  # torch.compile the exploration shift (modes optimistic and cox)
 
 optim:
   utd: 1.0             # gradient updates per collected transition

@@ -258,7 +258,10 @@ class AlgoConfig(Section):
 
 @dataclass
 class CollectorConfig(Section):
-    """``collector``: how transitions are collected (batched envs, worker processes)."""
+    """``collector``: how transitions are collected (batched envs, worker processes).
+
+    ``compile_policy`` (default false) may be omitted from the YAML.
+    """
 
     PATH: ClassVar[str] = "collector"
     num_envs: int = key(integer(1))
@@ -266,6 +269,7 @@ class CollectorConfig(Section):
     frames_per_batch: int = key(integer(1))
     workers: int = key(integer(0))
     warmup_frames: int = key(integer(0))
+    compile_policy: bool = key(default=False)
 
     def relations(self) -> None:
         if self.frames_per_batch % self.num_envs:

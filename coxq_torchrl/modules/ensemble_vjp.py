@@ -81,8 +81,10 @@ class EnsembleVJP:
             or cached[0] is not params
             or any(p.data_ptr() != ptr for p, ptr in zip(cached[1], cached[2], strict=True))
         ):
-            tensors = [(params.get(w), params.get(b)) for w, b in self.layers]
-            flat = [t for pair in tensors for t in pair]
+            # Detached: views of parameters that need no grad, so that in-place optimiser
+            # steps on the parameters leave them valid views (in eager and compiled calls).
+            flat = [params.get(k) for pair in self.layers for k in pair]
+            tensors = [(w.detach(), b.detach()) for w, b in zip(flat[::2], flat[1::2], strict=True)]
             views = [(w, w.mT, b.unsqueeze(-2)) for w, b in tensors]
             # The last item: the first layer's action columns by column slice, filled lazily.
             cached = (params, flat, [t.data_ptr() for t in flat], views,
@@ -131,12 +133,25 @@ class EnsembleVJP:
 
         Ensembles with the same input keys can share it (:meth:`forward` takes it as ``x``).
         """
-        inputs = [
-            action if i == self.action_index else tensordict.get(k)
-            for i, k in enumerate(self.in_keys)
-        ]
-        start = sum(t.shape[-1] for t in inputs[: self.action_index])
-        return torch.cat(inputs, dim=-1), slice(start, start + action.shape[-1])
+        others = self.other_inputs(tensordict)
+        return (
+            self.concat(others, action, self.action_index),
+            self.action_columns(others, action.shape[-1]),
+        )
+
+    def other_inputs(self, tensordict: TensorDictBase) -> list[Tensor]:
+        """The critics' inputs other than the action, in the order of :attr:`in_keys`."""
+        return [tensordict.get(k) for k in self.in_keys if k != self.action_key]
+
+    def action_columns(self, others: Sequence[Tensor], action_dim: int) -> slice:
+        """Where the action sits in :meth:`concat`'s columns."""
+        start = sum(t.shape[-1] for t in others[: self.action_index])
+        return slice(start, start + action_dim)
+
+    @staticmethod
+    def concat(others: Sequence[Tensor], action: Tensor, index: int) -> Tensor:
+        """The concatenated input, ``action`` at position ``index`` among ``others``."""
+        return torch.cat([*others[:index], action, *others[index:]], dim=-1)
 
     def forward(
         self,
@@ -161,10 +176,25 @@ class EnsembleVJP:
         """:meth:`forward` on :meth:`inputs`, in the caller's grad mode (no_grad). ``rows``:
         the input as ``(N, B, F)`` rows, the last item of another ensemble's cache on the same
         ``x`` (made here if ``None`` or not ``N`` deep)."""
-        inputs, act_cols = x
-        batch = inputs.shape[:-1]
+        return self.run_forward(x[0], self.prepared(params, x[1]), rows)
+
+    def prepared(self, params: TensorDictBase, act_cols: slice) -> tuple:
+        """What :meth:`run_forward` reads of ``params``: ``(layers, weights, w_act)``, the
+        per-layer ``(weight, weight.mT, bias.unsqueeze(-2))``, the weights after the first
+        (what the backward multiplies by) and the first layer's action columns; views of
+        the live parameters, looked up once."""
         cached = self._parameters(params)
-        layers = cached[3]
+        return cached[3], cached[4], self._action_columns(cached, act_cols)
+
+    @staticmethod
+    def run_forward(
+        inputs: Tensor, prepared: tuple, rows: Tensor | None = None
+    ) -> tuple[Tensor, tuple]:
+        """The forward on the concatenated ``(*B, F)`` input with :meth:`prepared` parameters:
+        quantiles ``(N, *B, M)`` and the cache of :meth:`backward`. Tensors in, tensors out, no
+        lookups: ``torch.compile`` traces it."""
+        layers, weights, w_act = prepared
+        batch = inputs.shape[:-1]
         weight, weight_t, bias = layers[0]
         if rows is None or rows.shape[0] != weight.shape[0]:
             rows = inputs.reshape(1, -1, inputs.shape[-1]).expand(weight.shape[0], -1, -1)
@@ -176,7 +206,7 @@ class EnsembleVJP:
             hidden.append(h)
             h = torch.baddbmm(bias, h, weight_t)
         q = h if len(batch) == 1 else h.reshape(h.shape[0], *batch, h.shape[-1])
-        return q, (cached[4], hidden, batch, self._action_columns(cached, act_cols), rows)
+        return q, (weights, hidden, batch, w_act, rows)
 
     @staticmethod
     def backward(cache: tuple, cotangent: Tensor) -> Tensor:

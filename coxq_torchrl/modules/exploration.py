@@ -120,6 +120,14 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
             and ``.to()`` moves the actor only. TorchRL's weight sync sends what
             ``parameters()`` holds, so a multi-process collector needs ``True`` for its
             workers to see the updated critics and λ.
+        compile: run steps 1-5 through ``torch.compile`` (default ``False``): one compiled
+            graph per batch shape for the bounds' gradients, the direction and the step,
+            with no host sync (Policy-MGDA is computed for every state and selected where
+            the cap is violated). The first call compiles (about 10-20 s on a CPU); later
+            calls skip the Python and dispatch overhead of some hundred small operations,
+            which dominates at the batch sizes of collection. The shift agrees with eager
+            mode to float32 rounding, not bit for bit. Needs the library's ReLU-MLP critics
+            (the hand-written gradients); no effect in mode ``"none"``.
 
     Examples:
         >>> import torch
@@ -165,6 +173,7 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
         delta_key: NestedKey = "cox_delta",
         diagnostics_key: str = "cox",
         register_critics: bool = False,
+        compile: bool = False,
     ) -> None:
         super().__init__()
         if mode not in _MODES:
@@ -200,6 +209,8 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
             raise ValueError(f"cap_limit must be None or a number >= 0, got {cap_limit!r}.")
         if not isinstance(register_critics, bool):
             raise ValueError(f"register_critics must be a bool, got {register_critics!r}.")
+        if not isinstance(compile, bool):
+            raise ValueError(f"compile must be a bool, got {compile!r}.")
         if cost_lb_fraction is None:
             cost_lb_fraction = loss.cvar_fraction
         for name, value in (("reward_ub_fraction", reward_ub_fraction),
@@ -254,13 +265,40 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
         # The actor's own submodule, looked up once (not registered a second time).
         self.__dict__["_params_module"] = _loc_scale_module(actor)
         self._vjps = ensemble_vjps(loss)
+        if compile and self._vjps is None:
+            raise ValueError(
+                "compile=True compiles the hand-written gradients of the library's critics: it "
+                "needs a TQCCostLoss over ReLU-MLP critics (make_quantile_critic) with "
+                "deactivate_vmap=False; these critics go through autograd, so use compile=False."
+            )
+        self.compile = compile
         self._cotangent_constants: dict = {}  # the bounds' per-column factors, per dtype
+        self.__dict__["_compiled"] = None
+        if compile and mode != "none":
+            self._build_compiled()
         self.in_keys = [
             k for k in dict.fromkeys([*actor.in_keys, delta_key]) if k not in ("loc", "scale")
         ]
         self.out_keys = list(
             dict.fromkeys([*actor.out_keys, "loc", "scale"])
         ) + [(diagnostics_key, name) for name in DIAGNOSTICS]
+
+    def _build_compiled(self) -> None:
+        # Held outside the module's state (not pickled: each process compiles its own).
+        # dynamic=False: one graph per batch shape, which a collector keeps fixed.
+        self.__dict__["_compiled"] = torch.compile(
+            self._hand_kernel, fullgraph=True, dynamic=False
+        )
+
+    def __getstate__(self) -> dict:
+        state = super().__getstate__()
+        state["_compiled"] = None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        super().__setstate__(state)
+        if self.compile and self.mode != "none":
+            self._build_compiled()
 
     def _write_diagnostics(self, tensordict: TensorDictBase, **values: Tensor) -> None:
         sub = tensordict.get(self.diagnostics_key, None)

@@ -65,33 +65,87 @@ class ExplorationShift:
     _squash: TanhSquash
     _vjps: tuple[EnsembleVJP, EnsembleVJP] | None
     _cotangent_constants: dict
+    _compiled: object | None  # the compiled _hand_kernel, or None (eager)
 
     def _shift(
         self, tensordict: TensorDictBase, loc: Tensor, scale: Tensor
     ) -> tuple[Tensor, dict[str, Tensor]]:
         """``(μ_E, diagnostics)`` for ``μ_T = loc`` and ``σ = scale`` (steps 1-5)."""
         with torch.no_grad():
-            var = scale**2
             if self._vjps is not None:
-                grads, _, terms = self._gradients_by_hand(tensordict, loc)
-            else:
-                grads, q_c0 = self._bound_gradients(tensordict, loc)
-                terms = self._cost_terms(tensordict, loc, q_c0)
+                # The first call runs eagerly: it fills the cached factor tensors, which the
+                # compiled graph then reads as they are (tracing it with an empty cache would
+                # compile twice).
+                compiled = self._compiled is not None and bool(self._cotangent_constants)
+                kernel = self._compiled if compiled else self._hand_kernel
+                shifted, *values = kernel(
+                    *self._kernel_inputs(tensordict, loc), loc, scale,
+                    self._delta(tensordict, loc), *self._multiplier_and_limit(),
+                )
+                return shifted, dict(zip(_DIAGNOSTICS, values, strict=True))
+            var = scale**2
+            grads, q_c0 = self._bound_gradients(tensordict, loc)
+            terms = self._cost_terms(self._delta(tensordict, loc), *self._multiplier_and_limit(),
+                                     q_c0)
             direction, eta, violated, mgda, norm = self._direction_and_step(
                 grads, terms, loc, var
             )
-            eta_1 = eta.unsqueeze(-1)
-            diagnostics = {
-                "eta": eta_1,
-                "cap_violated": violated.unsqueeze(-1),
-                "mgda_active": (
-                    torch.zeros_like(eta_1, dtype=torch.bool) if mgda is None
-                    else mgda.unsqueeze(-1)
-                ),
-                "shift_norm": (eta * norm).unsqueeze(-1),  # ‖η Σ v‖_{Σ⁻¹} = η ‖v‖_Σ
-            }
-            # shift_loc's μ_T + η Σ v, with its operations in its order.
-            return loc + eta_1 * var * direction, diagnostics
+            return _shifted_and_diagnostics(loc, var, direction, eta, violated, mgda, norm)
+
+    def _multiplier_and_limit(self) -> tuple[Tensor, Tensor]:
+        """``(λ, d)``: the loss's current multiplier and cost limit."""
+        return self.loss.multiplier, self.loss.cost_limit
+
+    def _kernel_inputs(self, tensordict: TensorDictBase, loc: Tensor) -> tuple:
+        """``(reward inputs, cost inputs, reward params, cost params)`` for
+        :meth:`_hand_gradients`, looked up in ``tensordict`` and the loss: the critics'
+        non-action inputs and their
+        :meth:`~coxq_torchrl.modules.ensemble_vjp.EnsembleVJP.prepared` parameters."""
+        loss = self.loss
+        vjp_r, vjp_c = self._vjps
+        others_r = vjp_r.other_inputs(tensordict)
+        # None: the cost critics read the reward critics' inputs (one concatenated input).
+        shared = vjp_c.in_keys == vjp_r.in_keys
+        others_c = None if shared else vjp_c.other_inputs(tensordict)
+        act_dim = loc.shape[-1]
+        prep_r = vjp_r.prepared(loss.qvalue_network_params, vjp_r.action_columns(others_r, act_dim))
+        prep_c = vjp_c.prepared(
+            loss.cost_qvalue_network_params,
+            vjp_c.action_columns(others_r if shared else others_c, act_dim),
+        )
+        for prep, signal in ((prep_r, "reward"), (prep_c, "cost")):
+            self._check_num_quantiles(prep[0][-1][2].shape[-1], signal)  # the last bias
+        return others_r, others_c, prep_r, prep_c
+
+    def _hand_kernel(
+        self,
+        others_r: list[Tensor],
+        others_c: list[Tensor] | None,
+        prep_r: tuple,
+        prep_c: tuple,
+        loc: Tensor,
+        scale: Tensor,
+        delta: Tensor,
+        lam: Tensor,
+        cost_limit: Tensor,
+    ) -> tuple[Tensor, ...]:
+        """Steps 1-5 on tensors alone: ``(μ_E, eta, cap_violated, mgda_active, shift_norm)``.
+
+        No TensorDict, no parameter lookup and, when compiled, no host sync: what
+        ``compile=True`` hands to ``torch.compile``. The inputs are :meth:`_kernel_inputs`'s
+        and ``μ_T``, ``σ``, ``δ``, ``λ``, ``d``.
+        """
+        var = scale**2
+        grads, _, terms = self._hand_gradients(
+            others_r, others_c, prep_r, prep_c, loc, (delta, lam, cost_limit)
+        )
+        direction, eta, violated, mgda, norm = self._direction_and_step(
+            grads, terms, loc, var, sync=self._compiled is None
+        )
+        shifted, diagnostics = _shifted_and_diagnostics(
+            loc, var, direction, eta, violated, mgda, norm
+        )
+        return shifted, *(diagnostics[name] for name in _DIAGNOSTICS)
 
     def _delta(self, tensordict: TensorDictBase, like: Tensor) -> Tensor:
         """δ per sample, shaped ``like.shape[:-1]`` in ``like``'s dtype."""
@@ -108,8 +162,7 @@ class ExplorationShift:
         mode ``"cox"``) at ``u = μ_T``, each shaped like ``loc``, and the cost quantiles."""
         if self._vjps is not None:
             with torch.no_grad():
-                grads, q_c, _ = self._gradients_by_hand(tensordict, loc)
-            return grads, q_c
+                return self._gradients_by_hand(tensordict, loc)
         loss = self.loss
         batch = tensordict.batch_size
         copies = 3 if self.mode == "cox" else 2
@@ -137,30 +190,40 @@ class ExplorationShift:
 
     def _gradients_by_hand(
         self, tensordict: TensorDictBase, loc: Tensor
-    ) -> tuple[Sequence[Tensor], Tensor, tuple]:
-        """``(grads, q_c, cost terms)`` without autograd, in the caller's no_grad: the bounds'
-        gradients w.r.t. the quantiles in closed form, pulled back through the critics by
-        :class:`EnsembleVJP` (one batched backward for the cost ensemble's two cotangents) and
-        ``d tanh``, and :meth:`_cost_terms`.
+    ) -> tuple[Sequence[Tensor], Tensor]:
+        """``(grads, q_c)`` of :meth:`_bound_gradients` without autograd (:meth:`_hand_gradients`),
+        in the caller's no_grad."""
+        grads, q_c, _ = self._hand_gradients(*self._kernel_inputs(tensordict, loc), loc)
+        return grads, q_c
+
+    def _hand_gradients(
+        self,
+        others_r: list[Tensor],
+        others_c: list[Tensor] | None,
+        prep_r: tuple,
+        prep_c: tuple,
+        loc: Tensor,
+        cost_inputs: tuple[Tensor, Tensor, Tensor] | None = None,
+    ) -> tuple[Sequence[Tensor], Tensor, tuple | None]:
+        """``(grads, q_c, cost terms)``: the bounds' gradients w.r.t. the quantiles in closed
+        form, pulled back through the critics by :class:`EnsembleVJP` (one batched backward for
+        the cost ensemble's two cotangents) and ``d tanh``; and :meth:`_cost_terms` of
+        ``cost_inputs = (δ, λ, d)`` (``None`` without them).
 
         Both forwards come first, then every small operation that needs only the quantiles
         (the cotangents, λ_in, the slack), then both backwards: at batch 1 a small operation
         right after the critics' matrix products pays for the cache that their weights
         (1.3 MB per ensemble) flushed, so the small ones are done together.
         """
-        loss = self.loss
         vjp_r, vjp_c = self._vjps
         action, slope = self._squash.with_grad(loc)
-        # One concatenated input for both ensembles when they read the same keys.
-        x = vjp_r.inputs(tensordict, action)
-        q_r, cache_r = vjp_r._forward(x, loss.qvalue_network_params)
-        self._check_num_quantiles(q_r, "reward")
-        if vjp_c.in_keys == vjp_r.in_keys:  # the same input rows
-            q_c, cache_c = vjp_c._forward(x, loss.cost_qvalue_network_params, cache_r[4])
+        x = EnsembleVJP.concat(others_r, action, vjp_r.action_index)
+        q_r, cache_r = EnsembleVJP.run_forward(x, prep_r)
+        if others_c is None:  # the reward critics' input rows
+            q_c, cache_c = EnsembleVJP.run_forward(x, prep_c, cache_r[4])
         else:
-            x = vjp_c.inputs(tensordict, action)
-            q_c, cache_c = vjp_c._forward(x, loss.cost_qvalue_network_params)
-        self._check_num_quantiles(q_c, "cost")
+            x = EnsembleVJP.concat(others_c, action, vjp_c.action_index)
+            q_c, cache_c = EnsembleVJP.run_forward(x, prep_c)
         # ∇Q_r^UB and −∇Q_c^LB w.r.t. the quantiles, in one pass.
         ct_r, ct_c = _bound_cotangents(
             q_r, q_c, self.beta_r, self.beta_c, correction=self._correction,
@@ -172,7 +235,7 @@ class ExplorationShift:
         if self.mode == "cox":
             ct_c = torch.stack([ct_c, cost_mean_grad(q_c)], dim=1)
             cotangents = 2
-        terms = self._cost_terms(tensordict, loc, q_c)
+        terms = None if cost_inputs is None else self._cost_terms(*cost_inputs, q_c)
         # (N, C·B, M) rows for the backward: (N, B, M) and (N, 2, M) already are.
         n, m = q_c.shape[0], q_c.shape[-1]
         g_r = EnsembleVJP._backward(cache_r, ct_r if ct_r.dim() == 3 else ct_r.reshape(n, -1, m), 1)
@@ -182,32 +245,28 @@ class ExplorationShift:
         # d tanh on all three gradients at once.
         return (torch.cat([g_r, g_c]) * slope).unbind(0), q_c, terms
 
-    def _check_num_quantiles(self, q: Tensor, signal: str) -> None:
-        if q.shape[-1] != self.loss.num_quantiles:
+    def _check_num_quantiles(self, num_quantiles: int, signal: str) -> None:
+        if num_quantiles != self.loss.num_quantiles:
             raise ValueError(
-                f"the {signal} critic outputs {q.shape[-1]} quantiles but the loss expects "
+                f"the {signal} critic outputs {num_quantiles} quantiles but the loss expects "
                 f"num_quantiles={self.loss.num_quantiles}."
             )
 
     def _cost_terms(
-        self, tensordict: TensorDictBase, loc: Tensor, q_c0: Tensor
+        self, delta: Tensor, lam: Tensor, cost_limit: Tensor, q_c0: Tensor
     ) -> tuple[Tensor, Tensor, Tensor | None, Tensor]:
-        """What the cost quantiles and δ alone decide: ``(δ, weight, slack, flag)``.
+        """What the cost quantiles, δ, λ and ``d`` alone decide: ``(δ, weight, slack, flag)``.
 
         ``"cox"``: ``λ_in`` (step 2), Lemma 2's slack and whether the cap is violated.
         ``"optimistic"``: the penalty weight ``w``, no slack, and whether ``Q_c ≥ d``.
         """
-        loss = self.loss
-        lam = loss.multiplier
-        delta = self._delta(tensordict, loc)
         if self.mode == "optimistic":
             # ORAC: the actor's own penalty weight max(0, λ + c(Q_c − d)), with Q_c over the
             # slots of Q_c^LB.
             value = cost_tail_mean(q_c0, self.cost_lb_fraction, self.cost_lb_tail)
-            excess = value - loss.cost_limit
+            excess = value - cost_limit
             return delta, (lam + self.penalty_coef * excess).clamp_min(0.0), None, excess >= 0
-        cost_limit = loss.cost_limit
-        cvar = cost_cvar(q_c0, loss.cvar_fraction)
+        cvar = cost_cvar(q_c0, self.loss.cvar_fraction)
         excess = cvar - cost_limit
         if self.rectify == "cap":
             weight = lam + self.penalty_coef * excess.clamp_min(0.0)
@@ -220,11 +279,11 @@ class ExplorationShift:
         return delta, weight, slack, slack <= 0
 
     def _direction_and_step(
-        self, grads: Sequence[Tensor], terms: tuple, loc: Tensor, var: Tensor
+        self, grads: Sequence[Tensor], terms: tuple, loc: Tensor, var: Tensor, sync: bool = True
     ) -> tuple[Tensor, Tensor, Tensor, Tensor | None, Tensor]:
         """``(v, η, cap violated, MGDA changed v, ‖v‖_Σ)`` per sample (steps 3-4 above) from
         the gradients and :meth:`_cost_terms`; the fourth is ``None`` where Policy-MGDA did not
-        run (it changed nothing)."""
+        run (it changed nothing). ``sync=False``: never read a tensor on the host (compiled)."""
         delta, weight, slack, violated = terms
         g_r, g_c = grads[0], grads[1]
         # v = g_r + λ_in g_c (or + w g_c), as policy_mgda forms it before projecting.
@@ -236,9 +295,9 @@ class ExplorationShift:
         changed = None
         if self.mgda == "always":
             direction, changed = project_to_cone(direction, g_r, g_c, var)
-        # On the CPU, collection runs eagerly, so skipping the projection when no state is
-        # over the cap is worth the host sync; elsewhere (and in a CUDA graph) no sync.
-        elif loc.device.type != "cpu" or bool(violated.any()):
+        # On the CPU, eager collection skips the projection when no state is over the cap:
+        # worth the host sync there. Elsewhere (and in a CUDA graph or compiled) no sync.
+        elif not sync or loc.device.type != "cpu" or bool(violated.any()):
             projected, changed = project_to_cone(direction, g_r, g_c, var)
             direction = torch.where(violated.unsqueeze(-1), projected, direction)
             changed = violated & changed
@@ -246,6 +305,27 @@ class ExplorationShift:
             direction, grads[2], var, slack, delta, self.rising_step == "zero"
         )
         return direction, eta, violated, changed, norm
+
+
+_DIAGNOSTICS = ("eta", "cap_violated", "mgda_active", "shift_norm")
+
+
+def _shifted_and_diagnostics(
+    loc: Tensor, var: Tensor, direction: Tensor, eta: Tensor, violated: Tensor,
+    mgda: Tensor | None, norm: Tensor,
+) -> tuple[Tensor, dict[str, Tensor]]:
+    """``μ_E = μ_T + η Σ v`` (:func:`~coxq_torchrl.modules.geometry.shift_loc`'s operations in
+    its order) and the diagnostics, each shaped ``(*B, 1)``."""
+    eta_1 = eta.unsqueeze(-1)
+    diagnostics = {
+        "eta": eta_1,
+        "cap_violated": violated.unsqueeze(-1),
+        "mgda_active": (
+            torch.zeros_like(eta_1, dtype=torch.bool) if mgda is None else mgda.unsqueeze(-1)
+        ),
+        "shift_norm": (eta * norm).unsqueeze(-1),  # ‖η Σ v‖_{Σ⁻¹} = η ‖v‖_Σ
+    }
+    return loc + eta_1 * var * direction, diagnostics
 
 
 def _lemma2_step_and_norm(

@@ -236,6 +236,7 @@ def make_policy(cfg: dict[str, Any], actor, loss) -> COXExplorationModule | Cuda
         cost_lb_fraction=exp["cost_lb_fraction"],
         # TorchRL's weight sync sends the policy's parameters: workers need the critics there.
         register_critics=cfg["collector"]["workers"] > 0,
+        compile=cfg["collector"]["compile_policy"],
     )
     if cfg["optim"]["cudagraphs"] and torch.device(cfg["device"]).type == "cuda":
         return cudagraph_policy(policy)

@@ -197,6 +197,20 @@ def _cross_checks(cfg: Mapping[str, Any]) -> None:
             f"the running statistics live in the main process's training env; use "
             f"collector.workers=0 (batched envs via collector.num_envs are fine)."
         )
+    if collector["compile_policy"]:
+        mode = cfg["algo"]["exploration"]["mode"]
+        if cfg["algo"]["loss"] == "cppo_pid" or mode == "none":
+            raise ConfigError(
+                f"collector.compile_policy=true has no effect with algo.loss="
+                f"{cfg['algo']['loss']} and algo.exploration.mode={mode}: it compiles the "
+                f"exploration shift of modes optimistic and cox; leave it false."
+            )
+        if cfg["optim"]["cudagraphs"] and cfg["device"].startswith("cuda"):
+            raise ConfigError(
+                "collector.compile_policy=true with optim.cudagraphs=true: on CUDA the policy "
+                "already replays as a CUDA graph, which removes the overhead compiling would; "
+                "set one of them to false."
+            )
     backend = cfg["logger"]["backend"]
     package = {"tensorboard": "tensorboard", "wandb": "wandb"}.get(backend)
     if package is not None and importlib.util.find_spec(package) is None:

@@ -25,6 +25,7 @@ SAFE_ON_RESUME = (
     "optim.compile",  # how the same update is executed, not what it computes
     "optim.precision",
     "optim.cudagraphs",
+    "collector.compile_policy",  # how the same exploration is executed
     "progress_bar",
     "logger.log_every_frames",
     "logger.project",
