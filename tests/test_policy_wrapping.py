@@ -31,14 +31,19 @@ def compose_cfg(overrides=()):
     return validate_config(cfg)
 
 
-@pytest.mark.parametrize("workers, registered", [(0, False), (2, True)])
-def test_make_policy_registers_the_critics_only_for_collector_workers(workers, registered):
-    cfg = compose_cfg([f"collector.workers={workers}"])
+def _actor_and_loss(cfg):
     env = builders.make_train_env(cfg)
     try:
         actor, loss, _ = builders.make_loss(cfg, env, torch.device("cpu"))
     finally:
         env.close()
+    return actor, loss
+
+
+@pytest.mark.parametrize("workers, registered", [(0, False), (2, True)])
+def test_make_policy_registers_the_critics_only_for_collector_workers(workers, registered):
+    cfg = compose_cfg([f"collector.workers={workers}"])
+    actor, loss = _actor_and_loss(cfg)
     policy = builders.make_policy(cfg, actor, loss)
     assert isinstance(policy, COXExplorationModule)  # device=cpu: never a CUDA graph
     assert policy.register_critics is registered and policy.loss is loss
@@ -50,11 +55,7 @@ def test_make_policy_registers_the_critics_only_for_collector_workers(workers, r
 @pytest.mark.parametrize("compile_policy", [False, True])
 def test_make_policy_compiles_the_shift_with_collector_compile_policy(compile_policy):
     cfg = compose_cfg([f"collector.compile_policy={str(compile_policy).lower()}"])
-    env = builders.make_train_env(cfg)
-    try:
-        actor, loss, _ = builders.make_loss(cfg, env, torch.device("cpu"))
-    finally:
-        env.close()
+    actor, loss = _actor_and_loss(cfg)
     policy = builders.make_policy(cfg, actor, loss)
     assert policy.compile is compile_policy
     assert (policy._compiled is not None) is compile_policy

@@ -79,7 +79,7 @@ class ExplorationShift:
                 compiled = self._compiled is not None and bool(self._cotangent_constants)
                 kernel = self._compiled if compiled else self._hand_kernel
                 shifted, *values = kernel(
-                    *self._kernel_inputs(tensordict, loc), loc, scale,
+                    self._kernel_inputs(tensordict, loc), loc, scale,
                     self._delta(tensordict, loc), *self._multiplier_and_limit(),
                 )
                 return shifted, dict(zip(_DIAGNOSTICS, values, strict=True))
@@ -97,8 +97,8 @@ class ExplorationShift:
         return self.loss.multiplier, self.loss.cost_limit
 
     def _kernel_inputs(self, tensordict: TensorDictBase, loc: Tensor) -> tuple:
-        """``(reward inputs, cost inputs, reward params, cost params)`` for
-        :meth:`_hand_gradients`, looked up in ``tensordict`` and the loss: the critics'
+        """``(reward inputs, cost inputs, reward params, cost params)``, the ``critic_inputs``
+        of :meth:`_hand_gradients`, looked up in ``tensordict`` and the loss: the critics'
         non-action inputs and their
         :meth:`~coxq_torchrl.modules.ensemble_vjp.EnsembleVJP.prepared` parameters."""
         loss = self.loss
@@ -119,10 +119,7 @@ class ExplorationShift:
 
     def _hand_kernel(
         self,
-        others_r: list[Tensor],
-        others_c: list[Tensor] | None,
-        prep_r: tuple,
-        prep_c: tuple,
+        critic_inputs: tuple,
         loc: Tensor,
         scale: Tensor,
         delta: Tensor,
@@ -132,13 +129,11 @@ class ExplorationShift:
         """Steps 1-5 on tensors alone: ``(μ_E, eta, cap_violated, mgda_active, shift_norm)``.
 
         No TensorDict, no parameter lookup and, when compiled, no host sync: what
-        ``compile=True`` hands to ``torch.compile``. The inputs are :meth:`_kernel_inputs`'s
-        and ``μ_T``, ``σ``, ``δ``, ``λ``, ``d``.
+        ``compile=True`` hands to ``torch.compile``. ``critic_inputs`` is
+        :meth:`_kernel_inputs`'s tuple; then ``μ_T``, ``σ``, ``δ``, ``λ`` and ``d``.
         """
         var = scale**2
-        grads, _, terms = self._hand_gradients(
-            others_r, others_c, prep_r, prep_c, loc, (delta, lam, cost_limit)
-        )
+        grads, _, terms = self._hand_gradients(critic_inputs, loc, (delta, lam, cost_limit))
         direction, eta, violated, mgda, norm = self._direction_and_step(
             grads, terms, loc, var, sync=self._compiled is None
         )
@@ -193,15 +188,12 @@ class ExplorationShift:
     ) -> tuple[Sequence[Tensor], Tensor]:
         """``(grads, q_c)`` of :meth:`_bound_gradients` without autograd (:meth:`_hand_gradients`),
         in the caller's no_grad."""
-        grads, q_c, _ = self._hand_gradients(*self._kernel_inputs(tensordict, loc), loc)
+        grads, q_c, _ = self._hand_gradients(self._kernel_inputs(tensordict, loc), loc)
         return grads, q_c
 
     def _hand_gradients(
         self,
-        others_r: list[Tensor],
-        others_c: list[Tensor] | None,
-        prep_r: tuple,
-        prep_c: tuple,
+        critic_inputs: tuple,
         loc: Tensor,
         cost_inputs: tuple[Tensor, Tensor, Tensor] | None = None,
     ) -> tuple[Sequence[Tensor], Tensor, tuple | None]:
@@ -216,6 +208,7 @@ class ExplorationShift:
         (1.3 MB per ensemble) flushed, so the small ones are done together.
         """
         vjp_r, vjp_c = self._vjps
+        others_r, others_c, prep_r, prep_c = critic_inputs
         action, slope = self._squash.with_grad(loc)
         x = EnsembleVJP.concat(others_r, action, vjp_r.action_index)
         q_r, cache_r = EnsembleVJP.run_forward(x, prep_r)
