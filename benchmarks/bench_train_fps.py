@@ -11,7 +11,7 @@ change in the machine's load hits them alike) and the medians and their ratios t
 follow.
 
     python benchmarks/bench_train_fps.py [--env SafetyHopperVelocity-v1] [--frames 300]
-        [--modes eager,compiled,bf16] [--threads 1] [--repeats 1] [overrides ...]
+        [--modes eager,compiled,bf16,compile_policy] [--threads 1] [--repeats 1] [overrides ...]
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ MODE_OVERRIDES = {
     "eager": ["optim.compile=false"],
     "compiled": ["optim.compile=true"],
     "bf16": ["optim.precision=bf16"],
+    "compile_policy": ["collector.compile_policy=true"],  # the exploration step compiled
 }
 
 
