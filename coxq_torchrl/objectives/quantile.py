@@ -176,7 +176,7 @@ class _QuantileHuberClosedForm(torch.autograd.Function):
         centre_B1 = t_BK.mean(dim=-1, keepdim=True)
         t_BK = (t_BK - centre_B1).contiguous()
         zeros = t_BK.new_zeros(b, 1)
-        # [Σ_{k<j} t_k for j = 0..K, then Σ_{k<j} t_k² for j = 0..K]: one gather reads both.
+        # [Σ_{k<j} t_k for j = 0..K, then Σ_{k<j} t_k² for j = 0..K], side by side.
         sums = torch.cat([zeros, t_BK.cumsum(-1), zeros, (t_BK * t_BK).cumsum(-1)], dim=-1)
 
         p32 = pred_NBM.detach().reshape(n, b, m).permute(1, 0, 2).reshape(b, n * m)
@@ -185,10 +185,12 @@ class _QuantileHuberClosedForm(torch.autograd.Function):
         # Ties at an edge may fall on either side: the Huber pieces agree there in value and
         # slope, so the result does not change.
         idx = _edge_positions(t_BK, p, _argsort_rows(p32), kappa)  # lo | mid | hi
-        got = sums.gather(1, torch.cat([idx, idx + (k + 1)], dim=1))
         # Count n_j, Σ t (s_j) and Σ t² (q_j) below each edge j ∈ {lo, mid, hi}, as (B, 3, P).
-        s_j = got[:, : 3 * n * m].view(b, 3, n * m)
-        q_j = got[:, 3 * n * m :].view(b, 3, n * m)
+        # Two gathers, one per half of ``sums``, rather than one through a doubled index: no
+        # cat and no index add (the loss with its backward, B=256, 125 predictions, 100-115
+        # atoms: 4-9 % faster on one CPU thread, the same numbers).
+        s_j = sums[:, : k + 1].gather(1, idx).view(b, 3, n * m)
+        q_j = sums[:, k + 1 :].gather(1, idx).view(b, 3, n * m)
         n_j = idx.view(b, 3, n * m).to(torch.float64)
         p3 = p.unsqueeze(1)
         # G_j = Σ_{t<edge j} (p − t) and F_j = Σ_{t<edge j} (t − p)², with F_j' = 2 G_j. The
