@@ -2,6 +2,8 @@
 what eager mode does, reads the live critics and λ without compiling again, and is refused
 where there is nothing it could compile."""
 
+import pickle
+
 import pytest
 import torch
 from autograd_critics import AutogradCritics
@@ -112,6 +114,9 @@ def test_compile_is_refused_where_the_gradients_go_through_autograd():
 def test_the_compiled_function_is_not_part_of_the_pickled_state():
     actor, loss = _setup()
     policy = COXExplorationModule(actor, loss, mode="cox", compile=True)
-    assert policy._compiled is not None
+    assert policy._compiled is not None and policy.compile_shift
+    assert callable(policy.compile)  # nn.Module.compile, not shadowed by the option
     assert policy.__getstate__()["_compiled"] is None
+    copy = pickle.loads(pickle.dumps(policy))  # a collector worker's copy compiles its own
+    assert copy._compiled is not None and copy._compiled is not policy._compiled
     assert COXExplorationModule(actor, loss, mode="none", compile=True)._compiled is None

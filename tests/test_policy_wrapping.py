@@ -57,7 +57,7 @@ def test_make_policy_compiles_the_shift_with_collector_compile_policy(compile_po
     cfg = compose_cfg([f"collector.compile_policy={str(compile_policy).lower()}"])
     actor, loss = _actor_and_loss(cfg)
     policy = builders.make_policy(cfg, actor, loss)
-    assert policy.compile is compile_policy
+    assert policy.compile_shift is compile_policy
     assert (policy._compiled is not None) is compile_policy
 
 

@@ -271,7 +271,8 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
                 "needs a TQCCostLoss over ReLU-MLP critics (make_quantile_critic) with "
                 "deactivate_vmap=False; these critics go through autograd, so use compile=False."
             )
-        self.compile = compile
+        # Not ``self.compile``: that is nn.Module.compile, which this must not shadow.
+        self.compile_shift = compile
         self._cotangent_constants: dict = {}  # the bounds' per-column factors, per dtype
         self.__dict__["_compiled"] = None
         if compile and mode != "none":
@@ -297,7 +298,7 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
 
     def __setstate__(self, state: dict) -> None:
         super().__setstate__(state)
-        if self.compile and self.mode != "none":
+        if self.compile_shift and self.mode != "none":
             self._build_compiled()
 
     def _write_diagnostics(self, tensordict: TensorDictBase, **values: Tensor) -> None:
