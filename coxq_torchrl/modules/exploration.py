@@ -123,11 +123,14 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
         compile: run steps 1-5 through ``torch.compile`` (default ``False``): one compiled
             graph per batch shape for the bounds' gradients, the direction and the step,
             with no host sync (Policy-MGDA is computed for every state and selected where
-            the cap is violated). The first call compiles (about 10-20 s on a CPU); later
-            calls skip the Python and dispatch overhead of some hundred small operations,
-            which dominates at the batch sizes of collection. The shift agrees with eager
-            mode to float32 rounding, not bit for bit. Needs the library's ReLU-MLP critics
-            (the hand-written gradients); no effect in mode ``"none"``.
+            the cap is violated). The first call runs eagerly (it fills cached constants),
+            the second compiles (about 10-20 s on a CPU); later calls skip the Python and
+            dispatch overhead of some hundred small operations, which dominates at the batch
+            sizes of collection. The shift agrees with eager mode to float32 rounding, not
+            bit for bit. Needs the library's ReLU-MLP critics (the hand-written gradients);
+            no effect in mode ``"none"``. Dynamo's recompile limit (8 per function) counts
+            every compiled policy of a process: beyond it, calls run eagerly, with its
+            warning.
 
     Examples:
         >>> import torch
