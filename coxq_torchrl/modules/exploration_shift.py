@@ -78,11 +78,10 @@ class ExplorationShift:
                 # compile twice).
                 compiled = self._compiled is not None and bool(self._cotangent_constants)
                 kernel = self._compiled if compiled else self._hand_kernel
-                shifted, *values = kernel(
+                return kernel(
                     self._kernel_inputs(tensordict, loc), loc, scale,
                     self._delta(tensordict, loc), *self._multiplier_and_limit(),
                 )
-                return shifted, dict(zip(_DIAGNOSTICS, values, strict=True))
             var = scale**2
             grads, q_c0 = self._bound_gradients(tensordict, loc)
             terms = self._cost_terms(self._delta(tensordict, loc), *self._multiplier_and_limit(),
@@ -125,8 +124,8 @@ class ExplorationShift:
         delta: Tensor,
         lam: Tensor,
         cost_limit: Tensor,
-    ) -> tuple[Tensor, ...]:
-        """Steps 1-5 on tensors alone: ``(μ_E, eta, cap_violated, mgda_active, shift_norm)``.
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        """Steps 1-5 on tensors alone: ``(μ_E, diagnostics)``, as :meth:`_shift` returns them.
 
         No TensorDict, no parameter lookup and, when compiled, no host sync: what
         ``compile=True`` hands to ``torch.compile``. ``critic_inputs`` is
@@ -137,10 +136,7 @@ class ExplorationShift:
         direction, eta, violated, mgda, norm = self._direction_and_step(
             grads, terms, loc, var, sync=self._compiled is None
         )
-        shifted, diagnostics = _shifted_and_diagnostics(
-            loc, var, direction, eta, violated, mgda, norm
-        )
-        return shifted, *(diagnostics[name] for name in _DIAGNOSTICS)
+        return _shifted_and_diagnostics(loc, var, direction, eta, violated, mgda, norm)
 
     def _delta(self, tensordict: TensorDictBase, like: Tensor) -> Tensor:
         """δ per sample, shaped ``like.shape[:-1]`` in ``like``'s dtype."""
@@ -298,9 +294,6 @@ class ExplorationShift:
             direction, grads[2], var, slack, delta, self.rising_step == "zero"
         )
         return direction, eta, violated, changed, norm
-
-
-_DIAGNOSTICS = ("eta", "cap_violated", "mgda_active", "shift_norm")
 
 
 def _shifted_and_diagnostics(
