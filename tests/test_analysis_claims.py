@@ -104,6 +104,10 @@ def test_run_measures_hand_computed(sweep):
     assert rm.train_cost_over_limit(run0) == 1.0             # mean 2 / D
     assert rm.train_cost_over_limit(run0, "max") == 3.0      # 6 / D (the 50 is warm-up)
     assert rm.train_cost_within_limit_frac(run0) == 0.75     # 1 1 0 of 6 1 1 0
+    # halves split at F/2 = 250 (F = 500, the last logged frame): 6 | 1 1 0
+    assert rm.train_cost_over_limit(run0, half=1) == 3.0     # 6 / D
+    assert rm.train_cost_over_limit(run0, half=2) == pytest.approx(1 / 3)  # (2 / 3) / D
+    assert rm.train_cost_over_limit(run1, "max", half=2) == 4.0            # 8 of 2 8 4
     # moving means: window 1: 6 1 1 0; 2: 6 3.5 1 0.5; 3: 6 3.5 8/3 2/3; 4: 6 3.5 8/3 2
     assert [rm.settle_frame(run0, w) for w in (1, 2, 3, 4, 9)] == [300, 400, 500, 500, 500]
     assert math.isnan(rm.settle_frame(run1, 2))               # 2 2 8 4 -> 2 2 5 6 ends > D
@@ -142,6 +146,8 @@ def test_run_measures_reject_bad_options(sweep):
         rm.settle_frame(run, 0)
     with pytest.raises(ValueError, match=r"statistic must be 'mean' or 'max', got 'median'"):
         rm.train_cost_over_limit(run, "median")
+    with pytest.raises(ValueError, match=r"half must be None, 1 or 2, got 0"):
+        rm.train_cost_over_limit(run, half=0)
     with pytest.raises(ValueError, match=r"half must be 1 or 2, got 3"):
         rm.q_cost_gap(run, 3)
     with pytest.raises(ValueError, match=r"realised must be 'recent' or 'interval', got 'q'"):
@@ -198,7 +204,7 @@ def test_paired_return_difference_uses_common_seeds(sweep):
     diff = rows["final_eval_return_minus_coxq", "tqc_lag"]  # seed 0: 20 - 10, seed 1: 16 - 14
     assert (diff["claim"], diff["n"], diff["mean"]) == ("c", 2, 6.0)
     assert diff["ci95"] == pytest.approx(T975_1 * math.sqrt(32) / math.sqrt(2))
-    assert diff["detail"] == "paired seeds: 0 1"
+    assert diff["detail"] == "paired seeds: 0 1; greater on 2 of 2"
     assert math.isnan(diff["iqm"])
     # the mean of the last 2 evals: coxq 5.5, 8.5; tqc_lag has one eval per seed: 20, 16
     rows = _rows(_groups(sweep), final_evals=2)
@@ -207,13 +213,33 @@ def test_paired_return_difference_uses_common_seeds(sweep):
     assert "mean of the last 2 evals" in rows["final_eval_return", "coxq"]["definition"]
 
 
+def test_paired_cost_differences_hand_computed(sweep):
+    rows = _rows(_groups(sweep))
+    # tqc_lag minus coxq on seeds 0 and 1 (tqc_lag's seed 2 has no partner)
+    mean = rows["train_cost_mean_over_D_minus_coxq", "tqc_lag"]   # 0.5 - 1, 1 - 2
+    assert (mean["claim"], mean["n"], mean["mean"]) == ("a,b", 2, -0.75)
+    assert mean["detail"] == "paired seeds: 0 1; greater on 0 of 2"
+    assert mean["ci95"] == pytest.approx(T975_1 * math.sqrt(0.125) / math.sqrt(2))
+    late = rows["train_cost_mean_over_D_second_half_minus_coxq", "tqc_lag"]
+    assert late["mean"] == pytest.approx((0.5 - 1 / 3 + 5 / 6 - 7 / 3) / 2)  # frames > 250
+    assert late["detail"] == "paired seeds: 0 1; greater on 1 of 2"
+    assert rows["train_cost_mean_over_D_second_half", "coxq"]["mean"] == pytest.approx(4 / 3)
+    peak = rows["train_cost_peak_over_D_minus_coxq", "tqc_lag"]    # 0.5 - 3, 1.5 - 4
+    assert (peak["mean"], peak["ci95"]) == (-2.5, 0.0)
+    budget = rows["cumulative_cost_over_budget_minus_coxq", "tqc_lag"]  # .25 - 1.5, 1 - .5
+    assert (budget["claim"], budget["mean"]) == ("e", -0.375)
+    # quantities without pairing get no difference rows, and neither does the reference
+    assert not any(q.startswith(("final_eval_cost_minus", "cap_violated_frac_mean_minus"))
+                   for q, _ in rows)
+    assert not any(q.endswith("_minus_coxq") for q, g in rows if g == "coxq")
+
+
 def test_claims_table_reference_and_option_errors(sweep, caplog):
     groups = _groups(sweep)
     rows = _rows(groups, reference="sac_lag")
     assert "no group matches the reference 'sac_lag'" in caplog.text
-    assert not any(q.startswith("final_eval_return_minus") for q, _ in rows)
-    assert not any(q.startswith("final_eval_return_minus") for q, _ in _rows(groups,
-                                                                              reference=None))
+    assert not any("_minus_" in q for q, _ in rows)
+    assert not any("_minus_" in q for q, _ in _rows(groups, reference=None))
     by_label = _rows(groups, reference="algo.name=tqc_lag")
     assert by_label["final_eval_return_minus_algo.name=tqc_lag", "coxq"]["mean"] == -6.0
     with pytest.raises(ValueError, match=r"window must be an integer >= 1, got 0"):
@@ -233,7 +259,7 @@ def test_markdown_sections_and_lines(sweep):
     assert [s[4:7] for s in sections] == ["(a)", "(b)", "(c)", "(d)", "(e)", "(f)"]
     # 6 ± 12.706 · 4 = [-44.8, 56.8]
     assert ("| `final_eval_return_minus_coxq` | algo.name=tqc_lag | 2 | 2 | 6 [-44.8, 56.8] "
-            "| – | paired seeds: 0 1 |") in text
+            "| – | paired seeds: 0 1; greater on 2 of 2 |") in text
     assert ("| `train_cost_settle_frame` | algo.name=coxq | 2 | 1 | 400 | – "
             "| 1/2 seeds settle; never: seeds 1 |") in text
     assert "- `train_cost_settle_frame`: first frame from which the trailing moving mean of 2" \

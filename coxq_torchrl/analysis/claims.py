@@ -18,21 +18,22 @@ Quantities ("after the warm-up": logs at frames > ``collector.warmup_frames``; s
 logged curve are over its log intervals, unweighted):
 
 (a) collection cost per episode against D (and (b) for the mean):
-  ``train_cost_mean_over_D`` (IQM) mean ``train/episode_cost`` after the warm-up / D;
+  ``train_cost_mean_over_D`` (IQM, paired) mean ``train/episode_cost`` after the warm-up / D;
+  ``train_cost_mean_over_D_second_half`` (IQM, paired) the same over the logs at frames
+  ``> F/2``, F the run's last logged frame (late training, after the early overshoot);
   ``train_cost_within_D_frac`` fraction of those log intervals with episode cost ≤ D;
   ``train_cost_settle_frame`` the first frame from which the trailing moving mean of
   ``window`` logged episode costs stays ≤ D up to the end; mean over the seeds that settle,
   ``detail`` counts those that never do.
-(b) spikes: ``train_cost_peak_over_D`` (IQM) the largest logged episode cost after the warm-up
-  / D (a log interval's mean over its episodes, the curve's peak).
-(c) return: ``final_eval_return`` (IQM) the mean of the last ``final_evals`` ``eval/return``
-  values; ``final_eval_return_minus_<reference>``: per seed, the group's final eval return
-  minus the reference group's on the same seed (paired), over the seeds both have.
+(b) spikes: ``train_cost_peak_over_D`` (IQM, paired) the largest logged episode cost after
+  the warm-up / D (a log interval's mean over its episodes, the curve's peak).
+(c) return: ``final_eval_return`` (IQM, paired) the mean of the last ``final_evals``
+  ``eval/return`` values.
 (d) eval cost: ``final_eval_cost`` (IQM) the same over ``eval/cost``;
   ``final_eval_cost_within_D_seeds``: the fraction of seeds whose final eval cost is ≤ D
   (no interval).
-(e) budget: ``cumulative_cost_over_budget`` (IQM) the last ``train/cumulative_cost`` / the last
-  ``train/budget_cumulative`` (D × episodes).
+(e) budget: ``cumulative_cost_over_budget`` (IQM, paired) the last ``train/cumulative_cost`` /
+  the last ``train/budget_cumulative`` (D × episodes).
 (f) diagnostics: ``cap_violated_frac_mean``, ``mgda_active_frac_mean`` the mean of
   ``cox/cap_violated_frac``, ``cox/mgda_active_frac`` after the warm-up, over the runs with
   COX exploration (``algo.exploration.mode=cox``: the others have no cap and no MGDA);
@@ -44,6 +45,11 @@ logged curve are over its log intervals, unweighted):
   the same with the log interval's collection cost per step / (1 − γ) (from
   ``train/cumulative_cost``, :func:`~coxq_torchrl.analysis.run_measures.interval_cost_q`) in
   place of ``cox/recent_cost``: a proxy every algorithm has.
+
+Each quantity marked *paired* also gets ``<quantity>_minus_<reference>`` rows: per seed, the
+group's value minus the reference group's on the same seed, over the seeds both have (one row
+per group but the reference; ``detail`` lists the seeds and on how many the difference is
+> 0).
 
 A row is written only where at least one seed of the group has the quantity (groups that do
 not log ``cox/*`` have no (f) rows). ``claims_runs.csv`` (:func:`claims_per_run`) holds the
@@ -105,6 +111,7 @@ class _Quantity:
     measure: Callable[[Run], float]
     iqm: bool = False
     kind: str = "mean"  # "mean", "settle" (NaN = never), "seed_fraction" (of an indicator)
+    paired: bool = False  # also a per-seed difference against the reference group
 
 
 def _quantities(window: int, final_evals: int) -> list[_Quantity]:
@@ -113,7 +120,11 @@ def _quantities(window: int, final_evals: int) -> list[_Quantity]:
     return [
         _Quantity("a,b", "train_cost_mean_over_D",
                   f"mean over log intervals of train/episode_cost {after}, divided by D",
-                  rm.train_cost_over_limit, iqm=True),
+                  rm.train_cost_over_limit, iqm=True, paired=True),
+        _Quantity("a", "train_cost_mean_over_D_second_half",
+                  f"mean over log intervals of train/episode_cost {after} at frames > F/2, F "
+                  "the run's last logged frame, divided by D",
+                  lambda run: rm.train_cost_over_limit(run, half=2), iqm=True, paired=True),
         _Quantity("a", "train_cost_within_D_frac",
                   f"fraction of log intervals {after} with train/episode_cost <= D",
                   rm.train_cost_within_limit_frac),
@@ -125,9 +136,10 @@ def _quantities(window: int, final_evals: int) -> list[_Quantity]:
         _Quantity("b", "train_cost_peak_over_D",
                   f"largest logged train/episode_cost {after} (a log interval's mean over its "
                   "episodes), divided by D",
-                  lambda run: rm.train_cost_over_limit(run, "max"), iqm=True),
+                  lambda run: rm.train_cost_over_limit(run, "max"), iqm=True, paired=True),
         _Quantity("c", "final_eval_return", f"eval/return at {last}",
-                  lambda run: rm.final_value(run, "eval/return", final_evals), iqm=True),
+                  lambda run: rm.final_value(run, "eval/return", final_evals), iqm=True,
+                  paired=True),
         _Quantity("d", "final_eval_cost", f"eval/cost at {last}",
                   lambda run: rm.final_value(run, "eval/cost", final_evals), iqm=True),
         _Quantity("d", "final_eval_cost_within_D_seeds",
@@ -137,7 +149,7 @@ def _quantities(window: int, final_evals: int) -> list[_Quantity]:
                   kind="seed_fraction"),
         _Quantity("e", "cumulative_cost_over_budget",
                   "last train/cumulative_cost / last train/budget_cumulative (D x episodes)",
-                  rm.cost_over_budget, iqm=True),
+                  rm.cost_over_budget, iqm=True, paired=True),
         _Quantity("f", "cap_violated_frac_mean",
                   f"mean over log intervals of cox/cap_violated_frac {after}; runs with "
                   "COX exploration only (algo.exploration.mode=cox)",
@@ -207,7 +219,10 @@ def _paired(group: Group, ref: Group, measure: Callable[[Run], float]) -> tuple[
     seeds = [s for s in mine if s in theirs
              and np.isfinite(mine[s]) and np.isfinite(theirs[s])]
     diffs = np.asarray([mine[s] - theirs[s] for s in seeds], dtype=np.float64)
-    return diffs, f"paired seeds: {' '.join(seeds)}" if seeds else "no common seed"
+    if not seeds:
+        return diffs, "no common seed"
+    return diffs, (f"paired seeds: {' '.join(seeds)}; greater on {int((diffs > 0).sum())} "
+                   f"of {len(seeds)}")
 
 
 def claims_table(groups: Sequence[Group], *, window: int = 5, final_evals: int = 1,
@@ -219,7 +234,7 @@ def claims_table(groups: Sequence[Group], *, window: int = 5, final_evals: int =
         groups: from :func:`~coxq_torchrl.analysis.grouping.group_runs`.
         window: log intervals in the moving mean of ``train_cost_settle_frame``.
         final_evals: evals averaged in ``final_eval_*`` (the last ``final_evals``).
-        reference: the group the paired return difference is taken against, by label
+        reference: the group the paired differences are taken against, by label
             (``"algo.name=coxq"``) or by a grouping value (``"coxq"``); ``None``, or a
             reference that no group matches (a warning), leaves those rows out.
         reps, seed: of the IQM's bootstrap.
@@ -236,7 +251,7 @@ def claims_table(groups: Sequence[Group], *, window: int = 5, final_evals: int =
     ref = _find_reference(groups, reference) if reference is not None else None
     if reference is not None and ref is None:
         log.warning("claims: no group matches the reference %r (groups: %s); no paired "
-                    "return difference", reference, [g.label for g in groups])
+                    "differences", reference, [g.label for g in groups])
     rows = []
     for quantity in _quantities(window, final_evals):
         for group in groups:
@@ -259,15 +274,15 @@ def claims_table(groups: Sequence[Group], *, window: int = 5, final_evals: int =
                 row.update(ci95=math.nan, low=math.nan, high=math.nan,
                            detail=f"{int(np.nansum(values))}/{row['n']} seeds ≤ D")
             rows.append(row)
-        if quantity.name == "final_eval_return" and ref is not None:
-            name = f"final_eval_return_minus_{reference}"
+        if quantity.paired and ref is not None:
+            name = f"{quantity.name}_minus_{reference}"
             for group in groups:
                 if group is ref:
                     continue
                 diffs, detail = _paired(group, ref, quantity.measure)
                 if not diffs.size:
                     continue
-                rows.append(_row(quantity, name, f"per seed, {quantity.definition} of this "
+                rows.append(_row(quantity, name, f"per seed, {quantity.definition}, of this "
                                  f"group minus that of {ref.label} (same seed)", group, diffs,
                                  detail, reps, seed, with_iqm=False))
     return rows

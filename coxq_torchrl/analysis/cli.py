@@ -139,8 +139,9 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
                         help="claims.csv's final eval return and cost: the mean of the last "
                              "this many evals (default: 1, the last eval)")
     parser.add_argument("--reference", default="coxq",
-                        help="claims.csv's paired return difference is each group's minus this "
-                             "group's (a label or a grouping value; default: coxq)")
+                        help="claims.csv's paired differences (cost, peak, budget, return) are "
+                             "each group's minus this group's, seed by seed (a label or a "
+                             "grouping value; default: coxq)")
     parser.add_argument("--name", action="append", default=[], metavar="LABEL=NAME",
                         help="show the group labelled LABEL (as the default labels read, e.g. "
                              "'replay.cost_priority=8.0') as NAME in every table and figure; "

@@ -6,7 +6,8 @@ where the run did not log what it needs). "After the warm-up" means the values l
 every statistic of a logged series is over its *log intervals* (one value per
 ``logger.log_every_frames``), unweighted, i.e. over the points of the learning curve.
 
-- :func:`train_cost_over_limit`: mean (or peak) ``train/episode_cost`` after the warm-up / D;
+- :func:`train_cost_over_limit`: mean (or peak) ``train/episode_cost`` after the warm-up / D,
+  over the whole run or one half of it;
 - :func:`train_cost_within_limit_frac`: fraction of those log intervals with episode cost ≤ D;
 - :func:`settle_frame`: the first frame from which the trailing moving mean of ``window``
   logged episode costs stays ≤ D up to the end (NaN: never);
@@ -27,6 +28,8 @@ Examples:
     ...           {EPISODE_COST: (np.array([10.0, 20, 30, 40]), np.array([6.0, 1, 1, 0]))})
     >>> train_cost_over_limit(run), train_cost_within_limit_frac(run)
     (1.0, 0.75)
+    >>> train_cost_over_limit(run, half=2)  # the logs at frames > 40 / 2: costs 1 and 0
+    0.25
     >>> settle_frame(run, window=1), settle_frame(run, window=2)  # moving means 6 3.5 1 0.5
     (20.0, 30.0)
 """
@@ -79,21 +82,30 @@ def _limit(run: Run) -> float:
     return math.nan if not limit else limit
 
 
-def train_cost_over_limit(run: Run, statistic: str = "mean") -> float:
+def train_cost_over_limit(run: Run, statistic: str = "mean", half: int | None = None) -> float:
     """``train/episode_cost`` after the warm-up, its mean or max over log intervals, over D.
 
     Each logged value is the mean cost of the training episodes that ended in that log
-    interval, so ``"max"`` is the peak of the curve, not of a single episode.
+    interval, so ``"max"`` is the peak of the curve, not of a single episode. ``half=2`` keeps
+    only the logs at frames ``> F / 2`` (``half=1``: ``≤ F / 2``), F the run's last logged
+    frame, as :func:`q_cost_gap` does: the cost late in training, after the early overshoot.
 
     Raises:
-        ValueError: ``statistic`` is not ``"mean"`` or ``"max"``.
+        ValueError: ``statistic`` is not ``"mean"`` or ``"max"``, or ``half`` not None, 1 or 2.
     """
     if statistic not in ("mean", "max"):
         raise ValueError(f"statistic must be 'mean' or 'max', got {statistic!r}")
+    if half not in (None, 1, 2):
+        raise ValueError(f"half must be None, 1 or 2, got {half!r}")
     series = after_warmup(run, EPISODE_COST)
     if series is None:
         return math.nan
-    values = series[1]
+    steps, values = series
+    if half is not None:
+        middle = last_frame(run) / 2
+        values = values[steps <= middle] if half == 1 else values[steps > middle]
+        if not values.size:
+            return math.nan
     return float(values.mean() if statistic == "mean" else values.max()) / _limit(run)
 
 
