@@ -13,6 +13,7 @@ from omegaconf import OmegaConf
 
 from coxq_torchrl.analysis import (
     claims_markdown,
+    claims_summary_markdown,
     claims_table,
     find_runs,
     group_runs,
@@ -268,6 +269,24 @@ def test_markdown_sections_and_lines(sweep):
     assert text.count("| `train_cost_mean_over_D` | algo.name=coxq |") == 2
 
 
+def test_summary_table_puts_groups_side_by_side(sweep):
+    rows = claims_table(_groups(sweep), window=2, reps=50, reference="tqc_lag")
+    lines = claims_summary_markdown(rows, reference="tqc_lag").splitlines()
+    assert lines[0] == "| quantity | algo.name=tqc_lag | algo.name=coxq |"  # reference first
+    cell = {line.split(" | ")[0].strip("|` "): line.split(" | ")[1:] for line in lines[2:]}
+    # coxq minus tqc_lag per seed: 1 - 0.5 and 2 - 1, t-interval 0.75 ± 12.706 · 0.25
+    assert cell["train_cost_mean_over_D_minus_tqc_lag"] == [
+        "–", "0.75 [-2.43, 3.93], 2 of 2 > 0 |"]
+    assert cell["train_cost_mean_over_D"][1] == "1.5 [-4.85, 7.85] |"
+    assert cell["train_cost_settle_frame"] == ["2/2 (300 [-971, 1571])", "1/2 (400) |"]
+    assert cell["final_eval_cost_within_D_seeds"] == ["2/3 ≤ D", "1/2 ≤ D |"]
+    # 0.15, 0.1: 0.125 ± 12.706 · 0.025
+    assert cell["cap_violated_frac_mean"] == ["–", "0.125 [-0.193, 0.443] |"]
+    names = list(cell)
+    assert names.index("train_cost_mean_over_D_minus_tqc_lag") == 1  # under its quantity
+    assert "final_eval_cost_minus_tqc_lag" not in names            # not a paired quantity
+
+
 # ---------------------------------------------------------------------------- the CLI
 def test_cli_claims_writes_table_markdown_and_figures(sweep, tmp_path, capsys):
     out = tmp_path / "plots"
@@ -275,7 +294,7 @@ def test_cli_claims_writes_table_markdown_and_figures(sweep, tmp_path, capsys):
           "--settle-window", "2", "--final-evals", "2", "--reps", "20", "--dpi", "30"])
     printed = capsys.readouterr().out
     for name in ("episode_cost.png", "diagnostics.png", "claims.csv", "claims.md",
-                 "claims_runs.csv"):
+                 "claims_summary.md", "claims_runs.csv"):
         assert str(out / name) in printed
     with open(out / "claims.csv", newline="") as fh:
         rows = {(r["quantity"], r["group"]): r for r in csv.DictReader(fh)}

@@ -21,7 +21,12 @@ Examples:
 
 from coxq_torchrl.analysis.claims import CLAIM_FIELDS, claims_table, write_claims
 from coxq_torchrl.analysis.claims_figures import make_claims_figures
-from coxq_torchrl.analysis.claims_markdown import claims_markdown, write_claims_markdown
+from coxq_torchrl.analysis.claims_markdown import (
+    claims_markdown,
+    claims_summary_markdown,
+    write_claims_markdown,
+    write_claims_summary,
+)
 from coxq_torchrl.analysis.cli import main, plot_groups
 from coxq_torchrl.analysis.figures import make_figures
 from coxq_torchrl.analysis.grouping import Group, group_runs
@@ -52,6 +57,7 @@ __all__ = [
     "aggregate_table",
     "ci95_halfwidth",
     "claims_markdown",
+    "claims_summary_markdown",
     "claims_table",
     "find_runs",
     "group_runs",
@@ -69,6 +75,7 @@ __all__ = [
     "write_aggregate",
     "write_claims",
     "write_claims_markdown",
+    "write_claims_summary",
     "write_runs",
     "write_summary",
 ]

@@ -16,8 +16,8 @@ Written to ``--out`` (default ``./plots``): ``eval_return.png``, ``eval_cost.png
 and, with ``--aggregate``, ``aggregate.csv`` (:mod:`~coxq_torchrl.analysis.tables`); with
 ``--claims``, also ``episode_cost.png``, ``diagnostics.png``
 (:mod:`~coxq_torchrl.analysis.claims_figures`), ``claims.csv``, ``claims_runs.csv``
-(:mod:`~coxq_torchrl.analysis.claims`) and ``claims.md``
-(:mod:`~coxq_torchrl.analysis.claims_markdown`).
+(:mod:`~coxq_torchrl.analysis.claims`), ``claims.md`` and ``claims_summary.md`` (the groups
+side by side, :mod:`~coxq_torchrl.analysis.claims_markdown`).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from pathlib import Path
 
 from coxq_torchrl.analysis.claims import write_claims, write_claims_per_run
 from coxq_torchrl.analysis.claims_figures import make_claims_figures
-from coxq_torchrl.analysis.claims_markdown import write_claims_markdown
+from coxq_torchrl.analysis.claims_markdown import write_claims_markdown, write_claims_summary
 from coxq_torchrl.analysis.figures import make_figures, require_matplotlib
 from coxq_torchrl.analysis.grouping import Group, group_runs
 from coxq_torchrl.analysis.runs import find_runs, load_run
@@ -57,14 +57,15 @@ def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
         aggregate: if given, also write ``aggregate.csv``, with these options of
             :func:`~coxq_torchrl.analysis.tables.aggregate_table` (``{}``: its defaults).
         claims: if given, also write ``episode_cost.png``, ``diagnostics.png`` (when any run
-            logs ``cox/*`` or the cost critic's estimate), ``claims.csv``, ``claims.md`` and
-            ``claims_runs.csv`` (the per-seed values), with these options of
+            logs ``cox/*`` or the cost critic's estimate), ``claims.csv``, ``claims.md``,
+            ``claims_summary.md`` and ``claims_runs.csv`` (the per-seed values), with these
+            options of
             :func:`~coxq_torchrl.analysis.claims.claims_table`.
 
     Returns:
         the written files: ``eval_return.png``, ``eval_cost.png``, ``cumulative_cost.png``,
         then ``summary.csv``, ``runs.csv`` (and ``aggregate.csv``; then the claims' PNGs,
-        ``claims.csv``, ``claims.md``, ``claims_runs.csv``).
+        ``claims.csv``, ``claims.md``, ``claims_summary.md``, ``claims_runs.csv``).
 
     Raises:
         ValueError, ImportError: as ``make_figures``; ValueError as ``aggregate_table``.
@@ -88,6 +89,8 @@ def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
             written.append(out / fname)
         path, rows = write_claims(groups, out / "claims.csv", **claims)
         written += [path, write_claims_markdown(rows, out / "claims.md"),
+                    write_claims_summary(rows, out / "claims_summary.md",
+                                         reference=claims.get("reference")),
                     write_claims_per_run(groups, out / "claims_runs.csv", **claims)]
     return written
 
@@ -101,9 +104,9 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
         epilog="Figures: eval_return.png, eval_cost.png, cumulative_cost.png; tables: "
                "summary.csv (per group), runs.csv (per run), aggregate.csv (--aggregate: per "
                "method, IQM over tasks and seeds); --claims: claims.csv, claims.md, "
-               "claims_runs.csv, episode_cost.png, diagnostics.png. Curves are means over "
-               "seeds on the steps all seeds cover. A run dir holds .hydra/config.yaml and "
-               "metrics.csv.")
+               "claims_summary.md, claims_runs.csv, episode_cost.png, diagnostics.png. Curves "
+               "are means over seeds on the steps all seeds cover. A run dir holds "
+               ".hydra/config.yaml and metrics.csv.")
     parser.add_argument("paths", nargs="+", metavar="RUN_DIR",
                         help="run dirs, or dirs below which to find them (multirun/, outputs/)")
     parser.add_argument("--out", default="plots", help="output dir (default: ./plots)")
@@ -129,7 +132,8 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--bootstrap-seed", type=int, default=0,
                         help="seed of the bootstrap (default: 0)")
     parser.add_argument("--claims", action="store_true",
-                        help="also write the claims table (claims.csv, claims.md: per group, "
+                        help="also write the claims table (claims.csv, claims.md, "
+                             "claims_summary.md: per group, "
                              "collection cost vs D, spikes, final eval return and cost, budget, "
                              "COX diagnostics) and its figures episode_cost.png, diagnostics.png")
     parser.add_argument("--settle-window", type=int, default=5,
