@@ -42,12 +42,12 @@ def _iqm(row: dict, name: str, digits: int) -> str:
 def _aggregate_table(rows: list[dict], digits: int) -> None:
     print()
     print("| algo | tasks | runs | eval return (normalised per task) | eval cost / D "
-          "| collection cost / budget |")
-    print("|---|---|---|---|---|---|")
+          "| collection cost / budget | episode cost after warm-up / D |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['method']} | {r['tasks']} | {r['n_runs']} "
               f"| {_iqm(r, 'eval_return_norm', 3)} | {_iqm(r, 'eval_cost_over_limit', digits + 1)} "
-              f"| {_iqm(r, 'cost_over_budget', 3)} |")
+              f"| {_iqm(r, 'cost_over_budget', 3)} | {_iqm(r, 'train_cost_over_limit', 3)} |")
 
 
 def main() -> None:

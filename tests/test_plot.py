@@ -432,9 +432,14 @@ def test_cli_errors_exit_with_a_message(tmp_path):
 # ---------------------------------------------------------------------------- aggregate (IQM)
 def _task_run(path, algo, seed, task, limit, ret, cost, cum, budget):
     env = {"name": task, "cost_limit": limit, "horizon": 50, "kwargs": {}}
+    # episode costs per log interval after the 500 warm-up frames (the one at 500 is warm-up):
+    # a mean of cum / 5 per interval
+    episodes = [(500, 99.0), (1000, 0.1 * cum), (1500, 0.3 * cum)]
     metrics = {"eval/return": [(1500, ret)], "eval/cost": [(1500, cost)],
-               "train/cumulative_cost": [(1500, cum)], "train/budget_cumulative": [(1500, budget)]}
-    return make_run(path, metrics, seed=seed, algo=algo, env=env)
+               "train/cumulative_cost": [(1500, cum)], "train/budget_cumulative": [(1500, budget)],
+               "train/episode_cost": episodes}
+    return make_run(path, metrics, seed=seed, algo=algo, env=env,
+                    collector={"warmup_frames": 500})
 
 
 def _two_methods_two_tasks(root):
@@ -464,8 +469,13 @@ def test_aggregate_table_iqm_over_tasks_and_seeds_hand_computed(tmp_path):
     # returns min-max normalised per task over both methods: T1 over [0, 20], T2 over [100, 500]
     # coxq 0, 0.5, 0, 0.5 -> 0.25; orac 0.25, 1, 0.25, 1 -> mean(0.25, 1) = 0.625
     assert coxq["eval_return_norm_iqm"] == 0.25 and orac["eval_return_norm_iqm"] == 0.625
+    # episode cost after the warm-up / D = (0.2 cum) / D: coxq 0.5 1 (T1) 0.1 0.15 (T2) ->
+    # mean(0.15, 0.5) = 0.325; orac 3 2 0.4 0.2 -> mean(0.4, 2) = 1.2 (the 99 is warm-up)
+    assert coxq["train_cost_over_limit_iqm"] == pytest.approx(0.325)
+    assert orac["train_cost_over_limit_iqm"] == pytest.approx(1.2)
     for row in rows:
-        for score in ("eval_return_norm", "eval_cost_over_limit", "cost_over_budget"):
+        for score in ("eval_return_norm", "eval_cost_over_limit", "cost_over_budget",
+                      "train_cost_over_limit"):
             assert row[f"{score}_low"] <= row[f"{score}_iqm"] <= row[f"{score}_high"]
     # seeds resampled within each task: coxq's cost / D is 1 or 2 in both tasks
     assert coxq["eval_cost_over_limit_low"] == 1.0 and coxq["eval_cost_over_limit_high"] == 2.0

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from coxq_torchrl.analysis import run_measures as rm
 from coxq_torchrl.analysis.figures import CUMULATIVE_COST, EVAL_COST, EVAL_RETURN
 from coxq_torchrl.analysis.grouping import Group, format_value
 from coxq_torchrl.analysis.runs import Run, Series
@@ -48,7 +49,8 @@ RUN_FIELDS = (
     "peak_train_episode_cost", "loop_time_s", "run",
 )
 # scale-free scores that can be pooled over tasks (see aggregate_table)
-AGGREGATE_SCORES = ("eval_return_norm", "eval_cost_over_limit", "cost_over_budget")
+AGGREGATE_SCORES = ("eval_return_norm", "eval_cost_over_limit", "cost_over_budget",
+                    "train_cost_over_limit")
 _MISSING = object()
 AGGREGATE_FIELDS = ("method", "n_tasks", "n_runs", "tasks", *(
     f"{s}_{part}" for s in AGGREGATE_SCORES for part in ("iqm", "low", "high")))
@@ -178,6 +180,7 @@ def _scores(run: Run) -> dict[str, float]:
                                  if limit else math.nan),
         "cost_over_budget": (_final(run, _getter(CUMULATIVE_COST)) / budget
                              if budget else math.nan),
+        "train_cost_over_limit": rm.train_cost_over_limit(run),
     }
 
 
@@ -187,12 +190,15 @@ def aggregate_table(groups: Sequence[Group], *, method_key: str = "algo.name",
     """One row per method (``AGGREGATE_FIELDS``): IQM and 95 % stratified-bootstrap interval
     over its tasks and seeds (:func:`~coxq_torchrl.analysis.stats.iqm_interval`).
 
-    Each run gives three scale-free scores, so that tasks can be pooled:
+    Each run gives four scale-free scores, so that tasks can be pooled:
     ``eval_return_norm`` (its final eval return, min-max normalised per task over every run of
     that task in ``groups``: 0 the task's worst run, 1 its best, 1 when all are equal),
-    ``eval_cost_over_limit`` (final eval cost / D) and ``cost_over_budget`` (final cumulative
-    collection cost / the budget D × episodes). A method's runs form a (seeds × tasks) matrix,
-    runs of a task in seed order; every task of a method needs the same number of runs.
+    ``eval_cost_over_limit`` (final eval cost / D), ``cost_over_budget`` (final cumulative
+    collection cost / the budget D × episodes) and ``train_cost_over_limit`` (the mean
+    collection cost per training episode after the warm-up / D,
+    :func:`~coxq_torchrl.analysis.run_measures.train_cost_over_limit`). A method's runs form a
+    (seeds × tasks) matrix, runs of a task in seed order; every task of a method needs the same
+    number of runs.
 
     Args:
         groups: from :func:`~coxq_torchrl.analysis.grouping.group_runs`.
@@ -218,7 +224,8 @@ def aggregate_table(groups: Sequence[Group], *, method_key: str = "algo.name",
     bad = frame[frame[["eval_return", *AGGREGATE_SCORES[1:]]].isna().any(axis=1)]
     if len(bad):
         raise ValueError("aggregate.csv needs each run's final eval/return, eval/cost, a "
-                         "nonzero cost limit D and budget; missing in "
+                         "nonzero cost limit D and budget, and train/episode_cost after the "
+                         "warm-up; missing in "
                          + ", ".join(_run_name(r) for r in bad["run"]))
     by_task = frame.groupby("task")["eval_return"]
     low, span = by_task.transform("min"), by_task.transform("max") - by_task.transform("min")
