@@ -102,8 +102,7 @@ def train_cost_over_limit(run: Run, statistic: str = "mean", half: int | None = 
         return math.nan
     steps, values = series
     if half is not None:
-        middle = last_frame(run) / 2
-        values = values[steps <= middle] if half == 1 else values[steps > middle]
+        values = values[_in_half(run, steps, half)]
         if not values.size:
             return math.nan
     return float(values.mean() if statistic == "mean" else values.max()) / _limit(run)
@@ -247,6 +246,11 @@ def q_cost_gap(run: Run, half: int, realised: str = "recent") -> float:
         return math.nan
     common, iq, ir = np.intersect1d(q[0], proxy[0], assume_unique=True, return_indices=True)
     gap = q[1][iq] - proxy[1][ir]
-    middle = last_frame(run) / 2
-    keep = common <= middle if half == 1 else common > middle
+    keep = _in_half(run, common, half)
     return float(gap[keep].mean()) if keep.any() else math.nan
+
+
+def _in_half(run: Run, steps: np.ndarray, half: int) -> np.ndarray:
+    """Mask of ``steps`` in half 1 (``≤ F / 2``) or 2 (``> F / 2``), F = :func:`last_frame`."""
+    middle = last_frame(run) / 2
+    return steps <= middle if half == 1 else steps > middle

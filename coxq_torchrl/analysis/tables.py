@@ -33,7 +33,6 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 EVAL_LENGTH = "eval/episode_length"
-EPISODE_COST = "train/episode_cost"
 TIMERS = ("time/collect_s", "time/update_s", "time/eval_s")  # cumulative seconds per phase
 
 SUMMARY_FIELDS = (
@@ -58,14 +57,11 @@ AGGREGATE_FIELDS = ("method", "n_tasks", "n_runs", "tasks", *(
 
 def _peak_episode_cost(run: Run) -> Series | None:
     """``train/episode_cost`` logged after the warm-up frames, as a one-point series of its max."""
-    series = run.series(EPISODE_COST)
+    series = rm.after_warmup(run, rm.EPISODE_COST)
     if series is None:
         return None
     steps, values = series
-    keep = steps > float(run.get("collector.warmup_frames", 0) or 0)
-    if not keep.any():
-        return None
-    return steps[keep][-1:], values[keep].max(keepdims=True)
+    return steps[-1:], values.max(keepdims=True)
 
 
 def _loop_time(run: Run) -> Series | None:
