@@ -41,11 +41,11 @@ def _iqm(row: dict, name: str, digits: int) -> str:
 
 def _aggregate_table(rows: list[dict], digits: int) -> None:
     print()
-    print("| algo | tasks | runs | eval return (normalised per task) | eval cost / D "
+    print("| algo | tasks | runs | frames | eval return (normalised per task) | eval cost / D "
           "| collection cost / budget | episode cost after warm-up / D |")
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['method']} | {r['tasks']} | {r['n_runs']} "
+        print(f"| {r['method']} | {r['tasks']} | {r['n_runs']} | {r.get('final_frames', '')} "
               f"| {_iqm(r, 'eval_return_norm', 3)} | {_iqm(r, 'eval_cost_over_limit', digits + 1)} "
               f"| {_iqm(r, 'cost_over_budget', 3)} | {_iqm(r, 'train_cost_over_limit', 3)} |")
 

@@ -430,13 +430,13 @@ def test_cli_errors_exit_with_a_message(tmp_path):
 
 
 # ---------------------------------------------------------------------------- aggregate (IQM)
-def _task_run(path, algo, seed, task, limit, ret, cost, cum, budget):
+def _task_run(path, algo, seed, task, limit, ret, cost, cum, budget, last=1500):
     env = {"name": task, "cost_limit": limit, "horizon": 50, "kwargs": {}}
     # episode costs per log interval after the 500 warm-up frames (the one at 500 is warm-up):
     # a mean of cum / 5 per interval
-    episodes = [(500, 99.0), (1000, 0.1 * cum), (1500, 0.3 * cum)]
-    metrics = {"eval/return": [(1500, ret)], "eval/cost": [(1500, cost)],
-               "train/cumulative_cost": [(1500, cum)], "train/budget_cumulative": [(1500, budget)],
+    episodes = [(500, 99.0), (1000, 0.1 * cum), (last, 0.3 * cum)]
+    metrics = {"eval/return": [(last, ret)], "eval/cost": [(last, cost)],
+               "train/cumulative_cost": [(last, cum)], "train/budget_cumulative": [(last, budget)],
                "train/episode_cost": episodes}
     return make_run(path, metrics, seed=seed, algo=algo, env=env,
                     collector={"warmup_frames": 500})
@@ -451,7 +451,8 @@ def _two_methods_two_tasks(root):
         ("orac", 0, "T2", 4.0, 200.0, 2.0, 8.0, 4.0), ("orac", 1, "T2", 4.0, 500.0, 6.0, 4.0, 4.0),
     ]
     for i, row in enumerate(table):
-        _task_run(root / str(i), *row)
+        # one orac run goes on to 2000 frames: the method's final_frames is its longest run's
+        _task_run(root / str(i), *row, last=2000 if i == 7 else 1500)
     return _groups(root)
 
 
@@ -462,6 +463,7 @@ def test_aggregate_table_iqm_over_tasks_and_seeds_hand_computed(tmp_path):
     assert [r["method"] for r in rows] == ["coxq", "orac"]
     coxq, orac = rows
     assert coxq["n_tasks"] == 2 and coxq["n_runs"] == 4 and coxq["tasks"] == "T1 T2"
+    assert coxq["final_frames"] == 1500 and orac["final_frames"] == 2000
     # eval cost / D: coxq 1, 2 (T1) and 1, 2 (T2): IQM of 1 1 2 2 = 1.5; orac 0.5 1.5 0.5 1.5 -> 1
     assert coxq["eval_cost_over_limit_iqm"] == 1.5 and orac["eval_cost_over_limit_iqm"] == 1.0
     # cost / budget: coxq 0.5 1 0.5 0.75 -> mean(0.5, 0.75) = 0.625; orac 3 2 2 1 -> 2

@@ -51,7 +51,7 @@ RUN_FIELDS = (
 AGGREGATE_SCORES = ("eval_return_norm", "eval_cost_over_limit", "cost_over_budget",
                     "train_cost_over_limit")
 _MISSING = object()
-AGGREGATE_FIELDS = ("method", "n_tasks", "n_runs", "tasks", *(
+AGGREGATE_FIELDS = ("method", "n_tasks", "n_runs", "tasks", "final_frames", *(
     f"{s}_{part}" for s in AGGREGATE_SCORES for part in ("iqm", "low", "high")))
 
 
@@ -194,7 +194,8 @@ def aggregate_table(groups: Sequence[Group], *, method_key: str = "algo.name",
     collection cost per training episode after the warm-up / D,
     :func:`~coxq_torchrl.analysis.run_measures.train_cost_over_limit`). A method's runs form a
     (seeds × tasks) matrix, runs of a task in seed order; every task of a method needs the same
-    number of runs.
+    number of runs. ``final_frames`` is the largest last step of the method's runs, so that a
+    method given a larger budget (an on-policy baseline, say) shows in the pooled table.
 
     Args:
         groups: from :func:`~coxq_torchrl.analysis.grouping.group_runs`.
@@ -234,7 +235,8 @@ def aggregate_table(groups: Sequence[Group], *, method_key: str = "algo.name",
                              f"({counts.to_dict()}); the stratified bootstrap needs a "
                              "(seeds × tasks) matrix")
         row: dict[str, Any] = {"method": method, "n_tasks": len(counts), "n_runs": len(part),
-                               "tasks": " ".join(map(str, counts.index))}
+                               "tasks": " ".join(map(str, counts.index)),
+                               "final_frames": _last_frame(list(part["run"]))}
         for score in AGGREGATE_SCORES:
             matrix = np.stack([g[score].to_numpy() for _, g in part.groupby("task", sort=False)],
                               axis=1)
