@@ -145,8 +145,12 @@ for ENV in "${SPEED_LIMIT_ENVS[@]}"; do
         --out "docs/results/speed_limit/$ENV"
 done
 #    IQM and stratified-bootstrap intervals over the three speed-limit tasks x seeds (rliable).
-[ -d "$OUT/speed_limit" ] && "$PY" -m coxq_torchrl.analysis "$OUT/speed_limit" \
-    --group-by algo.name,env.name --aggregate --out docs/results/speed_limit/aggregate
+if [ -d "$OUT/speed_limit" ]; then
+    "$PY" -m coxq_torchrl.analysis "$OUT/speed_limit" \
+        --group-by algo.name,env.name --aggregate --out docs/results/speed_limit/aggregate
+    "$PY" benchmarks/results_tables.py docs/results/speed_limit/aggregate \
+        > docs/results/speed_limit/aggregate/tables.md
+fi
 for ENV in SafetyHalfCheetahVelocity-v1 SafetyHopperVelocity-v1; do
     [ -d "$OUT/velocity/$ENV" ] || continue
     "$PY" -m coxq_torchrl.analysis "$OUT/velocity/$ENV" --group-by algo.name --claims \
