@@ -45,7 +45,7 @@ def _aggregate_table(rows: list[dict], digits: int) -> None:
           "| collection cost / budget | episode cost after warm-up / D |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['method']} | {r['tasks']} | {r['n_runs']} | {r.get('final_frames', '')} "
+        print(f"| {r['method']} | {r['tasks']} | {r['n_runs']} | {r['final_frames']} "
               f"| {_iqm(r, 'eval_return_norm', 3)} | {_iqm(r, 'eval_cost_over_limit', digits + 1)} "
               f"| {_iqm(r, 'cost_over_budget', 3)} | {_iqm(r, 'train_cost_over_limit', 3)} |")
 
