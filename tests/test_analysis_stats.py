@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from coxq_torchrl.analysis.stats import ci95_halfwidth, iqm, iqm_interval, t_quantile_975
+from coxq_torchrl.analysis.stats import (
+    ci95_halfwidth,
+    iqm,
+    iqm_interval,
+    pooled_curve,
+    t_quantile_975,
+)
 
 
 def test_t_interval_hand_computed():
@@ -78,3 +84,24 @@ def test_bootstrap_interval_contains_the_iqm_and_is_reproducible():
 def test_bootstrap_rejects_bad_options(kwargs, match):
     with pytest.raises(ValueError, match=match):
         iqm_interval([[1.0], [2.0]], **kwargs)
+
+
+def test_pooled_curve_iqm_and_quartiles_hand_computed():
+    # four runs on different grids: aligned on 0..10 (the range all cover), at 0, 5 and 10
+    runs = [(np.array([0.0, 10.0]), np.array([0.0, 10.0])),       # 0, 5, 10
+            (np.array([0.0, 5.0, 10.0]), np.array([1.0, 1.0, 1.0])),  # 1, 1, 1
+            (np.array([0.0, 10.0, 20.0]), np.array([2.0, 4.0, 99.0])),  # 2, 3, 4
+            (np.array([0.0, 10.0]), np.array([100.0, 100.0]))]     # 100, 100, 100
+    curve = pooled_curve(runs)
+    assert curve.steps.tolist() == [0.0, 5.0, 10.0] and curve.n == 4
+    # sorted values per step: 0 1 2 100 | 1 3 5 100 | 1 4 10 100. IQM of four values: the mean
+    # of the middle two. Quartiles (linear): positions 0.75 and 2.25 of the sorted four.
+    assert curve.iqm.tolist() == [1.5, 4.0, 7.0]
+    assert curve.q25.tolist() == [0.75, 1 + 0.75 * 2, 1 + 0.75 * 3]
+    assert curve.q75.tolist() == [2 + 0.25 * 98, 5 + 0.25 * 95, 10 + 0.25 * 90]
+    # the IQM of a step is the rliable statistic of that step's values
+    assert curve.iqm[1] == iqm([[5.0], [1.0], [3.0], [100.0]])
+    with pytest.raises(ValueError, match="step ranges do not overlap"):
+        pooled_curve([(np.array([0.0, 1.0]), np.zeros(2)), (np.array([2.0, 3.0]), np.zeros(2))])
+    with pytest.raises(ValueError, match="no series"):
+        pooled_curve([])

@@ -503,13 +503,82 @@ def test_cli_aggregate_writes_aggregate_csv(tmp_path, capsys):
     out = tmp_path / "out"
     analysis.main([str(tmp_path / "runs"), "--out", str(out), "--dpi", "30", "--aggregate",
                    "--reps", "500", "--bootstrap-seed", "3"])
-    assert str(out / "aggregate.csv") in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert str(out / "aggregate.csv") in printed and str(out / "aggregate_curves.png") in printed
+    assert (out / "aggregate_curves.png").read_bytes()[:8] == PNG_MAGIC
     rows = list(csv.DictReader((out / "aggregate.csv").read_text().splitlines()))
     assert [r["method"] for r in rows] == ["coxq", "orac"]
     assert float(rows[0]["cost_over_budget_iqm"]) == 0.625
     assert rows[0]["n_runs"] == "4"
     with pytest.raises(SystemExit):  # argparse: --reps must be >= 1
         analysis.main([str(tmp_path / "runs"), "--aggregate", "--reps", "0"])
+
+
+def _lines(ax) -> dict:
+    """label -> (x, y) of an axes' lines."""
+    return {ln.get_label(): (np.asarray(ln.get_xdata(), dtype=float).tolist(),
+                             np.asarray(ln.get_ydata(), dtype=float).tolist())
+            for ln in ax.get_lines()}
+
+
+def test_aggregate_curves_pool_each_method_over_its_tasks(tmp_path, caplog):
+    pytest.importorskip("matplotlib")
+    from coxq_torchrl.analysis import make_aggregate_figures
+
+    groups = _two_methods_two_tasks(tmp_path)  # 4 groups (algo x task), 2 methods
+    with caplog.at_level(logging.WARNING, logger="coxq_torchrl.analysis"):
+        fig = make_aggregate_figures(groups)["aggregate_curves.png"]
+    cost, zoom, budget, ret = fig.axes
+    both = ["coxq (2 tasks, n=4)", "orac (2 tasks, n=4)"]
+    for ax in (cost, zoom):  # one line per method, not per group
+        assert [k for k in _lines(ax) if "task" in k] == both
+    for ax in fig.axes:
+        assert ax.get_xscale() == "linear"  # 1500 and 2000 frames: not far apart
+    # orac's runs log their one budget and eval point at 1500 and (run 7) 2000 frames: no
+    # common step, so orac is left out of those two panels, with a warning
+    for ax in (budget, ret):
+        assert [k for k in _lines(ax) if "task" in k] == both[:1]
+    assert "method orac: the seeds' step ranges do not overlap" in caplog.text
+    # episode cost / D after the 500 warm-up frames, at 1000: 0.1 cum / D = 0.25 0.5 (T1)
+    # 0.05 0.075 (T2) -> IQM (0.075 + 0.25) / 2; at 1500: three times that
+    steps, values = _lines(cost)["coxq (2 tasks, n=4)"]
+    assert steps == [1000.0, 1500.0]
+    assert values == pytest.approx([0.1625, 0.4875])
+    assert _lines(cost)["D"][1] == [1.0, 1.0] and zoom.get_ylim()[1] == 3.0
+    # cost / budget at the last step: aggregate.csv's cost_over_budget (IQM 0.625)
+    assert _lines(budget)["coxq (2 tasks, n=4)"] == ([1500.0], [0.625])
+    # returns normalised per task as aggregate.csv's eval_return_norm: coxq 0, 0.5, 0, 0.5
+    assert _lines(ret)["coxq (2 tasks, n=4)"] == ([1500.0], [0.25])
+    assert "D" not in _lines(ret)
+
+
+def test_aggregate_curves_log_axis_warnings_and_errors(tmp_path, caplog):
+    pytest.importorskip("matplotlib")
+    from coxq_torchrl.analysis import make_aggregate_figures
+
+    # a method with ten times the frames puts the frame axis on a log scale
+    _task_run(tmp_path / "a" / "0", "coxq", 0, "T1", 2.0, 1.0, 0.0, 1.0, 2.0)
+    _task_run(tmp_path / "a" / "1", "cppo_pid", 0, "T1", 2.0, 3.0, 0.0, 9.0, 2.0, last=15000)
+    fig = make_aggregate_figures(_groups(tmp_path / "a"))["aggregate_curves.png"]
+    assert {ax.get_xscale() for ax in fig.axes} == {"log"}
+    assert "log scale" in fig.axes[0].get_xlabel()
+    # a run without a budget is left out of that panel only, with a warning naming it
+    bare = _task_run(tmp_path / "b" / "0", "coxq", 0, "T1", 2.0, 1.0, 0.0, 1.0, 2.0)
+    _task_run(tmp_path / "b" / "1", "coxq", 1, "T1", 2.0, 2.0, 0.0, 1.0, 2.0)
+    bare.joinpath("metrics.csv").write_text("\n".join(
+        line for line in bare.joinpath("metrics.csv").read_text().splitlines()
+        if "budget" not in line) + "\n")
+    with caplog.at_level(logging.WARNING, logger="coxq_torchrl.analysis"):
+        fig = make_aggregate_figures(_groups(tmp_path / "b"))["aggregate_curves.png"]
+    assert "b/0: not in a panel of aggregate_curves.png" in caplog.text
+    assert [k for k in _lines(fig.axes[2]) if "task" in k] == ["coxq (1 task, n=1)"]
+    assert [k for k in _lines(fig.axes[0]) if "task" in k] == ["coxq (1 task, n=2)"]
+    with pytest.raises(ValueError, match=r"no 'algo.variant' in its config \(aggregate_curves"):
+        make_aggregate_figures(_groups(tmp_path / "b"), method_key="algo.variant")
+    with pytest.raises(ValueError, match="no run has the data of the panel 'Cumulative"):
+        make_aggregate_figures(_groups(tmp_path / "b" / "0"))
+    with pytest.raises(ValueError, match="no groups"):
+        make_aggregate_figures([])
 
 
 def test_a_run_older_than_a_defaulted_key_groups_with_its_default(tmp_path):

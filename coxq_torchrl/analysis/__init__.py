@@ -5,7 +5,8 @@ The ``coxq-plot`` command (:mod:`coxq_torchrl.analysis.cli`) reads every run dir
 (:mod:`~coxq_torchrl.analysis.runs`), groups runs that differ only in their seed
 (:mod:`~coxq_torchrl.analysis.grouping`), aligns the seeds' curves and computes intervals
 (:mod:`~coxq_torchrl.analysis.stats`: Student-t with ``scipy.stats``, IQM and stratified
-bootstrap with ``rliable``), and writes figures (:mod:`~coxq_torchrl.analysis.figures`) and
+bootstrap with ``rliable``), and writes figures (:mod:`~coxq_torchrl.analysis.figures`; with
+``--aggregate`` also the pooled curves of :mod:`~coxq_torchrl.analysis.aggregate_figures`) and
 tables (:mod:`~coxq_torchrl.analysis.tables`); ``--claims`` adds the claims table
 (:mod:`~coxq_torchrl.analysis.claims` from the per-run measures of
 :mod:`~coxq_torchrl.analysis.run_measures`, markdown by
@@ -19,6 +20,7 @@ Examples:
     (2.484138, 3.5)
 """
 
+from coxq_torchrl.analysis.aggregate_figures import make_aggregate_figures
 from coxq_torchrl.analysis.claims import CLAIM_FIELDS, claims_table, write_claims
 from coxq_torchrl.analysis.claims_figures import make_claims_figures
 from coxq_torchrl.analysis.claims_markdown import (
@@ -33,10 +35,12 @@ from coxq_torchrl.analysis.grouping import Group, group_runs
 from coxq_torchrl.analysis.runs import Run, find_runs, load_run, read_metrics
 from coxq_torchrl.analysis.stats import (
     Aggregate,
+    PooledCurve,
     aggregate,
     ci95_halfwidth,
     iqm,
     iqm_interval,
+    pooled_curve,
     t_quantile_975,
 )
 from coxq_torchrl.analysis.tables import (
@@ -52,6 +56,7 @@ __all__ = [
     "CLAIM_FIELDS",
     "Aggregate",
     "Group",
+    "PooledCurve",
     "Run",
     "aggregate",
     "aggregate_table",
@@ -65,10 +70,12 @@ __all__ = [
     "iqm_interval",
     "load_run",
     "main",
+    "make_aggregate_figures",
     "make_claims_figures",
     "make_figures",
     "per_run",
     "plot_groups",
+    "pooled_curve",
     "read_metrics",
     "summarize",
     "t_quantile_975",

@@ -13,7 +13,9 @@ Usage::
 
 Written to ``--out`` (default ``./plots``): ``eval_return.png``, ``eval_cost.png``,
 ``cumulative_cost.png`` (:mod:`~coxq_torchrl.analysis.figures`), ``summary.csv``, ``runs.csv``
-and, with ``--aggregate``, ``aggregate.csv`` (:mod:`~coxq_torchrl.analysis.tables`); with
+and, with ``--aggregate``, ``aggregate.csv`` (:mod:`~coxq_torchrl.analysis.tables`) and
+``aggregate_curves.png`` (one line per method over its tasks,
+:mod:`~coxq_torchrl.analysis.aggregate_figures`); with
 ``--claims``, also ``episode_cost.png``, ``diagnostics.png``
 (:mod:`~coxq_torchrl.analysis.claims_figures`), ``claims.csv``, ``claims_runs.csv``
 (:mod:`~coxq_torchrl.analysis.claims`), ``claims.md`` and ``claims_summary.md`` (the groups
@@ -29,6 +31,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from coxq_torchrl.analysis.aggregate_figures import make_aggregate_figures
 from coxq_torchrl.analysis.claims import write_claims, write_claims_per_run
 from coxq_torchrl.analysis.claims_figures import make_claims_figures
 from coxq_torchrl.analysis.claims_markdown import write_claims_markdown, write_claims_summary
@@ -55,7 +58,10 @@ def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
         dpi: resolution of the PNGs.
         summary: also write ``summary.csv`` and ``runs.csv``.
         aggregate: if given, also write ``aggregate.csv``, with these options of
-            :func:`~coxq_torchrl.analysis.tables.aggregate_table` (``{}``: its defaults).
+            :func:`~coxq_torchrl.analysis.tables.aggregate_table` (``{}``: its defaults), and
+            ``aggregate_curves.png``
+            (:func:`~coxq_torchrl.analysis.aggregate_figures.make_aggregate_figures`, with
+            the same ``method_key`` and ``task_key``).
         claims: if given, also write ``episode_cost.png``, ``diagnostics.png`` (when any run
             logs ``cox/*`` or the cost critic's estimate), ``claims.csv``, ``claims.md``,
             ``claims_summary.md`` and ``claims_runs.csv`` (the per-seed values), with these
@@ -64,7 +70,8 @@ def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
 
     Returns:
         the written files: ``eval_return.png``, ``eval_cost.png``, ``cumulative_cost.png``,
-        then ``summary.csv``, ``runs.csv`` (and ``aggregate.csv``; then the claims' PNGs,
+        then ``summary.csv``, ``runs.csv`` (and ``aggregate.csv``, ``aggregate_curves.png``;
+        then the claims' PNGs,
         ``claims.csv``, ``claims.md``, ``claims_summary.md``, ``claims_runs.csv``).
 
     Raises:
@@ -83,6 +90,10 @@ def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
         written.append(write_runs(groups, out / "runs.csv"))
     if aggregate is not None:
         written.append(write_aggregate(groups, out / "aggregate.csv", **aggregate))
+        keys = {k: aggregate[k] for k in ("method_key", "task_key") if k in aggregate}
+        for fname, fig in make_aggregate_figures(groups, **keys).items():
+            fig.savefig(out / fname, dpi=dpi)
+            written.append(out / fname)
     if claims is not None:
         for fname, fig in make_claims_figures(groups, band=band).items():
             fig.savefig(out / fname, dpi=dpi)
@@ -102,8 +113,9 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
                     "from train_coxq.py run directories.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Figures: eval_return.png, eval_cost.png, cumulative_cost.png; tables: "
-               "summary.csv (per group), runs.csv (per run), aggregate.csv (--aggregate: per "
-               "method, IQM over tasks and seeds); --claims: claims.csv, claims.md, "
+               "summary.csv (per group), runs.csv (per run), aggregate.csv and "
+               "aggregate_curves.png (--aggregate: per method, IQM over tasks and seeds); "
+               "--claims: claims.csv, claims.md, "
                "claims_summary.md, claims_runs.csv, episode_cost.png, diagnostics.png. Curves "
                "are means over seeds on the steps all seeds cover. A run dir holds "
                ".hydra/config.yaml and metrics.csv.")
@@ -120,7 +132,9 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--dpi", type=int, default=120, help="PNG resolution (default: 120)")
     parser.add_argument("--aggregate", action="store_true",
                         help="also write aggregate.csv: per method, the IQM over tasks and "
-                             "seeds with a 95%% stratified-bootstrap interval (rliable)")
+                             "seeds with a 95%% stratified-bootstrap interval (rliable), and "
+                             "aggregate_curves.png: per method, the IQM curves over tasks and "
+                             "seeds of cost / D, cost / budget and normalised eval return")
     parser.add_argument("--method-key", default="algo.name",
                         help="config key naming a method in aggregate.csv (default: algo.name)")
     parser.add_argument("--task-key", default="env.name",

@@ -1,6 +1,8 @@
 """Statistics over seeds and tasks: aligned mean curves, Student-t intervals, IQM with bootstrap.
 
 - :func:`aggregate`: the seeds of one metric aligned on a common step grid (the curves);
+- :func:`pooled_curve`: the runs of several tasks aligned the same way, their IQM and
+  interquartile range per step (the aggregate curves);
 - :func:`ci95_halfwidth`: the 95 % Student-t interval for a mean over seeds (``scipy.stats.t``);
 - :func:`iqm` and :func:`iqm_interval`: the interquartile mean over runs × tasks and its
   stratified-bootstrap interval (``rliable``; Agarwal et al., "Deep Reinforcement Learning at
@@ -22,10 +24,12 @@ from coxq_torchrl.analysis.runs import Series
 __all__ = [
     "BANDS",
     "Aggregate",
+    "PooledCurve",
     "aggregate",
     "ci95_halfwidth",
     "iqm",
     "iqm_interval",
+    "pooled_curve",
     "t_quantile_975",
 ]
 
@@ -48,6 +52,30 @@ class Aggregate:
     upper: np.ndarray
     n: int
     band: str
+
+
+def _align(series: Sequence[Series]) -> tuple[np.ndarray, np.ndarray]:
+    """The common grid of :func:`aggregate` and the series interpolated onto it (n × grid)."""
+    if not series:
+        raise ValueError("no series to aggregate")
+    cleaned = []
+    for steps, values in series:
+        steps, values = np.asarray(steps, dtype=np.float64), np.asarray(values, dtype=np.float64)
+        if steps.shape != values.shape or steps.ndim != 1:
+            raise ValueError(f"steps and values must be 1-d and equal length: {steps.shape}, "
+                             f"{values.shape}")
+        if not steps.size:
+            raise ValueError("an empty series")
+        order = np.argsort(steps, kind="stable")
+        cleaned.append((steps[order], values[order]))
+    start = max(s[0] for s, _ in cleaned)
+    stop = min(s[-1] for s, _ in cleaned)
+    if start > stop:
+        raise ValueError(f"the seeds' step ranges do not overlap (latest start {start:g} > "
+                         f"earliest end {stop:g})")
+    grid = np.unique(np.concatenate([s[(s >= start) & (s <= stop)] for s, _ in cleaned]))
+    stacked = np.stack([np.interp(grid, s, v) for s, v in cleaned])
+    return grid, stacked
 
 
 def aggregate(series: Sequence[Series], band: str = "minmax") -> Aggregate:
@@ -78,32 +106,50 @@ def aggregate(series: Sequence[Series], band: str = "minmax") -> Aggregate:
     """
     if band not in BANDS:
         raise ValueError(f"unknown band {band!r}; choose one of {sorted(BANDS)}")
-    if not series:
-        raise ValueError("no series to aggregate")
-    cleaned = []
-    for steps, values in series:
-        steps, values = np.asarray(steps, dtype=np.float64), np.asarray(values, dtype=np.float64)
-        if steps.shape != values.shape or steps.ndim != 1:
-            raise ValueError(f"steps and values must be 1-d and equal length: {steps.shape}, "
-                             f"{values.shape}")
-        if not steps.size:
-            raise ValueError("an empty series")
-        order = np.argsort(steps, kind="stable")
-        cleaned.append((steps[order], values[order]))
-    start = max(s[0] for s, _ in cleaned)
-    stop = min(s[-1] for s, _ in cleaned)
-    if start > stop:
-        raise ValueError(f"the seeds' step ranges do not overlap (latest start {start:g} > "
-                         f"earliest end {stop:g})")
-    grid = np.unique(np.concatenate([s[(s >= start) & (s <= stop)] for s, _ in cleaned]))
-    stacked = np.stack([np.interp(grid, s, v) for s, v in cleaned])
+    grid, stacked = _align(series)
     mean = stacked.mean(axis=0)
     if band == "minmax":
         lower, upper = stacked.min(axis=0), stacked.max(axis=0)
     else:
         std = stacked.std(axis=0)
         lower, upper = mean - std, mean + std
-    return Aggregate(steps=grid, mean=mean, lower=lower, upper=upper, n=len(cleaned), band=band)
+    return Aggregate(steps=grid, mean=mean, lower=lower, upper=upper, n=len(stacked), band=band)
+
+
+@dataclass(frozen=True)
+class PooledCurve:
+    """Runs of one method on several tasks on a common step grid (see :func:`pooled_curve`).
+
+    Examples:
+        >>> curve = pooled_curve([(np.array([0.0, 1.0]), np.array([v, v])) for v in (1, 2, 3, 9)])
+        >>> curve.n, curve.iqm.tolist(), curve.q25.tolist(), curve.q75.tolist()
+        (4, [2.5, 2.5], [1.75, 1.75], [4.5, 4.5])
+    """
+
+    steps: np.ndarray
+    iqm: np.ndarray
+    q25: np.ndarray
+    q75: np.ndarray
+    n: int
+
+
+def pooled_curve(series: Sequence[Series]) -> PooledCurve:
+    """Per step, the IQM and the 25th-75th percentiles of runs pooled over tasks.
+
+    The runs are aligned as in :func:`aggregate` (the union of their steps within the range
+    all of them cover, linear interpolation). At each step the IQM is the mean of the values
+    left after cutting 25 % from each end (``scipy.stats.trim_mean``, the statistic of
+    :func:`iqm`); the band is the interquartile range (``np.percentile``, linear), the range
+    the IQM averages over. Each run's values must already be on a scale shared by the tasks
+    (cost / D, a normalised return).
+
+    Raises:
+        ValueError: as :func:`aggregate`.
+    """
+    grid, stacked = _align(series)
+    return PooledCurve(steps=grid, iqm=sps.trim_mean(stacked, 0.25, axis=0),
+                       q25=np.percentile(stacked, 25, axis=0),
+                       q75=np.percentile(stacked, 75, axis=0), n=len(stacked))
 
 
 # ---------------------------------------------------------------------------- t-intervals
