@@ -8,6 +8,10 @@ VENV ?= .venv
 TORCH_SPEC ?= torch==2.13.0
 # Threads for torch in the demo and tests; oversubscribing small machines is several times slower.
 export OMP_NUM_THREADS ?= 1
+# pytest-xdist workers for the test targets, one torch thread each: two, CI's cores. On a larger
+# machine `make test TEST_WORKERS=auto` takes one per core; `TEST_WORKERS=0` runs in one process.
+TEST_WORKERS ?= 2
+XDIST := $(if $(filter 0,$(TEST_WORKERS)),-p no:xdist,-n $(TEST_WORKERS) --dist worksteal)
 
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.coxq-installed
@@ -42,17 +46,17 @@ demo: $(STAMP)
 # out, and the driving tests then skip with the reason.
 test: $(if $(SKIP_DRIVING),$(STAMP),$(DRIVING_STAMP))
 	$(BIN)/ruff check coxq_torchrl tests benchmarks
-	@$(BIN)/python -m pytest $(PYTEST_ARGS); rc=$$?; \
+	@$(BIN)/python -m pytest $(XDIST) $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing" >&2; exit 1; fi; exit $$rc
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -m slow $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m slow $(XDIST) $(PYTEST_ARGS)
 
 # The SMARTS driving tests alone (they need the `driving` extra, installed here): every test
 # marked `driving` under tests/ (a module opts in with `pytestmark = pytest.mark.driving`). This
 # -m replaces the `-m 'not slow'` of pyproject's addopts, so driving tests marked slow run too.
 test-driving: $(DRIVING_STAMP)
-	$(BIN)/python -m pytest -m driving $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m driving $(XDIST) $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_toy_hazard.py
