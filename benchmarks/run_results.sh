@@ -12,10 +12,12 @@
 # Steps 1-5 take about 3.5 h on one core (JOBS=1): Hopper 12 runs x 10-15 min, toy 40 runs x
 # 20-40 s, and step 5's six-algorithm toy comparison (20 runs x 25-95 s, CAL and CPPO-PID 10
 # runs x 30-60 s, docs/RESULTS.md §6). Step 6, the speed-limit grid, is 3 variants x 7
-# algorithms x 10 seeds = 210 runs of 2.5-4 min (about 12 core-hours); step 7, the Safe Velocity
-# grid, is 2 tasks x 5 algorithms x 5 seeds = 50 runs of 12-16 min (about 12 core-hours); step
-# 9, four COX-Q variants on SpeedLimit1D-v0 x 10 seeds and two on SpeedLimit2D-v0 x 5, is about
-# 3 core-hours.
+# algorithms x 10 seeds = 210 runs (about 15 core-hours): 150 off-policy runs of 2.5-4 min, 30
+# CAL runs of 5-8 min, and 30 CPPO-PID runs of about 2 min (chain), 4.5 min (1D) and 12-16 min
+# (2D, where PPO's KL early stop rarely fires), each timed two at a time on two cores; step 7,
+# the Safe Velocity grid, is 2 tasks x 5 algorithms x 5 seeds = 50 runs of 12-16 min (about 12
+# core-hours); step 9, four COX-Q variants on SpeedLimit1D-v0 x 10 seeds and two on
+# SpeedLimit2D-v0 x 5, is about 3 core-hours.
 # Runs are seeded (python, numpy, torch, envs): the CSVs should not depend on JOBS or on the
 # order of the jobs (checked on toy seed 0 and Hopper, docs/RESULTS.md §5); time/* always differ.
 # They do depend on the CPU's kernels (AVX-512 and AVX2 builds round some products differently):
