@@ -570,7 +570,9 @@ def test_aggregate_curves_log_axis_warnings_and_errors(tmp_path, caplog):
         if "budget" not in line) + "\n")
     with caplog.at_level(logging.WARNING, logger="coxq_torchrl.analysis"):
         fig = make_aggregate_figures(_groups(tmp_path / "b"))["aggregate_curves.png"]
-    assert "b/0: not in a panel of aggregate_curves.png" in caplog.text
+    assert ("b/0: left out of the panel 'Cumulative collection cost / budget line' of "
+            "aggregate_curves.png") in caplog.text
+    assert caplog.text.count("b/0: left out") == 1
     assert [k for k in _lines(fig.axes[2]) if "task" in k] == ["coxq (1 task, n=1)"]
     assert [k for k in _lines(fig.axes[0]) if "task" in k] == ["coxq (1 task, n=2)"]
     with pytest.raises(ValueError, match=r"no 'algo.variant' in its config \(aggregate_curves"):

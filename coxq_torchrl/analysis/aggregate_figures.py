@@ -111,10 +111,12 @@ PANELS: tuple[tuple[str, str, str | None, Any, float | None], ...] = (
 
 
 def pooled_series(groups: Sequence[Group], getter: Callable[[Run], Series | None], *,
-                  method_key: str = "algo.name") -> dict[str, list[Series]]:
+                  method_key: str = "algo.name",
+                  needed_for: str = AGGREGATE_FIGURE) -> dict[str, list[Series]]:
     """Per method (``method_key``'s value, in order of appearance), its runs' series.
 
-    Runs for which ``getter`` returns ``None`` are left out with a warning.
+    Runs for which ``getter`` returns ``None`` are left out with a warning naming the run and
+    ``needed_for``.
 
     Raises:
         ValueError: a run has no ``method_key`` in its config.
@@ -127,8 +129,8 @@ def pooled_series(groups: Sequence[Group], getter: Callable[[Run], Series | None
                              f"pools runs by method)")
         series = getter(run)
         if series is None:
-            log.warning("%s: not in a panel of %s (a metric, D or the budget is missing)",
-                        run.path, AGGREGATE_FIGURE)
+            log.warning("%s: left out of %s (a metric, D or the budget is missing)",
+                        run.path, needed_for)
             continue
         out.setdefault(format_value(method), []).append(series)
     return out
@@ -167,18 +169,22 @@ def make_aggregate_figures(groups: Sequence[Group], *, method_key: str = "algo.n
     runs = [r for g in groups for r in g.runs]
     normalised = _return_normaliser(runs, task_key)
     panels = []
+    pooled: dict[Any, dict[str, PooledCurve]] = {}  # the two cost panels share their curves
     for title, ylabel, reference, getter, top in PANELS:
-        per_method = pooled_series(groups, normalised if getter == "return" else getter,
-                                   method_key=method_key)
-        if not per_method:
-            raise ValueError(f"{AGGREGATE_FIGURE}: no run has the data of the panel {title!r}")
-        curves: dict[str, PooledCurve] = {}
-        for method, series in per_method.items():
-            try:
-                curves[method] = pooled_curve(series)
-            except ValueError as err:
-                log.warning("method %s: %s; left out of the panel %r", method, err, title)
-        panels.append((title, ylabel, reference, top, curves))
+        if getter not in pooled:
+            where = f"the panel {title!r} of {AGGREGATE_FIGURE}"
+            per_method = pooled_series(groups, normalised if getter == "return" else getter,
+                                       method_key=method_key, needed_for=where)
+            if not per_method:
+                raise ValueError(f"{AGGREGATE_FIGURE}: no run has the data of the panel "
+                                 f"{title!r}")
+            pooled[getter] = {}
+            for method, series in per_method.items():
+                try:
+                    pooled[getter][method] = pooled_curve(series)
+                except ValueError as err:
+                    log.warning("method %s: %s; left out of %s", method, err, where)
+        panels.append((title, ylabel, reference, top, pooled[getter]))
     methods = list(dict.fromkeys(format_value(r.get(method_key)) for r in runs))
     colors = dict(zip(methods, _colors(len(methods)), strict=True))
     tasks = {m: len({format_value(r.get(task_key)) for r in runs
