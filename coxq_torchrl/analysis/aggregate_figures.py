@@ -10,8 +10,10 @@ runs on every task can be pooled as ``aggregate.csv`` pools their final values:
   :meth:`~coxq_torchrl.analysis.runs.Run.budget_series`, at the steps where the budget is
   positive), dashed at 1;
 - eval return, min-max normalised per task with the task's final eval returns over every run
-  in the figure (the normalisation of ``aggregate.csv``'s ``eval_return_norm``: 0 the task's
-  worst final return, 1 its best), so a curve can leave [0, 1] before the end.
+  in the figure (:func:`~coxq_torchrl.analysis.tables.task_return_ranges`, the scale of
+  ``aggregate.csv``'s ``eval_return_norm``: 0 the task's worst final return, 1 its best), so a
+  curve can leave [0, 1] before the end; a task whose final returns are all equal has no scale
+  and its runs are left out of this panel (``aggregate.csv`` scores them 1).
 
 Each line is the IQM over the method's runs (tasks × seeds) at each step, the band their
 interquartile range (:func:`~coxq_torchrl.analysis.stats.pooled_curve`). When the methods'
@@ -26,7 +28,6 @@ for an aggregate over several.
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -42,6 +43,7 @@ from coxq_torchrl.analysis.figures import (
 from coxq_torchrl.analysis.grouping import Group, format_value
 from coxq_torchrl.analysis.runs import Run, Series
 from coxq_torchrl.analysis.stats import PooledCurve, pooled_curve
+from coxq_torchrl.analysis.tables import task_return_ranges
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -77,18 +79,14 @@ def _cost_over_budget(run: Run) -> Series | None:
 
 def _return_normaliser(runs: Sequence[Run],
                        task_key: str) -> Callable[[Run], Series | None]:
-    finals: dict[str, list[float]] = {}
-    for run in runs:
-        value = rm.final_value(run, EVAL_RETURN)
-        if not math.isnan(value):
-            finals.setdefault(format_value(run.get(task_key)), []).append(value)
+    ranges = task_return_ranges(runs, task_key)
 
     def normalised(run: Run) -> Series | None:
         series = run.series(EVAL_RETURN)
-        task = finals.get(format_value(run.get(task_key)))
-        if series is None or not task:
+        task = ranges.get(format_value(run.get(task_key)))
+        if series is None or task is None:
             return None
-        low, high = min(task), max(task)
+        low, high = task
         if high == low:  # every final return of the task equal: no scale to normalise with
             return None
         return series[0], (series[1] - low) / (high - low)

@@ -27,7 +27,7 @@ from coxq_torchrl.analysis.stats import ci95_halfwidth, iqm_interval
 
 __all__ = [
     "AGGREGATE_FIELDS", "RUN_FIELDS", "SUMMARY_FIELDS", "aggregate_table", "per_run",
-    "summarize", "write_aggregate", "write_runs", "write_summary",
+    "summarize", "task_return_ranges", "write_aggregate", "write_runs", "write_summary",
 ]
 
 log = logging.getLogger(__name__)
@@ -180,6 +180,28 @@ def _scores(run: Run) -> dict[str, float]:
     }
 
 
+def task_return_ranges(runs: Sequence[Run],
+                       task_key: str = "env.name") -> dict[str, tuple[float, float]]:
+    """Per task (``task_key``'s value, formatted), the lowest and highest final eval return of
+    its runs: the scale of ``aggregate.csv``'s ``eval_return_norm`` and of the pooled return
+    curves. Runs without an ``eval/return`` are skipped.
+
+    Examples:
+        >>> from pathlib import Path
+        >>> runs = [Run(Path(str(r)), {"env": {"name": "T"}},
+        ...             {"eval/return": (np.array([1.0, 2.0]), np.array([0.0, r]))})
+        ...         for r in (3.0, 7.0)]
+        >>> task_return_ranges(runs)
+        {'T': (3.0, 7.0)}
+    """
+    finals: dict[str, list[float]] = {}
+    for run in runs:
+        value = _final(run, _getter(EVAL_RETURN))
+        if not math.isnan(value):
+            finals.setdefault(format_value(run.get(task_key)), []).append(value)
+    return {task: (min(values), max(values)) for task, values in finals.items()}
+
+
 def aggregate_table(groups: Sequence[Group], *, method_key: str = "algo.name",
                     task_key: str = "env.name", reps: int = 2000,
                     seed: int = 0) -> list[dict[str, Any]]:
@@ -224,8 +246,9 @@ def aggregate_table(groups: Sequence[Group], *, method_key: str = "algo.name",
                          "nonzero cost limit D and budget, and train/episode_cost after the "
                          "warm-up; missing in "
                          + ", ".join(_run_name(r) for r in bad["run"]))
-    by_task = frame.groupby("task")["eval_return"]
-    low, span = by_task.transform("min"), by_task.transform("max") - by_task.transform("min")
+    ranges = task_return_ranges(list(frame["run"]), task_key)
+    low = frame["task"].map(lambda t: ranges[t][0])
+    span = frame["task"].map(lambda t: ranges[t][1]) - low
     frame["eval_return_norm"] = ((frame["eval_return"] - low) / span.where(span > 0)).fillna(1.0)
     rows = []
     for method, part in frame.groupby("method", sort=False):
