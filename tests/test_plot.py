@@ -583,6 +583,97 @@ def test_aggregate_curves_log_axis_warnings_and_errors(tmp_path, caplog):
         make_aggregate_figures([])
 
 
+def _visible(fig) -> list:
+    return [ax for ax in fig.axes if ax.get_visible()]
+
+
+def test_faceted_figures_one_panel_per_task_one_colour_per_method(tmp_path, caplog):
+    pytest.importorskip("matplotlib")
+    groups = _two_methods_two_tasks(tmp_path)  # labels "env.name=T1, algo.name=coxq", ...
+    with caplog.at_level(logging.WARNING, logger="coxq_torchrl.analysis"):
+        figs = make_figures(groups, facet_key="env.name")
+    for fig in figs.values():
+        assert [ax.get_title() for ax in _visible(fig)] == ["env.name=T1", "env.name=T2"]
+        assert "line: mean over seeds" in fig.get_suptitle()
+    t1, t2 = _visible(figs["eval_return.png"])
+    # eval returns at 1500: coxq 0, 10 (T1) and 100, 300 (T2); orac 5, 20 (T1); orac's T2
+    # seeds end at 1500 and 2000 with one point each, so no common step: left out of T2
+    assert _lines(t1) == {"algo.name=coxq (n=2)": ([1500.0], [5.0]),
+                          "algo.name=orac (n=2)": ([1500.0], [12.5])}
+    assert _lines(t2) == {"algo.name=coxq (n=2)": ([1500.0], [200.0])}
+    assert "group env.name=T2, algo.name=orac: the seeds' step ranges" in caplog.text
+    colour = {ax.get_title(): {ln.get_label(): ln.get_color() for ln in ax.get_lines()}
+              for ax in (t1, t2)}
+    t1_colour, t2_colour = colour["env.name=T1"], colour["env.name=T2"]
+    assert t1_colour["algo.name=coxq (n=2)"] == t2_colour["algo.name=coxq (n=2)"]
+    assert t1_colour["algo.name=coxq (n=2)"] != t1_colour["algo.name=orac (n=2)"]
+    (legend,) = figs["eval_return.png"].legends  # one legend for the figure, none per panel
+    assert [t.get_text() for t in legend.get_texts()] == ["algo.name=coxq", "algo.name=orac"]
+    assert t1.get_legend() is None
+
+    # each panel draws its own task's limit D (2 on T1, 4 on T2); the legend lists both
+    t1, t2 = _visible(figs["eval_cost.png"])
+    assert _lines(t1)["cost limit D = 2"][1] == [2.0, 2.0] and "cost limit D = 4" not in _lines(t1)
+    assert _lines(t2)["cost limit D = 4"][1] == [4.0, 4.0]
+    (legend,) = figs["eval_cost.png"].legends
+    assert {"cost limit D = 2", "cost limit D = 4"} <= {t.get_text() for t in legend.get_texts()}
+
+    # the budget line of each group, dashed in its method's colour
+    t1, _ = _visible(figs["cumulative_cost.png"])
+    budget = [ln for ln in t1.get_lines() if ln.get_label().startswith("budget")]
+    assert sorted(ln.get_color() for ln in budget) == sorted(t1_colour.values())
+    assert len(t1.get_lines()) == 4  # two methods' cumulative costs and their budgets
+    assert {ln.get_linestyle() for ln in budget} == {"--"}
+    for fig in figs.values():
+        assert [ax.get_xscale() for ax in _visible(fig)] == ["linear", "linear"]
+
+
+def test_faceted_panel_log_axis_one_axis_and_errors(tmp_path):
+    pytest.importorskip("matplotlib")
+    # T1: a method with ten times the frames puts that panel (only) on a log frame axis
+    _two_methods_two_tasks(tmp_path)
+    _task_run(tmp_path / "8", "cppo_pid", 0, "T1", 2.0, 7.0, 1.0, 3.0, 10.0, last=15000)
+    groups = _groups(tmp_path)
+    fig = make_figures(groups, facet_key="env.name")["eval_return.png"]
+    t1, t2 = _visible(fig)
+    assert (t1.get_xscale(), t2.get_xscale()) == ("log", "linear")
+    assert "log scale" in t1.get_xlabel() and "log" not in t2.get_xlabel()
+    assert len(fig.axes) == 2  # two tasks: one row of two panels
+
+    # a facet key every group shares: one axis, as without facets
+    one = make_figures(groups, facet_key="env.horizon")["eval_return.png"]
+    assert len(one.axes) == 1 and one.axes[0].get_legend() is not None
+    with pytest.raises(ValueError, match=r"facet key 'algo.variant' is not a grouping key.*"
+                                         r"group by it too"):
+        make_figures(groups, facet_key="algo.variant")
+
+
+def test_facets_grid_hides_spare_cells(tmp_path):
+    pytest.importorskip("matplotlib")
+    for i, task in enumerate(("T1", "T2", "T3", "T4")):
+        _task_run(tmp_path / str(i), "coxq", 0, task, 2.0, 1.0, 0.0, 1.0, 2.0)
+    fig = make_figures(_groups(tmp_path), facet_key="env.name")["eval_return.png"]
+    assert len(fig.axes) == 6  # 2 rows x 3 columns
+    assert [ax.get_title() for ax in _visible(fig)] == [f"env.name=T{i}" for i in range(1, 5)]
+    # groups that differ in the facet key alone: one series, named "runs"
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["runs"]
+
+
+def test_cli_facets_by_the_task_key_under_aggregate(tmp_path):
+    from coxq_torchrl.analysis.cli import _facet_key, _parse
+
+    groups = _two_methods_two_tasks(tmp_path)
+    assert _facet_key(_parse(["r", "--aggregate"]), groups) == "env.name"
+    assert _facet_key(_parse(["r", "--aggregate", "--task-key", "env.horizon"]),
+                      groups) == "env.horizon"
+    assert _facet_key(_parse(["r"]), groups) is None
+    assert _facet_key(_parse(["r", "--aggregate", "--facet-by", ""]), groups) is None
+    assert _facet_key(_parse(["r", "--facet-by", "algo.name"]), groups) == "algo.name"
+    # grouped by method alone, an aggregate keeps one axis (env.name is no grouping key)
+    by_algo = _groups(tmp_path, group_by=["algo.name"])
+    assert _facet_key(_parse(["r", "--aggregate"]), by_algo) is None
+
+
 def test_a_run_older_than_a_defaulted_key_groups_with_its_default(tmp_path):
     # optim.lr_cost_critic and replay.cost_priority did not exist when the first run was made:
     # it ran with what their defaults do, so it belongs with the run that states them.

@@ -21,8 +21,7 @@ runs end at frames more than ``LOG_X_RATIO`` apart (an on-policy baseline given 
 frames, say), the frame axis is logarithmic so that the shorter runs stay readable.
 
 The per-group figures of :mod:`~coxq_torchrl.analysis.figures` draw one line per
-(method, task) group instead, which is what one variant's figure needs and too many lines
-for an aggregate over several.
+(method, task) group instead, in one panel per task under ``--aggregate``.
 """
 
 from __future__ import annotations
@@ -37,6 +36,7 @@ from coxq_torchrl.analysis import run_measures as rm
 from coxq_torchrl.analysis.figures import (
     CUMULATIVE_COST,
     EVAL_RETURN,
+    LOG_X_RATIO,
     _colors,
     require_matplotlib,
 )
@@ -54,7 +54,6 @@ __all__ = ["AGGREGATE_FIGURE", "LOG_X_RATIO", "ZOOM", "make_aggregate_figures",
 log = logging.getLogger(__name__)
 
 AGGREGATE_FIGURE = "aggregate_curves.png"
-LOG_X_RATIO = 4.0  # longest / shortest last frame above which the frame axis is logarithmic
 ZOOM = 3.0  # the zoomed cost panel shows 0 to ZOOM × D
 
 

@@ -8,6 +8,7 @@ Usage::
     coxq-plot multirun/... --group-by algo.name,env.name --band std
     coxq-plot multirun/... --group-by ""              # every run in one group
     coxq-plot multirun/... --aggregate                # + aggregate.csv: IQM over tasks and seeds
+    coxq-plot multirun/... --group-by algo.name,env.name --facet-by env.name  # a panel per task
     coxq-plot multirun/... --group-by algo.name --claims  # + the claims table and its figures
     coxq-plot multirun/... --name "replay.cost_priority=8.0=prioritised"  # a group's label
 
@@ -48,7 +49,8 @@ log = logging.getLogger("coxq_torchrl.analysis")
 
 def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
                 band: str = "minmax", dpi: int = 120, summary: bool = True,
-                aggregate: dict | None = None, claims: dict | None = None) -> list[Path]:
+                aggregate: dict | None = None, claims: dict | None = None,
+                facet_key: str | None = None) -> list[Path]:
     """Write the figures of ``make_figures`` as PNGs, ``summary.csv`` and ``runs.csv``.
 
     Args:
@@ -67,6 +69,7 @@ def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
             ``claims_summary.md`` and ``claims_runs.csv`` (the per-seed values), with these
             options of
             :func:`~coxq_torchrl.analysis.claims.claims_table`.
+        facet_key: ``make_figures``' panels: one per value of this grouping key.
 
     Returns:
         the written files: ``eval_return.png``, ``eval_cost.png``, ``cumulative_cost.png``,
@@ -77,7 +80,7 @@ def plot_groups(groups: Sequence[Group], out_dir: str | os.PathLike[str], *,
     Raises:
         ValueError, ImportError: as ``make_figures``; ValueError as ``aggregate_table``.
     """
-    figures = make_figures(groups, band=band)
+    figures = make_figures(groups, band=band, facet_key=facet_key)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -139,6 +142,11 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
                         help="config key naming a method in aggregate.csv (default: algo.name)")
     parser.add_argument("--task-key", default="env.name",
                         help="config key naming a task in aggregate.csv (default: env.name)")
+    parser.add_argument("--facet-by", default=None, metavar="KEY",
+                        help="eval_return.png, eval_cost.png and cumulative_cost.png get one "
+                             "panel per value of this grouping key, one colour per remaining "
+                             "label and one legend (default: with --aggregate the --task-key, "
+                             "otherwise none; '' = one axis)")
     parser.add_argument("--reps", type=int, default=2000,
                         help="bootstrap resamples of aggregate.csv and of claims.csv's IQM "
                              "intervals (default: 2000; about a millisecond each per score and "
@@ -189,6 +197,16 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     return args
 
 
+def _facet_key(args: argparse.Namespace, groups: Sequence[Group]) -> str | None:
+    """``--facet-by`` as given (``''``: none); unset, the task key under ``--aggregate`` when
+    every group has it (an aggregate grouped by method alone keeps one axis)."""
+    if args.facet_by is not None:
+        return args.facet_by.strip() or None
+    if args.aggregate and all(args.task_key in g.values for g in groups):
+        return args.task_key
+    return None
+
+
 def rename_groups(groups: Sequence[Group], names: dict[str, str]) -> None:
     """Relabel groups in place, ``{old label: new name}``; a label no group has is an error."""
     labels = [g.label for g in groups]
@@ -229,7 +247,8 @@ def main(argv: list[str] | None = None) -> None:
         log.info("%d run(s) in %d group(s): %s", len(runs), len(groups),
                  "; ".join(f"{g.label} (n={len(g.runs)})" for g in groups))
         written = plot_groups(groups, args.out, band=args.band, dpi=args.dpi,
-                              aggregate=aggregate, claims=claims)
+                              aggregate=aggregate, claims=claims,
+                              facet_key=_facet_key(args, groups))
     except (ValueError, ImportError) as err:
         raise SystemExit(f"coxq-plot: error: {err}") from None
     # The command's result goes to stdout; diagnostics stay on the root logger (stderr).
