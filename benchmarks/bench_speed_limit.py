@@ -9,26 +9,13 @@ warm-up rollout; the figure is the median over the rounds of ``B * T / seconds``
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import torch
-from torchrl.envs import EnvBase
+from _rollout_rate import steps_per_second  # benchmarks/, beside this script
 
 from coxq_torchrl.envs import get_task, make_env
 
 TASKS = ("SpeedLimit1D-v0", "SpeedLimit2D-v0", "SpeedLimitChain-v0")
-
-
-def steps_per_second(env: EnvBase, batch: int, steps: int, rounds: int) -> float:
-    """Median env steps/s of ``rounds`` timed rollouts of ``steps`` steps."""
-    env.rollout(steps, break_when_any_done=False)  # warm-up: caches, allocator
-    rates = []
-    for _ in range(rounds):
-        start = time.perf_counter()
-        env.rollout(steps, break_when_any_done=False)
-        rates.append(batch * steps / (time.perf_counter() - start))
-    return statistics.median(rates)
 
 
 def main() -> None:

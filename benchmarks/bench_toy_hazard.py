@@ -9,27 +9,15 @@ median over the repeats of ``batch * T / seconds``.
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 from collections.abc import Callable
 
 import torch
+from _rollout_rate import steps_per_second  # benchmarks/, beside this script
 from torchrl.envs import EnvBase
 
 from coxq_torchrl.envs import ToyHazardEnv, make_env
 
 BATCHES = (1, 16, 256, 1024)
-
-
-def steps_per_second(env: EnvBase, batch: int, steps: int, repeats: int) -> float:
-    """Median env steps/s of ``repeats`` timed rollouts of ``steps`` steps."""
-    env.rollout(steps, break_when_any_done=False)  # warm-up: caches, allocator
-    rates = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        env.rollout(steps, break_when_any_done=False)
-        rates.append(batch * steps / (time.perf_counter() - start))
-    return statistics.median(rates)
 
 
 def main() -> None:

@@ -15,8 +15,8 @@
 # algorithms x 10 seeds = 210 runs (about 15 core-hours): 150 off-policy runs of 2.5-4 min, 30
 # CAL runs of 5-8 min, and 30 CPPO-PID runs of about 2 min (chain), 4.5 min (1D) and 12-16 min
 # (2D, where PPO's KL early stop rarely fires), each timed two at a time on two cores; step 7,
-# the Safe Velocity grid, is 2 tasks x 5 algorithms x 5 seeds = 50 runs of 12-16 min (about 12
-# core-hours); step 9, four COX-Q variants on SpeedLimit1D-v0 x 10 seeds and two on
+# the Safe Velocity grid, is 2 tasks x 5 algorithms x 5 seeds = 50 runs of about 10 min (about
+# 8.5 core-hours, timed two at a time on the 2-core AMD machine of docs/RESULTS.md §7.9); step 9, four COX-Q variants on SpeedLimit1D-v0 x 10 seeds and two on
 # SpeedLimit2D-v0 x 5, is about 3 core-hours.
 # Runs are seeded (python, numpy, torch, envs): the CSVs should not depend on JOBS or on the
 # order of the jobs (checked on toy seed 0 and Hopper, docs/RESULTS.md §5); time/* always differ.
@@ -128,7 +128,8 @@ fi
 
 # 7. Safe Velocity, SafetyHalfCheetahVelocity-v1 and SafetyHopperVelocity-v1: five algorithms x
 #    seeds 0-4 at the budget of step 1 (3000 random frames, then 10,000 with one update each:
-#    12-16 min per run on one core, the largest that fits the grid into a day on two cores).
+#    about 10 min per run on one core, the largest that fits the grid into a working day on two
+#    cores).
 if step 7; then
 for ENV in SafetyHalfCheetahVelocity-v1 SafetyHopperVelocity-v1; do
     "$PY" train_coxq.py -m "${LAUNCH[@]}" \
