@@ -593,7 +593,8 @@ def test_faceted_figures_one_panel_per_task_one_colour_per_method(tmp_path, capl
     with caplog.at_level(logging.WARNING, logger="coxq_torchrl.analysis"):
         figs = make_figures(groups, facet_key="env.name")
     for fig in figs.values():
-        assert [ax.get_title() for ax in _visible(fig)] == ["env.name=T1", "env.name=T2"]
+        assert [ax.get_title() for ax in _visible(fig)] == ["env.name=T1 (n=2 per line)",
+                                                            "env.name=T2 (n=2 per line)"]
         assert "line: mean over seeds" in fig.get_suptitle()
     t1, t2 = _visible(figs["eval_return.png"])
     # eval returns at 1500: coxq 0, 10 (T1) and 100, 300 (T2); orac 5, 20 (T1); orac's T2
@@ -602,7 +603,7 @@ def test_faceted_figures_one_panel_per_task_one_colour_per_method(tmp_path, capl
                           "algo.name=orac (n=2)": ([1500.0], [12.5])}
     assert _lines(t2) == {"algo.name=coxq (n=2)": ([1500.0], [200.0])}
     assert "group env.name=T2, algo.name=orac: the seeds' step ranges" in caplog.text
-    colour = {ax.get_title(): {ln.get_label(): ln.get_color() for ln in ax.get_lines()}
+    colour = {ax.get_title()[:11]: {ln.get_label(): ln.get_color() for ln in ax.get_lines()}
               for ax in (t1, t2)}
     t1_colour, t2_colour = colour["env.name=T1"], colour["env.name=T2"]
     assert t1_colour["algo.name=coxq (n=2)"] == t2_colour["algo.name=coxq (n=2)"]
@@ -637,6 +638,7 @@ def test_faceted_panel_log_axis_one_axis_and_errors(tmp_path):
     fig = make_figures(groups, facet_key="env.name")["eval_return.png"]
     t1, t2 = _visible(fig)
     assert (t1.get_xscale(), t2.get_xscale()) == ("log", "linear")
+    assert t1.get_title() == "env.name=T1 (n=1-2 per line)"  # cppo_pid has one seed
     assert "log scale" in t1.get_xlabel() and "log" not in t2.get_xlabel()
     assert len(fig.axes) == 2  # two tasks: one row of two panels
 
@@ -654,7 +656,8 @@ def test_facets_grid_hides_spare_cells(tmp_path):
         _task_run(tmp_path / str(i), "coxq", 0, task, 2.0, 1.0, 0.0, 1.0, 2.0)
     fig = make_figures(_groups(tmp_path), facet_key="env.name")["eval_return.png"]
     assert len(fig.axes) == 6  # 2 rows x 3 columns
-    assert [ax.get_title() for ax in _visible(fig)] == [f"env.name=T{i}" for i in range(1, 5)]
+    assert [ax.get_title() for ax in _visible(fig)] == [
+        f"env.name=T{i} (n=1 per line)" for i in range(1, 5)]
     # groups that differ in the facet key alone: one series, named "runs"
     assert [t.get_text() for t in fig.legends[0].get_texts()] == ["runs"]
 

@@ -180,7 +180,10 @@ def _faceted(facets: _Facets, title: str, ylabel: str, band: str, aggs: dict[int
     for ax, (value, indices) in zip(axes[:n], facets.panels.items(), strict=True):
         shown = [i for i in indices if i in aggs]
         log_x = _log_x([aggs[i] for i in shown])
-        ax.set_title(f"{facets.key}={value}", fontsize=9)
+        counts = sorted({aggs[i].n for i in shown})
+        n_text = (f" (n={counts[0]}" + (f"-{counts[-1]}" if len(counts) > 1 else "")
+                  + " per line)") if counts else ""
+        ax.set_title(f"{facets.key}={value}{n_text}", fontsize=9)
         ax.set_xlabel("frames" + (" (log scale)" if log_x else ""), fontsize=8)
         ax.set_ylabel(ylabel, fontsize=8)
         ax.tick_params(labelsize=7)
@@ -190,7 +193,7 @@ def _faceted(facets: _Facets, title: str, ylabel: str, band: str, aggs: dict[int
         for i in shown:
             name = facets.series[i]
             _draw(ax, aggs[i], facets.colors[name], name, log_x)
-            # n can differ between panels; the shared legend names the series only.
+            # n can differ between panels: the panel's title gives it, the legend the name.
             handles.setdefault(name, ax.lines[-1])
         if extra is not None:
             extra(ax, indices, log_x)
@@ -247,7 +250,7 @@ def make_figures(groups: Sequence[Group], band: str = "minmax", *,
         >>> figs = make_figures(group_runs(runs, ["algo.name", "env.name"]),
         ...                     facet_key="env.name")
         >>> [ax.get_title() for ax in figs["eval_return.png"].axes]
-        ['env.name=A', 'env.name=B']
+        ['env.name=A (n=1 per line)', 'env.name=B (n=1 per line)']
     """
     if band not in BANDS:
         raise ValueError(f"unknown band {band!r}; choose one of {sorted(BANDS)}")
