@@ -38,6 +38,8 @@ from coxq_torchrl.analysis.figures import (
     EVAL_RETURN,
     LOG_X_RATIO,
     _colors,
+    _log_x,
+    _shown,
     require_matplotlib,
 )
 from coxq_torchrl.analysis.grouping import Group, format_value
@@ -186,8 +188,7 @@ def make_aggregate_figures(groups: Sequence[Group], *, method_key: str = "algo.n
     colors = dict(zip(methods, _colors(len(methods)), strict=True))
     tasks = {m: len({format_value(r.get(task_key)) for r in runs
                      if format_value(r.get(method_key)) == m}) for m in methods}
-    last = [float(c.steps[-1]) for *_, curves in panels for c in curves.values()]
-    log_x = bool(last) and max(last) >= LOG_X_RATIO * min(last)
+    log_x = _log_x([float(c.steps[-1]) for *_, curves in panels for c in curves.values()])
 
     fig = Figure(figsize=(14, 9), layout="constrained")
     FigureCanvasAgg(fig)  # render with Agg; no pyplot, no display, no global state
@@ -205,7 +206,7 @@ def make_aggregate_figures(groups: Sequence[Group], *, method_key: str = "algo.n
             ax.set_xscale("log")
         for method, curve in curves.items():
             n_tasks = tasks[method]
-            keep = curve.steps > 0 if log_x else slice(None)
+            keep = _shown(curve.steps, log_x)
             ax.plot(curve.steps[keep], curve.iqm[keep], color=colors[method], lw=1.6,
                     label=f"{method} ({n_tasks} task{'s' if n_tasks > 1 else ''}, "
                           f"n={curve.n})")

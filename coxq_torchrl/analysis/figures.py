@@ -116,8 +116,19 @@ def _colors(n: int) -> list[str]:
     return [cycle[i % len(cycle)] for i in range(n)]
 
 
+def _log_x(last_frames: Sequence[float]) -> bool:
+    """Whether curves ending at these frames need a log frame axis (``LOG_X_RATIO`` apart)."""
+    return (bool(last_frames) and min(last_frames) > 0
+            and max(last_frames) >= LOG_X_RATIO * min(last_frames))
+
+
+def _shown(steps, log_x: bool):
+    """The points a frame axis can show: all, or on a log axis those after frame 0."""
+    return steps > 0 if log_x else slice(None)
+
+
 def _draw(ax, agg: Aggregate, color: str, label: str, log_x: bool = False) -> None:
-    keep = agg.steps > 0 if log_x else slice(None)  # frame 0 has no place on a log axis
+    keep = _shown(agg.steps, log_x)
     marker = "o" if agg.steps.size <= 30 else None
     ax.plot(agg.steps[keep], agg.mean[keep], color=color, marker=marker, markersize=3.5,
             lw=1.6, label=f"{label} (n={agg.n})")
@@ -158,11 +169,6 @@ class _Facets:
         return ", ".join(rest) if rest else "runs"
 
 
-def _log_x(aggs: Sequence[Aggregate]) -> bool:
-    last = [float(a.steps[-1]) for a in aggs]
-    return bool(last) and min(last) > 0 and max(last) >= LOG_X_RATIO * min(last)
-
-
 def _faceted(facets: _Facets, title: str, ylabel: str, band: str, aggs: dict[int, Aggregate],
              extra: Callable[[Any, list[int], bool], None] | None = None):
     """One panel per facet value: the groups' curves, then ``extra(ax, indices, log_x)``."""
@@ -179,7 +185,7 @@ def _faceted(facets: _Facets, title: str, ylabel: str, band: str, aggs: dict[int
     handles: dict[str, Any] = {}
     for ax, (value, indices) in zip(axes[:n], facets.panels.items(), strict=True):
         shown = [i for i in indices if i in aggs]
-        log_x = _log_x([aggs[i] for i in shown])
+        log_x = _log_x([float(aggs[i].steps[-1]) for i in shown])
         counts = sorted({aggs[i].n for i in shown})
         n_text = (f" (n={counts[0]}" + (f"-{counts[-1]}" if len(counts) > 1 else "")
                   + " per line)") if counts else ""
@@ -225,7 +231,7 @@ def make_figures(groups: Sequence[Group], band: str = "minmax", *,
 
     Args:
         groups: from :func:`~coxq_torchrl.analysis.grouping.group_runs`; each keeps its colour
-            in every figure.
+            in every figure (with facets, each series does).
         band: ``"minmax"`` or ``"std"`` (see :func:`~coxq_torchrl.analysis.stats.aggregate`).
         facet_key: a grouping key (``"env.name"``): one panel per value, each with that
             value's groups and limits, one colour per series (the label without the facet
@@ -298,7 +304,7 @@ def make_figures(groups: Sequence[Group], band: str = "minmax", *,
             for i in indices:
                 if i in budgets:
                     bud = budgets[i]
-                    keep = bud.steps > 0 if log_x else slice(None)
+                    keep = _shown(bud.steps, log_x)
                     ax.plot(bud.steps[keep], bud.mean[keep], ls="--", lw=1.2,
                             color=facets.colors[facets.series[i]],
                             label="budget D × episodes (dashed, in each line's colour)")
