@@ -430,8 +430,8 @@ def test_cli_errors_exit_with_a_message(tmp_path):
 
 
 # ---------------------------------------------------------------------------- aggregate (IQM)
-def _task_run(path, algo, seed, task, limit, ret, cost, cum, budget, last=1500):
-    env = {"name": task, "cost_limit": limit, "horizon": 50, "kwargs": {}}
+def _task_run(path, algo, seed, task, limit, ret, cost, cum, budget, last=1500, kwargs=None):
+    env = {"name": task, "cost_limit": limit, "horizon": 50, "kwargs": kwargs or {}}
     # episode costs per log interval after the 500 warm-up frames (the one at 500 is warm-up):
     # a mean of cum / 5 per interval
     episodes = [(500, 99.0), (1000, 0.1 * cum), (last, 0.3 * cum)]
@@ -660,6 +660,30 @@ def test_facets_grid_hides_spare_cells(tmp_path):
         f"env.name=T{i} (n=1 per line)" for i in range(1, 5)]
     # groups that differ in the facet key alone: one series, named "runs"
     assert [t.get_text() for t in fig.legends[0].get_texts()] == ["runs"]
+
+
+def test_facet_series_come_from_the_label_keys_not_from_splitting_the_label(tmp_path):
+    pytest.importorskip("matplotlib")
+    from coxq_torchrl.analysis.cli import rename_groups
+
+    # a facet value whose text has ", " in it (a dict as JSON)
+    for i, (algo, kw) in enumerate([("coxq", {"a": 1, "b": 2}), ("orac", {"a": 1, "b": 2}),
+                                    ("coxq", {"a": 3, "b": 4}), ("orac", {"a": 3, "b": 4})]):
+        _task_run(tmp_path / str(i), algo, 0, "T1", 2.0, 1.0, 0.0, 1.0, 2.0, kwargs=kw)
+    groups = _groups(tmp_path, group_by=["algo.name", "env.kwargs"])
+    assert groups[0].label == 'algo.name=coxq, env.kwargs={"a": 1, "b": 2}'
+    assert groups[0].label_keys == ("algo.name", "env.kwargs")
+
+    def legend(gs):
+        fig = make_figures(gs, facet_key="env.kwargs")["eval_return.png"]
+        assert len(_visible(fig)) == 2
+        return [t.get_text() for t in fig.legends[0].get_texts()]
+
+    assert legend(groups) == ["algo.name=coxq", "algo.name=orac"]  # one colour per method
+    # a name given with --name is a series of its own, kept whole
+    rename_groups(groups, {groups[0].label: "COX-Q, seeds 0-4"})
+    assert groups[0].label_keys == () and groups[2].label_keys == ("algo.name", "env.kwargs")
+    assert legend(groups) == ["COX-Q, seeds 0-4", "algo.name=orac", "algo.name=coxq"]
 
 
 def test_cli_facets_by_the_task_key_under_aggregate(tmp_path):

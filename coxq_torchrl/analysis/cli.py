@@ -214,7 +214,8 @@ def rename_groups(groups: Sequence[Group], names: dict[str, str]) -> None:
     if unknown:
         raise ValueError(f"--name: no group is labelled {unknown}; the labels are {labels}")
     for g in groups:
-        g.label = names.get(g.label, g.label)
+        if g.label in names:  # a chosen name is kept whole, never split into keys
+            g.label, g.label_keys = names[g.label], ()
     new = [g.label for g in groups]
     if len(set(new)) != len(new):
         raise ValueError(f"--name gives two groups the same name: {new}")

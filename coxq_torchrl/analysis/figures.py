@@ -139,8 +139,9 @@ def _draw(ax, agg: Aggregate, color: str, label: str, log_x: bool = False) -> No
 class _Facets:
     """The panels of a faceted figure: group indices per value of ``key``, a colour per series.
 
-    A series is what a group's label says apart from ``key=value`` (a label renamed with
-    ``--name`` is kept whole), so one algorithm keeps its colour in every task's panel.
+    A series is the group's label without its ``key=value`` part, rebuilt from the group's
+    ``label_keys`` (so a value containing ``", "`` cannot split it); a label not made of keys
+    (``--name``) is kept whole. One algorithm thus keeps its colour in every task's panel.
     """
 
     def __init__(self, groups: Sequence[Group], key: str) -> None:
@@ -156,16 +157,15 @@ class _Facets:
         for i, g in enumerate(groups):
             value = format_value(g.values[key])
             self.panels.setdefault(value, []).append(i)
-            self.series.append(self._series(g.label, f"{key}={value}"))
+            self.series.append(self._series(g, key))
         names = list(dict.fromkeys(self.series))
         self.colors = dict(zip(names, _colors(len(names)), strict=True))
 
     @staticmethod
-    def _series(label: str, part: str) -> str:
-        parts = label.split(", ")
-        if part not in parts:
-            return label
-        rest = [p for p in parts if p != part]
+    def _series(group: Group, key: str) -> str:
+        if key not in group.label_keys:
+            return group.label
+        rest = [f"{k}={format_value(group.values[k])}" for k in group.label_keys if k != key]
         return ", ".join(rest) if rest else "runs"
 
 

@@ -35,6 +35,8 @@ class Group:
         values: the grouping keys and the value the group's runs share for each.
         runs: the runs, by integer seed (ascending; runs in several folders may be found out
             of seed order), then any others in discovery order.
+        label_keys: the keys ``label`` names, in its order (``key=value`` each); empty when
+            the label is not made of keys (``"all runs"``, or a name given with ``--name``).
 
     Examples:
         >>> from pathlib import Path
@@ -47,6 +49,7 @@ class Group:
     label: str
     values: dict[str, Any]
     runs: list[Run]
+    label_keys: tuple[str, ...] = ()
 
     @property
     def seeds(self) -> list[Any]:
@@ -165,5 +168,6 @@ def group_runs(runs: Sequence[Run], group_by: Sequence[str] | None = None) -> li
         if len(set(map(_canonical, seeds))) < len(seeds):
             log.warning("group %s: several runs share a seed (%s); each counts as one seed",
                         label, seeds)
-        groups.append(Group(label=label, values=values, runs=sorted(members, key=_seed_key)))
+        groups.append(Group(label=label, values=values, runs=sorted(members, key=_seed_key),
+                            label_keys=tuple(label_keys)))
     return groups
