@@ -719,6 +719,48 @@ def test_a_run_older_than_a_defaulted_key_groups_with_its_default(tmp_path):
     assert "optim" not in load_run(make_run(tmp_path / "bare", SEED0)).config
 
 
+def test_where_keeps_matching_runs_alternatives_per_key(tmp_path, capsys):
+    from coxq_torchrl.analysis import select_runs
+
+    for i, (algo, seed, hidden) in enumerate([("coxq", 0, [32, 32]), ("coxq", 1, [32, 32]),
+                                              ("orac", 0, [32, 32]), ("sac_lag", 0, [64, 64])]):
+        make_run(tmp_path / "runs" / str(i), SEED0, seed=seed, algo=algo)
+        cfg_path = tmp_path / "runs" / str(i) / ".hydra" / "config.yaml"
+        cfg = OmegaConf.load(cfg_path)
+        cfg.algo.hidden = hidden
+        OmegaConf.save(cfg, cfg_path)
+    runs = [load_run(p) for p in find_runs([tmp_path / "runs"])]
+
+    def kept(*where):
+        return [r.path.name for r in select_runs(runs, list(where))]
+
+    assert kept("algo.name=coxq") == ["0", "1"]
+    assert kept("algo.name=coxq", "algo.name=sac_lag") == ["0", "1", "3"]  # one key: any
+    assert kept("algo.name=coxq", "algo.name=orac", "seed=0") == ["0", "2"]  # two keys: all
+    assert kept("algo.hidden=[64, 64]") == ["3"]  # non-strings as labels show them (JSON)
+    assert kept("algo.name=a=b", "algo.name=orac") == ["2"]  # the value may hold "="
+    with pytest.raises(ValueError, match=r"--where: key 'algo.nme' is in no run's config"):
+        kept("algo.nme=coxq")
+    with pytest.raises(ValueError, match=r"matches none of the 4 run\(s\); their values: "
+                                         r"\{'algo.name': \['coxq', 'orac', 'sac_lag'\]\}"):
+        kept("algo.name=tqc_lag")
+    with pytest.raises(ValueError, match="--where takes KEY=VALUE"):
+        kept("coxq")
+
+    # the CLI: only the kept runs are grouped; a malformed condition fails before reading runs
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "out"
+    analysis.main([str(tmp_path / "runs"), "--out", str(out), "--dpi", "40",
+                   "--group-by", "algo.name", "--where", "algo.name=coxq",
+                   "--where", "algo.name=orac"])
+    rows = list(csv.DictReader((out / "summary.csv").read_text().splitlines()))
+    assert [(r["group"], r["n_seeds"]) for r in rows] == [("algo.name=coxq", "2"),
+                                                          ("algo.name=orac", "1")]
+    with pytest.raises(SystemExit):
+        analysis.main([str(tmp_path / "nope"), "--where", "=coxq"])
+    assert "--where takes KEY=VALUE" in capsys.readouterr().err
+
+
 def test_cli_names_groups(tmp_path, capsys):
     pytest.importorskip("matplotlib")
     make_run(tmp_path / "runs" / "a", SEED0, seed=0, algo="coxq")

@@ -31,7 +31,7 @@ from coxq_torchrl.analysis.claims_markdown import (
 )
 from coxq_torchrl.analysis.cli import main, plot_groups
 from coxq_torchrl.analysis.figures import make_figures
-from coxq_torchrl.analysis.grouping import Group, group_runs
+from coxq_torchrl.analysis.grouping import Group, group_runs, select_runs
 from coxq_torchrl.analysis.runs import Run, find_runs, load_run, read_metrics
 from coxq_torchrl.analysis.stats import (
     Aggregate,
@@ -77,6 +77,7 @@ __all__ = [
     "plot_groups",
     "pooled_curve",
     "read_metrics",
+    "select_runs",
     "summarize",
     "t_quantile_975",
     "write_aggregate",

@@ -11,6 +11,7 @@ Usage::
     coxq-plot multirun/... --group-by algo.name,env.name --facet-by env.name  # a panel per task
     coxq-plot multirun/... --group-by algo.name --claims  # + the claims table and its figures
     coxq-plot multirun/... --name "replay.cost_priority=8.0=prioritised"  # a group's label
+    coxq-plot multirun/... --where algo.name=coxq --where algo.name=orac  # only these runs
 
 Written to ``--out`` (default ``./plots``): ``eval_return.png``, ``eval_cost.png``,
 ``cumulative_cost.png`` (:mod:`~coxq_torchrl.analysis.figures`), ``summary.csv``, ``runs.csv``
@@ -37,7 +38,7 @@ from coxq_torchrl.analysis.claims import write_claims, write_claims_per_run
 from coxq_torchrl.analysis.claims_figures import make_claims_figures
 from coxq_torchrl.analysis.claims_markdown import write_claims_markdown, write_claims_summary
 from coxq_torchrl.analysis.figures import make_figures, require_matplotlib
-from coxq_torchrl.analysis.grouping import Group, group_runs
+from coxq_torchrl.analysis.grouping import Group, group_runs, select_runs
 from coxq_torchrl.analysis.runs import find_runs, load_run
 from coxq_torchrl.analysis.stats import BANDS
 from coxq_torchrl.analysis.tables import write_aggregate, write_runs, write_summary
@@ -130,6 +131,10 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
         help="dotted config keys defining a group (repeat or comma-separate; '' = one group). "
              "Default: every key except seed, checkpoint.*, logger.*, progress_bar, threads, "
              "device")
+    parser.add_argument(
+        "--where", action="append", default=[], metavar="KEY=VALUE",
+        help="keep only the runs whose config has this value (as labels show it: true, 8.0, "
+             "coxq); repeat a key for alternatives, give several keys for all of them")
     parser.add_argument("--band", choices=sorted(BANDS), default="minmax",
                         help="shaded band: min-max over seeds (default) or mean ± std")
     parser.add_argument("--dpi", type=int, default=120, help="PNG resolution (default: 120)")
@@ -194,6 +199,11 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
                          f"got {item!r}")
         names[label] = name.strip()
     args.name = names
+    for item in args.where:  # checked again by select_runs; here before any run is read
+        key, sep, _ = item.partition("=")
+        if not sep or not key.strip():
+            parser.error(f"--where takes KEY=VALUE (a dotted config key, then a value), "
+                         f"got {item!r}")
     return args
 
 
@@ -243,6 +253,8 @@ def main(argv: list[str] | None = None) -> None:
                 log.warning("skipping %s", err)
         if not runs:
             raise ValueError(f"none of the {len(run_dirs)} run dir(s) could be loaded")
+        if args.where:
+            runs = select_runs(runs, args.where)
         groups = group_runs(runs, args.group_by)
         rename_groups(groups, args.name)
         log.info("%d run(s) in %d group(s): %s", len(runs), len(groups),

@@ -17,7 +17,14 @@ from typing import Any
 
 from coxq_torchrl.analysis.runs import UNSET, Run, lookup
 
-__all__ = ["EXCLUDED_KEYS", "EXCLUDED_PREFIXES", "Group", "format_value", "group_runs"]
+__all__ = [
+    "EXCLUDED_KEYS",
+    "EXCLUDED_PREFIXES",
+    "Group",
+    "format_value",
+    "group_runs",
+    "select_runs",
+]
 
 log = logging.getLogger(__name__)
 
@@ -90,6 +97,44 @@ def format_value(value: Any) -> str:
     if isinstance(value, str):
         return value
     return json.dumps(value, default=str)
+
+
+def select_runs(runs: Sequence[Run], where: Sequence[str]) -> list[Run]:
+    """The runs whose config matches every ``KEY=VALUE`` condition of ``where``.
+
+    Conditions on one key are alternatives, conditions on different keys must all hold:
+    ``["algo.name=coxq", "algo.name=orac", "seed=0"]`` keeps seed 0 of COX-Q and of ORAC.
+    A value is compared with the config value as labels show it (:func:`format_value`: strings
+    bare, the rest as JSON, e.g. ``true``, ``8.0``, ``[256, 256]``); a run without the key
+    has the value ``<unset>``.
+
+    Raises:
+        ValueError: a condition without ``=``, a key in no run's config, or no run left (the
+            message lists the values the runs have).
+
+    Examples:
+        >>> from pathlib import Path
+        >>> runs = [Run(Path(a), {"algo": {"name": a}, "seed": 0}) for a in ("coxq", "orac", "sac")]
+        >>> [r.path.name for r in select_runs(runs, ["algo.name=coxq", "algo.name=sac"])]
+        ['coxq', 'sac']
+    """
+    wanted: dict[str, set[str]] = {}
+    for condition in where:
+        key, sep, value = condition.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--where takes KEY=VALUE (a dotted config key, then a value), "
+                             f"got {condition!r}")
+        wanted.setdefault(key.strip(), set()).add(value)
+    for key in wanted:
+        if all(lookup(run.config, key) is UNSET for run in runs):
+            raise ValueError(f"--where: key {key!r} is in no run's config")
+    kept = [run for run in runs
+            if all(format_value(lookup(run.config, k)) in v for k, v in wanted.items())]
+    if not kept:
+        found = {k: sorted({format_value(lookup(r.config, k)) for r in runs}) for k in wanted}
+        raise ValueError(f"--where {sorted(where)} matches none of the {len(runs)} run(s); "
+                         f"their values: {found}")
+    return kept
 
 
 def _minimal_label_keys(keys: list[str], signatures: list[dict[str, str]]) -> list[str]:
