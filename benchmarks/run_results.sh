@@ -15,8 +15,9 @@
 # algorithms x 10 seeds = 210 runs (about 15 core-hours): 150 off-policy runs of 2.5-4 min, 30
 # CAL runs of 5-8 min, and 30 CPPO-PID runs of about 2 min (chain), 4.5 min (1D) and 12-16 min
 # (2D, where PPO's KL early stop rarely fires), each timed two at a time on two cores; step 7,
-# the Safe Velocity grid, is 2 tasks x 5 algorithms x 5 seeds = 50 runs of about 10 min (about
-# 8.5 core-hours, timed two at a time on the 2-core AMD machine of docs/RESULTS.md §8); step 9,
+# the Safe Velocity grid, is 2 tasks x 5 algorithms x 5 seeds = 50 runs of about 10 min, and 5
+# runs of COX-Q with δ fixed (about 9.5 core-hours, timed two at a time on the 2-core AMD machine
+# of docs/RESULTS.md §8); step 9,
 # four COX-Q variants on SpeedLimit1D-v0 x 10 seeds and two on SpeedLimit2D-v0 x 5, is about 3
 # core-hours.
 # Runs are seeded (python, numpy, torch, envs): the CSVs should not depend on JOBS or on the
@@ -138,6 +139,13 @@ for ENV in SafetyHalfCheetahVelocity-v1 SafetyHopperVelocity-v1; do
         collector.warmup_frames=3000 eval.every_frames=2500 eval.episodes=5 \
         logger.log_every_frames=1000 "${COMMON[@]}" hydra.sweep.dir="$OUT/velocity/$ENV"
 done
+#    COX-Q with δ held fixed at e on HalfCheetah, where no cost is paid and the default's δ
+#    grows to its cap (docs/RESULTS.md §8.1): 5 runs.
+"$PY" train_coxq.py -m "${LAUNCH[@]}" \
+    env=SafetyHalfCheetahVelocity-v1 seed=0,1,2,3,4 algo=coxq algo.exploration.budget.enabled=false \
+    frames=13000 collector.warmup_frames=3000 eval.every_frames=2500 eval.episodes=5 \
+    logger.log_every_frames=1000 "${COMMON[@]}" \
+    hydra.sweep.dir="$OUT/velocity/SafetyHalfCheetahVelocity-v1_fixed_delta"
 fi
 
 # 8. Figures, tables and the claims table of steps 6 and 7: per task (every algorithm of the
@@ -160,6 +168,15 @@ for ENV in SafetyHalfCheetahVelocity-v1 SafetyHopperVelocity-v1; do
     "$PY" -m coxq_torchrl.analysis "$OUT/velocity/$ENV" --group-by algo.name --claims \
         --out "docs/results/velocity/$ENV"
 done
+FD="$OUT/velocity/SafetyHalfCheetahVelocity-v1_fixed_delta"
+if [ -d "$FD" ]; then
+    K=algo.exploration.budget.enabled
+    "$PY" -m coxq_torchrl.analysis "$OUT/velocity/SafetyHalfCheetahVelocity-v1" "$FD" \
+        --where algo.name=coxq --where algo.name=orac --group-by "algo.name,$K" --claims \
+        --name "algo.name=coxq, $K=true=coxq" --name "algo.name=coxq, $K=false=coxq_fixed_delta" \
+        --name "algo.name=orac, $K=false=orac" \
+        --out docs/results/velocity/SafetyHalfCheetahVelocity-v1/fixed_delta
+fi
 fi
 # 9. Remedies for COX-Q's early overshoot (docs/RESULTS.md §7.4), on SpeedLimit1D-v0, seeds 0-9,
 #    each against the faithful default with the same seeds: δ fixed at e (no macro-adaptation),
