@@ -21,6 +21,7 @@ from coxq_torchrl.analysis import (
     main,
 )
 from coxq_torchrl.analysis import run_measures as rm
+from coxq_torchrl.analysis.cli import rename_groups
 from coxq_torchrl.analysis.runs import Run
 
 T975_1 = 12.706204736174707  # t_{0.975, 1}
@@ -252,6 +253,14 @@ def test_claims_table_reference_and_option_errors(sweep, caplog):
     both = group_runs([load_run(p) for p in find_runs(sweep)], ["env.name", "algo.name"])
     with pytest.raises(ValueError, match=r"reference 'ToyHazard-v0' matches several groups"):
         claims_table(both, reference="ToyHazard-v0")
+    # a full label (here a --name) is exact, even where another group shares it as a value
+    per_seed = group_runs([load_run(p) for p in find_runs(sweep)], ["algo.name", "seed"])
+    with pytest.raises(ValueError, match=r"reference 'coxq' matches several groups"):
+        claims_table(per_seed, reference="coxq")
+    rename_groups(per_seed, {per_seed[0].label: "coxq"})
+    table = claims_table(per_seed, reference="coxq")
+    paired = {r["group"] for r in table if r["quantity"].endswith("_minus_coxq")}
+    assert paired == {"algo.name=tqc_lag, seed=0"}  # seed 1 of coxq shares no seed with it
 
 
 def test_markdown_sections_and_lines(sweep):

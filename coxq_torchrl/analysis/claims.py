@@ -205,8 +205,9 @@ def _seed_list(runs: Sequence[Run]) -> str:
 
 
 def _find_reference(groups: Sequence[Group], reference: str) -> Group | None:
-    matches = [g for g in groups
-               if g.label == reference or reference in map(format_value, g.values.values())]
+    # A group's full label (a --name too) is exact; a grouping value may be shared.
+    matches = [g for g in groups if g.label == reference] or [
+        g for g in groups if reference in map(format_value, g.values.values())]
     if len(matches) > 1:
         raise ValueError(f"reference {reference!r} matches several groups: "
                          f"{[g.label for g in matches]}; give a full group label")
