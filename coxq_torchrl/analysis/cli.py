@@ -38,7 +38,7 @@ from coxq_torchrl.analysis.claims import write_claims, write_claims_per_run
 from coxq_torchrl.analysis.claims_figures import make_claims_figures
 from coxq_torchrl.analysis.claims_markdown import write_claims_markdown, write_claims_summary
 from coxq_torchrl.analysis.figures import make_figures, require_matplotlib
-from coxq_torchrl.analysis.grouping import Group, group_runs, select_runs
+from coxq_torchrl.analysis.grouping import Group, group_runs, select_runs, split_condition
 from coxq_torchrl.analysis.runs import find_runs, load_run
 from coxq_torchrl.analysis.stats import BANDS
 from coxq_torchrl.analysis.tables import write_aggregate, write_runs, write_summary
@@ -199,11 +199,11 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
                          f"got {item!r}")
         names[label] = name.strip()
     args.name = names
-    for item in args.where:  # checked again by select_runs; here before any run is read
-        key, sep, _ = item.partition("=")
-        if not sep or not key.strip():
-            parser.error(f"--where takes KEY=VALUE (a dotted config key, then a value), "
-                         f"got {item!r}")
+    for item in args.where:  # here before any run is read (select_runs splits them again)
+        try:
+            split_condition(item)
+        except ValueError as err:
+            parser.error(str(err))
     return args
 
 

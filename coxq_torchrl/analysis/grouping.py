@@ -99,6 +99,15 @@ def format_value(value: Any) -> str:
     return json.dumps(value, default=str)
 
 
+def split_condition(condition: str) -> tuple[str, str]:
+    """``"KEY=VALUE"`` as ``(key, value)``, split at the first ``=`` (the value may hold more)."""
+    key, sep, value = condition.partition("=")
+    if not sep or not key.strip():
+        raise ValueError(f"--where takes KEY=VALUE (a dotted config key, then a value), "
+                         f"got {condition!r}")
+    return key.strip(), value
+
+
 def select_runs(runs: Sequence[Run], where: Sequence[str]) -> list[Run]:
     """The runs whose config matches every ``KEY=VALUE`` condition of ``where``.
 
@@ -120,11 +129,8 @@ def select_runs(runs: Sequence[Run], where: Sequence[str]) -> list[Run]:
     """
     wanted: dict[str, set[str]] = {}
     for condition in where:
-        key, sep, value = condition.partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"--where takes KEY=VALUE (a dotted config key, then a value), "
-                             f"got {condition!r}")
-        wanted.setdefault(key.strip(), set()).add(value)
+        key, value = split_condition(condition)
+        wanted.setdefault(key, set()).add(value)
     for key in wanted:
         if all(lookup(run.config, key) is UNSET for run in runs):
             raise ValueError(f"--where: key {key!r} is in no run's config")
