@@ -17,9 +17,8 @@
 # (2D, where PPO's KL early stop rarely fires), each timed two at a time on two cores; step 7,
 # the Safe Velocity grid, is 2 tasks x 5 algorithms x 5 seeds = 50 runs of about 10 min, and 5
 # runs of COX-Q with δ fixed (about 9.5 core-hours, timed two at a time on the 2-core AMD machine
-# of docs/RESULTS.md §8); step 9,
-# four COX-Q variants on SpeedLimit1D-v0 x 10 seeds and two on SpeedLimit2D-v0 x 5, is about 3
-# core-hours.
+# of docs/RESULTS.md §8); step 9, four COX-Q variants on SpeedLimit1D-v0 x 10 seeds and two on
+# SpeedLimit2D-v0 x 5, is about 3 core-hours.
 # Runs are seeded (python, numpy, torch, envs): the CSVs should not depend on JOBS or on the
 # order of the jobs (checked on toy seed 0 and Hopper, docs/RESULTS.md §5); time/* always differ.
 # They do depend on the CPU's kernels (AVX-512 and AVX2 builds round some products differently):

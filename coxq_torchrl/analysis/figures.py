@@ -26,7 +26,7 @@ import math
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
-from coxq_torchrl.analysis.grouping import Group, format_value
+from coxq_torchrl.analysis.grouping import Group, format_value, key_label
 from coxq_torchrl.analysis.runs import BUDGET, Run, Series
 from coxq_torchrl.analysis.stats import BANDS, Aggregate, aggregate
 
@@ -165,8 +165,7 @@ class _Facets:
     def _series(group: Group, key: str) -> str:
         if key not in group.label_keys:
             return group.label
-        rest = [f"{k}={format_value(group.values[k])}" for k in group.label_keys if k != key]
-        return ", ".join(rest) if rest else "runs"
+        return key_label(group.values, [k for k in group.label_keys if k != key]) or "runs"
 
 
 def _faceted(facets: _Facets, title: str, ylabel: str, band: str, aggs: dict[int, Aggregate],

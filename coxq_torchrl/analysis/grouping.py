@@ -99,6 +99,12 @@ def format_value(value: Any) -> str:
     return json.dumps(value, default=str)
 
 
+def key_label(values: dict[str, Any], keys: Sequence[str]) -> str:
+    """``"k1=v1, k2=v2"`` for ``keys`` (values as :func:`format_value` shows them); ``""``
+    for no keys. Group labels are made of it, and a faceted figure's series too."""
+    return ", ".join(f"{k}={format_value(values[k])}" for k in keys)
+
+
 def split_condition(condition: str) -> tuple[str, str]:
     """``"KEY=VALUE"`` as ``(key, value)``, split at the first ``=`` (the value may hold more)."""
     key, sep, value = condition.partition("=")
@@ -214,7 +220,7 @@ def group_runs(runs: Sequence[Run], group_by: Sequence[str] | None = None) -> li
     for members in buckets.values():
         first = members[0].config
         values = {k: lookup(first, k) for k in key_list}
-        label = ", ".join(f"{k}={format_value(values[k])}" for k in label_keys) or "all runs"
+        label = key_label(values, label_keys) or "all runs"
         seeds = [r.seed for r in members]
         if len(set(map(_canonical, seeds))) < len(seeds):
             log.warning("group %s: several runs share a seed (%s); each counts as one seed",
