@@ -25,7 +25,12 @@ median over rounds of the mean time per update, and ratios.
 
     python benchmarks/bench_loss_update.py [--device cpu|cuda] [--modes eager,compiled,...]
         [--repeats 5] [--iters 10] [--size velocity|navigation|speed_limit] [--threads 1]
-        [--dry-run]
+        [--malloc retain|default] [--dry-run]
+
+``--malloc retain`` (the default) first fixes glibc's malloc thresholds
+(:func:`coxq_torchrl.utils.retain_freed_memory`). Without it the same eager update measured
+65.5 ms alone in a process and 53.5 ms after TorchRL's TQC mode had run in that process (the
+difference: page faults on fresh 1.3 MB activations); the trainer's update has none.
 """
 
 from __future__ import annotations
@@ -50,6 +55,22 @@ from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor  #
 from coxq_torchrl.objectives import TQCCostLoss  # noqa: E402
 from coxq_torchrl.trainers.builders import ForeachSoftUpdate, make_optimizers  # noqa: E402
 from coxq_torchrl.trainers.update_step import bf16_support, make_grad_step  # noqa: E402
+from coxq_torchrl.utils import retain_freed_memory  # noqa: E402
+
+MALLOC_CHOICES = ("retain", "default")
+MALLOC_HELP = (
+    "retain (default): fix glibc's trim and mmap thresholds before timing "
+    "(coxq_torchrl.utils.retain_freed_memory), so that fresh tensors do not page-fault and a "
+    "mode's time does not depend on what the process allocated before it; default: leave "
+    "glibc's adaptive thresholds, as a plain Python process has them"
+)
+
+
+def set_malloc(choice: str) -> str:
+    """Apply ``--malloc``; the words for the header line."""
+    if choice == "retain":
+        return "thresholds fixed" if retain_freed_memory() else "unchanged (no glibc)"
+    return "glibc default"
 
 MODES = (
     "eager", "compiled", "cudagraphs", "bf16", "torchrl_tqc", "torchrl_tqc_compiled", "authors",
@@ -274,6 +295,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--dry-run", action="store_true",
                         help="tiny networks, 1 round of 2 updates: checks that every mode builds")
+    parser.add_argument("--malloc", choices=MALLOC_CHOICES, default="retain", help=MALLOC_HELP)
     args = parser.parse_args(argv)
     modes = [m for m in args.modes.split(",") if m]
     bad = [m for m in modes if m not in MODES]
@@ -288,12 +310,13 @@ def main(argv: list[str] | None = None) -> None:
         size = replace(TINY)
         repeats, iters, warmup = 1, 2, 4
     torch.set_num_threads(args.threads)
+    malloc = set_malloc(args.malloc)
     name = "tiny (dry run)" if args.dry_run else args.size
     print(f"size {name}: batch {size.batch}, obs {size.obs}, act {size.act}, {size.n}+{size.n} "
           f"critics x {size.m} quantiles (drop {size.drop_r}/{size.drop_c} per net), MLP "
           f"{size.hidden}x{size.hidden}, policy delay {size.policy_delay}; device {device}, "
           f"torch threads {torch.get_num_threads()}; median of {repeats} interleaved rounds "
-          f"of {iters} updates after {warmup} warm-up")
+          f"of {iters} updates after {warmup} warm-up; malloc {malloc}")
     times, skipped = run(modes, size, device, repeats, iters, warmup)
     floor = times["floor"]
     print(f"  {'mode':24s} {'ms/update':>10s} {'updates/s':>10s} {'/ floor':>8s}")

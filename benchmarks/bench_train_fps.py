@@ -11,7 +11,8 @@ change in the machine's load hits them alike) and the medians and their ratios t
 follow.
 
     python benchmarks/bench_train_fps.py [--env SafetyHopperVelocity-v1] [--frames 300]
-        [--modes eager,compiled,bf16,compile_policy] [--threads 1] [--repeats 1] [overrides ...]
+        [--modes eager,compiled,bf16,compile_policy] [--threads 1] [--repeats 1]
+        [--malloc retain|default] [overrides ...]
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_loss_update import Size, floor_update  # noqa: E402
+from bench_loss_update import MALLOC_CHOICES, MALLOC_HELP, Size, floor_update, set_malloc  # noqa: E402,E501
 
 from coxq_torchrl.trainers import Trainer  # noqa: E402
 
@@ -152,16 +153,18 @@ def main() -> None:
                         help="rounds of all modes, interleaved; medians are printed")
     parser.add_argument("--torchrl-tqc", action="store_true",
                         help="also time TorchRL's plain TQC loop on the same env (reference)")
+    parser.add_argument("--malloc", choices=MALLOC_CHOICES, default="retain", help=MALLOC_HELP)
     parser.add_argument("overrides", nargs="*", help="extra hydra overrides")
     args = parser.parse_args()
     modes = [m for m in args.modes.split(",") if m]
     bad = [m for m in modes if m not in MODE_OVERRIDES]
     if bad:
         parser.error(f"--modes: unknown {bad}; choose from {','.join(MODE_OVERRIDES)}")
-    print(f"{args.env}: {args.warmup} warm-up frames, then {args.frames} training frames "
-          f"(UTD, batch and algo from the config); overrides {args.overrides}")
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
+    malloc = set_malloc(args.malloc)
+    print(f"{args.env}: {args.warmup} warm-up frames, then {args.frames} training frames "
+          f"(UTD, batch and algo from the config); overrides {args.overrides}; malloc {malloc}")
     for threads in args.threads:
         runs: dict[str, list[float]] = {mode: [] for mode in modes}
         for _ in range(args.repeats):
