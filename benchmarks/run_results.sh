@@ -4,7 +4,7 @@
 #   PYTHON=...  the interpreter (default .venv/bin/python)
 #   JOBS=N      jobs at a time (default 1; each uses threads=1, i.e. one core)
 #   SKIP_COMPUTE=1  skip step 4 (the throughput benchmark; run it on an otherwise idle machine)
-#   STEPS="6 8"  run only these steps (default: all of 1-9; step 0 always runs)
+#   STEPS="6 8"  run only these steps (default: all of 1-10; step 0 always runs)
 #   LAUNCHER="..."  hydra launcher overrides instead of joblib's (JOBS is then unused), e.g.
 #                   each sweep as a Slurm job array (docs/SWEEPS.md):
 #                   LAUNCHER="hydra/launcher=submitit_slurm hydra.launcher.partition=<partition>
@@ -18,7 +18,8 @@
 # the Safe Velocity grid, is 2 tasks x 5 algorithms x 5 seeds = 50 runs of about 10 min, and 5
 # runs of COX-Q with δ fixed (about 9.5 core-hours, timed two at a time on the 2-core AMD machine
 # of docs/RESULTS.md §8); step 9, four COX-Q variants on SpeedLimit1D-v0 x 10 seeds and two on
-# SpeedLimit2D-v0 x 5, is about 3 core-hours.
+# SpeedLimit2D-v0 x 5, is about 3 core-hours; step 10, three 100,000-frame Hopper runs (COX-Q,
+# ORAC, SAC-Lag, seed 0), about 1.7, 1.7 and 0.8 core-hours.
 # Runs are seeded (python, numpy, torch, envs): the CSVs should not depend on JOBS or on the
 # order of the jobs (checked on toy seed 0 and Hopper, docs/RESULTS.md §5); time/* always differ.
 # They do depend on the CPU's kernels (AVX-512 and AVX2 builds round some products differently):
@@ -29,7 +30,7 @@ OUT="${1:-results}"
 PY="${PYTHON:-.venv/bin/python}"
 JOBS="${JOBS:-1}"
 mkdir -p "$OUT"
-STEPS="${STEPS:-1 2 3 4 5 6 7 8 9}"
+STEPS="${STEPS:-1 2 3 4 5 6 7 8 9 10}"
 step() { [[ " $STEPS " == *" $1 "* ]]; }
 
 # 0. Version info of this checkout and interpreter.
@@ -207,4 +208,20 @@ done
 "$PY" -m coxq_torchrl.analysis "$OUT/remedies/SpeedLimit2D-v0"/* --claims --reference default \
     --name "replay.cost_priority=1.0=default" --name "replay.cost_priority=8.0=cost_priority" \
     --out docs/results/speed_limit/remedies_2d
+fi
+
+# 10. SafetyHopperVelocity-v1 at 100,000 frames, the default config (10,000 random frames, then
+#     one update per frame), COX-Q, ORAC and SAC-Lag on seed 0 (docs/RESULTS.md §8.2): where
+#     the 13k budget of step 7 stops, the speed limit starts to bind. A checkpoint every 5000
+#     frames, so a run cut off resumes (checkpoint.resume=<its job dir>) with the same numbers.
+if step 10; then
+for A in coxq orac sac_lag; do
+    "$PY" train_coxq.py -m "${LAUNCH[@]}" \
+        env=SafetyHopperVelocity-v1 seed=0 algo="$A" frames=100000 eval.every_frames=5000 \
+        eval.episodes=5 logger.log_every_frames=1000 progress_bar=false threads=1 \
+        checkpoint.every_frames=5000 hydra.sweep.dir="$OUT/velocity/SafetyHopperVelocity-v1_100k/$A"
+done
+"$PY" -m coxq_torchrl.analysis "$OUT/velocity/SafetyHopperVelocity-v1_100k"/* \
+    --group-by algo.name --claims --reference coxq \
+    --out docs/results/velocity/SafetyHopperVelocity-v1/long_100k
 fi
