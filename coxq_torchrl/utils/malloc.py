@@ -11,9 +11,10 @@ EPYC, one thread: 4,442 faults and 69 ms per update, against 8 faults and 53 ms 
 thresholds below).
 
 Whether a process falls into it depends on its allocation history, not on the update: the
-trainer's update measured 0-4 faults per update, while the same update in a benchmark process alone measured
-thousands, and fewer when another benchmark had run in that process first. Fixing both
-thresholds (which also turns glibc's adaptation off) makes the cost the same in every process.
+trainer's update measured 0-4 faults per update, while the same update in a benchmark process
+alone measured thousands, and fewer when another benchmark had run in that process first.
+Fixing both thresholds (which also turns glibc's adaptation off) makes the cost the same in
+every process.
 The price is resident memory: freed blocks of up to ``mmap_threshold`` bytes stay in the heap
 for reuse, and up to ``trim_threshold`` bytes of free heap are kept rather than returned.
 """
