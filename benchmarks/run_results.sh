@@ -15,11 +15,12 @@
 # algorithms x 10 seeds = 210 runs (about 15 core-hours): 150 off-policy runs of 2.5-4 min, 30
 # CAL runs of 5-8 min, and 30 CPPO-PID runs of about 2 min (chain), 4.5 min (1D) and 12-16 min
 # (2D, where PPO's KL early stop rarely fires), each timed two at a time on two cores; step 7,
-# the Safe Velocity grid, is 2 tasks x 5 algorithms x 5 seeds = 50 runs of about 10 min, and 5
-# runs of COX-Q with δ fixed (about 9.5 core-hours, timed two at a time on the 2-core AMD machine
-# of docs/RESULTS.md §8); step 9, four COX-Q variants on SpeedLimit1D-v0 x 10 seeds and two on
-# SpeedLimit2D-v0 x 5, is about 3 core-hours; step 10, three 100,000-frame Hopper runs (COX-Q,
-# ORAC, SAC-Lag, seed 0), about 1.7, 1.7 and 0.8 core-hours.
+# the Safe Velocity grid, is 2 tasks x 5 algorithms x 5 seeds = 50 runs of about 10 min, 5 runs
+# of COX-Q with δ fixed and 5 with its cap on the mean cost bound (about 10.5 core-hours, timed
+# two at a time on the 2-core AMD machine of docs/RESULTS.md §8); step 9, four COX-Q variants on
+# SpeedLimit1D-v0 x 10 seeds and two on SpeedLimit2D-v0 x 5, is about 3 core-hours; step 10,
+# three 100,000-frame Hopper runs (COX-Q, ORAC, SAC-Lag, seed 0), about 1.7, 1.7 and 0.8
+# core-hours.
 # Runs are seeded (python, numpy, torch, envs): the CSVs should not depend on JOBS or on the
 # order of the jobs (checked on toy seed 0 and Hopper, docs/RESULTS.md §5); time/* always differ.
 # They do depend on the CPU's kernels (AVX-512 and AVX2 builds round some products differently):
@@ -146,6 +147,13 @@ done
     frames=13000 collector.warmup_frames=3000 eval.every_frames=2500 eval.episodes=5 \
     logger.log_every_frames=1000 "${COMMON[@]}" \
     hydra.sweep.dir="$OUT/velocity/SafetyHalfCheetahVelocity-v1_fixed_delta"
+#    COX-Q with its cap on the mean cost bound instead of the CVaR (algo.exploration.cap_bound=mean)
+#    on Hopper, where the default's cap fires on 13 % of the states (docs/RESULTS.md §8.3): 5 runs.
+"$PY" train_coxq.py -m "${LAUNCH[@]}" \
+    env=SafetyHopperVelocity-v1 seed=0,1,2,3,4 algo=coxq algo.exploration.cap_bound=mean \
+    frames=13000 collector.warmup_frames=3000 eval.every_frames=2500 eval.episodes=5 \
+    logger.log_every_frames=1000 "${COMMON[@]}" \
+    hydra.sweep.dir="$OUT/velocity/SafetyHopperVelocity-v1_cap_mean"
 fi
 
 # 8. Figures, tables and the claims table of steps 6 and 7: per task (every algorithm of the
@@ -176,6 +184,15 @@ if [ -d "$FD" ]; then
         --name "algo.name=coxq, $K=true=coxq" --name "algo.name=coxq, $K=false=coxq_fixed_delta" \
         --name "algo.name=orac, $K=false=orac" \
         --out docs/results/velocity/SafetyHalfCheetahVelocity-v1/fixed_delta
+fi
+CM="$OUT/velocity/SafetyHopperVelocity-v1_cap_mean"
+if [ -d "$CM" ]; then
+    K=algo.exploration.cap_bound
+    "$PY" -m coxq_torchrl.analysis "$OUT/velocity/SafetyHopperVelocity-v1" "$CM" \
+        --where algo.name=coxq --where algo.name=orac --group-by "algo.name,$K" --claims \
+        --name "algo.name=coxq, $K=cvar=coxq" --name "algo.name=coxq, $K=mean=coxq_cap_mean" \
+        --name "algo.name=orac, $K=cvar=orac" \
+        --out docs/results/velocity/SafetyHopperVelocity-v1/cap_mean
 fi
 fi
 # 9. Remedies for COX-Q's early overshoot (docs/RESULTS.md §7.4), on SpeedLimit1D-v0, seeds 0-9,
