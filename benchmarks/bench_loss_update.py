@@ -30,7 +30,8 @@ median over rounds of the mean time per update, and ratios.
 ``--malloc retain`` (the default) first fixes glibc's malloc thresholds
 (:func:`coxq_torchrl.utils.retain_freed_memory`). Without it the same eager update measured
 65.5 ms alone in a process and 53.5 ms after TorchRL's TQC mode had run in that process (the
-difference: page faults on fresh 1.3 MB activations); the trainer's update has none.
+difference: page faults on fresh 1.3 MB activations). The trainer's update measured 0-4 faults
+per update, so the fixed setting is the trainer's case.
 """
 
 from __future__ import annotations

@@ -28,7 +28,13 @@ import torch
 from hydra import compose, initialize_config_dir
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_loss_update import MALLOC_CHOICES, MALLOC_HELP, Size, floor_update, set_malloc  # noqa: E402,E501
+from bench_loss_update import (  # noqa: E402
+    MALLOC_CHOICES,
+    MALLOC_HELP,
+    Size,
+    floor_update,
+    set_malloc,
+)
 
 from coxq_torchrl.trainers import Trainer  # noqa: E402
 

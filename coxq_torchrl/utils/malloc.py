@@ -15,6 +15,7 @@ trainer's update measured 0-4 faults per update, while the same update in a benc
 alone measured thousands, and fewer when another benchmark had run in that process first.
 Fixing both thresholds (which also turns glibc's adaptation off) makes the cost the same in
 every process.
+
 The price is resident memory: freed blocks of up to ``mmap_threshold`` bytes stay in the heap
 for reuse, and up to ``trim_threshold`` bytes of free heap are kept rather than returned.
 """
@@ -43,10 +44,9 @@ def _glibc():
         return None
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        version = libc.gnu_get_libc_version  # glibc only (musl has no such symbol)
+        libc.gnu_get_libc_version  # noqa: B018  glibc only (musl has no such symbol)
     except (OSError, AttributeError):
         return None
-    version.restype = ctypes.c_char_p
     return libc
 
 
