@@ -42,10 +42,19 @@ def test_results_page_uses_repository_paths_and_speaks_of_the_project():
     text = (REPO / "docs" / "RESULTS.md").read_text()
     for bad in ("/work/", "../", "session", "venv-probe", "this task", "was lent"):
         assert bad not in text, bad
-    # Every Markdown file the page names is one of the repository's own.
+    # Every link resolves from the page's folder.
+    for target in re.findall(r"\]\(([^)#\s]+)\)", text):
+        if not target.startswith(("http://", "https://")):
+            assert (REPO / "docs" / target).exists(), f"RESULTS.md links {target}, not in docs/"
+    # Every Markdown file the page names is one of the repository's own. One walk that skips
+    # hidden folders (the virtual environment, git's) and the run outputs of results/.
+    own = set()
+    for root, dirs, files in os.walk(REPO):
+        dirs[:] = [d for d in dirs if not d.startswith(".")
+                   and not (root == str(REPO) and d in ("results", "outputs", "multirun"))]
+        own.update(f for f in files if f.endswith(".md"))
     for name in set(re.findall(r"[\w./-]+\.md\b", text)):
-        found = list(REPO.glob(f"**/{Path(name).name}"))
-        assert any(".venv" not in p.parts for p in found), f"RESULTS.md names {name}"
+        assert Path(name).name in own, f"RESULTS.md names {name}"
 
 
 def test_no_glfw_noise_without_a_dm_control_task(tmp_path):
