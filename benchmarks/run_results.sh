@@ -228,15 +228,18 @@ done
 fi
 
 # 10. SafetyHopperVelocity-v1 at 100,000 frames, the default config (10,000 random frames, then
-#     one update per frame), COX-Q, ORAC and SAC-Lag on seed 0 (docs/RESULTS.md §8.2): where
-#     the 13k budget of step 7 stops, the speed limit starts to bind. A checkpoint every 5000
-#     frames, so a run cut off resumes (checkpoint.resume=<its job dir>) with the same numbers.
+#     one update per frame), COX-Q, ORAC, TQC-Lag and SAC-Lag on seed 0 and COX-Q on seed 1
+#     (docs/RESULTS.md §8.2): where the 13k budget of step 7 stops, the speed limit starts to
+#     bind. A checkpoint every 5000 frames, so a run cut off resumes
+#     (checkpoint.resume=<its job dir>) with the same numbers.
 if step 10; then
-for A in coxq orac sac_lag; do
+for RUN in coxq:0 orac:0 tqc_lag:0 sac_lag:0 coxq:1; do
+    A=${RUN%:*} S=${RUN#*:}
     "$PY" train_coxq.py -m "${LAUNCH[@]}" \
-        env=SafetyHopperVelocity-v1 seed=0 algo="$A" frames=100000 eval.every_frames=5000 \
+        env=SafetyHopperVelocity-v1 seed="$S" algo="$A" frames=100000 eval.every_frames=5000 \
         eval.episodes=5 logger.log_every_frames=1000 progress_bar=false threads=1 \
-        checkpoint.every_frames=5000 hydra.sweep.dir="$OUT/velocity/SafetyHopperVelocity-v1_100k/$A"
+        checkpoint.every_frames=5000 \
+        hydra.sweep.dir="$OUT/velocity/SafetyHopperVelocity-v1_100k/${A}_s$S"
 done
 "$PY" -m coxq_torchrl.analysis "$OUT/velocity/SafetyHopperVelocity-v1_100k"/* \
     --group-by algo.name --claims --reference coxq \
