@@ -19,8 +19,8 @@
 # of COX-Q with δ fixed and 5 with its cap on the mean cost bound (about 10.5 core-hours, timed
 # two at a time on the 2-core AMD machine of docs/RESULTS.md §8); step 9, four COX-Q variants on
 # SpeedLimit1D-v0 x 10 seeds and two on SpeedLimit2D-v0 x 5, is about 3 core-hours; step 10,
-# three 100,000-frame Hopper runs (COX-Q, ORAC, SAC-Lag, seed 0), about 1.7, 1.7 and 0.8
-# core-hours.
+# five 100,000-frame Hopper runs (COX-Q, ORAC, TQC-Lag, SAC-Lag on seed 0, COX-Q on seed 1),
+# about 1.7-1.9 core-hours each and 0.8 for SAC-Lag.
 # Runs are seeded (python, numpy, torch, envs): the CSVs should not depend on JOBS or on the
 # order of the jobs (checked on toy seed 0 and Hopper, docs/RESULTS.md §5); time/* always differ.
 # They do depend on the CPU's kernels (AVX-512 and AVX2 builds round some products differently):
