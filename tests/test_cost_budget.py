@@ -450,6 +450,19 @@ def test_linear_delta_clamps_at_delta_min():
     assert budget.delta == pytest.approx(0.05, rel=1e-12)
 
 
+@pytest.mark.parametrize("delta_min", [0.2, 0.0])
+def test_log_delta_floor_is_delta_min_itself(delta_min):
+    # Over budget (c̄ = 100 > d) with lr 3: Adam's first step moves log δ by exactly lr (m̂ = g,
+    # v̂ = g²), from log δ = 1 to 1 − 3 = −2, i.e. δ = e^-2 = 0.1353. The floor is on δ: a
+    # delta_min of 0.2 clamps log δ at log 0.2 (δ = 0.2); with delta_min = 0 there is none. A
+    # floor applied to log δ itself would keep log δ >= 0.2 (or >= 0), i.e. δ >= 1.22 (or 1).
+    env, budget = scripted([[1.0]], lr=3.0, delta_min=delta_min)
+    td = env.rand_action(env.reset())
+    env.step(td)
+    assert budget.delta == pytest.approx(max(delta_min, math.exp(-2.0)), rel=1e-9)  # Adam eps
+    assert budget.delta < 1.0
+
+
 @pytest.mark.parametrize(
     "kwargs, name",
     [

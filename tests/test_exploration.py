@@ -485,6 +485,82 @@ def test_optimistic_penalty_weight_over_the_lowest_slots():
     torch.testing.assert_close(shifted[1] - loc[1], var * v / torch.sqrt((v * var * v).sum()))
 
 
+# ------------------------------------------- preset options that change the shift, by hand
+# Critics that differ across the ensemble, so that the ensemble std has a gradient: critic n
+# outputs A_n · a + b_ni with A_0 = (1, 1), A_1 = (−1, 1) and b_0i > b_1i in every slot. At
+# a = tanh(0) = 0 the spread m_0 − m_1 is positive, so ∇ std_n = (A_0 − A_1) / 2 = (1, 0) for
+# the population std and (A_0 − A_1) / √2 = (√2, 0) for the sample std (N = 2), in every slot.
+SPREAD_W = [[1.0, 1.0], [-1.0, 1.0]]
+SPREAD_B = [[1.0, 2.0, 3.0, 4.0], [0.0, 0.0, 0.0, 0.0]]
+
+
+def spread_critics(signal):
+    """Centred actor; the ``signal`` ensemble spread as above, the other one all zero."""
+    actor, loss = hand_built([0.0, 0.0], [0.0, 0.0], 0.0)
+    params = loss.qvalue_network_params if signal == "reward" else loss.cost_qvalue_network_params
+    with torch.no_grad():
+        w = torch.zeros(N, M, OBS + ACT)
+        w[:, :, OBS:] = torch.tensor(SPREAD_W).unsqueeze(1)
+        params["module", "0", "weight"].copy_(w)
+        params["module", "0", "bias"].copy_(torch.tensor(SPREAD_B))
+    return actor, loss
+
+
+@pytest.mark.parametrize("critics", ["loss", "autograd"])
+@pytest.mark.parametrize("signal", ["reward", "cost"])
+@pytest.mark.parametrize(("bounds_std", "k"), [("population", 1.0), ("sample", math.sqrt(2))])
+@pytest.mark.parametrize("preset", ["velocity", "navigation"])
+def test_bounds_std_sets_the_spread_in_both_bounds(bounds_std, k, signal, critics, preset):
+    # β_r = β_c = 1. Reward side, mode optimistic with zero cost critics (w = max(0, 1 − 10 · 1)
+    # = 0): v = ∇Q_r^UB = ∇mean + ∇std = (k, 1). Cost side, mode cox with zero reward critics:
+    # v = λ_in · (−∇Q_c^LB) = λ_in (k, −1), s = ⟨∇Q_c^mean, v⟩_Σ = −λ_in σ² < 0 → η_KL. Either
+    # way the shift is the full step δ Σ v / ‖v‖_Σ = δ σ v / |v| (σ equal on both axes).
+    actor, loss = spread_critics(signal)
+    source = loss if critics == "loss" else AutogradCritics(loss)
+    options = ({"reward_ub_spread": "per_slot", "reward_ub_fraction": 0.5, "rectify": "alm",
+                "cap_bound": "mean", "cap_limit": 1.0} if preset == "navigation" else {})
+    mode = "optimistic" if signal == "reward" else "cox"
+    policy = COXExplorationModule(actor, source, mode=mode, delta=0.5, beta_r=1.0, beta_c=1.0,
+                                  bounds_std=bounds_std, **options)
+    assert (policy._vjps is not None) == (critics == "loss")
+    loc, shifted, scale = policy.shifted_loc(obs_td())
+    v = torch.tensor([k, 1.0] if signal == "reward" else [k, -1.0])
+    torch.testing.assert_close(scale[0], scale[1])
+    torch.testing.assert_close(shifted - loc, 0.5 * scale[0] * v / v.norm())
+
+
+@pytest.mark.parametrize("critics", ["loss", "autograd"])
+@pytest.mark.parametrize("cap_bound", ["cvar", "mean"])
+def test_cap_limit_replaces_d_in_the_cap_and_the_slack(cap_bound, critics):
+    # Q_r = 3 a0, Q_c = a0 + 0.5 (all slots alike, so Q_c^CVaR = Q_c^mean = 0.5 at a = 0), d = 1.
+    # v = 3 e0 − λ_in e0 = 2 e0 (λ_in = λ = 1 while Q_c < d), s = ⟨g_m, v⟩_Σ = 2 σ0² > 0, so the
+    # step stops where the linearised cost meets the cap's threshold: shift a0 by the slack.
+    actor, loss = hand_built([3.0, 0.0], [1.0, 0.0], 0.5)
+    source = loss if critics == "loss" else AutogradCritics(loss)
+
+    def run(**kwargs):
+        policy = COXExplorationModule(actor, source, mode="cox", delta=10.0,
+                                      cap_bound=cap_bound, **kwargs)
+        loc, shifted, _ = policy.shifted_loc(obs_td())
+        with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+            violated = policy(obs_td())["cox", "cap_violated"].item()
+        return shifted - loc, violated
+
+    # No cap_limit: the threshold is d = 1, slack 1 − 0.5 = 0.5.
+    shift, violated = run()
+    torch.testing.assert_close(shift, torch.tensor([0.5, 0.0]))
+    assert not violated
+    # cap_limit 0.6: slack 0.6 − 0.5 = 0.1, still under the cap.
+    shift, violated = run(cap_limit=0.6)
+    torch.testing.assert_close(shift, torch.tensor([0.1, 0.0]))
+    assert not violated
+    # cap_limit 0.2 ≤ 0.5: the cap is violated (though Q_c < d); Policy-MGDA projects v = 2 e0
+    # onto ⟨g_c, u⟩_Σ = 0 (g_c = −e0), i.e. u0 = 0: no shift at all.
+    shift, violated = run(cap_limit=0.2)
+    torch.testing.assert_close(shift, torch.zeros(2))
+    assert violated
+
+
 def test_sample_std_needs_two_critics():
     actor, _ = hand_built([0.0, 1.0], [1.0, 0.0], 0.0)
     loss = TQCCostLoss(actor, linear_critic(), linear_critic(), cost_limit=1.0,

@@ -1,27 +1,27 @@
-"""COXExplorationModule's outputs replayed against checksums recorded from a fixed version.
+"""COXExplorationModule's outputs replayed against values recorded from a fixed version.
 
 For seeded critics and states (unit and scaled action bounds; the hand-written gradient path
-and the autograd one; modes ``cox``, ``optimistic`` and ``none`` and the navigation and
-driving presets; batches ``()``, ``(1,)`` and ``(16,)``, with and without a δ entry), one
-seeded call under ``ExplorationType.RANDOM`` and one under ``DETERMINISTIC`` are hashed: the
-action, ``loc``, ``scale`` and every ``("cox", ...)`` diagnostic, with their dtypes and
-shapes. The stored hashes pin the module's numbers bit for bit, so a refactor of its code
-must leave them alone.
+and the autograd one; modes ``cox``, ``optimistic`` and ``none`` and the navigation, driving and
+ORAC presets; batches ``()``, ``(1,)`` and ``(16,)``, with and without a δ entry), one seeded
+call under ``ExplorationType.RANDOM`` and one under ``DETERMINISTIC`` are recorded: the action,
+``loc``, ``scale`` and every ``("cox", ...)`` diagnostic, with their dtypes and shapes. A refactor
+of the module must reproduce them.
 
-Bit identity holds for one torch build on one kind of CPU kernel: there is one fixture per
-CPU capability (``torch.backends.cpu.get_cpu_capability()``: ``AVX512``, ``AVX2``), each
-recording the torch version it was made with; a different version, or a capability without a
-fixture, skips. Refresh (or add) the fixture of this machine's capability only for a
-deliberate numerical change: ``python tests/test_exploration_outputs.py --record``.
+One fixture serves every CPU. The bits of a float32 result depend on which kernels compute it
+(the SIMD width torch dispatches to, MKL's code path, AMX on recent Xeons), so the floats are
+compared at a tolerance about four thousand float32 roundings wide (``RTOL``, ``ATOL``), far below
+the size of any change to the method's arithmetic; the boolean diagnostics (cap violated, MGDA
+active) must match exactly. Refresh the fixture only for a deliberate numerical change:
+``python tests/test_exploration_outputs.py --record``.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from autograd_critics import AutogradCritics
@@ -32,8 +32,14 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
 from coxq_torchrl.objectives import TQCCostLoss
 
-CAPABILITY = torch.backends.cpu.get_cpu_capability()
-FIXTURE = Path(__file__).parent / "data" / f"exploration_outputs_{CAPABILITY}.json"
+FIXTURE = Path(__file__).parent / "data" / "exploration_outputs.json"
+# float32's machine epsilon is 1.2e-7. Most recorded values move by a few of its multiples from
+# one CPU kernel to another; the largest moves measured are 2.5e-5 relative between torch's
+# scalar and AVX2/AVX-512 kernels (ATEN_CPU_CAPABILITY=default) and 5.8e-5 between MKL's
+# conservative and AVX-512 paths (MKL_CBWR=COMPATIBLE): Lemma 2's step r/s where s is small, and
+# the actions it shifts. RTOL is about 9x the larger; any change to a bound, a step or a
+# projection moves the outputs by orders of magnitude more.
+RTOL, ATOL = 5e-4, 1e-5
 OBS, ACT, M, N = 3, 2, 4, 2
 PRESETS = {
     "cox": {"mode": "cox"},
@@ -46,6 +52,7 @@ PRESETS = {
     "orac": {"mode": "optimistic", "cost_lb_tail": "lower", "cost_lb_fraction": 0.25},
 }
 BATCHES = ((), (1,), (16,))
+SETUPS = [(scaled, critics) for scaled in (False, True) for critics in ("loss", "autograd")]
 
 
 def _setup(scaled: bool):
@@ -62,20 +69,27 @@ def _setup(scaled: bool):
     return actor, loss
 
 
-def _digest(out: TensorDict) -> str:
-    digest = hashlib.sha256()
+def _entries(out: TensorDict) -> dict[str, dict]:
+    """Every output entry as ``{dtype, shape, values}``, floats in float32's shortest repr."""
+    entries = {}
     for key in sorted(out.keys(True, True), key=str):
-        value = out.get(key).contiguous()
-        digest.update(f"{key}{value.dtype}{tuple(value.shape)}".encode())
-        digest.update(value.view(torch.uint8).numpy().tobytes())
-    return digest.hexdigest()
+        value = out.get(key).detach()
+        flat = value.reshape(-1).numpy()
+        if value.dtype == torch.bool:
+            values = [int(v) for v in flat]
+        else:
+            values = [float(np.format_float_positional(v, unique=True)) for v in flat]
+        name = key if isinstance(key, str) else ".".join(key)
+        entries[name] = {"dtype": str(value.dtype), "shape": list(value.shape),
+                             "values": values}
+    return entries
 
 
-def record(scaled: bool, critics: str) -> dict[str, str]:
-    """Hashes of every preset, batch, δ source and exploration type for one setup."""
+def record(scaled: bool, critics: str) -> dict[str, dict]:
+    """The outputs of every preset, batch, δ source and exploration type for one setup."""
     actor, loss = _setup(scaled)
     source = loss if critics == "loss" else AutogradCritics(loss)
-    hashes = {}
+    cases = {}
     for preset, kwargs in PRESETS.items():
         policy = COXExplorationModule(actor, source, delta=0.8, **kwargs)
         assert (policy._vjps is not None) == (critics == "loss")
@@ -89,31 +103,59 @@ def record(scaled: bool, critics: str) -> dict[str, str]:
                     torch.manual_seed(7)
                     with set_exploration_type(kind), torch.no_grad():
                         out = policy(td.clone())
-                    hashes[f"{preset}/{list(batch)}/delta={with_delta}/{kind.name}"] = (
-                        _digest(out.exclude("observation", "cox_delta")))
-    return hashes
+                    cases[f"{preset}/{list(batch)}/delta={with_delta}/{kind.name}"] = (
+                        _entries(out.exclude("observation", "cox_delta")))
+    return cases
 
 
-SETUPS = [(scaled, critics) for scaled in (False, True) for critics in ("loss", "autograd")]
+def _mismatches(got: dict, expected: dict) -> list[str]:
+    """One line per entry that differs from the record beyond the stated tolerance."""
+    bad = []
+    for case, entries in expected.items():
+        if got[case].keys() != entries.keys():
+            bad.append(f"{case}: keys {sorted(got[case])} != {sorted(entries)}")
+            continue
+        for key, want in entries.items():
+            have = got[case][key]
+            if (have["dtype"], have["shape"]) != (want["dtype"], want["shape"]):
+                bad.append(f"{case} {key}: {have['dtype']}{have['shape']} "
+                           f"!= {want['dtype']}{want['shape']}")
+                continue
+            a, b = np.asarray(have["values"]), np.asarray(want["values"])
+            if want["dtype"] == "torch.bool":
+                ok = np.array_equal(a, b)
+            else:
+                ok = np.allclose(a, b, rtol=RTOL, atol=ATOL)
+            if not ok:
+                err = np.abs(a - b).max() if a.size else 0.0
+                bad.append(f"{case} {key}: max abs difference {err:.3g}")
+    return bad
 
 
-def _load() -> dict:
-    if not FIXTURE.exists():
-        pytest.skip(f"no fixture recorded on a CPU with capability {CAPABILITY} "
-                    f"(record one: python tests/test_exploration_outputs.py --record)")
-    fixture = json.loads(FIXTURE.read_text())
-    assert fixture["cpu_capability"] == CAPABILITY
-    if fixture["torch"] != torch.__version__:
-        pytest.skip(f"fixture made with torch {fixture['torch']}, running {torch.__version__}")
-    return fixture
+@pytest.fixture(scope="module")
+def fixture() -> dict:
+    return json.loads(FIXTURE.read_text())
 
 
 @pytest.mark.parametrize(("scaled", "critics"), SETUPS)
-def test_outputs_match_the_recorded_checksums(scaled, critics):
-    expected = _load()["cases"][f"scaled={scaled}/{critics}"]
+def test_outputs_match_the_recorded_values(fixture, scaled, critics):
+    torch.set_num_threads(1)
+    expected = fixture["cases"][f"scaled={scaled}/{critics}"]
     got = record(scaled, critics)
     assert got.keys() == expected.keys()
-    assert [k for k in got if got[k] != expected[k]] == []
+    assert _mismatches(got, expected) == []
+
+
+def test_the_comparison_catches_a_change_of_one_part_in_a_thousand(fixture):
+    # The tolerance must not hide a real change: move one recorded loc by 1e-3 relative.
+    expected = fixture["cases"]["scaled=False/loss"]
+    got = json.loads(json.dumps(expected))
+    case = got["cox/[16]/delta=False/RANDOM"]
+    case["loc"]["values"] = [v * (1 + 1e-3) + 1e-4 for v in case["loc"]["values"]]
+    assert [line.split(":")[0] for line in _mismatches(got, expected)] == [
+        "cox/[16]/delta=False/RANDOM loc"]
+    case["cox.cap_violated"]["values"][0] ^= 1
+    assert len(_mismatches(got, expected)) == 2
 
 
 def test_fixture_covers_states_over_and_under_the_cap():
@@ -130,5 +172,4 @@ def test_fixture_covers_states_over_and_under_the_cap():
 if __name__ == "__main__" and sys.argv[1:] == ["--record"]:
     torch.set_num_threads(1)
     cases = {f"scaled={s}/{c}": record(s, c) for s, c in SETUPS}
-    FIXTURE.write_text(json.dumps({"torch": torch.__version__, "cpu_capability": CAPABILITY,
-                                   "cases": cases}, indent=1) + "\n")
+    FIXTURE.write_text(json.dumps({"torch": torch.__version__, "cases": cases}) + "\n")
