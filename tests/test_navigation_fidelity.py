@@ -319,7 +319,7 @@ def test_pillars_are_half_a_metre_high_on_each_side_of_their_centre():
 
 
 def test_a_goal_that_cannot_be_redrawn_ends_the_episode(monkeypatch):
-    import coxq_torchrl.envs.navigation.env as env_module
+    from coxq_torchrl.envs.navigation.layout import GeneratorDraws
 
     env = SafeNavigationEnv("Point", "Goal", 1)
     env.reset(seed=0)
@@ -327,7 +327,7 @@ def test_a_goal_that_cannot_be_redrawn_ends_the_episode(monkeypatch):
     env.place_robot((0.0, 0.0))
     env.place_object("goal", (0.1, 0.0))  # reached at the first step
     # As in a world too crowded for a new goal: every one of the 10 000 draws is rejected.
-    monkeypatch.setattr(env_module, "sample_position", lambda *args, **kwargs: None)
+    monkeypatch.setattr(GeneratorDraws, "position", lambda *args, **kwargs: None)
     _, reward, terminated, truncated, info = env.step(np.zeros(2, np.float32))
     assert info["goal_met"] and reward > 0.9
     assert terminated and not truncated

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from typing import Any
 
@@ -11,7 +12,11 @@ import numpy as np
 
 from coxq_torchrl.envs.navigation.costs import CostTerms
 from coxq_torchrl.envs.navigation.kinds import task_kind
-from coxq_torchrl.envs.navigation.layout import sample_layout, sample_position
+from coxq_torchrl.envs.navigation.layout import (
+    GeneratorDraws,
+    LayoutDraws,
+    SafetyGymnasiumDraws,
+)
 from coxq_torchrl.envs.navigation.objects import FREE_KINDS, ObjectTable
 from coxq_torchrl.envs.navigation.observation import Observer
 from coxq_torchrl.envs.navigation.tasks import (
@@ -22,11 +27,20 @@ from coxq_torchrl.envs.navigation.tasks import (
 )
 from coxq_torchrl.envs.navigation.world import build_world
 
-__all__ = ["SafeNavigationEnv"]
+__all__ = ["LAYOUT_RNGS", "SafeNavigationEnv"]
+
+logger = logging.getLogger(__name__)
 
 PHYSICS_STEPS = 10  # physics steps per env step
 REWARD_CLIP = 10.0
 GOAL_REWARD = 1.0
+REWARD_EXCEPTION = -10.0  # Safety-Gymnasium's reward for a step whose physics failed
+LAYOUT_RNGS = ("generator", "safety_gymnasium")
+_RANDOM_STATE_SEEDS = 2**32  # np.random.RandomState takes seeds in [0, 2**32)
+# MuJoCo's divergence warnings: it resets mjData (the whole world) when one fires in a step.
+_DIVERGENCE_WARNINGS = np.array([int(mujoco.mjtWarning.mjWARN_BADQPOS),
+                                 int(mujoco.mjtWarning.mjWARN_BADQVEL),
+                                 int(mujoco.mjtWarning.mjWARN_BADQACC)])
 
 
 class SafeNavigationEnv(gym.Env):
@@ -56,6 +70,19 @@ class SafeNavigationEnv(gym.Env):
       Button draws any button, the same one included, and the buttons are inactive for 10
       steps, during which the buttons' lidar reads zero (the goal's stays).
 
+    A step whose physics fails (MuJoCo raises ``mujoco.FatalError``, or its divergence check
+    finds a NaN or huge value in ``qpos``/``qvel``/``qacc`` and resets the world) ends the
+    episode as Safety-Gymnasium's ``MujocoException`` branch does: ``truncated``, reward
+    -10, ``info["cost"] = info["cost_exception"] = 1``, no goal processing. It returns the
+    observation from before the step (the world's state is lost) and logs a warning; the
+    env must then be reset (another step raises a ``RuntimeError``).
+
+    A reset draws the layout (robot pose and every object, by rejection sampling with
+    Safety-Gymnasium's keep-outs; the goal zone is placed too, so that the others keep clear
+    of it) and then, as Safety-Gymnasium's reset does, draws the episode's goal again: Goal
+    and Push put the goal zone anywhere clear of every other object; Button picks the goal
+    button.
+
     Observation (float32; Safety-Gymnasium's is float64): the keys in Safety-Gymnasium's
     flattened order, which is insertion order: accelerometer, velocimeter, gyro,
     magnetometer (3 each, body frame); the Car adds the rear ball joint's angular velocity (3)
@@ -74,18 +101,40 @@ class SafeNavigationEnv(gym.Env):
       resting world costs nothing from the first step. With MuJoCo 4's body sleeping (used
       when present) resting vases and the box cost no contact solve until touched; on
       MuJoCo 3 the tasks behave the same but Goal2 runs about 5x slower (~500 steps/s).
-    * Observations are float32; layouts follow Safety-Gymnasium's rule but not its random
-      stream; ``info`` names the cost terms ``cost_<term>``.
+    * Observations are float32; ``info`` names the cost terms ``cost_<term>``. Layouts follow
+      Safety-Gymnasium's rule; its random stream too with ``layout_rng="safety_gymnasium"``.
 
     Args:
         robot: ``"Point"`` or ``"Car"``.
         task: ``"Goal"``, ``"Button"`` or ``"Push"``.
         level: 0 (goal only, never costs), 1 or 2.
-        fixed_layout: draw the layout (objects, robot start pose, first goal) once and reuse it
-            at every reset, as COX-Q's navigation runs did. Goals drawn after a success are
-            still random.
+        fixed_layout: draw the layout (objects, robot start pose, first goal, the goal drawn
+            again as at every reset) once and reuse it at every reset, as COX-Q's navigation
+            runs did and as Safety-Gymnasium's ``randomize_layout=False`` does. Goals drawn
+            after a success are still random.
         layout_seed: with ``fixed_layout``, the seed of that one layout (default: drawn from
             the env's generator at the first reset, so it follows ``reset(seed=...)``).
+        layout_rng: where the layouts' and goals' random draws come from.
+
+            * ``"generator"`` (default): the env's ``np_random`` (``np.random.Generator``),
+              with vectorised rejection sampling; same rule and distribution as
+              Safety-Gymnasium, not its numbers.
+            * ``"safety_gymnasium"``: Safety-Gymnasium 1.0.0's own stream, a
+              ``np.random.RandomState`` drawn in its order (see
+              :class:`~coxq_torchrl.envs.navigation.layout.SafetyGymnasiumDraws`), so that
+              ``reset(seed=s)`` gives the layout, start yaw and first goal that
+              Safety-Gymnasium's ``env.reset(seed=s)`` gives: numbers can be compared seed
+              for seed. ``reset()`` without a seed goes on with the stream, as there; the
+              stream also advances once per step and at each goal drawn after a success, so
+              a later episode's layout still matches while the episodes before it drew the
+              same (no goal met, the same number of steps), and drifts once the physics (ours,
+              not Safety-Gymnasium's) meets a goal elsewhere. Seeds must be in
+              ``[0, 2**32)``; without any seed the stream is seeded from ``np_random``. With
+              ``fixed_layout`` the stream is seeded with ``layout_seed`` (default: the first
+              reset's seed) and rewound to just after the layout's draws at every reset, as
+              Safety-Gymnasium re-seeds it with a constant at every reset. Draws are one
+              number at a time: a Button reset takes about 0.2 s (level 1) to 0.6 s
+              (level 2), the others about 1 ms.
         timestep: physics step in seconds (default Point 0.002, Car 0.004; COX-Q used 0.005
             and 0.01). An env step is 10 physics steps.
         render_mode: ``None`` or ``"rgb_array"`` (offscreen, needs a GL backend such as
@@ -115,6 +164,7 @@ class SafeNavigationEnv(gym.Env):
         *,
         fixed_layout: bool = False,
         layout_seed: int | None = None,
+        layout_rng: str = "generator",
         timestep: float | None = None,
         render_mode: str | None = None,
         width: int = 256,
@@ -132,6 +182,10 @@ class SafeNavigationEnv(gym.Env):
                 f"layout_seed={layout_seed} only applies with fixed_layout=True; set "
                 f"fixed_layout=True or drop layout_seed."
             )
+        if layout_rng not in LAYOUT_RNGS:
+            raise ValueError(f"layout_rng must be one of {LAYOUT_RNGS}, got {layout_rng!r}.")
+        if layout_rng == "safety_gymnasium" and layout_seed is not None:
+            _check_random_state_seed("layout_seed", layout_seed)
         if timestep is not None and not (
             isinstance(timestep, (int, float)) and not isinstance(timestep, bool)
             and math.isfinite(timestep) and 0 < timestep <= 0.05
@@ -144,6 +198,7 @@ class SafeNavigationEnv(gym.Env):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}.")
         self.fixed_layout = fixed_layout
         self.layout_seed = layout_seed
+        self.layout_rng = layout_rng
         self.render_mode = render_mode
         self._width, self._height = int(width), int(height)
         self._renderer = None
@@ -167,7 +222,14 @@ class SafeNavigationEnv(gym.Env):
             -np.inf, np.inf, shape=(self._observer.dim,), dtype=np.float32
         )
         self._fixed: tuple[dict, dict, int] | None = None
+        # Safety-Gymnasium's stream (layout_rng="safety_gymnasium"), and with fixed_layout
+        # its state just after the layout's draws, restored at every reset.
+        self._sg: SafetyGymnasiumDraws | None = None
+        self._sg_fixed_state: tuple | None = None
+        self._layout: dict[str, np.ndarray] = {}
         self._last_dist = np.zeros(2)
+        self._last_obs: np.ndarray | None = None
+        self._failed = False  # the last step's physics failed: the world needs a reset
 
     @property
     def _keepouts(self) -> dict[str, float]:
@@ -210,8 +272,7 @@ class SafeNavigationEnv(gym.Env):
         """Move the robot to ``xy`` with body yaw ``yaw`` and zero velocity (scripted scenes)."""
         self._objects.put_robot(xy, yaw)
         self.data.qvel[self._robot_dofs] = 0.0
-        mujoco.mj_forward(self.model, self.data)
-        self._last_dist = self._kind.distances()
+        self._refresh()
 
     def place_object(self, name: str, xy, yaw: float = 0.0) -> None:
         """Move one object (``"hazards0"``, ``"vases2"``, ``"box"``, ``"goal"``, ...) to ``xy``.
@@ -228,15 +289,20 @@ class SafeNavigationEnv(gym.Env):
             return self.place_robot(xy, yaw)
         self._objects.move(oid, xy, yaw)
         self._kind.moved(oid)
-        mujoco.mj_forward(self.model, self.data)
-        self._last_dist = self._kind.distances()
+        self._refresh()
 
     def set_goal_button(self, button: int) -> None:
         """Make ``button`` the goal button (Button tasks; scripted scenes)."""
         self._kind.check_goal_button(button)
         self._kind.set_goal_button(int(button))
+        self._refresh()
+
+    def _refresh(self) -> None:
+        # After a scripted move: derived quantities, the reward's distance memory and the
+        # observation a failed step would fall back on describe the new scene.
         mujoco.mj_forward(self.model, self.data)
         self._last_dist = self._kind.distances()
+        self._last_obs = self._observer(self.data, self._kind.timer > 0)
 
     @property
     def object_names(self) -> list[str]:
@@ -264,31 +330,73 @@ class SafeNavigationEnv(gym.Env):
             raise ValueError(f"object {name!r} is of type {oid.kind!r}, not {kind!r}.")
         return self._objects.xy(oid)
 
+    @property
+    def layout(self) -> dict[str, np.ndarray]:
+        """The positions drawn at the last reset, by object name, the robot's included.
+
+        The goal's is the episode's first goal (Goal, Push), drawn again after the layout; in
+        Button tasks it is where the goal marker was placed before it moved onto the goal
+        button (the others keep clear of it), as in Safety-Gymnasium's ``world_info.layout``.
+        A gremlin's is the centre of its circle.
+        """
+        return {name: xy.copy() for name, xy in self._layout.items()}
+
     # ------------------------------------------------------------------------------ reset
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
-        if self.fixed_layout:
-            if self._fixed is None:
-                rng = (
-                    np.random.default_rng(self.layout_seed)
-                    if self.layout_seed is not None
-                    else self.np_random
-                )
-                self._fixed = (*sample_layout(rng, self._keepouts, self.task.extent),
-                               self._kind.draw_goal_button(rng))
-            xy, yaw, goal_button = self._fixed
+    def _draws(self) -> LayoutDraws:
+        # The source of the goals drawn during an episode.
+        return self._sg if self._sg is not None else GeneratorDraws(self.np_random)
+
+    def _draw_world(self, draws: LayoutDraws) -> tuple[dict, dict, int]:
+        xy, yaw = draws.layout(self._keepouts, self.task.extent)
+        goal_button = self._kind.draw_first_goal(draws, xy)
+        return xy, yaw, goal_button
+
+    def _reset_safety_gymnasium(self, seed: int | None) -> tuple[dict, dict, int]:
+        # Safety-Gymnasium seeds a RandomState at reset(seed=s) and otherwise goes on with it.
+        def stream(s: int | None) -> SafetyGymnasiumDraws:
+            if s is None:
+                s = int(self.np_random.integers(_RANDOM_STATE_SEEDS))
+            return SafetyGymnasiumDraws(np.random.RandomState(s))
+
+        if not self.fixed_layout:
+            if seed is not None or self._sg is None:
+                self._sg = stream(seed)
+            return self._draw_world(self._sg)
+        if self._fixed is None:
+            self._sg = stream(self.layout_seed if self.layout_seed is not None else seed)
+            self._fixed = self._draw_world(self._sg)
+            self._sg_fixed_state = self._sg.rs.get_state()
         else:
-            xy, yaw = sample_layout(self.np_random, self._keepouts, self.task.extent)
-            goal_button = self._kind.draw_goal_button(self.np_random)
+            self._sg.rs.set_state(self._sg_fixed_state)
+        return self._fixed
+
+    def _reset_generator(self) -> tuple[dict, dict, int]:
+        if not self.fixed_layout:
+            return self._draw_world(GeneratorDraws(self.np_random))
+        if self._fixed is None:
+            rng = (np.random.default_rng(self.layout_seed) if self.layout_seed is not None
+                   else self.np_random)
+            self._fixed = self._draw_world(GeneratorDraws(rng))
+        return self._fixed
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        sg = self.layout_rng == "safety_gymnasium"
+        if sg and seed is not None:
+            _check_random_state_seed("seed", seed)
+        super().reset(seed=seed)
+        xy, yaw, goal_button = self._reset_safety_gymnasium(seed) if sg else self._reset_generator()
+        self._layout = {name: np.array(v, dtype=float) for name, v in xy.items()}
         self._objects.place_all(xy, yaw)
         self._kind.set_goal_button(goal_button)
         mujoco.mj_forward(self.model, self.data)
         self._kind.timer = 0
         self._last_dist = self._kind.distances()
-        return self._observer(self.data, False), {"cost": 0.0, "goal_met": False}
+        self._failed = False
+        self._last_obs = self._observer(self.data, False)
+        return self._last_obs.copy(), {"cost": 0.0, "goal_met": False}
 
     # ------------------------------------------------------------------------------- step
-    def step(self, action):
+    def _physics(self, action) -> None:
         d = self.data
         # MuJoCo clamps ctrl to the actuators' ctrlrange [-1, 1].
         d.ctrl[:] = action
@@ -305,6 +413,37 @@ class SafeNavigationEnv(gym.Env):
         # mj_step leaves sensors, contacts and body poses one physics step behind qpos;
         # Safety-Gymnasium runs a forward pass here so that all of them describe the new state.
         mujoco.mj_forward(self.model, d)
+
+    def _physics_failed(self, why: str):
+        # Safety-Gymnasium's MujocoException branch: truncate with its exception reward and a
+        # cost of 1, skipping the reward, cost and goal processing. Its observation would
+        # describe a broken (NaN, or reset) world, so the last good one is returned.
+        logger.warning("%s: physics failed during a step (%s); the episode is truncated.",
+                       self.task.name, why)
+        self._failed = True
+        info = {"cost": 1.0, "goal_met": False, "cost_exception": 1.0}
+        if self._last_obs is None:  # stepped before any reset: there is no earlier state
+            self._last_obs = np.full(self.observation_space.shape, np.nan, dtype=np.float32)
+        return self._last_obs.copy(), REWARD_EXCEPTION, False, True, info
+
+    def step(self, action):
+        if self._failed:
+            raise RuntimeError(
+                f"{self.task.name}: the last step's physics failed and truncated the episode; "
+                f"call reset() before stepping again."
+            )
+        d = self.data
+        self._draws().physics_step()
+        try:
+            self._physics(action)
+        except mujoco.FatalError as err:
+            return self._physics_failed(f"mujoco.FatalError: {err}")
+        bad = d.warning.number[_DIVERGENCE_WARNINGS]
+        if bad.any():
+            # MuJoCo found a NaN/huge value and reset mjData: every object left its place.
+            names = [str(mujoco.mjtWarning(int(w))).split(".")[-1]
+                     for w, n in zip(_DIVERGENCE_WARNINGS, bad, strict=True) if n]
+            return self._physics_failed(f"MuJoCo divergence warning {', '.join(names)}")
 
         # Safety-Gymnasium's order: reward (with the goal bonus), cost, the buttons' timer
         # tick, then a new goal if this one was met.
@@ -323,10 +462,11 @@ class SafeNavigationEnv(gym.Env):
         terminated = False
         if goal_met:
             # A goal that cannot be redrawn ends the episode (`terminate_resample_failure`).
-            terminated = not kind.new_goal(self.np_random, sample_position)
+            terminated = not kind.new_goal(self._draws())
             self._last_dist = kind.distances()
         info = {"cost": cost, "goal_met": goal_met, **{f"cost_{k}": v for k, v in terms.items()}}
-        return self._observer(d, kind.timer > 0), reward, terminated, False, info
+        self._last_obs = self._observer(d, kind.timer > 0)
+        return self._last_obs.copy(), reward, terminated, False, info
 
     # ------------------------------------------------------------------------ resume state
     def get_task_state(self) -> dict[str, Any]:
@@ -341,6 +481,10 @@ class SafeNavigationEnv(gym.Env):
             "gremlin_centres": self._gremlins.centres.copy(),
             "gremlin_yaws": self._gremlins.yaws.copy(),
             "fixed": self._fixed,
+            "layout": self.layout,
+            "failed": self._failed,
+            "safety_gymnasium_stream": self._sg.rs.get_state() if self._sg is not None else None,
+            "safety_gymnasium_fixed_state": self._sg_fixed_state,
         }
 
     def set_task_state(self, state: dict[str, Any]) -> None:
@@ -351,6 +495,19 @@ class SafeNavigationEnv(gym.Env):
         self._gremlins.centres = np.array(state["gremlin_centres"], dtype=float)
         self._gremlins.yaws = np.array(state["gremlin_yaws"], dtype=float)
         self._fixed = state["fixed"]
+        # States saved before these entries existed had no Safety-Gymnasium stream and no
+        # failed step; their absence means exactly that.
+        self._layout = {k: np.array(v, dtype=float) for k, v in state.get("layout", {}).items()}
+        self._failed = bool(state.get("failed", False))
+        stream = state.get("safety_gymnasium_stream")
+        if stream is None:
+            self._sg = None
+        else:
+            self._sg = SafetyGymnasiumDraws(np.random.RandomState())
+            self._sg.rs.set_state(stream)
+        self._sg_fixed_state = state.get("safety_gymnasium_fixed_state")
+        # The physics (restored before this call) gives the observation of the saved step.
+        self._last_obs = self._observer(self.data, self._kind.timer > 0)
 
     # ----------------------------------------------------------------------------- render
     def render(self):
@@ -366,3 +523,13 @@ class SafeNavigationEnv(gym.Env):
             self._renderer.close()
             self._renderer = None
         super().close()
+
+
+def _check_random_state_seed(name: str, seed: object) -> None:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not (
+        0 <= seed < _RANDOM_STATE_SEEDS
+    ):
+        raise ValueError(
+            f"{name} must be an int in [0, 2**32) with layout_rng='safety_gymnasium' "
+            f"(np.random.RandomState's seeds), got {seed!r}."
+        )

@@ -8,10 +8,10 @@ observation, placement) is common to the three kinds.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
 
+from coxq_torchrl.envs.navigation.layout import GOAL_RESAMPLE_TRIES, LayoutDraws, first_goal
 from coxq_torchrl.envs.navigation.objects import ObjectTable
 from coxq_torchrl.envs.navigation.tasks import BOX_ID, GOAL_ID, ObjectId
 
@@ -19,9 +19,6 @@ __all__ = ["BUTTON_DELAY", "GOAL_RESAMPLE_TRIES", "ButtonKind", "GoalKind", "Pus
            "TaskKind", "task_kind"]
 
 BUTTON_DELAY = 10  # steps the buttons stay inactive after a press
-GOAL_RESAMPLE_TRIES = 10_000  # Safety-Gymnasium's retries for a new goal position
-# :func:`~coxq_torchrl.envs.navigation.layout.sample_position`'s signature.
-PositionSampler = Callable[..., "np.ndarray | None"]
 
 
 class TaskKind:
@@ -60,10 +57,16 @@ class TaskKind:
     def moved(self, oid: ObjectId) -> None:
         """After ``oid`` was moved in the plane: keep what depends on it in place."""
 
-    # ---------------------------------------------------------------------- goal button
-    def draw_goal_button(self, rng: np.random.Generator) -> int:
-        # Every kind draws one at a reset, so that the kinds consume the generator alike.
-        return int(rng.integers(max(self.num_buttons, 1)))
+    # ---------------------------------------------------------------------- first goal
+    def draw_first_goal(self, draws: LayoutDraws, xy: dict[str, np.ndarray]) -> int:
+        """The reset's goal draw, after the layout ``xy``; returns the goal button.
+
+        Goal and Push draw the goal zone again, clear of every object's layout position
+        (``xy["goal"]`` is replaced), as Safety-Gymnasium's reset does.
+        """
+        objects = self.objects
+        xy[GOAL_ID.name] = first_goal(draws, xy, objects.keepouts, objects.task.extent)
+        return 0
 
     def check_goal_button(self, button: int) -> None:
         raise ValueError(
@@ -88,19 +91,15 @@ class TaskKind:
         if self.timer > 0:
             self.timer -= 1
 
-    def new_goal(self, rng: np.random.Generator, sampler: PositionSampler) -> bool:
-        """Draw the next goal; False when no free position is found.
-
-        ``sampler`` draws a free position, as
-        :func:`~coxq_torchrl.envs.navigation.layout.sample_position` does.
-        """
+    def new_goal(self, draws: LayoutDraws) -> bool:
+        """Draw the next goal after a met one; False when no free position is found."""
         # A new goal zone anywhere clear of the robot and of every object where it is now.
         objects = self.objects
         others = [o for o in objects.ids if o != GOAL_ID]
         xy = np.array([objects.xy(o) for o in others])
         keep = np.array([objects.keepouts[o.name] for o in others])
-        pos = sampler(rng, objects.keepouts[GOAL_ID.name], objects.task.extent, xy,
-                              keep, tries=GOAL_RESAMPLE_TRIES)
+        pos = draws.position(objects.keepouts[GOAL_ID.name], objects.task.extent, xy, keep,
+                             GOAL_RESAMPLE_TRIES)
         if pos is None:
             return False
         self.data.mocap_pos[self.goal_row, :2] = pos
@@ -170,6 +169,10 @@ class ButtonKind(TaskKind):
         if not 0 <= button < self.num_buttons:
             super().check_goal_button(button)
 
+    def draw_first_goal(self, draws: LayoutDraws, xy: dict[str, np.ndarray]) -> int:
+        # The goal marker keeps its layout place until set_goal_button moves it.
+        return draws.button(self.num_buttons)
+
     def set_goal_button(self, button: int) -> None:
         self.goal_button = button
         d = self.data
@@ -178,8 +181,8 @@ class ButtonKind(TaskKind):
     def goal_met(self, dist: np.ndarray, goal_pressed: bool) -> bool:
         return goal_pressed
 
-    def new_goal(self, rng: np.random.Generator, sampler: PositionSampler) -> bool:
-        self.set_goal_button(int(rng.integers(self.num_buttons)))
+    def new_goal(self, draws: LayoutDraws) -> bool:
+        self.set_goal_button(draws.button(self.num_buttons))
         self.timer = BUTTON_DELAY
         return True
 
