@@ -71,8 +71,8 @@ class _Oracle:
                 layout[name] = xy
             else:
                 break
-        for _ in keepouts:  # the agent's rot, then every object's
-            self.rs.uniform(0, 2 * np.pi)
+        # The agent's rot, then every object's.
+        self.rots = [self.rs.uniform(0, 2 * np.pi) for _ in keepouts]
         if num_buttons:  # build_goal_button
             return layout, int(self.rs.choice(num_buttons))
         del layout["goal"]  # build_goal_position
@@ -134,6 +134,8 @@ def test_safety_gymnasium_stream_matches_the_literal_loops_bit_for_bit(name, see
         for key in layout:
             assert np.array_equal(got[key], layout[key]), (seed, key)
         assert env.goal_button == button
+        turn = (env.robot_yaw() - oracle.rots[0]) % (2 * math.pi)
+        assert min(turn, 2 * math.pi - turn) < 1e-12  # the Car's comes back from a quaternion
         # The stream stands where Safety-Gymnasium's would: the next draws agree.
         state = env.get_task_state()["safety_gymnasium_stream"]
         assert state[2] == oracle.rs.get_state()[2]

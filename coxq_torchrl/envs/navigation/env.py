@@ -126,15 +126,15 @@ class SafeNavigationEnv(gym.Env):
               Safety-Gymnasium's ``env.reset(seed=s)`` gives: numbers can be compared seed
               for seed. ``reset()`` without a seed goes on with the stream, as there; the
               stream also advances once per step and at each goal drawn after a success, so
-              a later episode's layout still matches while the episodes before it drew the
-              same (no goal met, the same number of steps), and drifts once the physics (ours,
-              not Safety-Gymnasium's) meets a goal elsewhere. Seeds must be in
+              the next episode's layout still matches while the episodes before it drew the
+              same numbers (the same number of steps, no goal met), but in general not once
+              a goal was met (where the robot or box meets it is our physics'). Seeds must be in
               ``[0, 2**32)``; without any seed the stream is seeded from ``np_random``. With
               ``fixed_layout`` the stream is seeded with ``layout_seed`` (default: the first
               reset's seed) and rewound to just after the layout's draws at every reset, as
               Safety-Gymnasium re-seeds it with a constant at every reset. Draws are one
-              number at a time: a Button reset takes about 0.2 s (level 1) to 0.6 s
-              (level 2), the others about 1 ms.
+              number at a time, as there: a Button reset takes about 0.15 s on average (up
+              to about 0.5 s), 10x the default's; Goal and Push resets take milliseconds.
         timestep: physics step in seconds (default Point 0.002, Car 0.004; COX-Q used 0.005
             and 0.01). An env step is 10 physics steps.
         render_mode: ``None`` or ``"rgb_array"`` (offscreen, needs a GL backend such as
