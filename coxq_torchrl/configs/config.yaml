@@ -64,5 +64,7 @@ hydra:
   job:
     name: train_coxq   # the log file is <run dir>/train_coxq.log whichever entry point runs
   callbacks:
+    check_run_dir:     # a run dir that cannot be created stops in one line naming it
+      _target_: coxq_torchrl.trainers.run_dir_check.CheckRunDir
     validate_sweep:    # a multirun validates every job's config before the first one starts
       _target_: coxq_torchrl.trainers.sweep_check.ValidateSweep
