@@ -14,6 +14,10 @@ from coxq_torchrl.trainers.checkpoint import latest_checkpoint, load_checkpoint_
 
 __all__ = ["NormalizedObservationPolicy", "load_policy"]
 
+# The checkpoint entries load_policy reads (the actor, or the PPO networks, or an older
+# checkpoint's loss state) and the config that rebuilds them.
+POLICY_KEYS = ("actor", "config", "loss", "nets")
+
 
 class NormalizedObservationPolicy(TensorDictModuleBase):
     """An actor applied to ``(observation − loc) / scale``, leaving ``"observation"`` as it is.
@@ -86,6 +90,8 @@ def load_policy(
     Raises:
         FileNotFoundError: no checkpoint under ``run_dir``.
         CheckpointError: every checkpoint is damaged.
+        UnsafeCheckpointError: the checkpoint's ``state.pt`` holds objects other than
+            tensors and plain data; it is refused unread, so no code from it runs.
 
     Examples:
         >>> from coxq_torchrl import load_policy  # doctest: +SKIP
@@ -94,7 +100,8 @@ def load_policy(
         >>> td = make_env("ToyHazard-v0").rollout(50, policy)  # doctest: +SKIP
     """
     ckpt = latest_checkpoint(run_dir)
-    state = load_checkpoint_state(ckpt)
+    # Only what a policy needs: the simulator state and RNGs (MuJoCo's, NumPy's) stay unbuilt.
+    state = load_checkpoint_state(ckpt, keys=POLICY_KEYS)
     saved = state.get("actor")
     device = torch.device(device)
     if "nets" in state:  # the on-policy trainer's PPO networks (CPPO-PID)

@@ -15,7 +15,8 @@ directory: the configs ship in the package. Every knob is a key of
 Outputs (logs, checkpoints) go to hydra's run directory, printed at the start. A resumed run
 uses its own saved config (only safe keys such as ``frames`` may be overridden) and keeps
 writing into its own directory. Exit codes: 0 done (or already finished), 1 invalid config,
-unusable checkpoint or diverged training, 130/143 stopped by SIGINT/SIGTERM after saving.
+unusable checkpoint, a checkpoint that cannot be written (a full disk; the message names the
+path) or diverged training, 130/143 stopped by SIGINT/SIGTERM after saving.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from omegaconf import DictConfig
 
 from coxq_torchrl.configs import register_configs
 from coxq_torchrl.trainers import ConfigError, Trainer
-from coxq_torchrl.trainers.checkpoint import CheckpointError
+from coxq_torchrl.trainers.checkpoint import CheckpointError, CheckpointWriteError
 from coxq_torchrl.trainers.guards import TrainingDiverged
 from coxq_torchrl.trainers.on_policy import make_trainer
 from coxq_torchrl.trainers.signals import Interrupted
@@ -95,6 +96,11 @@ def main(cfg: DictConfig) -> float:
         log.warning("%s; resume with: python train_coxq.py checkpoint.resume=%s", err,
                     trainer.run_dir)
         raise SystemExit(err.exit_code) from None
+    except CheckpointWriteError as err:
+        if hydra_cfg.mode == RunMode.MULTIRUN:
+            log.error("%s", err)
+            raise
+        raise SystemExit(f"checkpoint not written: {err}") from None
     finally:
         trainer.close()
     _summary(trainer)

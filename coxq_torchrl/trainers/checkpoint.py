@@ -3,38 +3,55 @@
 Layout under ``<run_dir>/checkpoints/``::
 
     latest                   text file naming the newest complete checkpoint directory
-    frames_<N>/state.pt      everything but the replay buffer (torch.save)
+    frames_<N>/state.pt      everything but the replay buffer (torch.save of tensors and
+                             plain data only, see :mod:`~coxq_torchrl.trainers.plain_state`)
     frames_<N>/replay/       the replay buffer (TorchRL's ``ReplayBuffer.dumps``), if kept
     frames_<N>/manifest.json size and SHA-256 of every file above, written last
 
 A checkpoint is written into a temporary directory, its manifest last, then renamed into
 place; ``latest`` is replaced atomically afterwards, so an interrupted write leaves the
-previous checkpoint in force. The newest ``keep`` intact checkpoints stay on disk.
+previous checkpoint in force. A write that fails (a full disk) removes its temporary
+directory and raises :class:`CheckpointWriteError` naming the path; the checkpoints already on
+disk stay. After a write, the newest ``keep`` checkpoints that pass :func:`verify_checkpoint`
+(sizes and checksums) stay on disk; a damaged one is removed, never an intact one in its place.
 
 Loading verifies every file against the manifest before reading it. A damaged checkpoint
 (missing manifest, missing file, other size or checksum) is reported by path and the next
 older one is used. Loading never writes into a checkpoint: the replay buffer is read from a
 private copy, because TorchRL memory-maps its files and would extend (zero-fill) a truncated
 one in place.
+
+``state.pt`` is read with ``torch.load(..., weights_only=True)``: a file holding any other
+object (whose unpickling could run code) is refused with :class:`UnsafeCheckpointError`, so
+loading a policy or evaluating a run someone shared never runs code from it. Resuming also
+reads the replay buffer through TorchRL, which unpickles its own metadata files
+(``replay/``): resuming trusts the run directory.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import hashlib
 import json
 import logging
 import os
+import pickle
 import shutil
 import tempfile
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from coxq_torchrl import _compat
+from coxq_torchrl.trainers import plain_state
 
 __all__ = [
     "CheckpointError",
+    "CheckpointWriteError",
+    "UnsafeCheckpointError",
     "checkpoint_dirs",
     "latest_checkpoint",
     "load_checkpoint_state",
@@ -46,10 +63,26 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 MANIFEST = "manifest.json"
+# A write error that leaves less free space than this on the checkpoint's file system is taken
+# for a full disk: torch.save's zip writer reports a short write as "unexpected pos A vs B",
+# without the errno.
+FULL_DISK_BYTES = 1 << 20
+_DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
 
 
 class CheckpointError(RuntimeError):
     """No usable checkpoint: missing, or every candidate is damaged (each one is named)."""
+
+
+class UnsafeCheckpointError(CheckpointError):
+    """A ``state.pt`` holds objects other than tensors and plain data; it is not unpickled."""
+
+
+class CheckpointWriteError(RuntimeError):
+    """A checkpoint could not be written (e.g. no space left on device); the path is named.
+
+    The partial checkpoint is removed; the ones written before stay in force.
+    """
 
 
 def _root(run_dir: str | Path) -> Path:
@@ -122,46 +155,115 @@ def save_checkpoint(
 ) -> Path:
     """Write ``state`` (and the replay buffer) as checkpoint ``frames_<frames>`` atomically.
 
-    The newest ``keep`` checkpoints (this one included) are kept; older ones are removed
-    after the ``latest`` pointer moved.
+    ``state`` is stored as tensors and plain data (:func:`plain_state.encode`). The newest
+    ``keep`` intact checkpoints (this one included) are kept; older ones, and damaged ones,
+    are removed after the ``latest`` pointer moved.
+
+    Raises:
+        ValueError: ``keep`` is not an integer >= 1.
+        TypeError: ``state`` holds a value that a checkpoint cannot store (named by path).
+        CheckpointWriteError: the write failed (a full disk is said as such, with the path);
+            the partial checkpoint is removed and the previous ones stay.
     """
     if isinstance(keep, bool) or not isinstance(keep, int) or keep < 1:
         raise ValueError(f"keep must be an integer >= 1, got {keep!r}.")
+    encoded = plain_state.encode(state)  # before any write: an unstorable value fails first
     root = _root(run_dir)
-    root.mkdir(parents=True, exist_ok=True)
     final = root / f"frames_{frames}"
     tmp = root / f".tmp_frames_{frames}"
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+        # TorchRL writes the replay buffer through memory maps, and a memory-mapped write that
+        # finds the disk full kills the process (SIGBUS) instead of raising: check first.
+        needed, free = _bytes_needed(encoded, replay), shutil.disk_usage(root).free
+        if needed > free:
+            raise OSError(errno.ENOSPC, f"{needed} bytes needed, {free} free", str(root))
+        tmp.mkdir()
+        torch.save(encoded, tmp / "state.pt")
+        if replay is not None:
+            replay.dumps(tmp / "replay")
+        _write_manifest(tmp)
+        shutil.rmtree(final, ignore_errors=True)
+        os.replace(tmp, final)
+        pointer_tmp = root / ".latest.tmp"
+        pointer_tmp.write_text(final.name + "\n")
+        os.replace(pointer_tmp, root / "latest")
+    except (OSError, RuntimeError) as err:
+        raise _write_error(err, root, tmp) from err
+    _prune(root, final, keep)
+    return final
+
+
+def _bytes_needed(encoded: Any, replay) -> int:
+    """About what a checkpoint takes on disk: its tensors' bytes and the replay storage's."""
+    tensors: list[torch.Tensor] = []
+
+    def walk(obj: Any) -> None:
+        if isinstance(obj, torch.Tensor):
+            tensors.append(obj)
+        elif isinstance(obj, dict):
+            for value in obj.values():
+                walk(value)
+        elif isinstance(obj, (list, tuple)):
+            for value in obj:
+                walk(value)
+
+    walk(encoded)
+    needed = sum(t.numel() * t.element_size() for t in tensors)
+    if replay is not None and len(replay):
+        needed += _compat.replay_inner_storage(replay).bytes()
+    return needed
+
+
+def _write_error(err: BaseException, root: Path, tmp: Path) -> CheckpointWriteError:
+    """The clear error for a failed write, after removing the partial checkpoint."""
+    full = isinstance(err, OSError) and err.errno in _DISK_FULL_ERRNOS
+    if not isinstance(err, OSError):
+        # torch's short-write RuntimeError ("unexpected pos A vs B") carries no errno: ask the
+        # file system, before the partial files are removed (they hold what fitted).
+        try:
+            full = shutil.disk_usage(root).free < FULL_DISK_BYTES
+        except OSError:
+            full = False
     shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    torch.save(state, tmp / "state.pt")
-    if replay is not None:
-        replay.dumps(tmp / "replay")
-    _write_manifest(tmp)
-    shutil.rmtree(final, ignore_errors=True)
-    os.replace(tmp, final)
-    pointer_tmp = root / ".latest.tmp"
-    pointer_tmp.write_text(final.name + "\n")
-    os.replace(pointer_tmp, root / "latest")
-    # Keep the newest `keep` that look intact; a damaged one (a resumed run fell back past
-    # it) is never kept in place of an intact older one.
+    with contextlib.suppress(OSError):
+        (root / ".latest.tmp").unlink(missing_ok=True)
+    try:
+        kept = f"; the last checkpoint stays {root / (root / 'latest').read_text().strip()}"
+    except OSError:
+        kept = "; no earlier checkpoint exists"
+    name = tmp.name.removeprefix(".tmp_")
+    if full:
+        return CheckpointWriteError(
+            f"no space left on device: cannot write checkpoint {name} under {root} ({err}); "
+            f"removed the partial {tmp}{kept}. Free space there or set hydra.run.dir to a "
+            f"larger disk, then resume."
+        )
+    return CheckpointWriteError(
+        f"cannot write checkpoint {name} under {root}: {type(err).__name__}: {err}; removed "
+        f"the partial {tmp}{kept}."
+    )
+
+
+def _prune(root: Path, final: Path, keep: int) -> None:
+    """Keep ``final`` and the newest ``keep - 1`` older checkpoints that verify; remove the rest.
+
+    Each kept one is checked against its manifest's checksums, not only sizes: a checkpoint a
+    resumed run fell back past (one flipped byte) must be removed, not kept in place of an
+    intact older one.
+    """
     kept = 1
     for old in sorted(root.glob("frames_*"), key=_frames_of, reverse=True):
         if old == final:
             continue
-        if kept < keep and _sizes_match(old):
-            kept += 1
-        else:
-            shutil.rmtree(old, ignore_errors=True)
-    return final
-
-
-def _sizes_match(ckpt: Path) -> bool:
-    """Cheap intactness check (manifest present, every file of the listed size)."""
-    try:
-        files = json.loads((ckpt / MANIFEST).read_text())["files"]
-        return all((ckpt / rel).stat().st_size == meta["size"] for rel, meta in files.items())
-    except (OSError, ValueError, KeyError, TypeError):
-        return False
+        if kept < keep:
+            problem = verify_checkpoint(old)
+            if problem is None:
+                kept += 1
+                continue
+            log.warning("removing damaged checkpoint %s: %s", old, problem)
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def checkpoint_dirs(run_dir: str | Path) -> list[Path]:
@@ -208,13 +310,50 @@ def latest_checkpoint(path: str | Path) -> Path:
     raise CheckpointError("no intact checkpoint; damaged: " + "; ".join(problems))
 
 
-def load_checkpoint_state(ckpt: str | Path) -> dict[str, Any]:
-    """The ``state.pt`` of a checkpoint directory (all its tensors on CPU), read-only."""
+def load_checkpoint_state(
+    ckpt: str | Path, keys: Collection[str] | None = None
+) -> dict[str, Any]:
+    """The ``state.pt`` of a checkpoint directory (all its tensors on CPU), read-only.
+
+    It is read with ``weights_only=True``: tensors and plain data only, so no code in the file
+    runs. ``keys``: decode only these top-level entries (:func:`plain_state.decode`) and drop
+    the rest, e.g. ``("actor", "config")`` for a policy, which then never builds the
+    simulator state; ``None``: every entry.
+
+    Raises:
+        UnsafeCheckpointError: the file holds other objects (a checkpoint written by an older
+            version, or a planted one); the message names the file and those objects.
+        CheckpointError: the file cannot be read.
+    """
     path = Path(ckpt) / "state.pt"
     try:
-        return torch.load(path, map_location="cpu", weights_only=False)
+        raw = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as err:
+        raise _unsafe(path, err) from None
     except Exception as err:  # noqa: BLE001 - torch raises zip, pickle and EOF errors
         raise CheckpointError(f"cannot read {path}: {type(err).__name__}: {err}") from err
+    if not isinstance(raw, dict):
+        raise CheckpointError(f"{path} holds a {type(raw).__name__}, not a checkpoint's dict.")
+    if keys is not None:
+        raw = {k: v for k, v in raw.items() if k in keys}
+    try:
+        return plain_state.decode(raw)
+    except (ValueError, TypeError, KeyError, RuntimeError) as err:
+        raise CheckpointError(f"cannot read {path}: {err}") from err
+
+
+def _unsafe(path: Path, err: Exception) -> CheckpointError:
+    try:
+        found = torch.serialization.get_unsafe_globals_in_checkpoint(path)
+    except Exception:  # noqa: BLE001 - an unreadable file: the loader's own message says why
+        found = []
+    if not found:
+        return CheckpointError(f"cannot read {path}: {type(err).__name__}: {err}")
+    return UnsafeCheckpointError(
+        f"{path} holds objects other than tensors and plain data ({', '.join(found)}); it is "
+        f"not loaded, because unpickling them could run code from the file. Checkpoints "
+        f"written by this version hold tensors and plain data only."
+    )
 
 
 def load_replay(replay, ckpt: str | Path) -> bool:

@@ -71,7 +71,7 @@ def evaluate_episodes(env, policy, *, horizon: int, seed: int) -> dict[str, floa
 def _run_config(run_dir: str | Path) -> dict[str, Any]:
     from coxq_torchrl.trainers.checkpoint import latest_checkpoint, load_checkpoint_state
 
-    return load_checkpoint_state(latest_checkpoint(run_dir))["config"]
+    return load_checkpoint_state(latest_checkpoint(run_dir), keys=("config",))["config"]
 
 
 def _play_episode(env, policy, recorder=None):
