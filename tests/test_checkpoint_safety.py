@@ -373,3 +373,38 @@ def test_a_value_a_checkpoint_cannot_hold_is_refused_on_save(tmp_path):
                                         r"checkpoint cannot hold"):
         save_checkpoint(tmp_path, 10, {"env_state": {"task": {1, 2}}})
     assert not (tmp_path / "checkpoints").exists(), "nothing was written"
+
+
+@pytest.mark.parametrize("name", ["SafetyCarButton1-v0", "SafetyHopperVelocity-v1"])
+def test_mujoco_env_state_resumes_exactly_through_a_checkpoint(tmp_path, name):
+    """MuJoCo's MjData and the navigation tasks' NumPy episode state, written to state.pt and
+    read weights-only, put a fresh env back mid-episode: the same steps follow."""
+    from coxq_torchrl.envs import make_env
+    from coxq_torchrl.envs.state import get_env_state, set_env_state
+    from coxq_torchrl.trainers.checkpoint import load_checkpoint_state
+
+    env, fresh = make_env(name, seed=0), make_env(name, seed=1)
+    try:
+        torch.manual_seed(0)
+        td = env.reset()
+        for _ in range(20):
+            td = env.step(td.set("action", env.action_spec.rand()))["next"]
+        saved = save_checkpoint(tmp_path, 20, {"env_state": get_env_state(env)})
+        state_pt = saved / "state.pt"
+        assert torch.serialization.get_unsafe_globals_in_checkpoint(state_pt) == []
+        actions = [env.action_spec.rand() for _ in range(30)]
+
+        def play(e):
+            out, cur = [], td.clone()
+            for a in actions:
+                cur = e.step(cur.set("action", a))["next"]
+                out.append(cur.select("observation", "reward", "cost").clone())
+            return torch.stack(out)
+
+        expected = play(env)
+        fresh.reset()
+        set_env_state(fresh, load_checkpoint_state(saved)["env_state"])
+        assert (play(fresh) == expected).all()
+    finally:
+        env.close()
+        fresh.close()

@@ -45,9 +45,9 @@ def encode(obj: Any, where: str = "state") -> Any:
 
     Examples:
         >>> import numpy as np
-        >>> encode({"rng": ("MT19937", np.array([1, 2], dtype=np.uint32))})
-        {'rng': ('MT19937', {'__coxq_type__': 'ndarray', 'dtype': 'uint32', 'data': tensor([1, 2], dtype=torch.uint32)})}
-    """  # noqa: E501 - a doctest's output is one line
+        >>> encode({"rng": ("MT19937", np.array([1, 2], dtype=np.uint32))})["rng"][1]
+        {'__coxq_type__': 'ndarray', 'dtype': '<u4', 'data': tensor([1, 2], dtype=torch.uint32)}
+    """
     from tensordict import TensorDictBase
     from torchrl.data import Bounded
 
