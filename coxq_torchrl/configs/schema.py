@@ -72,6 +72,7 @@ __all__ = [
     "LOSSES",
     "LOSS_SECTIONS",
     "SCHEMA_NAME",
+    "MAX_SEED",
     "register_configs",
 ]
 
@@ -80,6 +81,8 @@ ALGOS = ("coxq", "tqc_lag", "orac", "orac_authors", "sac_lag", "cal", "cppo_pid"
 LOSSES = ("tqc_cost", "sac_lag", "cal", "cppo_pid")
 # algo sub-sections read by one loss only: required with it, rejected with any other.
 LOSS_SECTIONS: dict[str, str] = {"cal": "cal", "ppo": "cppo_pid", "pid": "cppo_pid"}
+# The largest run seed: seed_everything seeds NumPy's legacy global RNG, which takes 32 bits.
+MAX_SEED = 2**32 - 1
 
 
 
@@ -357,7 +360,7 @@ class CheckpointConfig(Section):
 class TrainConfig(Section):
     """The whole training config (``config.yaml`` with its groups composed)."""
 
-    seed: int = key(integer(0))
+    seed: int = key(integer(0, MAX_SEED))
     device: str = key(device_name)
     threads: int = key(integer(1))
     frames: int = key(integer(1))

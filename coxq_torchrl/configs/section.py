@@ -48,8 +48,10 @@ class ConfigError(ValueError):
 Check = Callable[[Any], str | None]  # what is allowed when the value is bad, else None
 
 
-def integer(lo: int) -> Check:
+def integer(lo: int, hi: int | None = None) -> Check:
     def check(v):
+        if hi is not None:
+            return None if lo <= v <= hi else f"an integer in [{lo}, {hi}]"
         return None if v >= lo else f"an integer >= {lo}"
 
     return check

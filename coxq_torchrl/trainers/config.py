@@ -283,10 +283,10 @@ def validate_config(cfg: DictConfig | Mapping[str, Any], whole: bool = True) -> 
         >>> plain = validate_config(cfg)
         >>> plain["env"]["horizon"], "cal" in plain["algo"]
         (50, False)
-        >>> validate_config({**plain, "seed": -1})
+        >>> validate_config({**plain, "seed": -1})  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
-        coxq_torchrl.configs.section.ConfigError: config key 'seed' must be an integer >= 0, got -1.
+        coxq_torchrl.configs.section.ConfigError: config key 'seed' must be an integer in ...
     """
     plain = _checked(cfg, whole)
     _resolve_task_constants(plain)
