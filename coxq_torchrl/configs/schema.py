@@ -376,8 +376,25 @@ class TrainConfig(Section):
 
 
 def register_configs() -> None:
-    """Store :class:`TrainConfig` as ``train_schema``, the first default of ``config.yaml``."""
-    ConfigStore.instance().store(name=SCHEMA_NAME, node=TrainConfig)
+    """Store :class:`TrainConfig` as ``train_schema``, the first default of ``config.yaml``.
+
+    ``env.kwargs`` is stored open (not in struct mode): hydra closes every mapping of the
+    composed config, which would refuse the task keywords in the form the env configs show,
+    ``env.kwargs={hazard_radius:0.3}``, and in ``env.kwargs.x=1`` (only ``+env.kwargs.x=1``
+    would pass). Its names are checked instead against the task's constructor by
+    :func:`~coxq_torchrl.trainers.validate_config`.
+    """
+    ConfigStore.instance().store(name=SCHEMA_NAME, node=_hydra_schema())
+
+
+def _hydra_schema() -> Any:
+    from omegaconf import OmegaConf
+
+    schema = OmegaConf.structured(TrainConfig)
+    # The node itself (its value is MISSING until the env config sets it): a flag set here
+    # survives the merges of composition and hydra's set_struct on the root.
+    OmegaConf.set_struct(schema.env._get_node("kwargs"), False)
+    return schema
 
 
 register_configs()
