@@ -13,7 +13,7 @@ from coxq_torchrl.envs import (
     velocity,  # noqa: F401  (registers the Safe Velocity tasks)
 )
 from coxq_torchrl.envs.cost_info import CostInfoReader
-from coxq_torchrl.envs.make import make_env, safe_env_transforms
+from coxq_torchrl.envs.make import check_task_kwargs, make_env, safe_env_transforms
 from coxq_torchrl.envs.navigation import SafeNavigationEnv
 from coxq_torchrl.envs.registry import TaskInfo, available_envs, get_task, register_task
 from coxq_torchrl.envs.safety_gymnasium import adapt_safety_gymnasium
@@ -38,6 +38,7 @@ __all__ = [
     "available_envs",
     "get_task",
     "make_env",
+    "check_task_kwargs",
     "register_task",
     "safe_env_transforms",
 ]

@@ -282,6 +282,7 @@ def _register() -> None:
     register_family(
         "dmc_velocity", _TASKS, build_dmc_velocity, cost_limit=COST_LIMIT,
         horizon=HORIZON,
+        accepted_kwargs=lambda name: (),  # build_dmc_velocity refuses every task keyword
     )
 
 

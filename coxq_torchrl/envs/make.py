@@ -19,7 +19,7 @@ from torchrl.envs import (
 from coxq_torchrl.envs.registry import get_task
 from coxq_torchrl.transforms import CostSignal, EpisodeSum
 
-__all__ = ["make_env", "safe_env_transforms"]
+__all__ = ["make_env", "safe_env_transforms", "check_task_kwargs"]
 
 
 def safe_env_transforms() -> Compose:
@@ -101,3 +101,38 @@ def make_env(
     if seed is not None:
         env.set_seed(seed)
     return env
+
+
+def check_task_kwargs(name: str, task_kwargs: dict[str, Any]) -> None:
+    """Check a task's keyword arguments before anything is built for a run.
+
+    Two checks, each where the task's registration allows it (``TaskInfo.accepted_kwargs``,
+    ``TaskInfo.cheap_build``): every name must be one the constructor's signature lists, and,
+    for a task that builds in milliseconds, one un-batched copy is built on the CPU with them
+    and closed, so the constructor's own checks (a range, a type) run here rather than when
+    the run builds its envs. Tasks whose construction is expensive (a simulator process) are
+    checked by name only.
+
+    Raises:
+        ValueError: an unknown name (the accepted ones listed) or the constructor's refusal.
+
+    Examples:
+        >>> check_task_kwargs("ToyHazard-v0", {"hazard_radius": 0.3})
+        >>> check_task_kwargs("ToyHazard-v0", {"radius": 0.3})  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: ToyHazard-v0 has no task keyword argument 'radius'; it accepts ['hazard_...
+    """
+    task = get_task(name)
+    accepted = task.accepted_kwargs() if task.accepted_kwargs is not None else None
+    if accepted is not None:
+        unknown = sorted(set(task_kwargs) - set(accepted))
+        if unknown:
+            shown = ", ".join(repr(k) for k in unknown)
+            plural = "s" if len(unknown) > 1 else ""
+            raise ValueError(
+                f"{name} has no task keyword argument{plural} {shown}; it accepts "
+                f"{sorted(accepted) if accepted else 'none'}."
+            )
+    if task_kwargs and task.cheap_build:
+        _build(task, torch.device("cpu"), task_kwargs).close()

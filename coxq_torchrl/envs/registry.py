@@ -2,13 +2,27 @@
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from functools import partial
 
 from torchrl.envs import EnvBase
 
-__all__ = ["TaskInfo", "register_task", "register_family", "get_task", "available_envs"]
+__all__ = [
+    "TaskInfo",
+    "register_task",
+    "register_family",
+    "get_task",
+    "available_envs",
+    "keyword_names",
+    "gym_keyword_names",
+    "MAKE_ENV_ARGUMENTS",
+]
+
+# What make_env sets itself (from the run's seed, device and collector.num_envs): never a task
+# keyword, even where the constructor has a parameter of that name.
+MAKE_ENV_ARGUMENTS = ("name", "seed", "device", "num_envs", "parallel", "batch_size")
 
 
 @dataclass(frozen=True)
@@ -25,6 +39,13 @@ class TaskInfo:
         horizon: episode length T in steps (the truncation limit).
         native_batch: the env is batched in torch itself, so ``num_envs`` becomes its batch
             size instead of a ``SerialEnv``/``ParallelEnv`` of copies.
+        accepted_kwargs: ``accepted_kwargs()`` returns the names of the task keyword
+            arguments ``build`` forwards, read from the constructor's signature
+            (:func:`keyword_names`) when asked, or ``None`` where the constructor takes
+            ``**kwargs`` and the names cannot be listed. ``None``: not known.
+        cheap_build: one un-batched copy builds on the CPU in milliseconds (no simulator
+            process to start), so :func:`~coxq_torchrl.envs.check_task_kwargs` may build one
+            to run the constructor's own checks on the task keyword arguments.
     """
 
     name: str
@@ -33,6 +54,8 @@ class TaskInfo:
     cost_limit: float
     horizon: int
     native_batch: bool = False
+    accepted_kwargs: Callable[[], tuple[str, ...] | None] | None = None
+    cheap_build: bool = False
 
 
 _TASKS: dict[str, TaskInfo] = {}
@@ -53,8 +76,11 @@ def register_family(
     *,
     cost_limit: float,
     horizon: int,
+    accepted_kwargs: Callable[[str], tuple[str, ...] | None] | None = None,
+    cheap_build: bool = False,
 ) -> None:
-    """Register every task of one family; ``build(name, device=..., **task_kwargs)`` builds one."""
+    """Register every task of one family; ``build(name, device=..., **task_kwargs)`` builds one
+    and ``accepted_kwargs(name)`` lists its task keyword arguments (see :class:`TaskInfo`)."""
     for name in names:
         register_task(
             TaskInfo(
@@ -63,8 +89,62 @@ def register_family(
                 build=partial(build, name),
                 cost_limit=cost_limit,
                 horizon=horizon,
+                accepted_kwargs=None if accepted_kwargs is None else partial(accepted_kwargs, name),
+                cheap_build=cheap_build,
             )
         )
+
+
+def keyword_names(
+    fn: Callable[..., object], *, fixed: Iterable[str] = ()
+) -> tuple[str, ...] | None:
+    """The keyword parameters of ``fn``'s signature, without ``fixed`` (set by the builder or
+    the task's registration) and :data:`MAKE_ENV_ARGUMENTS`; ``None`` if ``fn`` takes
+    ``**kwargs`` (the names it accepts are then not in its signature).
+
+    Examples:
+        >>> def build(scenario, *, rate=1.0, seed=None): ...
+        >>> keyword_names(build, fixed=["scenario"])
+        ('rate',)
+        >>> keyword_names(lambda **kw: None) is None
+        True
+    """
+    skip = set(fixed) | set(MAKE_ENV_ARGUMENTS) | {"self"}
+    names = []
+    # A class's own __init__: an env class's metaclass __call__ would hide its parameters.
+    target = fn.__init__ if inspect.isclass(fn) else fn
+    for param in inspect.signature(target).parameters.values():
+        if param.kind is param.VAR_KEYWORD:
+            return None
+        if param.kind in (param.POSITIONAL_OR_KEYWORD, param.KEYWORD_ONLY):
+            if param.name not in skip:
+                names.append(param.name)
+    return tuple(names)
+
+
+def gym_keyword_names(gym_id: str) -> tuple[str, ...] | None:
+    """The task keyword arguments of ``gymnasium.make(gym_id, **kwargs)``: ``gymnasium.make``'s
+    own options and its entry point's parameters, without those its registration fixes.
+
+    ``max_episode_steps`` is left out: the episode length is the task registry's ``horizon``
+    (``env.horizon``), which the cost limit's scaling and the evaluation rely on.
+    """
+    import gymnasium as gym
+    from gymnasium.envs.registration import load_env_creator
+
+    spec = gym.spec(gym_id)
+    entry = spec.entry_point
+    entry_names = keyword_names(load_env_creator(entry) if isinstance(entry, str) else entry,
+                                fixed=spec.kwargs)
+    if entry_names is None:
+        return None
+    # gymnasium.make's named options (its **kwargs are the entry point's).
+    own = [
+        p.name for p in inspect.signature(gym.make).parameters.values()
+        if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
+        and p.name not in ("id", "max_episode_steps")
+    ]
+    return tuple(sorted(set(entry_names) | set(own)))
 
 
 def available_envs(family: str | None = None) -> list[str]:

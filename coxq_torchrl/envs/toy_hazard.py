@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import partial
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 
 from coxq_torchrl.envs.batched import BatchedCMDP
-from coxq_torchrl.envs.registry import TaskInfo, register_task
+from coxq_torchrl.envs.registry import TaskInfo, keyword_names, register_task
 
 __all__ = ["ToyHazardEnv", "build_toy_hazard", "TOY_HAZARD_COST_LIMIT", "TOY_HAZARD_HORIZON"]
 
@@ -145,7 +146,22 @@ class ToyHazardEnv(BatchedCMDP):
     ) -> None:
         batch_size = _check_batch_size(batch_size)
         self.horizon = _check_int("horizon", horizon, 1, 100_000)
-        self.hazard_radius = _check_range("hazard_radius", hazard_radius, 0.0, 0.7, low_open=True)
+        try:
+            self.hazard_radius = _check_range(
+                "hazard_radius", hazard_radius, 0.0, 0.7, low_open=True
+            )
+        except ValueError as err:
+            if isinstance(hazard_radius, bool) or not (
+                isinstance(hazard_radius, (int, float)) and hazard_radius > 0.7
+            ):
+                raise
+            # The start region [-1.1, -0.9] x [-0.1, 0.1] lies >= 0.9 from the disk's centre,
+            # the goal 1.0 and the arena's corners 1.5 * sqrt(2) = 2.12.
+            raise ValueError(
+                f"{err} A wider disk reaches the start positions (0.9 from its centre), from "
+                f"1.0 covers the goal and beyond 2.12 the whole arena, where every step costs 1 "
+                f"and no policy can meet the cost limit."
+            ) from None
         self.start_noise = _check_range("start_noise", start_noise, 0.0, 0.2)
         super().__init__(device=device, batch_size=batch_size)
 
@@ -234,5 +250,7 @@ register_task(
         cost_limit=TOY_HAZARD_COST_LIMIT,
         horizon=TOY_HAZARD_HORIZON,
         native_batch=True,
+        accepted_kwargs=partial(keyword_names, ToyHazardEnv),
+        cheap_build=True,
     )
 )

@@ -153,7 +153,11 @@ def _register() -> None:
 
     register_gym_ids()
     register_family(
-        "velocity", VELOCITY_TASKS, build_velocity, cost_limit=COST_LIMIT, horizon=HORIZON
+        "velocity", VELOCITY_TASKS, build_velocity, cost_limit=COST_LIMIT, horizon=HORIZON,
+        # The MuJoCo v4 constructors pass **kwargs on to MujocoEnv: the names cannot be
+        # listed, so building one copy (about 30 ms) is the check.
+        accepted_kwargs=None,
+        cheap_build=True,
     )
 
 

@@ -264,6 +264,19 @@ def _component_checks(cfg: Mapping[str, Any]) -> None:
         _component("algo.pid.", lambda: PIDLagrangian(cfg["env"]["cost_limit"], **pid))
 
 
+def _env_kwargs_checks(cfg: Mapping[str, Any]) -> None:
+    """``env.kwargs`` checked by the task itself: every name one its constructor accepts and,
+    for tasks that build in milliseconds, the constructor's own checks of the values
+    (:func:`~coxq_torchrl.envs.check_task_kwargs`)."""
+    from coxq_torchrl.envs import check_task_kwargs
+
+    env = cfg["env"]
+    try:
+        check_task_kwargs(env["name"], env["kwargs"])
+    except ValueError as err:
+        raise ConfigError(f"config key 'env.kwargs' ({env['kwargs']}): {err}") from None
+
+
 def validate_config(cfg: DictConfig | Mapping[str, Any], whole: bool = True) -> dict[str, Any]:
     """Check a composed config and return it as a plain (resolved) dict.
 
@@ -294,5 +307,6 @@ def validate_config(cfg: DictConfig | Mapping[str, Any], whole: bool = True) -> 
         _trains_something(plain)
         _cross_checks(plain)
         _component_checks(plain)
+        _env_kwargs_checks(plain)
     return plain
 

@@ -70,9 +70,27 @@ def build_driving(name: str, *, device: str = "cpu", **task_kwargs: Any) -> EnvB
     return env.set_info_dict_reader(CostInfoReader(flags=EVENT_FLAGS))
 
 
+def _accepted_kwargs(name: str) -> tuple[str, ...]:
+    """``SmartsDrivingEnv``'s keyword parameters and the scenario's traffic parameters (its
+    ``**traffic``). ``max_episode_steps`` is left out: the episode length is the registry's
+    ``horizon`` (``env.horizon``), which the cost limit's scaling relies on."""
+    import inspect
+
+    from coxq_torchrl.envs.driving.env import SmartsDrivingEnv
+    from coxq_torchrl.envs.driving.scenarios import SCENARIOS
+    from coxq_torchrl.envs.registry import MAKE_ENV_ARGUMENTS
+
+    params = inspect.signature(SmartsDrivingEnv).parameters.values()
+    own = [p.name for p in params if p.kind is p.KEYWORD_ONLY]
+    skip = {"max_episode_steps", *MAKE_ENV_ARGUMENTS}
+    return tuple(n for n in own if n not in skip) + tuple(SCENARIOS[DRIVING_TASKS[name]].defaults)
+
+
 def _register() -> None:
+    # Not cheap_build: building one starts a SMARTS simulation (and needs the extra).
     register_family(
-        "driving", DRIVING_TASKS, build_driving, cost_limit=COST_LIMIT, horizon=HORIZON
+        "driving", DRIVING_TASKS, build_driving, cost_limit=COST_LIMIT, horizon=HORIZON,
+        accepted_kwargs=_accepted_kwargs,
     )
     for name, scenario in DRIVING_TASKS.items():
         env_id = f"{GYM_NAMESPACE}/{name}"

@@ -64,8 +64,12 @@ def _register() -> None:
                 max_episode_steps=HORIZON,
                 kwargs=kwargs,
             )
+    from coxq_torchrl.envs.registry import gym_keyword_names
+
     register_family(
-        "navigation", NAVIGATION_TASKS, build_navigation, cost_limit=COST_LIMIT, horizon=HORIZON
+        "navigation", NAVIGATION_TASKS, build_navigation, cost_limit=COST_LIMIT, horizon=HORIZON,
+        accepted_kwargs=lambda name: gym_keyword_names(f"{GYM_NAMESPACE}/{name}"),
+        cheap_build=True,
     )
 
 

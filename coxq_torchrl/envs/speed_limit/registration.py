@@ -8,7 +8,7 @@ from typing import Any
 
 import torch
 
-from coxq_torchrl.envs.registry import TaskInfo, register_task
+from coxq_torchrl.envs.registry import TaskInfo, keyword_names, register_task
 from coxq_torchrl.envs.speed_limit.base import (
     SPEED_LIMIT_COST_LIMIT,
     SPEED_LIMIT_HORIZON,
@@ -44,5 +44,7 @@ for _name in _CLASSES:
             cost_limit=SPEED_LIMIT_COST_LIMIT,
             horizon=SPEED_LIMIT_HORIZON,
             native_batch=True,
+            accepted_kwargs=partial(keyword_names, _CLASSES[_name]),
+            cheap_build=True,
         )
     )
