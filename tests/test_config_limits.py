@@ -118,3 +118,145 @@ def test_every_task_lists_or_builds_its_kwargs():
     for name in available_envs():
         task = get_task(name)
         assert task.accepted_kwargs is not None or task.cheap_build, name
+
+
+# ---------------------------------------------------------------------------- memory
+SMALL = [*TOY, "frames=1000", "collector.warmup_frames=100", "collector.num_envs=2",
+         "collector.frames_per_batch=4", "eval.every_frames=100", "eval.episodes=2",
+         "optim.batch_size=8", "algo.hidden=[4]", "algo.num_qvalue_nets=2",
+         "algo.num_quantiles=3", "algo.top_quantiles_to_drop_per_net=1",
+         "algo.bottom_cost_quantiles_to_drop_per_net=0"]
+
+
+def test_toy_transition_bytes_from_its_specs():
+    from coxq_torchrl.envs import make_env
+    from coxq_torchrl.trainers.memory import EnvSizes, env_sizes
+
+    # observation and next observation 2 x 6 float32, action 2 float32, reward and cost
+    # float32, done and terminated bool: 48 + 8 + 4 + 4 + 2 = 66 bytes
+    assert EnvSizes.from_env(make_env("ToyHazard-v0")) == EnvSizes(6, 2, 66)
+    assert env_sizes("ToyHazard-v0", {}) == EnvSizes(6, 2, 66)
+    # a task not built while validating (SMARTS) gets the 1-d lower bound
+    assert env_sizes("SmartsTJunction-v0", {}) == EnvSizes(1, 1, 22)
+
+
+def test_estimate_memory_of_a_small_config_by_hand():
+    from coxq_torchrl.trainers.memory import env_sizes, estimate_memory, mlp_parameters
+
+    plain = validate_config(cfg(*SMALL))
+    sizes = env_sizes("ToyHazard-v0", {})
+    est = estimate_memory(plain, sizes)
+    assert sizes.transition_bytes == 66
+    assert (est.replay, est.collector, est.evaluation) == (1000 * 66, 4 * 66, 2 * 50 * 66)
+    assert mlp_parameters(6, [4], 4) == 6 * 4 + 4 + 4 * 4 + 4 == 48
+    # actor 48, four critics of 8*4+4 + 4*3+3 = 51: 4 x (48 + 204) trainable + 204 targets
+    assert est.networks == 1212 * 4
+    # reward: 8 x 2 x 3 x 2*(3-1) atoms, cost: 8 x 2 x 3 x 2*3 atoms, float32
+    assert est.quantile_loss == (192 + 288) * 4
+    assert est.in_memory == 264 + 6600 + 4848 + 1920 + 66000
+
+
+@pytest.mark.parametrize("algo", ["coxq", "sac_lag", "cal", "cppo_pid"])
+def test_the_network_estimate_counts_what_the_trainer_builds(algo, tmp_path):
+    """Parameters, gradients and Adam moments of everything optimised, and the targets."""
+    from coxq_torchrl.trainers.memory import env_sizes, estimate_memory
+
+    overrides = [*TOY, f"algo={algo}", "algo.hidden=[16,8]", "logger.backend=",
+                 "eval.every_frames=0"]
+    if algo == "cppo_pid":
+        overrides += ["collector.warmup_frames=0", "collector.frames_per_batch=128"]
+    from coxq_torchrl.trainers.on_policy import make_trainer
+
+    trainer = make_trainer(cfg(*overrides), tmp_path)
+    try:
+        trainable = sum(p.numel() for o in trainer.optimizers.values()
+                        for g in o.param_groups for p in g["params"])
+        targets = sum(b.numel() for n, b in trainer.loss.named_buffers()
+                      if n.startswith("target_"))
+        est = estimate_memory(trainer.cfg, env_sizes("ToyHazard-v0", {}))
+        built = (4 * trainable + targets) * 4
+        # the estimate leaves out the scalars (log alpha, the multiplier): 4 floats each
+        assert 0 <= built - est.networks <= 2 * 4 * 4
+        if algo != "cppo_pid":
+            stored = {"observation", "action", ("next", "observation"), ("next", "reward"),
+                      ("next", "cost"), ("next", "done"), ("next", "terminated")}
+            assert set(trainer.loss.in_keys) == stored  # what transition_bytes counts
+    finally:
+        trainer.close()
+
+
+def test_the_machine_memory_is_the_bound(monkeypatch):
+    from coxq_torchrl.trainers import memory
+
+    plain = validate_config(cfg(*SMALL))
+    need = memory.check_memory(plain).in_memory
+    monkeypatch.setattr(memory, "machine_memory_bytes", lambda: need)
+    memory.check_memory(plain)
+    monkeypatch.setattr(memory, "machine_memory_bytes", lambda: need - 1)
+    with pytest.raises(ConfigError, match=r"the run needs at least 7.42e-05 GiB of memory, "
+                                          r"this machine has 7.42e-05 GiB: replay"):
+        memory.check_memory(plain)
+
+
+def test_machine_memory_is_the_physical_memory():
+    import os
+
+    from coxq_torchrl.trainers.memory import machine_memory_bytes
+
+    assert machine_memory_bytes() == os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["frames=1000000000000"],
+     r"the run needs at least 61,467 GiB of memory, this machine has [\d.,]+ GiB: replay "
+     r"61,467 GiB \(replay.size or frames x 66 bytes per transition\); .* The largest part "
+     r"is the replay: lower its keys, or keep it on disk with replay.memmap=true\."),
+    (["frames=1000000000000", "replay.memmap=true"],
+     r"replay.memmap=true: the replay needs at least 61,467 GiB on disk \(replay.size or "
+     r"frames x 66 bytes per transition\), .* has [\d.,]+ GiB free; lower replay.size\."),
+    # 4 x (actor 2,500,600,004 + 4 critics of 2,501,750,025) + targets: 60.04e9 floats
+    (["algo.hidden=[50000,50000]"],
+     r"at least 224 GiB of memory.*: networks 224 GiB \(algo.hidden.*The largest part is the "
+     r"networks: lower its keys\.$"),
+    # 2 signals x 128 x 2 x 20000 x 40000 float32
+    (["algo.num_quantiles=20000"],
+     r"quantile loss 1,526 GiB \(optim.batch_size x N x M x N\*M\).*The largest part is the "
+     r"quantile loss"),
+    # 10**9 copies x 50 steps x 66 bytes
+    (["eval.episodes=1000000000"],
+     r"evaluation 3,073 GiB \(eval.episodes x env.horizon steps x 66 bytes\)"),
+    (["collector.num_envs=1000000000", "collector.frames_per_batch=1000000000"],
+     r"collector.num_envs=1000000000 > frames=4000: one step of every env copy would already "
+     r"collect more transitions than the whole run; use collector.num_envs <= frames\."),
+])
+def test_sizes_that_cannot_fit_are_refused_before_building(overrides, message, no_env_built,
+                                                          tmp_path, monkeypatch):
+    from coxq_torchrl.trainers import memory
+
+    monkeypatch.setattr(memory, "machine_memory_bytes", lambda: 64 * 2**30)
+    with pytest.raises(ConfigError, match=message):
+        Trainer(cfg(*TOY, *overrides), tmp_path)
+
+
+# ---------------------------------------------------------------------------- sweep
+def test_the_sweep_pre_check_lists_a_seed_out_of_range(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    sweep = tmp_path / "sweep"
+    args = ["-m", *TOY, "frames=120", "collector.warmup_frames=40", "optim.batch_size=16",
+            "eval.every_frames=0", "progress_bar=false", "logger.backend=",
+            "seed=0,4294967296", "+env.kwargs.hazard_radius=0.3,5", f"hydra.sweep.dir={sweep}"]
+    proc = subprocess.run([sys.executable, str(REPO / "train_coxq.py"), *args], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=240,
+                          env=dict(os.environ, PYTHONPATH=str(REPO)))
+    assert proc.returncode == 1
+    err = proc.stderr
+    assert "invalid config in 3 of 4 sweep jobs, none started" in err
+    assert ("job 1 (seed=0 +env.kwargs.hazard_radius=5): config key 'env.kwargs' "
+            "({'hazard_radius': 5}): hazard_radius must be in (0.0, 0.7], got 5.0.") in err
+    assert ("job 2 (seed=4294967296 +env.kwargs.hazard_radius=0.3): config key 'seed' must be "
+            "an integer in [0, 4294967295], got 4294967296.") in err
+    assert "Traceback" not in err
+    assert not [p for p in sweep.glob("*") if p.is_dir()], "no job ran"

@@ -277,6 +277,21 @@ def _env_kwargs_checks(cfg: Mapping[str, Any]) -> None:
         raise ConfigError(f"config key 'env.kwargs' ({env['kwargs']}): {err}") from None
 
 
+def _size_checks(cfg: Mapping[str, Any]) -> None:
+    """Sizes the machine cannot hold (:func:`~coxq_torchrl.trainers.memory.check_memory`),
+    and more env copies than the run has transitions."""
+    from coxq_torchrl.trainers.memory import check_memory
+
+    num_envs, frames = cfg["collector"]["num_envs"], cfg["frames"]
+    if num_envs > frames:
+        raise ConfigError(
+            f"collector.num_envs={num_envs} > frames={frames}: one step of every env copy "
+            f"would already collect more transitions than the whole run; use "
+            f"collector.num_envs <= frames."
+        )
+    check_memory(cfg)
+
+
 def validate_config(cfg: DictConfig | Mapping[str, Any], whole: bool = True) -> dict[str, Any]:
     """Check a composed config and return it as a plain (resolved) dict.
 
@@ -308,5 +323,6 @@ def validate_config(cfg: DictConfig | Mapping[str, Any], whole: bool = True) -> 
         _cross_checks(plain)
         _component_checks(plain)
         _env_kwargs_checks(plain)
+        _size_checks(plain)
     return plain
 
