@@ -72,6 +72,7 @@ __all__ = [
     "LOSSES",
     "LOSS_SECTIONS",
     "SCHEMA_NAME",
+    "MAX_SEED",
     "register_configs",
 ]
 
@@ -80,6 +81,8 @@ ALGOS = ("coxq", "tqc_lag", "orac", "orac_authors", "sac_lag", "cal", "cppo_pid"
 LOSSES = ("tqc_cost", "sac_lag", "cal", "cppo_pid")
 # algo sub-sections read by one loss only: required with it, rejected with any other.
 LOSS_SECTIONS: dict[str, str] = {"cal": "cal", "ppo": "cppo_pid", "pid": "cppo_pid"}
+# The largest run seed: seed_everything seeds NumPy's legacy global RNG, which takes 32 bits.
+MAX_SEED = 2**32 - 1
 
 
 
@@ -357,7 +360,7 @@ class CheckpointConfig(Section):
 class TrainConfig(Section):
     """The whole training config (``config.yaml`` with its groups composed)."""
 
-    seed: int = key(integer(0))
+    seed: int = key(integer(0, MAX_SEED))
     device: str = key(device_name)
     threads: int = key(integer(1))
     frames: int = key(integer(1))
@@ -373,8 +376,25 @@ class TrainConfig(Section):
 
 
 def register_configs() -> None:
-    """Store :class:`TrainConfig` as ``train_schema``, the first default of ``config.yaml``."""
-    ConfigStore.instance().store(name=SCHEMA_NAME, node=TrainConfig)
+    """Store :class:`TrainConfig` as ``train_schema``, the first default of ``config.yaml``.
+
+    ``env.kwargs`` is stored open (not in struct mode): hydra closes every mapping of the
+    composed config, which would refuse the task keywords in the form the env configs show,
+    ``env.kwargs={hazard_radius:0.3}``, and in ``env.kwargs.x=1`` (only ``+env.kwargs.x=1``
+    would pass). Its names are checked instead against the task's constructor by
+    :func:`~coxq_torchrl.trainers.validate_config`.
+    """
+    ConfigStore.instance().store(name=SCHEMA_NAME, node=_hydra_schema())
+
+
+def _hydra_schema() -> Any:
+    from omegaconf import OmegaConf
+
+    schema = OmegaConf.structured(TrainConfig)
+    # The node itself (its value is MISSING until the env config sets it): a flag set here
+    # survives the merges of composition and hydra's set_struct on the root.
+    OmegaConf.set_struct(schema.env._get_node("kwargs"), False)
+    return schema
 
 
 register_configs()

@@ -264,6 +264,34 @@ def _component_checks(cfg: Mapping[str, Any]) -> None:
         _component("algo.pid.", lambda: PIDLagrangian(cfg["env"]["cost_limit"], **pid))
 
 
+def _env_kwargs_checks(cfg: Mapping[str, Any]) -> None:
+    """``env.kwargs`` checked by the task itself: every name one its constructor accepts and,
+    for tasks that build in milliseconds, the constructor's own checks of the values
+    (:func:`~coxq_torchrl.envs.check_task_kwargs`)."""
+    from coxq_torchrl.envs import check_task_kwargs
+
+    env = cfg["env"]
+    try:
+        check_task_kwargs(env["name"], env["kwargs"])
+    except ValueError as err:
+        raise ConfigError(f"config key 'env.kwargs' ({env['kwargs']}): {err}") from None
+
+
+def _size_checks(cfg: Mapping[str, Any]) -> None:
+    """Sizes the machine cannot hold (:func:`~coxq_torchrl.trainers.memory.check_memory`),
+    and more env copies than the run has transitions."""
+    from coxq_torchrl.trainers.memory import check_memory
+
+    num_envs, frames = cfg["collector"]["num_envs"], cfg["frames"]
+    if num_envs > frames:
+        raise ConfigError(
+            f"collector.num_envs={num_envs} > frames={frames}: one step of every env copy "
+            f"would already collect more transitions than the whole run; use "
+            f"collector.num_envs <= frames."
+        )
+    check_memory(cfg)
+
+
 def validate_config(cfg: DictConfig | Mapping[str, Any], whole: bool = True) -> dict[str, Any]:
     """Check a composed config and return it as a plain (resolved) dict.
 
@@ -283,10 +311,10 @@ def validate_config(cfg: DictConfig | Mapping[str, Any], whole: bool = True) -> 
         >>> plain = validate_config(cfg)
         >>> plain["env"]["horizon"], "cal" in plain["algo"]
         (50, False)
-        >>> validate_config({**plain, "seed": -1})
+        >>> validate_config({**plain, "seed": -1})  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
-        coxq_torchrl.configs.section.ConfigError: config key 'seed' must be an integer >= 0, got -1.
+        coxq_torchrl.configs.section.ConfigError: config key 'seed' must be an integer in ...
     """
     plain = _checked(cfg, whole)
     _resolve_task_constants(plain)
@@ -294,5 +322,7 @@ def validate_config(cfg: DictConfig | Mapping[str, Any], whole: bool = True) -> 
         _trains_something(plain)
         _cross_checks(plain)
         _component_checks(plain)
+        _env_kwargs_checks(plain)
+        _size_checks(plain)
     return plain
 
