@@ -8,6 +8,8 @@ from hydra import compose, initialize_config_dir
 
 from coxq_torchrl.envs import available_envs, get_task
 from coxq_torchrl.trainers import ConfigError, Trainer, builders, validate_config
+from coxq_torchrl.trainers.config import planned_updates
+from coxq_torchrl.trainers.on_policy import make_trainer
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -96,3 +98,64 @@ def test_every_env_config_validates():
 def test_multiplier_options_are_checked_by_the_multiplier_itself(overrides, message):
     with pytest.raises(ConfigError, match=message):
         validate_config(cfg("env=ToyHazard-v0", "preset=toy", *overrides))
+
+
+@pytest.mark.parametrize("overrides, message", [
+    # 3004 frames from the batch ending at the warm-up's end (1000) to 4000: 0.3 updates
+    (["env=ToyHazard-v0", "preset=toy", "optim.utd=0.0001"],
+     r"optim.utd=0.0001 would make 0 gradient updates: optim.utd x the 3004 frames collected "
+     r"once updates start .* = 0.3004 < 1, .* use optim.utd >= 0.0003329 \(1/3004\)"),
+    (["env=ToyHazard-v0", "preset=toy", "collector.frames_per_batch=3000", "frames=2000"],
+     r"collector.frames_per_batch=3000 > frames=2000: the whole run would be a single batch, "
+     r"collected before the first update"),
+    (["algo=cppo_pid", "env=ToyHazard-v0", "frames=2000"],
+     r"collector.frames_per_batch=20000 > frames=2000: algo.loss=cppo_pid collects whole "
+     r"rollouts .* would train 20000 frames, not 2000; .* collector.frames_per_batch=2000"),
+    (["algo=cppo_pid", "env=ToyHazard-v0", "frames=30000"],
+     r"frames=30000 is not a multiple of collector.frames_per_batch=20000: .* would train "
+     r"40000 frames, not 30000; use frames=20000 or frames=40000"),
+    (["env=ToyHazard-v0", "preset=toy", "frames=1234"],
+     r"frames=1234 is not a multiple of collector.frames_per_batch=4: .* would train 1236 "
+     r"frames"),
+    # random actions until frame ceil(3001 / 1000) x 1000 = 4000: the whole run
+    (["env=ToyHazard-v0", "preset=toy", "collector.frames_per_batch=1000",
+      "collector.warmup_frames=3001"],
+     r"collector.warmup_frames=3001 with collector.frames_per_batch=1000: random actions come "
+     r"in whole batches, up to frame 4000 >= frames=4000, so every action of the run would be "
+     r"random; lower collector.warmup_frames to at most 3000"),
+])
+def test_configs_that_train_other_than_asked_are_rejected_before_building(
+        overrides, message, monkeypatch, tmp_path):
+    def fail(*args, **kwargs):
+        raise AssertionError("an env was built before validation")
+
+    monkeypatch.setattr(builders, "make_train_env", fail)
+    with pytest.raises(ConfigError, match=message):
+        make_trainer(cfg(*overrides), tmp_path)
+
+
+def test_the_last_warmup_batch_before_frames_leaves_one_policy_batch():
+    plain = validate_config(cfg("env=ToyHazard-v0", "preset=toy",
+                                "collector.frames_per_batch=1000", "collector.warmup_frames=3000"))
+    # Random actions for frames 1-3000; updates (utd 1) after that batch and after the one
+    # batch (frames 3001-4000) the policy collects.
+    assert planned_updates(plain) == (2000, 2000)
+
+
+@pytest.mark.parametrize("utd, updates", [(0.3, 57), (1.01 / 192, 1)])
+def test_planned_updates_are_the_updates_a_run_makes(utd, updates, tmp_path):
+    # Warm-up 40 < optim.batch_size 50: the first update follows the batch of frames 49-50, so
+    # optim.utd counts frames 49-240, 192 of them: 0.3 x 192 = 57.6 updates, 1.01 x 1 = 1.
+    config = cfg("env=ToyHazard-v0", "frames=240", "collector.warmup_frames=40",
+                 "collector.num_envs=2", "collector.frames_per_batch=2", "optim.batch_size=50",
+                 f"optim.utd={utd}", "algo.hidden=[16,16]", "algo.num_qvalue_nets=2",
+                 "eval.every_frames=0", "checkpoint.every_frames=0", "logger.backend=",
+                 "progress_bar=false")
+    plain = validate_config(config)
+    assert planned_updates(plain) == (updates, 192)
+    trainer = Trainer(config, tmp_path)
+    try:
+        trainer.run()
+    finally:
+        trainer.close()
+    assert trainer.updates == updates

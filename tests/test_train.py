@@ -78,8 +78,8 @@ def test_navigation_preset():
 
 
 def test_command_line_beats_the_preset():
-    cfg = validate_config(compose_cfg(["env=ToyHazard-v0", "preset=toy", "frames=1234"]))
-    assert cfg["frames"] == 1234 and cfg["collector"]["num_envs"] == 4
+    cfg = validate_config(compose_cfg(["env=ToyHazard-v0", "preset=toy", "frames=1236"]))
+    assert cfg["frames"] == 1236 and cfg["collector"]["num_envs"] == 4
 
 
 @pytest.mark.parametrize("algo", [*ALGOS, "cppo_pid"])
