@@ -8,6 +8,7 @@ defaults:
   - _self_                         # this file; listed before the preset so a preset wins
   - optional algo_run: ${algo}     # an algo's own optim/collector defaults (algo_run/)
   - preset: none                   # none | navigation | driving | toy | speed_limit (preset/)
+  - optional preset_algo: ${preset}_${algo}  # a preset's values for one algo (preset_algo/)
 
 seed: 0              # seeds Python, NumPy, torch and the envs (evaluation k: seed + 10_000 + k)
 device: cpu          # torch device for networks and updates: cpu | cuda | cuda:N

@@ -1,0 +1,9 @@
+# @package _global_
+# preset=navigation for algo=tqc_lag: loaded after preset/navigation.yaml, the command line still
+# wins. The preset adapts COX-Q's δ (its exploration budget); tqc_lag explores with its own policy
+# (algo.exploration.mode=none), so there is no δ to adapt. The preset's exploration keys are
+# reported as unused when a run starts.
+algo:
+  exploration:
+    budget:
+      enabled: false
