@@ -13,9 +13,11 @@ directory: the configs ship in the package. Every knob is a key of
     python train_coxq.py checkpoint.resume=outputs/2026-12-13/10-00-00   # continue a run
 
 Outputs (logs, checkpoints) go to hydra's run directory, printed at the start. A resumed run
-uses its own saved config (only safe keys such as ``frames`` may be overridden) and keeps
-writing into its own directory. Exit codes: 0 done (or already finished), 1 invalid config,
-unusable checkpoint or diverged training, 130/143 stopped by SIGINT/SIGTERM after saving.
+uses its own saved config (only safe keys such as ``frames`` may be overridden), keeps
+writing into its own directory, and its recorded ``.hydra/config.yaml`` stays its own (with
+the new ``frames``), also with ``hydra.run.dir`` set to the run dir.
+Exit codes: 0 done (or already finished), 1 invalid config, unusable checkpoint or diverged
+training, 130/143 stopped by SIGINT/SIGTERM after saving.
 """
 
 from __future__ import annotations
@@ -34,6 +36,11 @@ from coxq_torchrl.trainers import ConfigError, Trainer
 from coxq_torchrl.trainers.checkpoint import CheckpointError
 from coxq_torchrl.trainers.guards import TrainingDiverged
 from coxq_torchrl.trainers.on_policy import make_trainer
+from coxq_torchrl.trainers.recorded_config import (
+    RECORD,
+    record_resumed_config,
+    restore_recorded_configs,
+)
 from coxq_torchrl.trainers.signals import Interrupted
 
 log = logging.getLogger("train_coxq")
@@ -63,14 +70,22 @@ def _continue_log_in(run_dir: Path) -> None:
 def main(cfg: DictConfig) -> float:
     """Run one training job; returns the last evaluation return (for sweepers)."""
     hydra_cfg = HydraConfig.get()
+    overrides = list(hydra_cfg.overrides.task)
     try:
-        trainer = make_trainer(cfg, run_dir=hydra_cfg.runtime.output_dir,
-                               overrides=list(hydra_cfg.overrides.task))
+        trainer = make_trainer(cfg, run_dir=hydra_cfg.runtime.output_dir, overrides=overrides)
     except ConfigError as err:
+        restore_recorded_configs()  # a refused resume leaves the run's record as it was
         raise SystemExit(f"invalid config: {err}") from None
     except (CheckpointError, FileNotFoundError) as err:
+        restore_recorded_configs()
         raise SystemExit(f"cannot resume: {err}") from None
     if trainer.resume_from is not None:
+        # Hydra recorded this call's config (the defaults plus the overrides); the run's record
+        # must describe what it trains: its own config, with the resume's overrides.
+        subdir = hydra_cfg.output_subdir
+        job_record = None if subdir is None else (
+            Path(hydra_cfg.runtime.output_dir) / subdir / RECORD.name)
+        record_resumed_config(trainer.cfg, overrides, trainer.run_dir, job_record)
         if trainer.run_dir.resolve() != Path(hydra_cfg.runtime.output_dir).resolve():
             _continue_log_in(trainer.run_dir)
         log.info("resuming run %s from %s (frame %d)", trainer.run_dir, trainer.resume_from,

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 from coxq_torchrl.analysis import load_run
 from coxq_torchrl.trainers import ConfigError, Trainer
@@ -57,6 +58,9 @@ def test_resume_from_the_run_dir_alone(tmp_path):
     tidy = load_run(run)  # the resume call's own dir gets no metrics.csv: one run, one file
     assert tidy.series("train/cumulative_cost")[0].tolist() == list(range(20, 201, 20))
     assert not (tmp_path / "call" / "metrics.csv").exists()
+    # The call's own record describes the run it continued, and so does the run's.
+    assert _record(tmp_path / "call") == _record(run)
+    assert (_record(run)["env"]["name"], _record(run)["frames"]) == ("ToyHazard-v0", 200)
     assert len(list(run.glob("logs/*"))) == 1, "one run, one log folder"
     assert "finished 200 frames" in (run / "train_coxq.log").read_text()
     assert latest_checkpoint(run).name == "frames_200"
@@ -76,6 +80,37 @@ def test_resume_from_the_run_dir_alone(tmp_path):
            in proc.stderr
     assert "optim.lr_actor: checkpoint 0.0003, requested 0.1" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def _record(run_dir: Path) -> dict:
+    return OmegaConf.to_container(OmegaConf.load(run_dir / ".hydra" / "config.yaml"))
+
+
+def test_resume_into_the_run_dir_keeps_the_runs_recorded_config(tmp_path):
+    # Hydra writes the call's config (the Hopper defaults, frames=200) into
+    # <hydra.run.dir>/.hydra/config.yaml before the run starts; with hydra.run.dir=R that is
+    # the run's own record, which coxq-plot reads.
+    run = tmp_path / "run"
+    proc = script([*TINY, f"hydra.run.dir={run}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    before = _record(run)
+    assert before["env"]["name"] == "ToyHazard-v0" and before["checkpoint"]["resume"] is None
+
+    proc = script([f"checkpoint.resume={run}", "frames=200", f"hydra.run.dir={run}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "finished 200 frames" in proc.stdout + proc.stderr
+    after = _record(run)
+    # The run's record, in its own shape (env.horizon null as hydra wrote it), with what the
+    # resume changed: the longer run and the resume itself.
+    assert after == {**before, "frames": 200,
+                     "checkpoint": {**before["checkpoint"], "resume": str(run)}}
+    assert load_run(run).config["env"]["name"] == "ToyHazard-v0"
+
+    # A refused resume puts back the record hydra overwrote.
+    proc = script([f"checkpoint.resume={run}", "frames=240", "algo=orac",
+                   f"hydra.run.dir={run}"], tmp_path)
+    assert proc.returncode == 1 and "invalid config: checkpoint.resume" in proc.stderr
+    assert _record(run) == after
 
 
 def test_resume_config_keeps_the_saved_config_and_takes_safe_keys():

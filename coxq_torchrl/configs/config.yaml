@@ -67,3 +67,5 @@ hydra:
   callbacks:
     validate_sweep:    # a multirun validates every job's config before the first one starts
       _target_: coxq_torchrl.trainers.sweep_check.ValidateSweep
+    keep_recorded_config:  # a resumed run's .hydra/config.yaml stays the run's own
+      _target_: coxq_torchrl.trainers.recorded_config.KeepRecordedConfig

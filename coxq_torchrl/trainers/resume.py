@@ -15,7 +15,9 @@ from typing import Any
 
 from coxq_torchrl.trainers.config import ConfigError
 
-__all__ = ["SAFE_ON_RESUME", "resume_config", "differing_keys"]
+__all__ = [
+    "SAFE_ON_RESUME", "resume_config", "differing_keys", "is_safe_on_resume", "override_key",
+]
 
 # Keys (or key prefixes) a resumed run may change.
 SAFE_ON_RESUME = (
@@ -37,6 +39,16 @@ SAFE_ON_RESUME = (
 
 def _is_safe(key: str) -> bool:
     return any(key == s or key.startswith(s + ".") for s in SAFE_ON_RESUME)
+
+
+def is_safe_on_resume(key: str) -> bool:
+    """Whether a resumed run may change the dotted ``key`` (:data:`SAFE_ON_RESUME`)."""
+    return _is_safe(key)
+
+
+def override_key(override: str) -> str:
+    """The dotted key of a command-line override (``+a.b=1`` -> ``a.b``)."""
+    return _override_key(override)
 
 
 def _get(tree: Mapping[str, Any], key: str) -> Any:
