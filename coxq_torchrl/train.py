@@ -15,7 +15,8 @@ directory: the configs ship in the package. Every knob is a key of
 Outputs (logs, checkpoints) go to hydra's run directory, printed at the start. A resumed run
 uses its own saved config (only safe keys such as ``frames`` may be overridden), keeps
 writing into its own directory, and its recorded ``.hydra/config.yaml`` stays its own (with
-the new ``frames``), also with ``hydra.run.dir`` set to the run dir.
+the new ``frames``), also with ``hydra.run.dir`` set to the run dir. Keys set on the command
+line or by the preset that the chosen algorithm does not read are listed in a warning.
 Exit codes: 0 done (or already finished), 1 invalid config, unusable checkpoint or diverged
 training, 130/143 stopped by SIGINT/SIGTERM after saving.
 """
@@ -42,6 +43,7 @@ from coxq_torchrl.trainers.recorded_config import (
     restore_recorded_configs,
 )
 from coxq_torchrl.trainers.signals import Interrupted
+from coxq_torchrl.trainers.unused_keys import unused_settings_warning
 
 log = logging.getLogger("train_coxq")
 
@@ -79,6 +81,10 @@ def main(cfg: DictConfig) -> float:
     except (CheckpointError, FileNotFoundError) as err:
         restore_recorded_configs()
         raise SystemExit(f"cannot resume: {err}") from None
+    preset = hydra_cfg.runtime.choices.get("preset")
+    unused = unused_settings_warning(trainer.cfg, overrides, preset)
+    if unused:
+        log.warning(unused)
     if trainer.resume_from is not None:
         # Hydra recorded this call's config (the defaults plus the overrides); the run's record
         # must describe what it trains: its own config, with the resume's overrides.

@@ -241,6 +241,69 @@ def test_bad_cppo_pid_config_is_rejected(overrides, message, tmp_path):
         OnPolicyTrainer(compose_cfg([*TINY, *overrides]), tmp_path)
 
 
+def test_cppo_pid_with_the_toy_preset_is_the_measured_toy_setting():
+    # The toy preset's off-policy collector (one step per env, a warm-up, replay batches of
+    # 128) gives way to the rollout CPPO-PID was measured to learn the toy with; the keys
+    # CPPO-PID does not read are all that differ.
+    from test_learning_baselines import CPPO_PID
+
+    from coxq_torchrl.trainers.config import validate_config
+    from coxq_torchrl.trainers.resume import differing_keys
+    from coxq_torchrl.trainers.unused_keys import unread_keys
+
+    preset = validate_config(compose_cfg(["algo=cppo_pid", "env=ToyHazard-v0", "preset=toy"]))
+    measured = validate_config(compose_cfg(["env=ToyHazard-v0", *CPPO_PID]))
+    assert (preset["frames"], preset["collector"]["frames_per_batch"]) == (80000, 2000)
+    assert preset["collector"]["warmup_frames"] == 0
+    unread = unread_keys(preset)
+    assert [k for k in differing_keys(preset, measured)
+            if not any(k == u or k.startswith(u + ".") for u in unread)] == []
+
+
+def test_unused_settings_are_only_the_keys_given_that_the_algo_does_not_read():
+    from coxq_torchrl.trainers.unused_keys import unused_settings, unused_settings_warning
+
+    overrides = ["algo=cppo_pid", "env=ToyHazard-v0", "preset=toy", "replay.memmap=true",
+                 "replay.size=5000", "frames=4000", "algo.ppo.epochs=2", "optim.tau=0.01"]
+    cfg = compose_cfg(overrides)
+    assert unused_settings(cfg, overrides, "toy") == [
+        "replay.memmap=true (command line)", "replay.size=5000 (command line)",
+        "optim.tau=0.01 (command line)",
+        "collector.warmup_frames=1000 (preset=toy)", "optim.lr_lambda=0.001 (preset=toy)",
+        "algo.num_qvalue_nets=2 (preset=toy)", "algo.alpha_init=0.2 (preset=toy)",
+        "algo.exploration.budget.lr=0.003 (preset=toy)",
+        "algo.exploration.budget.window=500 (preset=toy)",
+    ]
+    assert unused_settings_warning(cfg, overrides, "toy").startswith(
+        "algo=cppo_pid (algo.loss=cppo_pid, algo.exploration.mode=none) does not read 9 key(s) "
+        "set for this run, so they change nothing: replay.memmap=true (command line), ")
+    # Defaults are never listed, and keys the algorithm reads are not either.
+    assert unused_settings(compose_cfg(["algo=cppo_pid"]), ["algo=cppo_pid"], None) == []
+    coxq = ["env=ToyHazard-v0", "preset=toy", "replay.memmap=true"]
+    assert unused_settings(compose_cfg(coxq), coxq, "toy") == []
+    tqc = ["algo=tqc_lag", "algo.exploration.beta_r=2", "optim.tau=0.01"]
+    assert unused_settings(compose_cfg(tqc), tqc, None) == [
+        "algo.exploration.beta_r=2 (command line)"]
+
+
+def test_script_runs_cppo_pid_with_the_toy_preset_and_warns_of_unused_keys(tmp_path):
+    proc = _run_script(
+        ["algo=cppo_pid", "env=ToyHazard-v0", "preset=toy", "frames=2000",
+         "collector.frames_per_batch=1000", "algo.ppo.epochs=2", "eval.every_frames=1000",
+         "eval.episodes=2", "logger.backend=", "progress_bar=false", "replay.memmap=true",
+         "replay.size=5000", f"hydra.run.dir={tmp_path}"],
+        cwd=tmp_path,
+    )
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "finished 2000 frames" in out
+    assert ("[WARNING] - algo=cppo_pid (algo.loss=cppo_pid, algo.exploration.mode=none) does "
+            "not read 8 key(s) set for this run, so they change nothing: replay.memmap=true "
+            "(command line), replay.size=5000 (command line), collector.warmup_frames=1000 "
+            "(preset=toy), ") in out
+    assert not (tmp_path / "replay_memmap").exists()
+
+
 def test_ppo_sections_are_rejected_for_other_algos(tmp_path):
     with pytest.raises(ConfigError, match=r"'algo.ppo' is read only by algo.loss=cppo_pid"):
         make_trainer(compose_cfg(["algo=coxq", "+algo.ppo.epochs=3"]), tmp_path)

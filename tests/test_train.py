@@ -82,6 +82,19 @@ def test_command_line_beats_the_preset():
     assert cfg["frames"] == 1236 and cfg["collector"]["num_envs"] == 4
 
 
+PRESET_ENVS = {"none": "SafetyHopperVelocity-v1", "toy": "ToyHazard-v0",
+               "speed_limit": "SpeedLimit1D-v0", "navigation": "SafetyPointGoal1-v0",
+               "driving": "SmartsTJunction-v0"}
+
+
+@pytest.mark.parametrize("preset", list(PRESET_ENVS))
+@pytest.mark.parametrize("algo", [*ALGOS, "orac_authors", "cppo_pid"])
+def test_every_algo_validates_with_every_preset(algo, preset):
+    plain = validate_config(compose_cfg([f"algo={algo}", f"preset={preset}",
+                                         f"env={PRESET_ENVS[preset]}"]))
+    assert plain["algo"]["name"] == algo
+
+
 @pytest.mark.parametrize("algo", [*ALGOS, "cppo_pid"])
 def test_schema_matches_the_yaml_keys(algo):
     # The YAML files set every key of the schema (validation refuses a missing one) and the
