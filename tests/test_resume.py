@@ -211,3 +211,31 @@ def test_how_the_update_runs_may_change_on_resume():
     out = resume_config(saved, requested, ["optim.compile=true", "optim.precision=bf16"])
     assert out["optim"] == {"compile": True, "precision": "bf16", "cudagraphs": False,
                             "lr_actor": 1}
+
+
+def test_a_checkpoint_saved_before_a_newer_rule_resumes_with_a_config_that_keeps_it(tmp_path):
+    """The saved config is checked key by key; the rules between keys apply to the config the
+    run resumes with, so a run made before a rule existed continues once that config keeps it."""
+    import torch
+
+    from coxq_torchrl.trainers.checkpoint import _write_manifest
+
+    run = tmp_path / "run"
+    trainer = Trainer(_cfg([*TINY, "frames=60"]), run)
+    try:
+        trainer.run()
+    finally:
+        trainer.close()
+    ckpt = latest_checkpoint(run)
+    state = torch.load(ckpt / "state.pt", weights_only=False)
+    state["config"]["frames"] = 61  # not a whole number of batches of 2: refused today
+    torch.save(state, ckpt / "state.pt")
+    _write_manifest(ckpt)
+    with pytest.raises(ConfigError, match=r"frames=61 is not a multiple of "
+                                          r"collector.frames_per_batch=2"):
+        Trainer(_cfg([*TINY, "frames=61", f"checkpoint.resume={run}"]), tmp_path / "unused")
+    trainer = Trainer(_cfg([*TINY, "frames=80", f"checkpoint.resume={run}"]), tmp_path / "unused")
+    try:
+        assert trainer.frames == 60 and trainer.cfg["frames"] == 80
+    finally:
+        trainer.close()

@@ -93,8 +93,9 @@ class Trainer(ResumableTrainer):
         else:
             requested = validate_config(cfg, whole=False)
             # The saved config is validated first, so keys added since it was saved compare
-            # as their defaults rather than as absent.
-            saved = validate_config(self._resume_state["config"])
+            # as their defaults rather than as absent; key by key only, so a rule added since
+            # (checked below on the config resumed with) does not refuse the checkpoint itself.
+            saved = validate_config(self._resume_state["config"], whole=False)
             cfg = validate_config(resume_config(saved, requested, overrides))
         self.cfg = cfg
         # A resumed run keeps writing into the run it continues (<run>/checkpoints/frames_N).
