@@ -78,8 +78,21 @@ def test_navigation_preset():
 
 
 def test_command_line_beats_the_preset():
-    cfg = validate_config(compose_cfg(["env=ToyHazard-v0", "preset=toy", "frames=1234"]))
-    assert cfg["frames"] == 1234 and cfg["collector"]["num_envs"] == 4
+    cfg = validate_config(compose_cfg(["env=ToyHazard-v0", "preset=toy", "frames=1236"]))
+    assert cfg["frames"] == 1236 and cfg["collector"]["num_envs"] == 4
+
+
+PRESET_ENVS = {"none": "SafetyHopperVelocity-v1", "toy": "ToyHazard-v0",
+               "speed_limit": "SpeedLimit1D-v0", "navigation": "SafetyPointGoal1-v0",
+               "driving": "SmartsTJunction-v0"}
+
+
+@pytest.mark.parametrize("preset", list(PRESET_ENVS))
+@pytest.mark.parametrize("algo", [*ALGOS, "orac_authors", "cppo_pid"])
+def test_every_algo_validates_with_every_preset(algo, preset):
+    plain = validate_config(compose_cfg([f"algo={algo}", f"preset={preset}",
+                                         f"env={PRESET_ENVS[preset]}"]))
+    assert plain["algo"]["name"] == algo
 
 
 @pytest.mark.parametrize("algo", [*ALGOS, "cppo_pid"])

@@ -8,6 +8,7 @@ defaults:
   - _self_                         # this file; listed before the preset so a preset wins
   - optional algo_run: ${algo}     # an algo's own optim/collector defaults (algo_run/)
   - preset: none                   # none | navigation | driving | toy | speed_limit (preset/)
+  - optional preset_algo: ${preset}_${algo}  # a preset's values for one algo (preset_algo/)
 
 seed: 0              # seeds Python, NumPy, torch and the envs (evaluation k: seed + 10_000 + k)
 device: cpu          # torch device for networks and updates: cpu | cuda | cuda:N
@@ -68,3 +69,5 @@ hydra:
       _target_: coxq_torchrl.trainers.run_dir_check.CheckRunDir
     validate_sweep:    # a multirun validates every job's config before the first one starts
       _target_: coxq_torchrl.trainers.sweep_check.ValidateSweep
+    keep_recorded_config:  # a resumed run's .hydra/config.yaml stays the run's own
+      _target_: coxq_torchrl.trainers.recorded_config.KeepRecordedConfig
