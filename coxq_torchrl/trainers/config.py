@@ -368,11 +368,9 @@ def _env_kwargs_checks(cfg: Mapping[str, Any]) -> None:
         raise ConfigError(f"config key 'env.kwargs' ({env['kwargs']}): {err}") from None
 
 
-def _size_checks(cfg: Mapping[str, Any]) -> None:
-    """Sizes the machine cannot hold (:func:`~coxq_torchrl.trainers.memory.check_memory`),
-    and more env copies than the run has transitions."""
-    from coxq_torchrl.trainers.memory import check_memory
-
+def _env_copies_fit(cfg: Mapping[str, Any]) -> None:
+    """No more env copies than the run has transitions (checked first: the batch size and
+    the warm-up default to multiples of ``collector.num_envs``)."""
     num_envs, frames = cfg["collector"]["num_envs"], cfg["frames"]
     if num_envs > frames:
         raise ConfigError(
@@ -380,6 +378,12 @@ def _size_checks(cfg: Mapping[str, Any]) -> None:
             f"would already collect more transitions than the whole run; use "
             f"collector.num_envs <= frames."
         )
+
+
+def _size_checks(cfg: Mapping[str, Any]) -> None:
+    """Sizes the machine cannot hold (:func:`~coxq_torchrl.trainers.memory.check_memory`)."""
+    from coxq_torchrl.trainers.memory import check_memory
+
     check_memory(cfg)
 
 
@@ -410,6 +414,7 @@ def validate_config(cfg: DictConfig | Mapping[str, Any], whole: bool = True) -> 
     plain = _checked(cfg, whole)
     _resolve_task_constants(plain)
     if whole:
+        _env_copies_fit(plain)
         _trains_something(plain)
         _trains_the_frames_asked(plain)
         _makes_updates(plain)
