@@ -1,16 +1,22 @@
-"""Every access to a private attribute of TorchRL or gymnasium, in one place.
+"""Every access to a private attribute or function of TorchRL or gymnasium, in one place.
 
 TorchRL 0.15 and gymnasium 1.x have no public accessor for a few things this library needs:
 the state a single-process collector carries between batches (for an exact resume), the
 copies inside a ``SerialEnv`` and the env inside a wrapper (to save and restore simulator
-state), a replay buffer's inner storage (to detach it from temporary files), and gymnasium's
-``TimeLimit``/``OrderEnforcing`` counters. Each helper below names the attribute it reads and the
-versions it was checked against; when a dependency is upgraded, this file (and
-``tests/test_compat.py``) is what to re-check.
+state), a replay buffer's inner storage (to detach it from temporary files), gymnasium's
+``TimeLimit``/``OrderEnforcing`` counters, and the ``vmap`` wrapper TorchRL's losses evaluate
+their critic ensembles with (for the cost ensemble, evaluated as the reward one). Each helper
+below names what it reads and the versions it was checked against; when a dependency is
+upgraded, this file (and ``tests/test_compat.py``) is what to re-check.
+
+Subclasses use their TorchRL base class's protected members as TorchRL's own subclasses do
+(``TQCCostLoss`` is a ``TQCLoss``): those are listed in :data:`LOSS_BASE_MEMBERS`, which the
+tests check against the installed ``TQCLoss``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 # The versions every helper below was read against (their sources, not only their behaviour).
@@ -71,3 +77,30 @@ def storage_tensordict(storage: Any) -> Any:
 def set_replay_inner_storage(replay: Any, storage: Any) -> None:
     """Replace what :func:`replay_inner_storage` returns (TorchRL 0.15.0)."""
     replay.storage._storage = storage
+
+
+# The protected members of torchrl.objectives.TQCLoss (and its bases SACLoss, LossModule) that
+# TQCCostLoss uses or overrides (TorchRL 0.15.0): the tensordict-key dataclass, the in/out key
+# caches, the vmapped critic calls and their builder, the temperature, the loss cache dropped
+# for pickling, the weighted reduction and the priority-weight lookup.
+LOSS_BASE_MEMBERS = (
+    "_AcceptedKeys",
+    "_set_in_keys",
+    "_in_keys",
+    "_out_keys",
+    "_make_vmap",
+    "_vmap_qnetworkN0",
+    "_alpha",
+    "_cache",
+    "_reduce_loss",
+    "_maybe_get_priority_weight",
+)
+
+
+def vmap_func(module: Any, in_dims: tuple, *, randomness: str, pseudo_vmap: bool) -> Callable:
+    """``module`` called as ``f(tensordict, params)`` over stacked ``params``, vmapped as
+    TorchRL's losses call their critic ensembles (``torchrl.objectives.utils._vmap_func``,
+    TorchRL 0.15.0); ``pseudo_vmap=True`` loops over the parameters instead."""
+    from torchrl.objectives.utils import _vmap_func
+
+    return _vmap_func(module, in_dims, randomness=randomness, pseudo_vmap=pseudo_vmap)

@@ -9,8 +9,8 @@ import math
 import pytest
 import torch
 
-from coxq_torchrl.objectives.bounds import (
-    _bound_cotangents,
+from coxq_torchrl.functional.bounds import (
+    bound_cotangents,
     cost_cvar,
     cost_lower_bound,
     cost_lower_bound_grad,
@@ -332,7 +332,7 @@ def test_bound_cotangents_in_one_pass_are_the_separate_gradients_to_the_bit(
     q_c[:, ..., 3] = 0.5  # one slot where the critics agree: std 0
     constants: dict = {}
     for _ in range(2):  # the second call reads the cached factors
-        ct_r, ct_c = _bound_cotangents(
+        ct_r, ct_c = bound_cotangents(
             q_r, q_c, 4.0, 3.0, correction=correction, spread=spread,
             reward_fraction=reward_fraction, cost_fraction=cost_fraction, cost_tail=tail,
             constants=constants,

@@ -88,3 +88,22 @@ def test_replay_inner_storage():
     assert isinstance(inner, TensorDictBase) and inner.batch_size == (8,)
     _compat.set_replay_inner_storage(replay, inner.clone())
     assert _compat.replay_inner_storage(replay) is not inner
+
+
+def test_loss_base_members_exist_on_the_installed_tqc_loss():
+    # TQCCostLoss subclasses TQCLoss and uses these protected members: each must still exist
+    # on a plain TQCLoss of the installed TorchRL.
+    import torch
+    from torchrl.data import Bounded
+    from torchrl.objectives import TQCLoss
+
+    from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
+
+    actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[8])
+    loss = TQCLoss(actor, make_quantile_critic(3, 2, 4, num_cells=[8]), num_qvalue_nets=2,
+                   top_quantiles_to_drop_per_net=1)
+    missing = [name for name in _compat.LOSS_BASE_MEMBERS if not hasattr(loss, name)]
+    assert missing == []
+    assert isinstance(loss._alpha, torch.Tensor)
+    assert callable(_compat.vmap_func(loss.qvalue_network, (None, 0), randomness="error",
+                                      pseudo_vmap=False))

@@ -12,7 +12,8 @@ from torch._dynamo.utils import counters
 from torch.fx.experimental.proxy_tensor import make_fx
 from torch.utils.checkpoint import CheckpointPolicy
 
-from coxq_torchrl.objectives import TQCCostLoss, _numpy_sort
+from coxq_torchrl.kernels import _numpy_sort
+from coxq_torchrl.objectives import TQCCostLoss
 from coxq_torchrl.trainers.compile_options import RecomputeBoolMasks, inductor_options
 from coxq_torchrl.trainers.update_step import make_grad_step
 

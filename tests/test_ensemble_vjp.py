@@ -6,9 +6,8 @@ from tensordict import TensorDict
 from torch import nn
 from torchrl.modules import MLP, ValueOperator
 
+from coxq_torchrl.kernels import EnsembleVJP, stacked_mlp_plan
 from coxq_torchrl.modules import make_quantile_critic
-from coxq_torchrl.modules.ensemble_vjp import EnsembleVJP
-from coxq_torchrl.objectives.stacked_mlp import stacked_mlp_plan
 
 OBS, ACT, M, N, B = 5, 3, 7, 4, 6
 

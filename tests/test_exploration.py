@@ -14,9 +14,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MLP, ValueOperator
 
 from coxq_torchrl.envs import make_env
+from coxq_torchrl.functional.geometry import adaptive_step, lemma2_step_and_norm, sigma_norm
 from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
-from coxq_torchrl.modules.exploration_shift import _lemma2_step_and_norm
-from coxq_torchrl.modules.geometry import adaptive_step, sigma_norm
 from coxq_torchrl.objectives import TQCCostLoss, cost_lower_bound, reward_upper_bound
 from coxq_torchrl.transforms import CostRecentBudget
 
@@ -737,7 +736,7 @@ def test_lean_lemma2_step_is_adaptive_step_to_the_bit(dtype, stop_when_rising):
     delta[5] = 0.0
     g_m[6] = v[6] / var[6]  # s > 0 with a small slack: capped by r/s
     slack[6] = 1e-3
-    eta, norm = _lemma2_step_and_norm(v, g_m, var, slack, delta, stop_when_rising)
+    eta, norm = lemma2_step_and_norm(v, g_m, var, slack, delta, stop_when_rising)
     expected = adaptive_step(v, g_m, var, slack, delta, stop_when_rising=stop_when_rising)
     assert eta.dtype == dtype and norm.dtype == dtype
     assert torch.equal(eta.view(torch.uint8), expected.view(torch.uint8))
@@ -746,3 +745,35 @@ def test_lean_lemma2_step_is_adaptive_step_to_the_bit(dtype, stop_when_rising):
     assert (sign > 0).any() and (sign < 0).any() and (eta == 0).any()
     if not stop_when_rising:
         assert 0 < eta[6] < delta[6] / norm[6]  # the r/s branch is taken
+
+
+class EnsembleOwner(AutogradCritics):
+    """Not a loss: the loss's critics behind the plain interface plus ``critic_ensembles``."""
+
+    def __init__(self, loss, expose=True):
+        super().__init__(loss)
+        self._expose = expose
+
+    def critic_ensembles(self):
+        return self._loss.critic_ensembles() if self._expose else None
+
+
+def test_hand_written_gradients_for_any_owner_of_critic_ensembles():
+    # The hand-written VJP follows the critic protocol, not the loss's class: an object that
+    # exposes its ensembles gets it, with the loss's own shift to the bit; one that returns
+    # None (as a loss with deactivate_vmap=True does) gets autograd.
+    actor, loss = _random_setup(cost_bias=0.3, cost_limit=0.5)
+    td = TensorDict(observation=torch.randn(32, OBS) * 3, batch_size=[32])
+    by_loss = COXExplorationModule(actor, loss, delta=0.8)
+    owner = COXExplorationModule(actor, EnsembleOwner(loss), delta=0.8)
+    closed = COXExplorationModule(actor, EnsembleOwner(loss, expose=False), delta=0.8)
+    assert owner._vjps is not None and closed._vjps is None
+    assert torch.equal(owner.shifted_loc(td)[1], by_loss.shifted_loc(td)[1])
+    torch.testing.assert_close(closed.shifted_loc(td)[1], by_loss.shifted_loc(td)[1])
+    looped = TQCCostLoss(actor, make_quantile_critic(OBS, ACT, M, num_cells=[16]),
+                         make_quantile_critic(OBS, ACT, M, num_cells=[16]), cost_limit=0.5,
+                         num_qvalue_nets=N, num_quantiles=M, top_quantiles_to_drop_per_net=1,
+                         bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5,
+                         deactivate_vmap=True)
+    assert looped.critic_ensembles() is None
+    assert COXExplorationModule(actor, looped)._vjps is None

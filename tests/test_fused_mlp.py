@@ -9,9 +9,8 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
+from coxq_torchrl.kernels import stacked_mlp_plan, stacked_relu_mlp
 from coxq_torchrl.modules import make_quantile_critic
-from coxq_torchrl.objectives.fused_mlp import stacked_relu_mlp
-from coxq_torchrl.objectives.stacked_mlp import stacked_mlp_plan
 from coxq_torchrl.trainers.update_step import bf16_support
 
 N, B, IN, HID, OUT = 3, 7, 5, 6, 4

@@ -6,8 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from coxq_torchrl.modules import adaptive_step, policy_mgda, shift_loc, sigma_inner, sigma_norm
-from coxq_torchrl.modules.geometry import project_to_cone
+from coxq_torchrl.modules import (
+    adaptive_step,
+    policy_mgda,
+    project_to_cone,
+    shift_loc,
+    sigma_inner,
+    sigma_norm,
+)
 
 # --------------------------------------------------------------------------------------------
 # Independent reference for Lemma 1: whiten (w = Σ^{1/2} u) and enumerate active sets.

@@ -14,14 +14,16 @@ else ``κ·sign(δ)``; per critic ``loss = Σ_i Σ_k w·huber / (M·K)``, so
 import pytest
 import torch
 
-from coxq_torchrl.objectives.quantile import (
-    _argsort_rows,
-    _edge_positions,
-    quantile_huber_loss,
+from coxq_torchrl.functional.quantile import (
     quantile_huber_loss_pairwise,
     quantile_midpoints,
+)
+from coxq_torchrl.kernels.quantile import (
+    _edge_positions,
+    quantile_huber_loss,
     truncated_pooled_atoms,
 )
+from coxq_torchrl.kernels.sort import argsort_rows
 
 BOTH = [quantile_huber_loss, quantile_huber_loss_pairwise]
 
@@ -124,7 +126,7 @@ def test_edge_positions_match_a_plain_search_with_ties():
     target = (torch.randint(-8, 9, (6, 13), generator=gen).double() / 2).sort(-1).values
     pred = torch.randint(-8, 9, (6, 10), generator=gen).double() / 2
     for kappa in (0.5, 1.0):
-        got = _edge_positions(target, pred, _argsort_rows(pred.float()), kappa)
+        got = _edge_positions(target, pred, argsort_rows(pred.float()), kappa)
         want = torch.searchsorted(target, torch.cat([pred - kappa, pred, pred + kappa], 1))
         assert torch.equal(got, want)
 

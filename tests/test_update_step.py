@@ -14,7 +14,7 @@ from torchrl.modules import MLP
 from torchrl.objectives import SoftUpdate
 
 from coxq_torchrl.modules.networks import Float32OutputMLP
-from coxq_torchrl.objectives.quantile import quantile_huber_loss, quantile_huber_loss_pairwise
+from coxq_torchrl.objectives import quantile_huber_loss, quantile_huber_loss_pairwise
 from coxq_torchrl.trainers import builders, update_step
 from coxq_torchrl.trainers.update_step import (
     bf16_support,

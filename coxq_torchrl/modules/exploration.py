@@ -12,10 +12,10 @@ from torch import Tensor
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import ProbabilisticActor, TanhNormal
 
+from coxq_torchrl.functional.bounds import cvar_tail_size
 from coxq_torchrl.modules.critic_source import ExplorationCritics
 from coxq_torchrl.modules.exploration_shift import ExplorationShift, ensemble_vjps
 from coxq_torchrl.modules.squash import TanhSquash
-from coxq_torchrl.objectives.bounds import cvar_tail_size
 
 __all__ = ["COXExplorationModule", "ExplorationMode"]
 
@@ -48,8 +48,8 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
 
     The bounds' shape (``bounds_std``, ``reward_ub_spread``, ``reward_ub_fraction``,
     ``cost_lb_tail``, ``cost_lb_fraction``) select the per-family forms of
-    :func:`~coxq_torchrl.objectives.bounds.reward_upper_bound` and
-    :func:`~coxq_torchrl.objectives.bounds.cost_lower_bound`.
+    :func:`~coxq_torchrl.functional.reward_upper_bound` and
+    :func:`~coxq_torchrl.functional.cost_lower_bound`.
 
     ``mode="optimistic"`` is the ORAC-style variant: ``v = ∇_u[Q_r^UB − w·Q_c^LB]`` with the
     actor's penalty weight ``w = max(0, λ + c·(Q_c − d))``, where ``Q_c`` is the mean over the
@@ -83,11 +83,15 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
         actor: a ``ProbabilisticActor`` whose distribution is ``TanhNormal`` over ``"loc"`` and
             ``"scale"`` (e.g. :func:`~coxq_torchrl.modules.make_tanh_normal_actor`); the same
             actor the loss trains.
-        loss: the :class:`~coxq_torchrl.objectives.TQCCostLoss` owning the critics and λ, or
-            any object with the :class:`~coxq_torchrl.modules.ExplorationCritics` interface.
-            With a ``TQCCostLoss`` over the library's ReLU-MLP critics the bounds' gradients
-            are computed by hand (:class:`~coxq_torchrl.modules.ensemble_vjp.EnsembleVJP`);
-            otherwise by autograd through ``critic_quantiles``.
+        loss: the loss owning the critics and λ (``TQCCostLoss`` or a subclass), or any
+            object with the :class:`~coxq_torchrl.modules.ExplorationCritics` interface.
+            Where it also exposes its ensembles
+            (:class:`~coxq_torchrl.modules.ExplorationCriticEnsembles`, as ``TQCCostLoss``
+            does) and they are ReLU MLPs (:func:`~coxq_torchrl.modules.make_quantile_critic`),
+            the bounds' gradients are computed by hand
+            (:class:`~coxq_torchrl.kernels.EnsembleVJP`); otherwise by autograd through
+            ``critic_quantiles``. ``coxq_torchrl.kernels.set_enabled(False)`` takes the
+            autograd path for every module.
 
     Keyword Args:
         mode: ``"cox"`` (default), ``"optimistic"`` or ``"none"``.
@@ -100,7 +104,7 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
         cap_limit: ``d_cap``, ``>= 0``; defaults to the loss's ``cost_limit``.
         bounds_std: ``"population"`` (default) or ``"sample"`` ensemble std in the bounds.
         reward_ub_spread: ``"critic_means"`` (default) or ``"per_slot"`` (see
-            :func:`~coxq_torchrl.objectives.bounds.reward_upper_bound`).
+            :func:`~coxq_torchrl.functional.reward_upper_bound`).
         reward_ub_fraction: upper fraction of reward slots in ``Q_r^UB``, in ``(0, 1]``
             (default 1: all).
         cost_lb_tail: ``"upper"`` (default) or ``"lower"`` slots in ``Q_c^LB``.
@@ -133,18 +137,23 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
             warning.
 
     Examples:
+        Any object with the critic interface will do; here two linear "critics" of four
+        quantiles per signal (``TQCCostLoss``'s docstring shows the module on the loss):
+
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl.data import Bounded
         >>> from torchrl.envs.utils import ExplorationType, set_exploration_type
-        >>> from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
-        >>> from coxq_torchrl.objectives import TQCCostLoss
+        >>> from coxq_torchrl.modules import make_tanh_normal_actor
+        >>> class LinearCritics:
+        ...     cvar_fraction, penalty_coef, num_quantiles, num_qvalue_nets = 0.5, 10.0, 4, 2
+        ...     multiplier, cost_limit = torch.tensor(1.0), torch.tensor(0.2)
+        ...     def critic_quantiles(self, tensordict, action=None, *, signal):
+        ...         w = torch.tensor([1.0, -1.0] if signal == "reward" else [0.5, 0.5])
+        ...         q = action @ w  # (*B,): critic 2 doubles it, the quantiles spread it
+        ...         return torch.stack([q, 2 * q]).unsqueeze(-1) + torch.linspace(-0.1, 0.1, 4)
         >>> actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[16])
-        >>> critic = lambda: make_quantile_critic(3, 2, 4, num_cells=[16])
-        >>> loss = TQCCostLoss(actor, critic(), critic(), cost_limit=1.0, num_qvalue_nets=2,
-        ...                    num_quantiles=4, top_quantiles_to_drop_per_net=1,
-        ...                    bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
-        >>> policy = COXExplorationModule(actor, loss, mode="cox", delta=1.0)
+        >>> policy = COXExplorationModule(actor, LinearCritics(), mode="cox", delta=1.0)
         >>> td = TensorDict(observation=torch.randn(5, 3), batch_size=[5])
         >>> with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         ...     out = policy(td)
@@ -271,8 +280,9 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
         if compile and self._vjps is None:
             raise ValueError(
                 "compile=True compiles the hand-written gradients of the library's critics: it "
-                "needs a TQCCostLoss over ReLU-MLP critics (make_quantile_critic) with "
-                "deactivate_vmap=False; these critics go through autograd, so use compile=False."
+                "needs a loss that exposes its ensembles (critic_ensembles(), as TQCCostLoss "
+                "does with deactivate_vmap=False) over ReLU-MLP critics (make_quantile_critic); "
+                "these critics go through autograd, so use compile=False."
             )
         # Not ``self.compile``: that is nn.Module.compile, which this must not shadow.
         self.compile_shift = compile

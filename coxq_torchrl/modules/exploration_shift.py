@@ -4,8 +4,9 @@ Steps 1-5 of :class:`~coxq_torchrl.modules.COXExplorationModule` (docs/ALGORITHM
 "Exploration"; COX-Q Lemmas 1 and 2). The three gradients ``∇_u Q_r^UB``, ``−∇_u Q_c^LB`` and
 ``∇_u Q_c^mean`` come by hand (the bounds' closed-form gradients w.r.t. the quantiles, pulled
 back through the library's ReLU-MLP critics by
-:class:`~coxq_torchrl.modules.ensemble_vjp.EnsembleVJP`) or, for any other critics, by autograd
-through ``critic_quantiles``; both give the same gradients to rounding.
+:class:`~coxq_torchrl.kernels.EnsembleVJP`, where the critics' owner exposes them through
+:class:`~coxq_torchrl.modules.ExplorationCriticEnsembles`) or, for any other critics, by
+autograd through ``critic_quantiles``; both give the same gradients to rounding.
 """
 
 from __future__ import annotations
@@ -17,12 +18,8 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torch import Tensor
 
-from coxq_torchrl.modules.critic_source import ExplorationCritics
-from coxq_torchrl.modules.ensemble_vjp import EnsembleVJP
-from coxq_torchrl.modules.geometry import project_to_cone
-from coxq_torchrl.modules.squash import TanhSquash
-from coxq_torchrl.objectives.bounds import (
-    _bound_cotangents,
+from coxq_torchrl.functional.bounds import (
+    bound_cotangents,
     cost_cvar,
     cost_lower_bound,
     cost_mean,
@@ -30,8 +27,11 @@ from coxq_torchrl.objectives.bounds import (
     cost_tail_mean,
     reward_upper_bound,
 )
-from coxq_torchrl.objectives.stacked_mlp import stacked_mlp_plan
-from coxq_torchrl.objectives.tqc_cost import TQCCostLoss
+from coxq_torchrl.functional.geometry import lemma2_step_and_norm, project_to_cone
+from coxq_torchrl.kernels.ensemble_vjp import EnsembleVJP
+from coxq_torchrl.kernels.stacked_mlp import stacked_mlp_plan
+from coxq_torchrl.modules.critic_source import ExplorationCriticEnsembles, ExplorationCritics
+from coxq_torchrl.modules.squash import TanhSquash
 
 __all__ = ["ExplorationShift", "ensemble_vjps"]
 
@@ -97,20 +97,19 @@ class ExplorationShift:
 
     def _kernel_inputs(self, tensordict: TensorDictBase, loc: Tensor) -> tuple:
         """``(reward inputs, cost inputs, reward params, cost params)``, the ``critic_inputs``
-        of :meth:`_hand_gradients`, looked up in ``tensordict`` and the loss: the critics'
-        non-action inputs and their
-        :meth:`~coxq_torchrl.modules.ensemble_vjp.EnsembleVJP.prepared` parameters."""
-        loss = self.loss
+        of :meth:`_hand_gradients`, looked up in ``tensordict`` and the critics' owner: the
+        critics' non-action inputs and their
+        :meth:`~coxq_torchrl.kernels.EnsembleVJP.prepared` live parameters."""
+        reward, cost = self.loss.critic_ensembles()
         vjp_r, vjp_c = self._vjps
         others_r = vjp_r.other_inputs(tensordict)
         # None: the cost critics read the reward critics' inputs (one concatenated input).
         shared = vjp_c.in_keys == vjp_r.in_keys
         others_c = None if shared else vjp_c.other_inputs(tensordict)
         act_dim = loc.shape[-1]
-        prep_r = vjp_r.prepared(loss.qvalue_network_params, vjp_r.action_columns(others_r, act_dim))
+        prep_r = vjp_r.prepared(reward.params, vjp_r.action_columns(others_r, act_dim))
         prep_c = vjp_c.prepared(
-            loss.cost_qvalue_network_params,
-            vjp_c.action_columns(others_r if shared else others_c, act_dim),
+            cost.params, vjp_c.action_columns(others_r if shared else others_c, act_dim)
         )
         for prep, signal in ((prep_r, "reward"), (prep_c, "cost")):
             self._check_num_quantiles(prep[0][-1][2].shape[-1], signal)  # the last bias
@@ -214,7 +213,7 @@ class ExplorationShift:
             x = EnsembleVJP.concat(others_c, action, vjp_c.action_index)
             q_c, cache_c = EnsembleVJP.run_forward(x, prep_c)
         # ∇Q_r^UB and −∇Q_c^LB w.r.t. the quantiles, in one pass.
-        ct_r, ct_c = _bound_cotangents(
+        ct_r, ct_c = bound_cotangents(
             q_r, q_c, self.beta_r, self.beta_c, correction=self._correction,
             spread=self.reward_ub_spread, reward_fraction=self.reward_ub_fraction,
             cost_fraction=self.cost_lb_fraction, cost_tail=self.cost_lb_tail,
@@ -290,7 +289,7 @@ class ExplorationShift:
             projected, changed = project_to_cone(direction, g_r, g_c, var)
             direction = torch.where(violated.unsqueeze(-1), projected, direction)
             changed = violated & changed
-        eta, norm = _lemma2_step_and_norm(
+        eta, norm = lemma2_step_and_norm(
             direction, grads[2], var, slack, delta, self.rising_step == "zero"
         )
         return direction, eta, violated, changed, norm
@@ -300,7 +299,7 @@ def _shifted_and_diagnostics(
     loc: Tensor, var: Tensor, direction: Tensor, eta: Tensor, violated: Tensor,
     mgda: Tensor | None, norm: Tensor,
 ) -> tuple[Tensor, dict[str, Tensor]]:
-    """``μ_E = μ_T + η Σ v`` (:func:`~coxq_torchrl.modules.geometry.shift_loc`'s operations in
+    """``μ_E = μ_T + η Σ v`` (:func:`~coxq_torchrl.functional.shift_loc`'s operations in
     its order) and the diagnostics, each shaped ``(*B, 1)``."""
     eta_1 = eta.unsqueeze(-1)
     diagnostics = {
@@ -314,33 +313,20 @@ def _shifted_and_diagnostics(
     return loc + eta_1 * var * direction, diagnostics
 
 
-def _lemma2_step_and_norm(
-    v: Tensor, g_m: Tensor, var: Tensor, slack: Tensor, delta: Tensor, stop_when_rising: bool
-) -> tuple[Tensor, Tensor]:
-    """:func:`~coxq_torchrl.modules.geometry.adaptive_step` and ``‖v‖_Σ`` on tensors of one
-    shape (no grad), to the bit: the same products, sums and divisions in the same order,
-    without its guards' extra operations (each value a guard replaces is never selected)."""
-    norm = (v * var * v).sum(-1).sqrt()  # sigma_norm(v, var)
-    nonzero = norm > 0
-    eta_kl = torch.where(nonzero, delta / norm, 0.0)
-    s = (g_m * var * v).sum(-1)  # sigma_inner(g_m, v, var)
-    rising = s > 0
-    if stop_when_rising:
-        return torch.where(rising, 0.0, eta_kl), norm
-    capped = torch.where(slack > 0, torch.minimum(eta_kl, slack / s), 0.0)
-    return torch.where(rising, capped, eta_kl), norm
+def ensemble_vjps(critics: ExplorationCritics) -> tuple[EnsembleVJP, EnsembleVJP] | None:
+    """Hand-written VJPs of the two critic ensembles, or ``None`` (then autograd).
 
-
-def ensemble_vjps(loss: ExplorationCritics) -> tuple[EnsembleVJP, EnsembleVJP] | None:
-    """Hand-written VJPs of the loss's two critic ensembles, or ``None`` (then autograd)."""
-    if not isinstance(loss, TQCCostLoss) or loss.deactivate_vmap:
+    They exist where the critics' owner exposes its ensembles
+    (:class:`~coxq_torchrl.modules.ExplorationCriticEnsembles`) and both are ReLU MLPs with
+    biases that read the action once (:meth:`~coxq_torchrl.kernels.EnsembleVJP.from_plan`).
+    """
+    if not isinstance(critics, ExplorationCriticEnsembles):
         return None
-    action_key = loss.tensor_keys.action
+    ensembles = critics.critic_ensembles()
+    if ensembles is None:
+        return None
     vjps = tuple(
-        EnsembleVJP.from_plan(stacked_mlp_plan(network, params), action_key)
-        for network, params in (
-            (loss.qvalue_network, loss.qvalue_network_params),
-            (loss.cost_qvalue_network, loss.cost_qvalue_network_params),
-        )
+        EnsembleVJP.from_plan(stacked_mlp_plan(e.network, e.params), e.action_key)
+        for e in ensembles
     )
     return None if None in vjps else vjps

@@ -1,6 +1,8 @@
-"""Losses and the math they share (docs/ALGORITHM.md): quantile Huber, truncated targets, bounds."""
+"""Losses (TQCCostLoss, SACLagLoss, CALLoss, PPOLagLoss) and their multipliers, on the math of
+:mod:`coxq_torchrl.functional` and the fast paths of :mod:`coxq_torchrl.kernels`, whose public
+functions are exported here too (docs/ALGORITHM.md)."""
 
-from coxq_torchrl.objectives.bounds import (
+from coxq_torchrl.functional.bounds import (
     cost_cvar,
     cost_lower_bound,
     cost_mean,
@@ -10,15 +12,11 @@ from coxq_torchrl.objectives.bounds import (
     reward_mean,
     reward_upper_bound,
 )
+from coxq_torchrl.functional.quantile import quantile_huber_loss_pairwise, quantile_midpoints
+from coxq_torchrl.kernels.quantile import quantile_huber_loss, truncated_pooled_atoms
 from coxq_torchrl.objectives.cal import CALLoss, cost_upper_bound
 from coxq_torchrl.objectives.multiplier import LagrangeMultiplier
 from coxq_torchrl.objectives.pid_lagrangian import PIDLagrangian
-from coxq_torchrl.objectives.quantile import (
-    quantile_huber_loss,
-    quantile_huber_loss_pairwise,
-    quantile_midpoints,
-    truncated_pooled_atoms,
-)
 from coxq_torchrl.objectives.sac_lag import SACLagLoss
 from coxq_torchrl.objectives.tqc_cost import TQCCostLoss
 

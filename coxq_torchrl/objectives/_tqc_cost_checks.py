@@ -11,7 +11,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
-from coxq_torchrl.objectives.bounds import cvar_tail_size
+from coxq_torchrl.functional.bounds import cvar_tail_size
 from coxq_torchrl.objectives.multiplier import LagrangeMultiplier
 
 __all__ = [

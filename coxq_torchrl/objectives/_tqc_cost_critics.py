@@ -1,7 +1,7 @@
 """The reward and cost critic ensembles of :class:`~coxq_torchrl.objectives.TQCCostLoss`.
 
 How the loss evaluates them (``vmap`` over the copies, or one stacked pass for standard MLP
-critics, :mod:`coxq_torchrl.objectives.stacked_mlp`), checks what they output, and carries them
+critics, :mod:`coxq_torchrl.kernels.stacked_mlp`), checks what they output, and carries them
 through pickling to collector worker processes.
 """
 
@@ -13,9 +13,10 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import Tensor
-from torchrl.objectives.utils import _vmap_func
 
-from coxq_torchrl.objectives.stacked_mlp import stacked_mlp_plan
+from coxq_torchrl._compat import vmap_func
+from coxq_torchrl.kernels.stacked_mlp import stacked_mlp_plan
+from coxq_torchrl.modules.critic_source import CriticEnsemble
 
 __all__ = ["CriticEnsembles", "Signal"]
 
@@ -53,7 +54,7 @@ class CriticEnsembles:
         }
 
     def _make_cost_vmap(self) -> None:
-        self._vmap_cost_qnetworkN0 = _vmap_func(
+        self._vmap_cost_qnetworkN0 = vmap_func(
             self.cost_qvalue_network,
             (None, 0),
             randomness=self.vmap_randomness,
@@ -62,7 +63,7 @@ class CriticEnsembles:
 
     # vmap'd critics are closures, which pickle cannot carry to collector worker processes;
     # they are rebuilt from the (picklable) modules on arrival.
-    _VMAP_ATTRS = ("_vmap_qnetworkN0", "_vmap_qnetwork00", "_vmap_cost_qnetworkN0")
+    _VMAP_ATTRS = ("_vmap_qnetworkN0", "_vmap_cost_qnetworkN0")
 
     def __getstate__(self) -> dict:
         state = dict(super().__getstate__())
@@ -112,6 +113,19 @@ class CriticEnsembles:
         if detach_params:
             p = p.detach()
         return self._quantiles(td, p, signal)
+
+    def critic_ensembles(self) -> tuple[CriticEnsemble, CriticEnsemble] | None:
+        """The reward and cost ensembles (module, live stacked parameters, action key), for
+        the exploration module's hand-written gradients
+        (:class:`~coxq_torchrl.modules.ExplorationCriticEnsembles`); ``None`` with
+        ``deactivate_vmap=True``, where the critics are evaluated one by one."""
+        if self.deactivate_vmap:
+            return None
+        action = self.tensor_keys.action
+        return (
+            CriticEnsemble(self.qvalue_network, self.qvalue_network_params, action),
+            CriticEnsemble(self.cost_qvalue_network, self.cost_qvalue_network_params, action),
+        )
 
     def _quantiles(self, td: TensorDictBase, params, signal: Signal) -> Tensor:
         plan = self._plans[signal]

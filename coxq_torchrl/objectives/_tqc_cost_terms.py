@@ -15,9 +15,9 @@ from torch import Tensor
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.sac import compute_rsample_log_prob
 
-from coxq_torchrl.objectives.bounds import cost_cvar, reward_mean
-from coxq_torchrl.objectives.quantile import quantile_huber_loss, truncated_pooled_atoms
-from coxq_torchrl.transforms.cost_signal import missing_cost_error
+from coxq_torchrl.errors import missing_cost_error
+from coxq_torchrl.functional.bounds import cost_cvar, reward_mean
+from coxq_torchrl.kernels.quantile import quantile_huber_loss, truncated_pooled_atoms
 
 __all__ = ["CostLossTerms"]
 

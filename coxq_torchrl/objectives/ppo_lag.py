@@ -9,8 +9,8 @@ from torch import Tensor
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
+from coxq_torchrl.errors import missing_cost_error
 from coxq_torchrl.objectives.pid_lagrangian import PIDLagrangian
-from coxq_torchrl.transforms.cost_signal import missing_cost_error
 
 __all__ = ["PPOLagLoss"]
 

@@ -73,7 +73,7 @@ class TQCCostLoss(CostLossKeys, CostLossTerms, CriticEnsembles, CostLossParamete
     For the exploration module, :meth:`critic_quantiles` evaluates either ensemble with the
     loss's live (or target) parameters, and :attr:`multiplier`, :attr:`cost_limit`,
     :attr:`cvar_fraction` give the rest; the bounds themselves are
-    :mod:`coxq_torchrl.objectives.bounds`.
+    :mod:`coxq_torchrl.functional.bounds`.
 
     Args:
         actor_network: a ``ProbabilisticActor`` with a ``TanhNormal`` distribution.
@@ -83,7 +83,7 @@ class TQCCostLoss(CostLossKeys, CostLossTerms, CriticEnsembles, CostLossParamete
 
     Keyword Args:
         cost_limit: ``d``, the limit on the Q scale (``>= 0``); see
-            :func:`~coxq_torchrl.objectives.bounds.episodic_to_q_limit`.
+            :func:`~coxq_torchrl.functional.episodic_to_q_limit`.
         num_qvalue_nets: reward critics ``N`` (default 5).
         num_cost_qvalue_nets: cost critics (default: ``num_qvalue_nets``).
         num_quantiles: quantiles per critic ``M`` (default 25); checked against what the

@@ -1,6 +1,6 @@
 """One autograd node for an ensemble of ReLU MLPs over stacked parameters.
 
-:class:`~coxq_torchrl.objectives.stacked_mlp.StackedMLPPlan` evaluates ``N`` critics as a
+:class:`~coxq_torchrl.kernels.stacked_mlp.StackedMLPPlan` evaluates ``N`` critics as a
 chain of batched matrix products. Through autograd that chain is about a dozen nodes per pass
 (bias views, transposes, the expand of the shared input, products, ReLUs), and each weight gradient
 comes out transposed (autograd differentiates ``Wᵀ``), so accumulating it into ``.grad``

@@ -8,7 +8,7 @@ activations (``torchrl.modules.MLP``), the same function is a chain of ``baddbmm
 stacked parameters. :func:`stacked_mlp_plan` recognises that architecture and returns a plan;
 anything else returns ``None`` and callers keep the vmap path. ReLU MLPs with biases (the
 critics of :func:`~coxq_torchrl.modules.make_quantile_critic`) run as one autograd node,
-:func:`~coxq_torchrl.objectives.fused_mlp.stacked_relu_mlp` (same values), except under
+:func:`~coxq_torchrl.kernels.fused_mlp.stacked_relu_mlp` (same values), except under
 autocast.
 """
 
@@ -22,7 +22,7 @@ from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
-from coxq_torchrl.objectives.fused_mlp import stacked_relu_mlp
+from coxq_torchrl.kernels.fused_mlp import stacked_relu_mlp
 
 __all__ = ["StackedMLPPlan", "stacked_mlp_plan"]
 

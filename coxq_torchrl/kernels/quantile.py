@@ -1,4 +1,10 @@
-"""Distributional-critic math shared by the losses: pooled truncated targets, quantile Huber.
+"""The quantile Huber loss in closed form, and the pooled targets with a fast sort.
+
+:func:`quantile_huber_loss` and :func:`truncated_pooled_atoms` are what the losses call. With
+the kernels on (the default, :func:`coxq_torchrl.kernels.enabled`), the loss is the closed form
+below, its gradient computed in the same pass, and the atoms are sorted by NumPy on the CPU;
+with them off, the plain-torch definitions of :mod:`coxq_torchrl.functional.quantile`, which
+autograd differentiates.
 
 Shape suffixes: ``N`` critics, ``B`` batch (any number of dims), ``M`` quantiles per critic,
 ``K`` target atoms.
@@ -9,110 +15,28 @@ from __future__ import annotations
 import functools
 from typing import Literal
 
-import numpy as np
 import torch
 from torch import Tensor
 
-from coxq_torchrl.objectives._numpy_sort import numpy_sort_last
+from coxq_torchrl.functional import quantile as reference
+from coxq_torchrl.functional.quantile import check_quantile_huber_inputs, quantile_midpoints
+from coxq_torchrl.kernels.sort import argsort_rows, sorted_last
 
-__all__ = [
-    "quantile_midpoints",
-    "truncated_pooled_atoms",
-    "quantile_huber_loss",
-    "quantile_huber_loss_pairwise",
-]
-
-
-def _sorted_last(x: Tensor) -> Tensor:
-    """``x`` sorted ascending along its last dim (values only).
-
-    Constants on the CPU go through NumPy's sort, which is about 20x faster than
-    ``torch.sort`` for rows of ~100 atoms on one thread (same values: a sort is unique);
-    in a compiled graph through the same sort as a custom op.
-    """
-    if (
-        x.device.type == "cpu"
-        and not x.requires_grad
-        and x.dtype in (torch.float32, torch.float64)
-    ):
-        if torch.compiler.is_compiling():
-            return numpy_sort_last(x)
-        return torch.from_numpy(np.sort(x.detach().numpy(), axis=-1))
-    return x.sort(dim=-1).values
-
-
-def quantile_midpoints(num_quantiles: int, *, device=None, dtype=None) -> Tensor:
-    """The quantile fractions ``τ_i = (i + 0.5) / M`` the critic's outputs stand for."""
-    if num_quantiles < 1:
-        raise ValueError(f"num_quantiles must be >= 1, got {num_quantiles}.")
-    return (torch.arange(num_quantiles, device=device, dtype=dtype) + 0.5) / num_quantiles
+__all__ = ["quantile_huber_loss", "quantile_huber_loss_closed_form", "truncated_pooled_atoms"]
 
 
 def truncated_pooled_atoms(
     quantiles_NBM: Tensor, drop: int, side: Literal["top", "bottom"]
 ) -> Tensor:
-    """Pool the atoms of all critics, sort them, and drop ``drop`` of them from one side.
-
-    TQC's target (Kuznetsov et al., 2020, Eq. 10): pooling before trimming removes the
-    ensemble's overestimated atoms. Reward targets drop the ``top`` atoms; cost targets drop the
-    ``bottom`` ones, so the cost is not under-estimated (docs/ALGORITHM.md, "Critics").
-
-    Args:
-        quantiles_NBM: critic outputs, critics first, quantiles last.
-        drop: how many pooled atoms to discard (``k · N`` for ``k`` per critic).
-        side: ``"top"`` or ``"bottom"``.
-
-    Returns:
-        the remaining atoms, sorted ascending, shape ``(*B, N·M − drop)``.
+    """:func:`coxq_torchrl.functional.truncated_pooled_atoms` with NumPy's sort on the CPU
+    (:func:`~coxq_torchrl.kernels.sorted_last`; the same atoms).
 
     Examples:
         >>> q = torch.tensor([[[0.0, 4.0]], [[1.0, 3.0]]])  # N=2, B=1, M=2
         >>> truncated_pooled_atoms(q, 1, "top")
         tensor([[0., 1., 3.]])
-        >>> truncated_pooled_atoms(q, 1, "bottom")
-        tensor([[1., 3., 4.]])
     """
-    if side not in ("top", "bottom"):
-        raise ValueError(f"side must be 'top' or 'bottom', got {side!r}.")
-    n, m = quantiles_NBM.shape[0], quantiles_NBM.shape[-1]
-    if not 0 <= drop < n * m:
-        raise ValueError(
-            f"drop={drop} must be in [0, {n * m - 1}]: the {n} critics x {m} quantiles give "
-            f"{n * m} pooled atoms and at least one must remain."
-        )
-    pooled_BK = quantiles_NBM.movedim(0, -2).flatten(-2)
-    sorted_BK = _sorted_last(pooled_BK)
-    if side == "top":
-        return sorted_BK[..., : n * m - drop]
-    return sorted_BK[..., drop:]
-
-
-def quantile_huber_loss_pairwise(pred_NBM: Tensor, target_BK: Tensor, kappa: float = 1.0) -> Tensor:
-    """Reference quantile Huber loss, one term per (prediction, target atom) pair.
-
-    Same value as :func:`quantile_huber_loss`; it materialises the ``N·B·M·K`` pairwise tensor,
-    so it is kept for tests and as the readable definition.
-    """
-    tau_M = quantile_midpoints(pred_NBM.shape[-1], device=pred_NBM.device, dtype=pred_NBM.dtype)
-    delta = target_BK.detach().unsqueeze(0).unsqueeze(-2) - pred_NBM.unsqueeze(-1)  # N,B,M,K
-    abs_delta = delta.abs()
-    huber = torch.where(abs_delta <= kappa, 0.5 * delta**2, kappa * (abs_delta - 0.5 * kappa))
-    weight = (tau_M.unsqueeze(-1) - (delta.detach() < 0).to(delta.dtype)).abs()
-    return (weight * huber).mean(dim=(-1, -2))
-
-
-def _argsort_rows(x_BP: Tensor) -> Tensor:
-    """Per-row ascending order of ``x_BP`` (int64), ties in any order.
-
-    On the CPU, NumPy's argsort (about 10x faster than ``torch.argsort`` for rows of ~100
-    values on one thread); elsewhere, and under ``torch.compile``, torch's.
-    """
-    if x_BP.device.type == "cpu" and not torch.compiler.is_compiling() and x_BP.dtype in (
-        torch.float32,
-        torch.float64,
-    ):
-        return torch.from_numpy(np.argsort(x_BP.detach().numpy(), axis=-1))
-    return x_BP.argsort(dim=-1)
+    return reference.truncated_pooled_atoms(quantiles_NBM, drop, side, sort=sorted_last)
 
 
 def _edge_positions(t_BK: Tensor, p_BP: Tensor, p_order_BP: Tensor, kappa: float) -> Tensor:
@@ -172,7 +96,7 @@ class _QuantileHuberClosedForm(torch.autograd.Function):
         # the prefix sums of squares keep their precision (cheap: B·K numbers).
         t_BK = target_BK.reshape(b, k).to(torch.float64)
         if not targets_sorted:
-            t_BK = _sorted_last(t_BK)
+            t_BK = sorted_last(t_BK)
         centre_B1 = t_BK.mean(dim=-1, keepdim=True)
         t_BK = (t_BK - centre_B1).contiguous()
         zeros = t_BK.new_zeros(b, 1)
@@ -184,7 +108,7 @@ class _QuantileHuberClosedForm(torch.autograd.Function):
         # p − c is monotone in p, so the float32 predictions' order sorts the queries.
         # Ties at an edge may fall on either side: the Huber pieces agree there in value and
         # slope, so the result does not change.
-        idx = _edge_positions(t_BK, p, _argsort_rows(p32), kappa)  # lo | mid | hi
+        idx = _edge_positions(t_BK, p, argsort_rows(p32), kappa)  # lo | mid | hi
         # Count n_j, Σ t (s_j) and Σ t² (q_j) below each edge j ∈ {lo, mid, hi}, as (B, 3, P).
         # Two gathers, one per half of ``sums``, rather than one through a doubled index: no
         # cat and no index add (the loss with its backward, B=256, 125 predictions, 100-115
@@ -223,19 +147,11 @@ class _QuantileHuberClosedForm(torch.autograd.Function):
         return (grad_NBM * g).reshape(ctx.pred_shape), None, None, None
 
 
-def quantile_huber_loss(
+def quantile_huber_loss_closed_form(
     pred_NBM: Tensor, target_BK: Tensor, kappa: float = 1.0, *, targets_sorted: bool = False
 ) -> Tensor:
-    r"""Quantile Huber loss of every predicted quantile against every target atom.
-
-    For critic ``n`` at one sample, with predictions ``p_i`` (fractions ``τ_i = (i+0.5)/M``)
-    and target atoms ``t_k``::
-
-        loss_n = 1/(M·K) Σ_i Σ_k |τ_i − 1{t_k − p_i < 0}| · huber_κ(t_k − p_i)
-        huber_κ(x) = x²/2 if |x| ≤ κ else κ(|x| − κ/2)
-
-    (Dabney et al., 2018, Eq. 10, without the 1/κ; TQC's critic loss). The targets are treated
-    as constants (no gradient).
+    r"""The quantile Huber loss of
+    :func:`~coxq_torchrl.functional.quantile_huber_loss_pairwise`, in closed form.
 
     Why not the pairwise tensor: it has ``N·B·M·K`` entries (3.7 M at the reference size), and
     each elementwise pass over it costs more than the critics' matrix multiplies. Here the
@@ -261,23 +177,50 @@ def quantile_huber_loss(
         the loss per critic and sample, shape ``(N, *B)``.
 
     Examples:
+        >>> from coxq_torchrl.functional import quantile_huber_loss_pairwise
         >>> pred = torch.tensor([[[0.0, 1.0]]], requires_grad=True)  # N=1, B=1, M=2
         >>> target = torch.tensor([[0.5]])
-        >>> loss = quantile_huber_loss(pred, target)
+        >>> loss = quantile_huber_loss_closed_form(pred, target)
         >>> loss.detach()  # τ = (0.25, 0.75): (0.25 · huber(0.5) + (1 − 0.75) · huber(−0.5)) / 2
         tensor([[0.0312]])
         >>> torch.allclose(loss, quantile_huber_loss_pairwise(pred, target))
         True
     """
-    if not kappa > 0:
-        raise ValueError(f"kappa must be > 0, got {kappa!r}.")
-    batch = pred_NBM.shape[1:-1]
-    if target_BK.shape[:-1] != batch:
-        raise ValueError(
-            f"target batch shape {tuple(target_BK.shape[:-1])} does not match the predictions' "
-            f"{tuple(batch)} (pred shape {tuple(pred_NBM.shape)}, target shape "
-            f"{tuple(target_BK.shape)})."
-        )
+    check_quantile_huber_inputs(pred_NBM, target_BK, kappa)
     return _QuantileHuberClosedForm.apply(
         pred_NBM, target_BK.detach(), float(kappa), bool(targets_sorted)
+    )
+
+
+def quantile_huber_loss(
+    pred_NBM: Tensor, target_BK: Tensor, kappa: float = 1.0, *, targets_sorted: bool = False
+) -> Tensor:
+    r"""Quantile Huber loss of every predicted quantile against every target atom.
+
+    For critic ``n`` at one sample, with predictions ``p_i`` (fractions ``τ_i = (i+0.5)/M``)
+    and target atoms ``t_k``::
+
+        loss_n = 1/(M·K) Σ_i Σ_k |τ_i − 1{t_k − p_i < 0}| · huber_κ(t_k − p_i)
+        huber_κ(x) = x²/2 if |x| ≤ κ else κ(|x| − κ/2)
+
+    (Dabney et al., 2018, Eq. 10, without the 1/κ; TQC's critic loss). The targets are treated
+    as constants (no gradient). Computed by :func:`quantile_huber_loss_closed_form`.
+
+    Args:
+        pred_NBM: predicted quantiles, critics first, quantiles last (``N, *B, M``).
+        target_BK: target atoms per sample (``*B, K``).
+        kappa: Huber threshold κ > 0.
+        targets_sorted: promise that ``target_BK`` is sorted ascending along its last dim
+            (true for :func:`truncated_pooled_atoms`).
+
+    Returns:
+        the loss per critic and sample, shape ``(N, *B)``.
+
+    Examples:
+        >>> pred = torch.tensor([[[0.0, 1.0]]])  # N=1, B=1, M=2
+        >>> quantile_huber_loss(pred, torch.tensor([[0.5]]))
+        tensor([[0.0312]])
+    """
+    return quantile_huber_loss_closed_form(
+        pred_NBM, target_BK, kappa, targets_sorted=targets_sorted
     )

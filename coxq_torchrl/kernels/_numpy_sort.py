@@ -2,7 +2,8 @@
 
 Inside a compiled graph a NumPy call would be traced (and turned back into ``torch.sort``);
 as an opaque custom op it stays NumPy's: about 7x (128 rows of 50) to 25x (256 rows of 125)
-faster than ``torch.sort`` on one CPU thread. For constants only (no autograd formula).
+faster than ``torch.sort`` on one CPU thread. For constants only (no autograd formula). This
+module's ``np`` serves the op alone (the tests count its calls through it).
 """
 
 from __future__ import annotations

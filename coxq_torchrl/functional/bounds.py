@@ -1,8 +1,10 @@
 """Value bounds read off the critic ensembles (docs/ALGORITHM.md, "Bounds from the critics").
 
 One set of functions for the actor loss, the multiplier and the exploration module, so every
-consumer agrees on what "the cost value" is. Inputs are critic outputs with the critic dim first
-and the quantile dim last (``q_NBM``); outputs drop both (shape ``B``). Ensemble spreads use the
+consumer agrees on what "the cost value" is; with the bounds' gradients w.r.t. the quantiles in
+closed form, which exploration pulls back through the critics without autograd. Inputs are
+critic outputs with the critic dim first and the quantile dim last (``q_NBM``); outputs drop
+both (shape ``B``). Ensemble spreads use the
 population standard deviation by default (``correction=0``, the authors' velocity code), which
 stays defined for a single critic; ``correction=1`` is the sample standard deviation of their
 navigation and driving code.
@@ -27,6 +29,7 @@ __all__ = [
     "reward_upper_bound_grad",
     "cost_lower_bound_grad",
     "cost_mean_grad",
+    "bound_cotangents",
 ]
 
 
@@ -226,7 +229,7 @@ def cost_lower_bound_grad(
     return _into_slots(grad, q_NBM, tail)
 
 
-def _bound_cotangents(
+def bound_cotangents(
     q_r: Tensor,
     q_c: Tensor,
     beta_r: float,

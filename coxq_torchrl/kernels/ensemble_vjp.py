@@ -5,7 +5,7 @@ critics' quantiles (the bounds of docs/ALGORITHM.md, "Bounds from the critics") 
 to the action. At the batch sizes of collection (one state per env) autograd's graph building
 and engine dominate the cost of that gradient. For the architecture the library builds (an
 ``nn.Sequential`` of ``nn.Linear`` layers and ``ReLU``\ s, run as a chain of ``baddbmm`` over
-the stacked parameters, :func:`~coxq_torchrl.objectives.stacked_mlp.stacked_mlp_plan`), the
+the stacked parameters, :func:`~coxq_torchrl.kernels.stacked_mlp.stacked_mlp_plan`), the
 vector-Jacobian product is short enough to write down:
 
 * forward: ``z_k = h_{k-1} W_kᵀ + b_k``, ``h_k = relu(z_k)``, the output is ``z_L``;
@@ -26,7 +26,7 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
-from coxq_torchrl.objectives.stacked_mlp import StackedMLPPlan
+from coxq_torchrl.kernels.stacked_mlp import StackedMLPPlan
 
 __all__ = ["EnsembleVJP"]
 
@@ -34,7 +34,7 @@ __all__ = ["EnsembleVJP"]
 class EnsembleVJP:
     """Forward pass and action-gradient VJP of a stacked ReLU-MLP ensemble.
 
-    Built from a :class:`~coxq_torchrl.objectives.stacked_mlp.StackedMLPPlan` whose steps are
+    Built from a :class:`~coxq_torchrl.kernels.stacked_mlp.StackedMLPPlan` whose steps are
     biased ``Linear`` layers separated by ``nn.ReLU`` (what
     :func:`~coxq_torchrl.modules.make_quantile_critic` builds); :meth:`from_plan` returns
     ``None`` for anything else, and callers then use autograd. The parameters are read at each
@@ -43,9 +43,10 @@ class EnsembleVJP:
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from coxq_torchrl.modules import make_quantile_critic
-        >>> from coxq_torchrl.objectives.stacked_mlp import stacked_mlp_plan
-        >>> critics = [make_quantile_critic(3, 2, 4, num_cells=[8]) for _ in range(2)]
+        >>> from torchrl.modules import MLP, ValueOperator
+        >>> from coxq_torchrl.kernels.stacked_mlp import stacked_mlp_plan
+        >>> critics = [ValueOperator(MLP(in_features=5, out_features=4, num_cells=[8]),
+        ...                          in_keys=["observation", "action"]) for _ in range(2)]
         >>> params = torch.stack([TensorDict.from_module(c) for c in critics]).detach()
         >>> vjp = EnsembleVJP.from_plan(stacked_mlp_plan(critics[0], params), "action")
         >>> td = TensorDict(observation=torch.randn(5, 3), batch_size=[5])

@@ -33,6 +33,7 @@ from torch import Tensor
 
 __all__ = [
     "adaptive_step",
+    "lemma2_step_and_norm",
     "policy_mgda",
     "project_to_cone",
     "shift_loc",
@@ -249,6 +250,34 @@ def _adaptive_step_and_norm(
     if stop_when_rising:
         return torch.where(rising, torch.zeros_like(eta_kl), eta_kl), norm
     capped = torch.where(r > 0, torch.minimum(eta_kl, ratio), torch.zeros_like(eta_kl))
+    return torch.where(rising, capped, eta_kl), norm
+
+
+def lemma2_step_and_norm(
+    v: Tensor, g_m: Tensor, var: Tensor, slack: Tensor, delta: Tensor, stop_when_rising: bool
+) -> tuple[Tensor, Tensor]:
+    """:func:`adaptive_step` and ``‖v‖_Σ`` on tensors of one shape (no grad), to the bit.
+
+    The same products, sums and divisions in the same order, without the guards' extra
+    operations (each value a guard replaces is never selected): what the exploration module
+    runs at every collection step, where those operations are a measurable part of the cost.
+    Inputs are unchecked: ``slack`` and ``delta`` are tensors shaped like ``v.shape[:-1]``.
+
+    Examples:
+        >>> import torch
+        >>> v, var = torch.tensor([3.0, 4.0]), torch.ones(2)  # ‖v‖_Σ = 5
+        >>> lemma2_step_and_norm(v, torch.tensor([1.0, 0.0]), var, torch.tensor(0.3),
+        ...                      torch.tensor(1.0), False)  # s = 3: min(1/5, 0.3/3)
+        (tensor(0.1000), tensor(5.))
+    """
+    norm = (v * var * v).sum(-1).sqrt()  # sigma_norm(v, var)
+    nonzero = norm > 0
+    eta_kl = torch.where(nonzero, delta / norm, 0.0)
+    s = (g_m * var * v).sum(-1)  # sigma_inner(g_m, v, var)
+    rising = s > 0
+    if stop_when_rising:
+        return torch.where(rising, 0.0, eta_kl), norm
+    capped = torch.where(slack > 0, torch.minimum(eta_kl, slack / s), 0.0)
     return torch.where(rising, capped, eta_kl), norm
 
 
