@@ -148,10 +148,12 @@ class CALLoss(TQCCostLoss):
             cost_in = next_td.select(*self.cost_qvalue_network.in_keys, strict=False)
             cost_in.set(self.tensor_keys.action, next_action)
             q_c = self._quantiles(cost_in, self.target_cost_qvalue_network_params, "cost")
-            bootstrap = self._bootstrap(next_td, tensordict)
             next_value_r = q_r.min(dim=0).values - self._alpha * next_log_prob.unsqueeze(-1)
-            target_r = reward + bootstrap * next_value_r
-            target_c = cost.unsqueeze(0) + bootstrap.unsqueeze(0) * q_c
+            target_r = self._value_target(tensordict, next_td, reward, next_value_r)
+            # Every cost critic's own atoms side by side, (*B, E·M), then back to (E, *B, M).
+            e, m = q_c.shape[0], q_c.shape[-1]
+            pooled = self._value_target(tensordict, next_td, cost, q_c.movedim(0, -2).flatten(-2))
+            target_c = pooled.unflatten(-1, (e, m)).movedim(-2, 0).contiguous()
         return target_r, target_c
 
     def _cost_value(self, q_NBM: Tensor) -> Tensor:

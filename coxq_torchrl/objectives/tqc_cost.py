@@ -1,34 +1,42 @@
 """TQCCostLoss: reward and cost quantile critics with a CAL-style augmented-Lagrangian actor.
 
-The class and its constructor; its parts live next to it, one concern a module: the argument
-checks (``_tqc_cost_checks``), the tensordict keys (``_tqc_cost_keys``), the two critic
-ensembles (``_tqc_cost_critics``), the per-term losses (``_tqc_cost_terms``) and the trainable
-parameters and state (``_tqc_cost_params``).
+One class over TorchRL's ``TQCLoss``, laid out as TorchRL's losses are: the tensordict keys,
+the constructor, the multiplier and optimiser groups, the critic ensembles, the targets (through
+the value estimator), the per-term losses and :meth:`TQCCostLoss.forward`. The argument checks
+it shares with :class:`~coxq_torchrl.objectives.SACLagLoss` and
+:class:`~coxq_torchrl.objectives.CALLoss` are in ``_tqc_cost_checks``.
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from typing import Literal
 
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
+from tensordict.utils import NestedKey, unravel_key
+from torch import Tensor
 from torchrl.data import TensorSpec
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import TQCLoss
+from torchrl.objectives.sac import compute_rsample_log_prob
 
+from coxq_torchrl._compat import vmap_func
+from coxq_torchrl.errors import missing_cost_error
+from coxq_torchrl.functional.bounds import cost_cvar, reward_mean
+from coxq_torchrl.kernels.quantile import quantile_huber_loss, truncated_pooled_atoms
+from coxq_torchrl.kernels.stacked_mlp import stacked_mlp_plan
+from coxq_torchrl.modules.critic_source import CriticEnsemble
 from coxq_torchrl.objectives._tqc_cost_checks import check_arguments
-from coxq_torchrl.objectives._tqc_cost_critics import CriticEnsembles
-from coxq_torchrl.objectives._tqc_cost_keys import CostLossKeys
-from coxq_torchrl.objectives._tqc_cost_params import (
-    CostLossParameters,
-    _rename_flat_multiplier_keys,
-)
-from coxq_torchrl.objectives._tqc_cost_terms import CostLossTerms
 
 __all__ = ["TQCCostLoss"]
 
+Signal = Literal["reward", "cost"]
 
-class TQCCostLoss(CostLossKeys, CostLossTerms, CriticEnsembles, CostLossParameters, TQCLoss):
+
+class TQCCostLoss(TQCLoss):
     r"""COX-Q's objective: TQC reward critics, TQC cost critics, SAC entropy and a multiplier.
 
     Implements docs/ALGORITHM.md ("Critics", "Actor, entropy, multiplier"), the objective of COX-Q
@@ -166,7 +174,33 @@ class TQCCostLoss(CostLossKeys, CostLossTerms, CriticEnsembles, CostLossParamete
         >>> loss_actor, metadata = loss.actor_loss(batch)
         >>> torch.equal(loss_actor, out["loss_actor"]), sorted(metadata)
         (True, ['log_prob', 'penalty_weight'])
+
+        COX exploration reads the loss's live critics and λ (through :meth:`critic_quantiles`
+        and :meth:`critic_ensembles`):
+
+        >>> from torchrl.envs.utils import ExplorationType, set_exploration_type
+        >>> from coxq_torchrl.modules import COXExplorationModule
+        >>> policy = COXExplorationModule(actor, loss, mode="cox", delta=1.0)
+        >>> with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        ...     explored = policy(batch.select("observation"))
+        >>> explored["action"].shape, bool((explored["cox", "shift_norm"] <= 1.0 + 1e-5).all())
+        (torch.Size([8, 2]), True)
     """
+
+    @dataclass
+    class _AcceptedKeys(TQCLoss._AcceptedKeys):
+        """Tensordict keys of the loss; set with ``loss.set_keys(name=key)``.
+
+        Adds to SAC/TQC's keys:
+
+        Attributes:
+            cost (NestedKey): the per-step cost under ``"next"``. Defaults to ``"cost"``.
+        """
+
+        cost: NestedKey = "cost"
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
 
     cost_qvalue_network: TensorDictModule
     cost_qvalue_network_params: TensorDictParams
@@ -276,6 +310,476 @@ class TQCCostLoss(CostLossKeys, CostLossTerms, CriticEnsembles, CostLossParamete
         self.lagrange = checked.lagrange.to(device)
         self._register_load_state_dict_pre_hook(_rename_flat_multiplier_keys)
 
+    # ------------------------------------------------------------------ keys
+    def _set_in_keys(self) -> None:
+        super()._set_in_keys()
+        # Flatten ("next", ("agent", "cost")) into ("next", "agent", "cost").
+        keys = {unravel_key(k) for k in self._in_keys}
+        keys.add(unravel_key(("next", self.tensor_keys.cost)))
+        # SACLoss's constructor sets keys before the cost critic exists.
+        if "cost_qvalue_network" in self._modules:
+            keys.update(unravel_key(k) for k in self.cost_qvalue_network.in_keys)
+        self._in_keys = sorted(keys, key=str)
+
+    @property
+    def out_keys(self) -> list[str]:
+        if self._out_keys is None:
+            self._out_keys = [
+                "loss_actor",
+                "loss_qvalue",
+                "loss_cost_qvalue",
+                "loss_alpha",
+                "loss_lagrangian",
+                "alpha",
+                "entropy",
+                "lambda",
+                "q_reward",
+                "q_cost_cvar",
+                "penalty_weight",
+            ]
+        return self._out_keys
+
+    @out_keys.setter
+    def out_keys(self, values) -> None:
+        self._out_keys = values
+
+    # ------------------------------------------------- multiplier and optimisers
+    @property
+    def cost_limit(self) -> Tensor:
+        """``d``, the cost limit on the Q scale (a 0-dim buffer)."""
+        return self._cost_limit
+
+    @property
+    def multiplier(self) -> Tensor:
+        """The current Lagrange multiplier λ (detached, 0-dim; see :attr:`lagrange`)."""
+        return self.lagrange.value
+
+    def project_multiplier_(self) -> None:
+        """Clamp a linear λ onto ``[0, lambda_max]`` in place (log form: ``m >= log_lambda_min``).
+
+        Call it after the multiplier's optimiser step; reading :attr:`multiplier` also does.
+        """
+        self.lagrange.project_()
+
+    def param_groups(
+        self,
+        *,
+        lr_actor: float,
+        lr_critic: float,
+        lr_alpha: float,
+        lr_lambda: float,
+        lr_cost_critic: float | None = None,
+    ) -> list[dict]:
+        """Optimiser parameter groups, one per learning rate, each named.
+
+        ``[{"name": "actor", ...}, {"name": "critic", ...}, {"name": "lambda", ...},
+        {"name": "alpha", ...}]``, each with ``"params"`` and ``"lr"``: the actor, the reward and
+        cost critics together, the multiplier's parameter and ``log α`` (absent with
+        ``fixed_alpha=True``). Target ensembles are not trained, so they are in no group. Pass
+        them all to one optimiser (``torch.optim.Adam(groups)``) or one each.
+
+        With ``lr_cost_critic`` set, the cost critics leave ``"critic"`` for a group of their
+        own, ``{"name": "cost_critic", ...}``, placed right after it: a cost critic that learns
+        faster than the reward critic is one remedy for a cost estimate that lags behind the
+        realised cost early in training (docs/ALGORITHM.md, "Options beyond the paper").
+
+        Examples:
+            >>> import torch
+            >>> from torchrl.data import Bounded
+            >>> from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
+            >>> from coxq_torchrl.objectives import TQCCostLoss
+            >>> actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[8])
+            >>> loss = TQCCostLoss(actor, make_quantile_critic(3, 2, 4, num_cells=[8]),
+            ...                    make_quantile_critic(3, 2, 4, num_cells=[8]), cost_limit=1.0,
+            ...                    num_qvalue_nets=2, num_quantiles=4,
+            ...                    top_quantiles_to_drop_per_net=1,
+            ...                    bottom_cost_quantiles_to_drop_per_net=1)
+            >>> groups = loss.param_groups(lr_actor=3e-4, lr_critic=3e-4, lr_alpha=3e-4,
+            ...                            lr_lambda=1e-3)
+            >>> [(g["name"], g["lr"]) for g in groups]
+            [('actor', 0.0003), ('critic', 0.0003), ('lambda', 0.001), ('alpha', 0.0003)]
+            >>> [g["name"] for g in loss.param_groups(lr_actor=3e-4, lr_critic=3e-4,
+            ...                                       lr_alpha=3e-4, lr_lambda=1e-3,
+            ...                                       lr_cost_critic=1e-3)]
+            ['actor', 'critic', 'cost_critic', 'lambda', 'alpha']
+            >>> optimisers = {g["name"]: torch.optim.Adam(g["params"], lr=g["lr"]) for g in groups}
+        """
+        for name, lr in (
+            ("lr_actor", lr_actor),
+            ("lr_critic", lr_critic),
+            ("lr_alpha", lr_alpha),
+            ("lr_lambda", lr_lambda),
+            *((("lr_cost_critic", lr_cost_critic),) if lr_cost_critic is not None else ()),
+        ):
+            if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not 0 < lr < math.inf:
+                raise ValueError(f"{name} must be a finite number > 0, got {lr!r}.")
+        reward_critics = list(self.qvalue_network_params.values(True, True))
+        cost_critics = list(self.cost_qvalue_network_params.values(True, True))
+        if lr_cost_critic is None:
+            critic_groups = [
+                {"name": "critic", "params": reward_critics + cost_critics, "lr": lr_critic}
+            ]
+        else:
+            critic_groups = [
+                {"name": "critic", "params": reward_critics, "lr": lr_critic},
+                {"name": "cost_critic", "params": cost_critics, "lr": lr_cost_critic},
+            ]
+        groups = [
+            {
+                "name": "actor",
+                "params": list(self.actor_network_params.values(True, True)),
+                "lr": lr_actor,
+            },
+            *critic_groups,
+            {"name": "lambda", "params": [self.lagrange.param], "lr": lr_lambda},
+        ]
+        if isinstance(self.log_alpha, torch.nn.Parameter):  # a buffer with fixed_alpha
+            groups.append({"name": "alpha", "params": [self.log_alpha], "lr": lr_alpha})
+        return groups
+
+    # -------------------------------------------------------------- critics
+    def _add_cost_ensemble(
+        self,
+        cost_qvalue_network: TensorDictModule,
+        num_cost_qvalue_nets: int,
+        compare_against: list[torch.nn.Parameter] | None,
+    ) -> None:
+        """Copy the cost critic (and its target) ``num_cost_qvalue_nets`` times, as TorchRL
+        copies the reward critic, and plan both ensembles' forward passes."""
+        self.convert_to_functional(
+            cost_qvalue_network,
+            "cost_qvalue_network",
+            num_cost_qvalue_nets,
+            create_target_params=True,
+            compare_against=compare_against,
+        )
+        self._make_cost_vmap()
+        self.num_cost_qvalue_nets = num_cost_qvalue_nets
+        # Standard MLP critics skip vmap's per-call overhead (same function; see
+        # coxq_torchrl.kernels.stacked_mlp).
+        self._plans = {
+            "reward": None
+            if self.deactivate_vmap
+            else stacked_mlp_plan(self.qvalue_network, self.qvalue_network_params),
+            "cost": None
+            if self.deactivate_vmap
+            else stacked_mlp_plan(self.cost_qvalue_network, self.cost_qvalue_network_params),
+        }
+
+    def _make_cost_vmap(self) -> None:
+        self._vmap_cost_qnetworkN0 = vmap_func(
+            self.cost_qvalue_network,
+            (None, 0),
+            randomness=self.vmap_randomness,
+            pseudo_vmap=self.deactivate_vmap,
+        )
+
+    # vmap'd critics are closures, which pickle cannot carry to collector worker processes;
+    # they are rebuilt from the (picklable) modules on arrival.
+    _VMAP_ATTRS = ("_vmap_qnetworkN0", "_vmap_cost_qnetworkN0")
+
+    def __getstate__(self) -> dict:
+        state = dict(super().__getstate__())
+        for name in self._VMAP_ATTRS:
+            state.pop(name, None)
+        state.pop("_cache", None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        super().__setstate__(state)
+        self._make_vmap()
+        self._make_cost_vmap()
+
+    def critic_quantiles(
+        self,
+        tensordict: TensorDictBase,
+        action: Tensor | None = None,
+        *,
+        signal: Signal,
+        params: Literal["online", "target"] = "online",
+        detach_params: bool = True,
+    ) -> Tensor:
+        """Quantiles of one critic ensemble, shape ``(N, *B, M)``, with the loss's parameters.
+
+        Args:
+            tensordict: holds the critic's non-action inputs (e.g. ``"observation"``).
+            action: the action to evaluate; defaults to the tensordict's action entry.
+            signal: ``"reward"`` or ``"cost"``.
+            params: ``"online"`` (live parameters) or ``"target"``.
+            detach_params: cut the graph to the parameters (gradients still flow to
+                ``action``, which is what the exploration module differentiates).
+        """
+        if signal not in ("reward", "cost"):
+            raise ValueError(f"signal must be 'reward' or 'cost', got {signal!r}.")
+        if params not in ("online", "target"):
+            raise ValueError(f"params must be 'online' or 'target', got {params!r}.")
+        network = self.qvalue_network if signal == "reward" else self.cost_qvalue_network
+        td = tensordict.select(*network.in_keys, strict=False)
+        if action is not None:
+            td.set(self.tensor_keys.action, action)
+        prefix = "" if params == "online" else "target_"
+        name = "qvalue_network" if signal == "reward" else "cost_qvalue_network"
+        p = getattr(self, f"{prefix}{name}_params")
+        plan = self._plans[signal]
+        if plan is not None:
+            return self._check_quantiles(plan(td, p, detach=detach_params), td, signal)
+        if detach_params:
+            p = p.detach()
+        return self._quantiles(td, p, signal)
+
+    def critic_ensembles(self) -> tuple[CriticEnsemble, CriticEnsemble] | None:
+        """The reward and cost ensembles (module, live stacked parameters, action key), for
+        the exploration module's hand-written gradients
+        (:class:`~coxq_torchrl.modules.ExplorationCriticEnsembles`); ``None`` with
+        ``deactivate_vmap=True``, where the critics are evaluated one by one."""
+        if self.deactivate_vmap:
+            return None
+        action = self.tensor_keys.action
+        return (
+            CriticEnsemble(self.qvalue_network, self.qvalue_network_params, action),
+            CriticEnsemble(self.cost_qvalue_network, self.cost_qvalue_network_params, action),
+        )
+
+    def _quantiles(self, td: TensorDictBase, params, signal: Signal) -> Tensor:
+        plan = self._plans[signal]
+        if plan is not None:
+            q = plan(td, params)
+        else:
+            vmapped = (
+                self._vmap_qnetworkN0 if signal == "reward" else self._vmap_cost_qnetworkN0
+            )
+            q = vmapped(td, params).get(self.tensor_keys.state_action_value)
+        return self._check_quantiles(q, td, signal)
+
+    def _check_quantiles(self, q: Tensor, td: TensorDictBase, signal: Signal) -> Tensor:
+        expected = (*td.batch_size, self.num_quantiles)
+        if q.shape[1:] != expected:
+            raise ValueError(
+                f"the {signal} critic outputs shape {tuple(q.shape[1:])} per network but the "
+                f"loss expects {expected} (batch {tuple(td.batch_size)}, "
+                f"num_quantiles={self.num_quantiles}); set num_quantiles to the critic's "
+                f"output size."
+            )
+        return q
+
+    def _buffer_quantiles(self, tensordict: TensorDictBase, signal: Signal) -> Tensor:
+        """One ensemble at the buffer actions with live parameters, ``(N, *B, M)``."""
+        if signal == "reward":
+            network, params = self.qvalue_network, self.qvalue_network_params
+        else:
+            network, params = self.cost_qvalue_network, self.cost_qvalue_network_params
+        return self._quantiles(
+            tensordict.select(*network.in_keys, strict=False), params, signal
+        )
+
+    def _buffer_cost_value(self, tensordict: TensorDictBase) -> Tensor:
+        """``Q_c(s, a)`` at the buffer actions (no gradient), for a term called on its own."""
+        with torch.no_grad():
+            return self._cost_value(self._buffer_quantiles(tensordict, "cost"))
+
+    # ---------------------------------------------------------------- targets
+    def _value_target(
+        self,
+        tensordict: TensorDictBase,
+        next_td: TensorDictBase,
+        step_value: Tensor,
+        next_value: Tensor,
+    ) -> Tensor:
+        """``step_value + γ^k (1 − terminated) · next_value`` per atom, from the value estimator.
+
+        As TorchRL's ``TQCLoss.compute_target``: TD(0) (the one estimator the loss supports)
+        checks shapes strictly, so the step's reward or cost ``(*B, 1)``, the termination flag
+        and the step count ``k`` (``steps_to_next_obs``, when present) are expanded to
+        ``next_value``'s ``(*B, K)``, one entry per atom. Truncation still bootstraps.
+        """
+        estimator = self.value_estimator
+        keys = estimator.tensor_keys
+        shape = next_value.shape
+
+        def per_atom(value: Tensor) -> Tensor:
+            while value.ndim < len(shape):
+                value = value.unsqueeze(-1)
+            return value.expand(shape)
+
+        entries = {
+            unravel_key(("next", keys.reward)): per_atom(step_value),
+            unravel_key(("next", keys.terminated)): per_atom(
+                next_td.get(self.tensor_keys.terminated)
+            ),
+        }
+        steps = tensordict.get(keys.steps_to_next_obs, None)
+        if steps is not None:
+            entries[keys.steps_to_next_obs] = per_atom(steps)
+        return estimator.value_estimate(TensorDict(entries, batch_size=[]), next_value=next_value)
+
+    def _reward_and_cost(self, next_td: TensorDictBase) -> tuple[Tensor, Tensor]:
+        """The step's reward and cost; a missing or misshaped cost is an error, never zero."""
+        cost_key = self.tensor_keys.cost
+        cost = next_td.get(cost_key, None)
+        if cost is None:
+            raise missing_cost_error(("next", cost_key), "the loss's input tensordict")
+        reward = next_td.get(self.tensor_keys.reward)
+        if cost.shape != reward.shape:
+            raise ValueError(
+                f"('next', {cost_key!r}) has shape {tuple(cost.shape)} but the reward has "
+                f"{tuple(reward.shape)}; the cost must be shaped like the reward (see "
+                f"coxq_torchrl.transforms.CostSignal)."
+            )
+        return reward, cost
+
+    def _next_action(self, next_td: TensorDictBase):
+        """``(dist, a', log π(a'|s'))`` from the online actor at ``s'`` (call under no_grad)."""
+        with (
+            set_exploration_type(ExplorationType.RANDOM),
+            self.actor_network_params.to_module(self.actor_network),
+        ):
+            dist = self.actor_network.get_dist(next_td)
+            next_action, next_log_prob = compute_rsample_log_prob(dist)
+        return dist, next_action, next_log_prob
+
+    def compute_target(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
+        """Reward and cost TD targets ``(y_r, y_c)``, shapes ``(*B, K_r)`` and ``(*B, K_c)``.
+
+        One next action ``a' ~ π(·|s')`` for both (or its mean for the cost with
+        ``cost_target_action="mean"``), the target ensembles, the truncated pools sorted
+        ascending (docs/ALGORITHM.md, "Critics"). Computed without gradient.
+        """
+        next_td = tensordict.get("next").copy()  # the actor writes its distribution there
+        reward, cost = self._reward_and_cost(next_td)
+        with torch.no_grad():
+            dist, next_action, next_log_prob = self._next_action(next_td)
+            mean_action = None
+            if self.cost_target_action == "mean":
+                mean_action = dist.deterministic_sample
+            actor_in = next_td.select(*self.qvalue_network.in_keys, strict=False)
+            q_r = self._quantiles(
+                actor_in.set(self.tensor_keys.action, next_action),
+                self.target_qvalue_network_params,
+                "reward",
+            )
+            cost_in = next_td.select(*self.cost_qvalue_network.in_keys, strict=False)
+            cost_in.set(
+                self.tensor_keys.action, next_action if mean_action is None else mean_action
+            )
+            q_c = self._quantiles(cost_in, self.target_cost_qvalue_network_params, "cost")
+            atoms_r = truncated_pooled_atoms(q_r, self._reward_drop, "top")
+            atoms_c = truncated_pooled_atoms(q_c, self._cost_drop, "bottom")
+            if self.cost_target_clamp is not None:
+                # Clamping keeps the atoms sorted (a monotone map).
+                atoms_c = atoms_c.clamp(*self.cost_target_clamp)
+            # log π is one number per sample, so subtracting it keeps the atoms sorted.
+            next_value_r = atoms_r - self._alpha * next_log_prob.unsqueeze(-1)
+            target_r = self._value_target(tensordict, next_td, reward, next_value_r)
+            target_c = self._value_target(tensordict, next_td, cost, atoms_c)
+        return target_r, target_c
+
+    # ------------------------------------------------------------ per-term API
+    def qvalue_loss(
+        self, tensordict: TensorDictBase, *, target: Tensor | None = None
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        """The reward critics' loss at the buffer actions, and its metadata.
+
+        Args:
+            tensordict: the batch (see :attr:`in_keys`).
+            target: the reward target from :meth:`compute_target`; computed if not given.
+
+        Returns:
+            ``(loss, {"td_error": (*B,), "q_value": (*B,)})``: the loss reduced as
+            ``reduction``; the detached per-sample TD error (see ``write_priority``) and mean
+            reward value ``Q_r(s, a)``.
+        """
+        if target is None:
+            target = self.compute_target(tensordict)[0]
+        q = self._buffer_quantiles(tensordict, "reward")
+        loss = self._critic_loss(q, target).sum(0)
+        q = q.detach()
+        metadata = {"td_error": self._td_error(q, target), "q_value": reward_mean(q)}
+        return self._reduce(loss), metadata
+
+    qvalue_v2_loss = qvalue_loss  # TorchRL's SAC/TQC name for the same term
+
+    def cost_qvalue_loss(
+        self, tensordict: TensorDictBase, *, target: Tensor | None = None
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        """The cost critics' loss at the buffer actions, and its metadata.
+
+        Args:
+            tensordict: the batch (see :attr:`in_keys`).
+            target: the cost target from :meth:`compute_target`; computed if not given.
+
+        Returns:
+            ``(loss, {"td_error": (*B,), "cost_value": (*B,)})``: ``cost_value`` is the
+            constraint's detached cost value at the buffer actions (``Q_c^CVaR(s, a)``), what
+            :meth:`actor_loss` and :meth:`lagrangian_loss` accept to skip a critic pass.
+        """
+        if target is None:
+            target = self.compute_target(tensordict)[1]
+        q = self._buffer_quantiles(tensordict, "cost")
+        loss = self._cost_critic_loss(q, target)
+        q = q.detach()
+        metadata = {"td_error": self._td_error(q, target), "cost_value": self._cost_value(q)}
+        return self._reduce(loss), metadata
+
+    def actor_loss(
+        self, tensordict: TensorDictBase, *, cost_value: Tensor | None = None
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        """The actor's augmented-Lagrangian loss ``α log π − Q_r + w · Q_c`` at ``ã ~ π(·|s)``.
+
+        The penalty weight ``w`` (see the class docstring) reads the cost value at the
+        buffer actions; the critics are evaluated with detached parameters, so only the actor
+        receives gradients.
+
+        Args:
+            tensordict: the batch (see :attr:`in_keys`); not modified.
+            cost_value: ``Q_c(s, a)`` at the buffer actions, as :meth:`cost_qvalue_loss`'s
+                metadata gives it; computed (one cost critic pass) if not given.
+
+        Returns:
+            ``(loss, {"log_prob": (*B,), "penalty_weight": (*B,)})``, both detached; feed
+            ``log_prob`` to :meth:`alpha_loss`.
+        """
+        if cost_value is None:
+            cost_value = self._buffer_cost_value(tensordict)
+        tensordict = tensordict.copy()  # the actor writes its distribution parameters
+        with (
+            set_exploration_type(ExplorationType.RANDOM),
+            self.actor_network_params.to_module(self.actor_network),
+        ):
+            dist = self.actor_network.get_dist(tensordict)
+            new_action, log_prob = compute_rsample_log_prob(dist)
+        value_r = self._actor_reward_value(
+            self.critic_quantiles(tensordict, new_action, signal="reward")
+        )
+        value_c = self._cost_value(self.critic_quantiles(tensordict, new_action, signal="cost"))
+        weight = self._penalty_weight(cost_value, self.multiplier)
+        if log_prob.shape != value_r.shape:
+            raise ValueError(
+                f"actor log-prob shape {tuple(log_prob.shape)} does not match the critic "
+                f"value shape {tuple(value_r.shape)}; the critics must output "
+                f"(*batch, num_quantiles={self.num_quantiles})."
+            )
+        loss = self._alpha * log_prob - value_r + weight * value_c
+        return self._reduce(loss), {"log_prob": log_prob.detach(), "penalty_weight": weight}
+
+    def lagrangian_loss(
+        self, tensordict: TensorDictBase, *, cost_value: Tensor | None = None
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        """The multiplier's loss ``f(m) · sg(d − Q_c(s, a))`` (see :class:`LagrangeMultiplier`).
+
+        Args:
+            tensordict: the batch; only the cost critic's inputs are read.
+            cost_value: ``Q_c(s, a)`` at the buffer actions (:meth:`cost_qvalue_loss`'s
+                metadata); computed if not given.
+
+        Returns:
+            ``(loss, {"lambda": λ})``, λ detached (read, so projected, first).
+        """
+        lam = self.multiplier
+        if cost_value is None:
+            cost_value = self._buffer_cost_value(tensordict)
+        loss = self.lagrange.loss(cost_value, self._cost_limit)
+        return self._reduce(loss), {"lambda": lam}
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """All five losses and the logging scalars for one batch, from the per-term methods.
 
@@ -313,3 +817,55 @@ class TQCCostLoss(CostLossKeys, CostLossTerms, CriticEnsembles, CostLossParamete
             penalty_weight=meta_actor["penalty_weight"].mean(),
         )
         return TensorDict(out, batch_size=[])
+
+    def _penalty_weight(self, cost_value: Tensor, lam: Tensor) -> Tensor:
+        """``max(0, λ + c·(Q_c(s, a) − d))``, per sample or from the batch mean (detached)."""
+        q = cost_value if self.penalty_weight == "per_sample" else cost_value.mean()
+        weight = (lam + self.penalty_coef * (q - self._cost_limit)).clamp_min(0.0)
+        return weight.expand_as(cost_value).detach()
+
+    # ------------------------------------------------ what variants change (CAL)
+    def _cost_value(self, q_NBM: Tensor) -> Tensor:
+        """The constraint's cost value of an ensemble output, ``(*B,)``: here ``Q_c^CVaR``."""
+        return cost_cvar(q_NBM, self.cvar_fraction)
+
+    def _cost_critic_loss(self, pred_NBM: Tensor, target: Tensor) -> Tensor:
+        """Per-sample cost critic loss, summed over the ensemble."""
+        return self._critic_loss(pred_NBM, target).sum(0)
+
+    def _actor_reward_value(self, q_NBM: Tensor) -> Tensor:
+        if self.actor_reward_reduction == "min":  # SAC: the smaller critic's mean
+            return q_NBM.mean(-1).min(0).values
+        return reward_mean(q_NBM)
+
+    # ---------------------------------------------------------------- pieces
+    def _critic_loss(self, pred_NBM: Tensor, target_BK: Tensor) -> Tensor:
+        if self.critic_loss_type == "mse":
+            # One quantile against one atom: the SAC mean-squared TD error.
+            return (target_BK.unsqueeze(0) - pred_NBM).pow(2).mean(dim=(-1,))
+        return quantile_huber_loss(pred_NBM, target_BK, self.kappa, targets_sorted=True)
+
+    def _reduce(self, loss: Tensor) -> Tensor:
+        if self.reduction == "mean":
+            return loss.mean()
+        if self.reduction == "sum":
+            return loss.sum()
+        return loss
+
+    @staticmethod
+    def _td_error(pred_NBM: Tensor, target: Tensor) -> Tensor:
+        """``|mean y − mean Z_n|`` per sample, the largest over critics ``n`` (detached).
+
+        With point critics this is SAC's ``|Q_n − y|`` maximum; for quantile critics it compares
+        the means of the prediction and of the target atoms. ``target`` is ``(*B, K)`` or,
+        one per critic, ``(N, *B, K)``.
+        """
+        with torch.no_grad():
+            return (target.mean(-1) - pred_NBM.mean(-1)).abs().max(0).values
+
+
+def _rename_flat_multiplier_keys(state_dict, prefix, *_args) -> None:
+    """Read checkpoints that kept λ at the loss's root (``lagrange_param``, ``lambda_max``)."""
+    for old, new in (("lagrange_param", "lagrange.param"), ("lambda_max", "lagrange.lambda_max")):
+        if prefix + old in state_dict and prefix + new not in state_dict:
+            state_dict[prefix + new] = state_dict.pop(prefix + old)
