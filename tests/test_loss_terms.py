@@ -322,6 +322,91 @@ def test_prioritized_replay_buffer_takes_the_losss_td_error(make_coxq_loss, make
     assert torch.equal(after[untouched], before[untouched])
 
 
+# ---------------------------------------------------------------- importance weights
+
+
+def _per_sample_terms(loss, batch, seed):
+    """Every ``loss_*`` term per sample (``reduction="none"``) on ``batch`` and ``seed``."""
+    reduction, loss.reduction = loss.reduction, "none"
+    try:
+        torch.manual_seed(seed)
+        out = loss(batch)
+    finally:
+        loss.reduction = reduction
+    return {k: out[k] for k in TERMS}
+
+
+@pytest.mark.parametrize("name", sorted(LOSSES))
+@pytest.mark.parametrize("reduction", ["mean", "sum"])
+def test_priority_weights_weight_every_term_as_torchrl_does(
+    name, reduction, make_coxq_loss, make_safe_batch
+):
+    # A prioritized buffer's sample carries "priority_weight": every term is then the
+    # weighted mean Σ w l / Σ w (sum: Σ w l) of its per-sample values, as SACLoss reduces.
+    loss = make_coxq_loss(LOSSES[name], reduction=reduction)
+    batch = make_safe_batch(16, seed=4)
+    assert loss.tensor_keys.priority_weight == "priority_weight"
+    per_sample = _per_sample_terms(loss, batch, seed=3)
+    weights = torch.linspace(0.1, 2.0, 16)
+    weighted = batch.clone().set("priority_weight", weights)
+    torch.manual_seed(3)
+    out = loss(weighted)
+    for term in TERMS:
+        expected = (per_sample[term] * weights).sum()
+        if reduction == "mean":
+            expected = expected / weights.sum()
+        torch.testing.assert_close(out[term], expected, rtol=1e-5, atol=1e-6, msg=term)
+    # The weights move the critic terms (they differ per sample).
+    torch.manual_seed(3)
+    plain = loss(batch)
+    assert not torch.allclose(out["loss_qvalue"], plain["loss_qvalue"])
+    assert not torch.allclose(out["loss_cost_qvalue"], plain["loss_cost_qvalue"])
+    # Opting out ignores the entry: the unweighted losses to the bit.
+    loss.use_prioritized_weights = False
+    torch.manual_seed(3)
+    ignored = loss(weighted)
+    for term in TERMS:
+        assert torch.equal(ignored[term], plain[term]), term
+
+
+def test_without_priority_weights_every_term_is_the_plain_mean(make_coxq_loss, make_safe_batch):
+    # No weight entry (uniform replay): the reduction is Tensor.mean of the per-sample values,
+    # bit for bit, so training without prioritized replay is unchanged.
+    loss = make_coxq_loss()
+    batch = make_safe_batch(16, seed=4)
+    per_sample = _per_sample_terms(loss, batch, seed=3)
+    torch.manual_seed(3)
+    out = loss(batch)
+    for term in TERMS:
+        assert torch.equal(out[term], per_sample[term].mean()), term
+    # The per-term methods weight too (here the reward critics' loss on its own).
+    weights = torch.rand(16) + 0.5
+    torch.manual_seed(3)
+    target_r, _ = loss.compute_target(batch)
+    term, _ = loss.qvalue_loss(batch.clone().set("priority_weight", weights), target=target_r)
+    torch.testing.assert_close(term, (per_sample["loss_qvalue"] * weights).sum() / weights.sum())
+
+
+@pytest.mark.parametrize("cost_priority", [1.0, 4.0])
+def test_the_trainers_replay_carries_no_priority_weights(
+    cost_priority, make_coxq_loss, make_safe_batch
+):
+    # The trainer samples from make_replay_buffer: uniform (RandomSampler) or the
+    # cost-prioritised sampler, which by design has no importance correction. Neither writes
+    # "priority_weight", so training reduces every term as the plain mean.
+    from coxq_torchrl.collectors import make_replay_buffer
+
+    loss = make_coxq_loss()
+    replay = make_replay_buffer(32, 8, keys=loss.in_keys, cost_priority=cost_priority)
+    replay.extend(make_safe_batch(32, seed=1))
+    sample = replay.sample()
+    assert loss.tensor_keys.priority_weight not in sample.keys(True)
+    per_sample = _per_sample_terms(loss, sample, seed=2)
+    torch.manual_seed(2)
+    out = loss(sample)
+    assert all(torch.equal(out[t], per_sample[t].mean()) for t in TERMS)
+
+
 # ---------------------------------------------------------------- optimiser groups
 
 

@@ -73,6 +73,15 @@ class TQCCostLoss(TQCLoss):
     ``("next", "done")`` and ``("next", "terminated")``. A missing cost is a ``KeyError``.
     Termination stops bootstrapping; truncation does not.
 
+    Importance weights, as TorchRL's losses apply them: where the batch carries
+    ``tensor_keys.priority_weight`` (``"priority_weight"``, what TorchRL's prioritized replay
+    buffers write into a sample), every term is reduced by ``LossModule._reduce_loss`` as a
+    weighted mean ``Σ w_i l_i / Σ w_i`` (``reduction="sum"``: ``Σ w_i l_i``; ``"none"``:
+    ``w_i l_i``): both critic losses, the actor, α and λ. Without the entry the reduction is
+    the plain mean; ``loss.use_prioritized_weights = False`` ignores the entry. (The batch-mean
+    penalty weight and the logged scalars stay unweighted means.) The input masks TorchRL's
+    reduction honours (``("collector", "mask")``, ``"shifted_valid"``) apply too.
+
     Outputs: ``loss_actor``, ``loss_qvalue``, ``loss_cost_qvalue``, ``loss_alpha``,
     ``loss_lagrangian`` and detached logging scalars ``alpha``, ``entropy``, ``lambda``,
     ``q_reward`` (mean reward Q at buffer actions), ``q_cost_cvar`` (cost CVaR at buffer
@@ -124,8 +133,7 @@ class TQCCostLoss(TQCLoss):
             default ``k·N``. Exclusive with a non-zero per-net count.
         write_priority: write the per-sample TD error (reward plus cost critics', detached)
             into the input tensordict under ``tensor_keys.priority`` (``"td_error"``) in
-            :meth:`forward`, for TorchRL's prioritized replay buffers (default ``False``). The
-            buffer's importance weights (``priority_weight``) are not applied to the losses.
+            :meth:`forward`, for TorchRL's prioritized replay buffers (default ``False``).
         alpha_init, min_alpha, max_alpha, fixed_alpha, target_entropy, action_spec: entropy
             temperature, as in :class:`~torchrl.objectives.SACLoss`.
         separate_losses: exclude parameters shared with the actor from the critic losses.
@@ -283,7 +291,7 @@ class TQCCostLoss(TQCLoss):
             separate_losses=separate_losses,
             reduction=reduction,
             deactivate_vmap=deactivate_vmap,
-            use_prioritized_weights=False,
+            use_prioritized_weights="auto",
             scalar_output_mode="exclude" if reduction == "none" else None,
         )
         self._add_cost_ensemble(
@@ -694,7 +702,7 @@ class TQCCostLoss(TQCLoss):
         loss = self._critic_loss(q, target).sum(0)
         q = q.detach()
         metadata = {"td_error": self._td_error(q, target), "q_value": reward_mean(q)}
-        return self._reduce(loss), metadata
+        return self._reduce_weighted(loss, tensordict), metadata
 
     qvalue_v2_loss = qvalue_loss  # TorchRL's SAC/TQC name for the same term
 
@@ -718,7 +726,7 @@ class TQCCostLoss(TQCLoss):
         loss = self._cost_critic_loss(q, target)
         q = q.detach()
         metadata = {"td_error": self._td_error(q, target), "cost_value": self._cost_value(q)}
-        return self._reduce(loss), metadata
+        return self._reduce_weighted(loss, tensordict), metadata
 
     def actor_loss(
         self, tensordict: TensorDictBase, *, cost_value: Tensor | None = None
@@ -740,6 +748,7 @@ class TQCCostLoss(TQCLoss):
         """
         if cost_value is None:
             cost_value = self._buffer_cost_value(tensordict)
+        batch = tensordict
         tensordict = tensordict.copy()  # the actor writes its distribution parameters
         with (
             set_exploration_type(ExplorationType.RANDOM),
@@ -759,7 +768,8 @@ class TQCCostLoss(TQCLoss):
                 f"(*batch, num_quantiles={self.num_quantiles})."
             )
         loss = self._alpha * log_prob - value_r + weight * value_c
-        return self._reduce(loss), {"log_prob": log_prob.detach(), "penalty_weight": weight}
+        metadata = {"log_prob": log_prob.detach(), "penalty_weight": weight}
+        return self._reduce_weighted(loss, batch), metadata
 
     def lagrangian_loss(
         self, tensordict: TensorDictBase, *, cost_value: Tensor | None = None
@@ -767,7 +777,7 @@ class TQCCostLoss(TQCLoss):
         """The multiplier's loss ``f(m) · sg(d − Q_c(s, a))`` (see :class:`LagrangeMultiplier`).
 
         Args:
-            tensordict: the batch; only the cost critic's inputs are read.
+            tensordict: the batch; only the cost critic's inputs (and priority weights) are read.
             cost_value: ``Q_c(s, a)`` at the buffer actions (:meth:`cost_qvalue_loss`'s
                 metadata); computed if not given.
 
@@ -778,7 +788,7 @@ class TQCCostLoss(TQCLoss):
         if cost_value is None:
             cost_value = self._buffer_cost_value(tensordict)
         loss = self.lagrange.loss(cost_value, self._cost_limit)
-        return self._reduce(loss), {"lambda": lam}
+        return self._reduce_weighted(loss, tensordict), {"lambda": lam}
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """All five losses and the logging scalars for one batch, from the per-term methods.
@@ -794,7 +804,7 @@ class TQCCostLoss(TQCLoss):
         cost_value = meta_c["cost_value"]
         loss_actor, meta_actor = self.actor_loss(tensordict, cost_value=cost_value)
         log_prob = meta_actor["log_prob"]
-        loss_alpha = self._reduce(self.alpha_loss(log_prob))
+        loss_alpha = self._reduce_weighted(self.alpha_loss(log_prob), tensordict)
         loss_lagrangian, meta_lambda = self.lagrangian_loss(tensordict, cost_value=cost_value)
         if self.write_priority:
             tensordict.set(self.tensor_keys.priority, meta_r["td_error"] + meta_c["td_error"])
@@ -845,12 +855,11 @@ class TQCCostLoss(TQCLoss):
             return (target_BK.unsqueeze(0) - pred_NBM).pow(2).mean(dim=(-1,))
         return quantile_huber_loss(pred_NBM, target_BK, self.kappa, targets_sorted=True)
 
-    def _reduce(self, loss: Tensor) -> Tensor:
-        if self.reduction == "mean":
-            return loss.mean()
-        if self.reduction == "sum":
-            return loss.sum()
-        return loss
+    def _reduce_weighted(self, loss: Tensor, tensordict: TensorDictBase) -> Tensor:
+        """``loss`` (per sample) reduced as ``reduction``, weighted by the batch's priority
+        weights where it carries them (TorchRL's ``_reduce_loss``; see the class docstring)."""
+        weights = self._maybe_get_priority_weight(tensordict)
+        return self._reduce_loss(loss, tensordict=tensordict, weights=weights)
 
     @staticmethod
     def _td_error(pred_NBM: Tensor, target: Tensor) -> Tensor:
