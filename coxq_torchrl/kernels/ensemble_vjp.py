@@ -43,10 +43,13 @@ class EnsembleVJP:
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
+        >>> from torch import nn
         >>> from torchrl.modules import MLP, ValueOperator
         >>> from coxq_torchrl.kernels.stacked_mlp import stacked_mlp_plan
-        >>> critics = [ValueOperator(MLP(in_features=5, out_features=4, num_cells=[8]),
-        ...                          in_keys=["observation", "action"]) for _ in range(2)]
+        >>> def critic():  # what make_quantile_critic builds: obs ‖ action → ReLU MLP
+        ...     mlp = MLP(in_features=5, out_features=4, num_cells=[8], activation_class=nn.ReLU)
+        ...     return ValueOperator(mlp, in_keys=["observation", "action"])
+        >>> critics = [critic() for _ in range(2)]
         >>> params = torch.stack([TensorDict.from_module(c) for c in critics]).detach()
         >>> vjp = EnsembleVJP.from_plan(stacked_mlp_plan(critics[0], params), "action")
         >>> td = TensorDict(observation=torch.randn(5, 3), batch_size=[5])

@@ -21,6 +21,7 @@ from torch import Tensor
 from coxq_torchrl.functional import quantile as reference
 from coxq_torchrl.functional.quantile import check_quantile_huber_inputs, quantile_midpoints
 from coxq_torchrl.kernels.sort import argsort_rows, sorted_last
+from coxq_torchrl.kernels.switch import enabled
 
 __all__ = ["quantile_huber_loss", "quantile_huber_loss_closed_form", "truncated_pooled_atoms"]
 
@@ -29,14 +30,16 @@ def truncated_pooled_atoms(
     quantiles_NBM: Tensor, drop: int, side: Literal["top", "bottom"]
 ) -> Tensor:
     """:func:`coxq_torchrl.functional.truncated_pooled_atoms` with NumPy's sort on the CPU
-    (:func:`~coxq_torchrl.kernels.sorted_last`; the same atoms).
+    (:func:`~coxq_torchrl.kernels.sorted_last`; the same atoms); ``torch.sort`` with the
+    kernels off (:func:`~coxq_torchrl.kernels.enabled`).
 
     Examples:
         >>> q = torch.tensor([[[0.0, 4.0]], [[1.0, 3.0]]])  # N=2, B=1, M=2
         >>> truncated_pooled_atoms(q, 1, "top")
         tensor([[0., 1., 3.]])
     """
-    return reference.truncated_pooled_atoms(quantiles_NBM, drop, side, sort=sorted_last)
+    sort = sorted_last if enabled() else None
+    return reference.truncated_pooled_atoms(quantiles_NBM, drop, side, sort=sort)
 
 
 def _edge_positions(t_BK: Tensor, p_BP: Tensor, p_order_BP: Tensor, kappa: float) -> Tensor:
@@ -204,7 +207,9 @@ def quantile_huber_loss(
         huber_κ(x) = x²/2 if |x| ≤ κ else κ(|x| − κ/2)
 
     (Dabney et al., 2018, Eq. 10, without the 1/κ; TQC's critic loss). The targets are treated
-    as constants (no gradient). Computed by :func:`quantile_huber_loss_closed_form`.
+    as constants (no gradient). Computed by :func:`quantile_huber_loss_closed_form`, or with
+    the kernels off (:func:`~coxq_torchrl.kernels.enabled`) by the pairwise definition
+    :func:`~coxq_torchrl.functional.quantile_huber_loss_pairwise` through autograd.
 
     Args:
         pred_NBM: predicted quantiles, critics first, quantiles last (``N, *B, M``).
@@ -221,6 +226,8 @@ def quantile_huber_loss(
         >>> quantile_huber_loss(pred, torch.tensor([[0.5]]))
         tensor([[0.0312]])
     """
+    if not enabled():
+        return reference.quantile_huber_loss_pairwise(pred_NBM, target_BK, kappa)
     return quantile_huber_loss_closed_form(
         pred_NBM, target_BK, kappa, targets_sorted=targets_sorted
     )

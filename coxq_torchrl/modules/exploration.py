@@ -132,7 +132,8 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
             dispatch overhead of some hundred small operations, which dominates at the batch
             sizes of collection. The shift agrees with eager mode to float32 rounding, not
             bit for bit. Needs the library's ReLU-MLP critics (the hand-written gradients);
-            no effect in mode ``"none"``. Dynamo's recompile limit (8 per function) counts
+            no effect in mode ``"none"``, nor with the kernels switched off (then the shift
+            runs eagerly through autograd). Dynamo's recompile limit (8 per function) counts
             every compiled policy of a process: beyond it, calls run eagerly, with its
             warning.
 

@@ -6,7 +6,8 @@ Steps 1-5 of :class:`~coxq_torchrl.modules.COXExplorationModule` (docs/ALGORITHM
 back through the library's ReLU-MLP critics by
 :class:`~coxq_torchrl.kernels.EnsembleVJP`, where the critics' owner exposes them through
 :class:`~coxq_torchrl.modules.ExplorationCriticEnsembles`) or, for any other critics, by
-autograd through ``critic_quantiles``; both give the same gradients to rounding.
+autograd through ``critic_quantiles`` (also with the kernels switched off,
+:func:`coxq_torchrl.kernels.set_enabled`); both give the same gradients to rounding.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from coxq_torchrl.functional.bounds import (
 from coxq_torchrl.functional.geometry import lemma2_step_and_norm, project_to_cone
 from coxq_torchrl.kernels.ensemble_vjp import EnsembleVJP
 from coxq_torchrl.kernels.stacked_mlp import stacked_mlp_plan
+from coxq_torchrl.kernels.switch import enabled as kernels_enabled
 from coxq_torchrl.modules.critic_source import ExplorationCriticEnsembles, ExplorationCritics
 from coxq_torchrl.modules.squash import TanhSquash
 
@@ -72,7 +74,7 @@ class ExplorationShift:
     ) -> tuple[Tensor, dict[str, Tensor]]:
         """``(μ_E, diagnostics)`` for ``μ_T = loc`` and ``σ = scale`` (steps 1-5)."""
         with torch.no_grad():
-            if self._vjps is not None:
+            if self._by_hand():
                 # The first call runs eagerly: it fills the cached factor tensors, which the
                 # compiled graph then reads as they are (tracing it with an empty cache would
                 # compile twice).
@@ -90,6 +92,11 @@ class ExplorationShift:
                 grads, terms, loc, var
             )
             return _shifted_and_diagnostics(loc, var, direction, eta, violated, mgda, norm)
+
+    def _by_hand(self) -> bool:
+        """Whether the bounds' gradients come from the hand-written VJP (the critics allow it
+        and the kernels are on, :func:`coxq_torchrl.kernels.enabled`) or from autograd."""
+        return self._vjps is not None and kernels_enabled()
 
     def _multiplier_and_limit(self) -> tuple[Tensor, Tensor]:
         """``(λ, d)``: the loss's current multiplier and cost limit."""
@@ -150,7 +157,7 @@ class ExplorationShift:
     ) -> tuple[Sequence[Tensor], Tensor]:
         """``(grads, q_c)``: ``[∇_u Q_r^UB, −∇_u Q_c^LB(, ∇_u Q_c^mean)]`` (the last only in
         mode ``"cox"``) at ``u = μ_T``, each shaped like ``loc``, and the cost quantiles."""
-        if self._vjps is not None:
+        if self._by_hand():
             with torch.no_grad():
                 return self._gradients_by_hand(tensordict, loc)
         loss = self.loss

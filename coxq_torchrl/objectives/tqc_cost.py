@@ -28,6 +28,7 @@ from coxq_torchrl.errors import missing_cost_error
 from coxq_torchrl.functional.bounds import cost_cvar, reward_mean
 from coxq_torchrl.kernels.quantile import quantile_huber_loss, truncated_pooled_atoms
 from coxq_torchrl.kernels.stacked_mlp import stacked_mlp_plan
+from coxq_torchrl.kernels.switch import enabled as kernels_enabled
 from coxq_torchrl.modules.critic_source import CriticEnsemble
 from coxq_torchrl.objectives._tqc_cost_checks import check_arguments
 
@@ -139,6 +140,12 @@ class TQCCostLoss(TQCLoss):
         separate_losses: exclude parameters shared with the actor from the critic losses.
         reduction: ``"mean"`` (default), ``"sum"`` or ``"none"``.
         deactivate_vmap: loop over critics instead of ``vmap`` (same values).
+
+    The critics run as batched matrix products (one autograd node for ReLU MLPs) and the
+    quantile Huber loss in closed form, the hand-written kernels of
+    :mod:`coxq_torchrl.kernels`; ``coxq_torchrl.kernels.set_enabled(False)`` (or
+    ``COXQ_TORCHRL_KERNELS=0``) runs TorchRL's ``vmap``, ``torch.sort`` and the pairwise loss
+    through autograd instead, with the same values to float32 rounding.
 
     Examples:
         >>> import torch
@@ -528,7 +535,7 @@ class TQCCostLoss(TQCLoss):
         prefix = "" if params == "online" else "target_"
         name = "qvalue_network" if signal == "reward" else "cost_qvalue_network"
         p = getattr(self, f"{prefix}{name}_params")
-        plan = self._plans[signal]
+        plan = self._plan(signal)
         if plan is not None:
             return self._check_quantiles(plan(td, p, detach=detach_params), td, signal)
         if detach_params:
@@ -548,8 +555,13 @@ class TQCCostLoss(TQCLoss):
             CriticEnsemble(self.cost_qvalue_network, self.cost_qvalue_network_params, action),
         )
 
+    def _plan(self, signal: Signal):
+        """The ensemble's stacked-MLP plan, or ``None``: TorchRL's ``vmap`` (critics that are
+        not plain MLPs, ``deactivate_vmap=True``, or the kernels switched off)."""
+        return self._plans[signal] if kernels_enabled() else None
+
     def _quantiles(self, td: TensorDictBase, params, signal: Signal) -> Tensor:
-        plan = self._plans[signal]
+        plan = self._plan(signal)
         if plan is not None:
             q = plan(td, params)
         else:
