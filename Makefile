@@ -40,12 +40,14 @@ run: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/coxq-demo $(ARGS)
 
-# Lint, then the tests. pytest exits 5 when it collected no test: that is a failure here, never a silent pass.
+# Lint (ruff, then the import layers of pyproject's [tool.importlinter]), then the tests. pytest
+# exits 5 when it collected no test: that is a failure here, never a silent pass.
 # The tests install the optional `driving` extra too (SMARTS, SUMO, pybullet: about 0.8 GB and
 # a minute or two), so that CI covers the driving tasks; `make test SKIP_DRIVING=1` leaves it
 # out, and the driving tests then skip with the reason.
 test: $(if $(SKIP_DRIVING),$(STAMP),$(DRIVING_STAMP))
 	$(BIN)/ruff check coxq_torchrl tests benchmarks
+	$(BIN)/lint-imports
 	@$(BIN)/python -m pytest $(XDIST) $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing" >&2; exit 1; fi; exit $$rc
 
