@@ -91,7 +91,8 @@ def test_toy_kwargs_are_checked_by_its_constructor_before_building(overrides, me
     # names read from SafeNavigationEnv's signature (robot, task, level fixed by the id)
     ("SafetyPointGoal1-v0", "+env.kwargs.level=2",
      r"SafetyPointGoal1-v0 has no task keyword argument 'level'; it accepts \['disable_env_"
-     r"checker', 'fixed_layout', 'height', 'layout_rng', 'layout_seed', 'render_mode', 'timestep', 'width'\]"),
+     r"checker', 'fixed_layout', 'height', 'layout_rng', 'layout_seed', 'render_mode', "
+     r"'timestep', 'width'\]"),
     ("SafetyPointGoal1-v0", "env.kwargs.timestep=-1",
      r"timestep must be a number of seconds in \(0, 0.05\]"),
     # the MuJoCo constructors take **kwargs: one copy is built, its refusal is the message
