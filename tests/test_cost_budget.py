@@ -1,6 +1,8 @@
 """CostRecentBudget: the δ macro-adaptation (docs/ALGORITHM.md, "Macro-adaptation of δ")."""
 
 import math
+import sys
+import warnings
 
 import pytest
 import torch
@@ -482,13 +484,166 @@ def test_bad_new_arguments(kwargs, name):
 
 def test_state_dict_keys_and_dtypes_are_the_checkpoint_format():
     # Checkpoints written before the update rule moved to transforms/delta_adaptation.py hold
-    # exactly these entries; a renamed or re-homed buffer would break loading them.
+    # the first eight entries; a renamed or re-homed buffer would break loading them. The
+    # schedule (frozen, unfreeze_after) came after them.
     state = CostRecentBudget(cost_limit=1.0, gamma=0.9, window=5).state_dict()
     f64, i64 = torch.float64, torch.int64
     assert {k: (tuple(v.shape), v.dtype) for k, v in state.items()} == {
         "_costs": ((5,), f64), "_fill": ((), i64), "_next": ((), i64),
         "_log_delta": ((), f64), "_adam_m": ((), f64), "_adam_v": ((), f64),
         "_adam_t": ((), i64), "_collected": ((), i64),
+        "_frozen": ((), torch.bool), "_unfreeze_after": ((), i64),
     }
     assert list(state) == ["_costs", "_fill", "_next", "_log_delta", "_adam_m", "_adam_v",
-                           "_adam_t", "_collected"]
+                           "_adam_t", "_collected", "_frozen", "_unfreeze_after"]
+    assert state["_frozen"].item() is True and state["_unfreeze_after"].item() == -1
+
+
+# ---------------------------------------------------------------- the schedule is state
+def test_unfrozen_budget_round_trips_its_schedule():
+    env, budget = scripted([[0.0]], frozen=True)
+    budget.unfreeze()
+    td = env.rand_action(env.reset())
+    for _ in range(3):
+        td = env.step(td)
+    env2, restored = scripted([[0.0]], frozen=True)  # a fresh budget, created frozen
+    restored.load_state_dict(budget.state_dict())
+    assert not restored.frozen and restored.unfreeze_after is None
+    td2 = env2.rand_action(env2.reset())
+    for _ in range(3):
+        td, td2 = env.step(td), env2.step(td2)
+        assert restored.delta == budget.delta
+    assert restored._adam_t.item() == budget._adam_t.item() == 6
+
+
+def test_freeze_after_the_unfreeze_point_survives_a_checkpoint():
+    # Frozen on purpose after adapting: a budget built with the same unfreeze_after and loaded
+    # from its state stays frozen (it does not unfreeze again at the next transition).
+    env, budget = scripted([[0.0]], frozen=True, unfreeze_after=1)
+    td = env.rand_action(env.reset())
+    for _ in range(3):
+        td = env.step(td)
+    budget.freeze()
+    env2, restored = scripted([[0.0]], frozen=True, unfreeze_after=1)
+    restored.load_state_dict(budget.state_dict())
+    assert restored.frozen and restored.unfreeze_after is None
+    before = restored.delta
+    td2 = env2.rand_action(env2.reset())
+    for _ in range(3):
+        td2 = env2.step(td2)
+    assert restored.delta == before and restored._adam_t.item() == 2
+
+
+def test_a_state_dict_from_before_the_schedule_was_state_loads():
+    # What older checkpoints hold: no _frozen, no _unfreeze_after. The constructor's schedule
+    # stays, as it did when those checkpoints were written.
+    env, budget = scripted([[0.0]], frozen=True, unfreeze_after=2)
+    td = env.rand_action(env.reset())
+    for _ in range(3):
+        td = env.step(td)
+    old = {k: v for k, v in budget.state_dict().items()
+           if k not in ("_frozen", "_unfreeze_after")}
+    _, restored = scripted([[0.0]], frozen=True, unfreeze_after=2)
+    restored.load_state_dict(old)  # strict
+    assert restored.collected == 3 and restored.window_fill == 3
+    assert restored.frozen and restored.unfreeze_after == 2  # unfreezes at its next transition
+    restored.observe(torch.zeros(1))
+    assert not restored.frozen and restored._adam_t.item() == 2
+
+
+# --------------------------------------------------------------- a budget nothing unfreezes
+def _frozen_warnings(record):
+    return [w for w in record if type(w.message).__name__ == "FrozenBudgetWarning"]
+
+
+def test_budget_that_nothing_unfreezes_warns_once_naming_the_fixes():
+    # Created frozen (the default) with no unfreeze_after and never unfrozen: δ would stay at
+    # e for a whole run. Once max(window, 1000) transitions have gone by it says so, once.
+    budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=1500)
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        budget.observe(torch.zeros(1499))
+        assert _frozen_warnings(record) == []
+        budget.observe(torch.zeros(1))
+        budget.observe(torch.zeros(5000))
+    [warning] = _frozen_warnings(record)
+    assert issubclass(warning.category, UserWarning)
+    text = str(warning.message)
+    assert "1500 collected transitions while frozen" in text
+    for fix in ("unfreeze_after=", ".unfreeze()", "make_collector(budget=)", ".freeze()"):
+        assert fix in text
+    assert budget.delta == math.e
+
+
+def test_a_small_window_warns_after_1000_transitions():
+    budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=8)
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        budget.observe(torch.zeros(999))
+        assert _frozen_warnings(record) == []
+        budget.observe(torch.zeros(1))
+    assert len(_frozen_warnings(record)) == 1
+
+
+@pytest.mark.parametrize("how", ["unfreeze_after", "freeze", "unfreeze"])
+def test_no_frozen_warning_with_a_schedule_or_a_deliberate_freeze(how):
+    kwargs = {"unfreeze_after": 10**6} if how == "unfreeze_after" else {}
+    budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=8, **kwargs)
+    if how in ("freeze", "unfreeze"):
+        getattr(budget, how)()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        budget.observe(torch.zeros(3000))
+    assert budget.frozen == (how != "unfreeze")
+
+
+# ------------------------------------------------------------- the update: torch.optim.Adam
+def test_observe_is_torch_adam_and_reads_nothing_back_to_the_host(monkeypatch):
+    budget = CostRecentBudget(cost_limit=2.5, gamma=0.99, window=16, lr=LR, frozen=False)
+    budget.observe(torch.zeros(3))  # builds the optimizer
+    reads, steps = [], []
+    item, tolist, step = torch.Tensor.item, torch.Tensor.tolist, torch.optim.Adam.step
+
+    def counted(original, name):
+        def read(self, *args, **kwargs):
+            caller = sys._getframe(1).f_code.co_filename
+            if "coxq_torchrl" in caller:
+                reads.append((name, caller))
+            return original(self, *args, **kwargs)
+        return read
+
+    def counted_step(self, *args, **kwargs):
+        steps.append(self)
+        return step(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.Tensor, "item", counted(item, "item"))
+    monkeypatch.setattr(torch.Tensor, "tolist", counted(tolist, "tolist"))
+    monkeypatch.setattr(torch.optim.Adam, "step", counted_step)
+    for _ in range(4):
+        budget.observe(torch.tensor([0.0, 0.25, 0.0, 0.0, 0.5]))
+    assert reads == []
+    assert len(steps) == 20 and len({id(s) for s in steps}) == 1  # one optimizer, 1 step each
+    monkeypatch.undo()
+    cbars, window = [], [0.0] * 3
+    for _ in range(4):
+        window = (window + [0.0, 0.25, 0.0, 0.0, 0.5])[-16:]
+        cbars += [sum(window) / len(window) / (1 - 0.99)] * 5
+    expected = reference_adam(1.0, [0.0] * 3 + cbars, 2.5)[-1]
+    assert math.log(budget.delta) == pytest.approx(expected, abs=1e-12)
+
+
+def test_the_env_step_reads_nothing_back_to_the_host(monkeypatch):
+    env, budget = scripted([[0.0, 0.5]], batch_size=[2])
+    td = env.step(env.rand_action(env.reset()))
+    reads = []
+    item = torch.Tensor.item
+
+    def read(self, *args, **kwargs):
+        if "coxq_torchrl" in sys._getframe(1).f_code.co_filename:
+            reads.append(sys._getframe(1).f_code.co_name)
+        return item(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.Tensor, "item", read)
+    for _ in range(3):
+        td = env.step(td)
+    assert reads == []

@@ -6,12 +6,14 @@ from coxq_torchrl.transforms.cost_signal import (
     NonFiniteSignalError,
     missing_cost_error,
 )
+from coxq_torchrl.transforms.delta_adaptation import FrozenBudgetWarning
 from coxq_torchrl.transforms.episode_sum import EpisodeSum
 
 __all__ = [
     "CostRecentBudget",
     "CostSignal",
     "EpisodeSum",
+    "FrozenBudgetWarning",
     "NonFiniteSignalError",
     "missing_cost_error",
 ]

@@ -48,14 +48,24 @@ class CostRecentBudget(DeltaAdaptation, Transform):
 
     **δ moves only while collecting for training.** The transform is created ``frozen``: δ and
     the Adam state stay put (the window still records costs, so :attr:`recent_cost` stays a
-    live diagnostic and adaptation resumes from an up-to-date window), so a rollout for a spec
-    check or a demo does not move δ. :meth:`unfreeze` starts the adaptation; with
-    ``unfreeze_after=N`` the transform unfreezes itself and adapts δ for every collected
-    transition after the ``N``-th, which is how the trainer keeps δ at ``delta_init`` during
-    its ``N`` uniform-random warm-up transitions (the authors take no δ step before learning
-    starts). The count of collected transitions is state (checkpointed), so a resumed run
-    unfreezes at the same transition. :meth:`freeze` stops adapting and cancels
-    ``unfreeze_after``.
+    live diagnostic and adaptation resumes from an up-to-date window), so a spec check or a
+    demo rollout does not move δ. What starts the adaptation is explicit, one of:
+
+    - ``unfreeze_after=N``: the transform unfreezes itself and adapts δ for every collected
+      transition after the ``N``-th (``0``: from the first). This is how the trainer keeps δ
+      at ``delta_init`` during its ``N`` uniform-random warm-up transitions (the authors take
+      no δ step before learning starts);
+    - :func:`~coxq_torchrl.collectors.make_collector` with ``budget=``: a budget with no
+      schedule of its own is set to start when the collector's ``init_random_frames`` end
+      (:meth:`unfreeze_after_next`);
+    - :meth:`unfreeze`, called by the training loop itself.
+
+    A budget that is frozen with none of these (and not frozen on purpose with :meth:`freeze`)
+    never adapts; after ``max(window, 1000)`` collected transitions it says so once, with a
+    :class:`FrozenBudgetWarning` naming these fixes. :meth:`freeze` stops adapting on purpose
+    and cancels ``unfreeze_after`` (no warning). The schedule (frozen or not,
+    ``unfreeze_after``) and the count of collected transitions are state (checkpointed), so a
+    resumed run adapts, or unfreezes, at the same transition as the uninterrupted one.
 
     **How the defaults scale with the run.** While the sign of ``c̄ − d*`` stays put, Adam moves
     log δ by about ``lr`` per step, i.e. δ by a factor ``exp(lr · n)`` over ``n`` steps: with
@@ -73,8 +83,10 @@ class CostRecentBudget(DeltaAdaptation, Transform):
 
     State (registered buffers, so ``state_dict()``/``load_state_dict()`` checkpoint it whole): the
     ring buffer of costs, its fill count and next write position, log δ, Adam's first and second
-    moments and step count, and the number of transitions collected. :meth:`clone` gives an
-    independent copy of that state. ``frozen`` is a mode, not state.
+    moments and step count (``torch.optim.Adam``'s state for the 0-dim parameter), the number
+    of transitions collected, whether it is frozen and ``unfreeze_after`` (``-1``: none). A
+    state dict written before the last two were state loads too, and keeps this instance's
+    schedule. :meth:`clone` gives an independent copy of that state.
 
     **Where to put it.** On the *training* env only (an evaluation env would mix evaluation
     costs into the budget, or, with a separate instance, adapt a δ nobody uses), after
@@ -84,8 +96,9 @@ class CostRecentBudget(DeltaAdaptation, Transform):
     runs in the main process and its window spans all envs. Inside each worker it would keep a
     separate window and δ per copy. For a multi-process collector, attach it to no worker env
     and pass it to :func:`~coxq_torchrl.collectors.make_collector` (``budget=``): the main process
-    then adapts it from every collected batch (:meth:`observe`) and the policy receives δ with
-    its weights. It does not act on stored data (``forward`` raises).
+    then adapts it from every collected batch and the policy receives δ with its weights. Both
+    ways go through the same update, :meth:`observe`. It does not act on stored data
+    (``forward`` raises).
 
     Args:
         cost_limit: ``d``, the budget on the Q scale (``(D / T) / (1 − γ)``), ``>= 0``.
@@ -103,7 +116,7 @@ class CostRecentBudget(DeltaAdaptation, Transform):
         step_every: one Adam step per this many collected transitions, ``>= 1``. Defaults to 1.
         frozen: start frozen (see above). Defaults to ``True``.
         unfreeze_after: unfreeze by itself after this many collected transitions (``>= 0``);
-            ``None`` (default) waits for :meth:`unfreeze`.
+            ``None`` (default) waits for :meth:`unfreeze` or ``make_collector(budget=)``.
         cost_key: the per-step cost entry read from the step output. Defaults to ``"cost"``.
         delta_key: where δ is written. Defaults to ``"cox_delta"``.
         betas: Adam's ``(β1, β2)``, each in ``[0, 1)``. Defaults to ``(0.9, 0.999)``.
@@ -129,6 +142,18 @@ class CostRecentBudget(DeltaAdaptation, Transform):
         >>> td = env.rollout(3)
         >>> budget.delta > math.e  # 12 transitions under budget: δ grew by about 12 * lr
         True
+
+        With a warm-up of 8 transitions (4 envs: 2 env steps) and adaptation after it:
+
+        >>> env = make_env("ToyHazard-v0", num_envs=4, seed=0)
+        >>> budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=8, unfreeze_after=8)
+        >>> env = env.append_transform(budget)
+        >>> td = env.rollout(2)
+        >>> budget.frozen, budget.delta == math.e
+        (True, True)
+        >>> td = env.rollout(1)
+        >>> budget.frozen, budget.delta > math.e
+        (False, True)
     """
 
     def __init__(
@@ -195,10 +220,12 @@ class CostRecentBudget(DeltaAdaptation, Transform):
 
     def clone(self) -> CostRecentBudget:
         # ``Transform.clone`` shares the buffer tensors, and this transform updates them in
-        # place: give the copy its own state.
+        # place: give the copy its own state (and its own optimizer over it).
         other = super().clone()
         for name, buf in self._buffers.items():
             other._buffers[name] = None if buf is None else buf.clone()
+        other.__dict__.pop("_adam", None)
+        other.__dict__.pop("_delta_scratch", None)
         return other
 
     # ---------------------------------------------------------------------------- env hooks
@@ -217,10 +244,9 @@ class CostRecentBudget(DeltaAdaptation, Transform):
         return self._event_shape_cache
 
     def _write_delta(self, data: TensorDictBase, shape: torch.Size) -> TensorDictBase:
-        data.set(
-            self.delta_key,
-            torch.full(shape, self.delta, dtype=torch.float32, device=self._costs.device),
-        )
+        # From the buffer, not ``self.delta``: nothing is read back to the host per step.
+        delta = self.delta_tensor().to(torch.float32)
+        data.set(self.delta_key, delta.expand(shape).clone())
         return data
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:

@@ -11,14 +11,22 @@ Adam steps that collected transitions are owed.
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any, Self
 
 import torch
 
-__all__ = ["ADAM_BETAS", "ADAM_EPS", "DeltaAdaptation"]
+__all__ = ["ADAM_BETAS", "ADAM_EPS", "FROZEN_WARNING_MIN", "DeltaAdaptation", "FrozenBudgetWarning"]
 
 ADAM_BETAS = (0.9, 0.999)
 ADAM_EPS = 1e-8
+# A budget waiting for an unfreeze nothing schedules warns after max(window, this) transitions.
+FROZEN_WARNING_MIN = 1000
+_NO_SCHEDULE = -1  # ``_unfreeze_after``'s value for ``unfreeze_after=None``
+
+
+class FrozenBudgetWarning(UserWarning):
+    """A frozen ``CostRecentBudget`` with no schedule keeps seeing collected transitions."""
 
 
 def _number(name: str, value: Any) -> float:
@@ -125,7 +133,7 @@ class DeltaAdaptation:
             raise ValueError(
                 f"unfreeze_after must be None or an integer in [0, inf), got {unfreeze_after!r}."
             )
-        self.unfreeze_after = unfreeze_after
+        self._unfreeze_at = unfreeze_after
         if not isinstance(betas, (tuple, list)) or len(betas) != 2:
             raise ValueError(f"betas must be a pair (beta1, beta2) in [0, 1), got {betas!r}.")
         beta1 = _check("betas[0]", betas[0], "[0, 1)", lambda x: 0 <= x < 1)
@@ -134,11 +142,21 @@ class DeltaAdaptation:
 
         self.window = window
         self.betas = (beta1, beta2)
-        self.frozen = frozen
+        self._is_frozen = frozen
+        self._frozen_on_purpose = False
+        # Collected transitions seen while waiting for an unfreeze that nothing schedules.
+        self._frozen_seen = 0
+        self._warned_frozen = False
         return delta_init
 
     def _register_state(self, window: int, delta_init: float) -> None:
-        """Register the adaptation state as buffers of the host module (checkpointed whole)."""
+        """Register the adaptation state as buffers of the host module (checkpointed whole).
+
+        The counters (fill, next write position, transitions collected) and the schedule
+        (frozen, unfreeze_after) are also kept as Python numbers, which the updates read: an
+        update reads no tensor back to the host. Every update writes them to their buffers, and
+        loading a state dict reads the buffers back (:meth:`_load_from_state_dict`).
+        """
         f64 = torch.float64
         self.register_buffer("_costs", torch.zeros(window, dtype=f64))
         self.register_buffer("_fill", torch.zeros((), dtype=torch.int64))
@@ -148,6 +166,10 @@ class DeltaAdaptation:
         self.register_buffer("_adam_v", torch.zeros((), dtype=f64))
         self.register_buffer("_adam_t", torch.zeros((), dtype=torch.int64))
         self.register_buffer("_collected", torch.zeros((), dtype=torch.int64))
+        self.register_buffer("_frozen", torch.tensor(self._is_frozen))
+        self.register_buffer("_unfreeze_after", torch.tensor(_NO_SCHEDULE, dtype=torch.int64))
+        self._n_fill = self._n_next = self._n_collected = 0
+        self._sync_schedule()
 
     # ----------------------------------------------------------------------------- read-only
     @property
@@ -155,47 +177,91 @@ class DeltaAdaptation:
         """The current exploration radius δ."""
         return math.exp(self._log_delta.item())
 
+    def delta_tensor(self) -> torch.Tensor:
+        """δ as a new 0-dim float64 tensor where the state is (nothing read back to the host)."""
+        return self._log_delta.exp()
+
     @property
     def window_fill(self) -> int:
         """How many transitions the window holds (at most ``window``)."""
-        return int(self._fill.item())
+        return self._n_fill
 
     @property
     def collected(self) -> int:
         """How many transitions this transform has seen collected."""
-        return int(self._collected.item())
+        return self._n_collected
 
     @property
     def recent_cost(self) -> float:
         """c̄: the mean cost in the window on the Q scale (``/ (1 − γ)``); NaN while empty."""
-        fill = self.window_fill
+        fill = self._n_fill
         if fill == 0:
             return math.nan
         return self._costs[:fill].mean().item() / (1.0 - self.gamma)
 
     # ------------------------------------------------------------------------------- control
+    @property
+    def frozen(self) -> bool:
+        """Whether δ is held (see :meth:`freeze`, :meth:`unfreeze` and ``unfreeze_after``)."""
+        return self._is_frozen
+
+    @property
+    def unfreeze_after(self) -> int | None:
+        """The collected-transition count after which a frozen budget unfreezes, or ``None``."""
+        return self._unfreeze_at
+
     def freeze(self) -> Self:
-        """Stop adapting δ (the window keeps recording costs; cancels ``unfreeze_after``).
+        """Stop adapting δ on purpose (the window keeps recording costs; cancels
+        ``unfreeze_after``; no :class:`FrozenBudgetWarning` is raised for it).
 
         Returns ``self``.
         """
-        self.frozen = True
-        self.unfreeze_after = None
+        self._is_frozen = True
+        self._unfreeze_at = None
+        self._frozen_on_purpose = True
+        self._sync_schedule()
         return self
 
     def unfreeze(self) -> Self:
         """Resume adapting δ. Returns ``self``."""
-        self.frozen = False
+        self._is_frozen = False
+        self._frozen_on_purpose = False
+        self._sync_schedule()
         return self
 
-    def observe(self, costs: torch.Tensor) -> Self:
-        """Account transitions collected elsewhere: push ``costs`` into the window (flattened,
-        in order), then take the Adam steps they are owed, exactly as an env step of that many
-        transitions does.
+    def unfreeze_after_next(self, transitions: int) -> Self:
+        """Hold δ for the next ``transitions`` collected transitions, then adapt it.
 
-        This is how one δ serves several collector processes: the budget lives in the main
-        process, unattached to the workers' envs, and is fed each collected batch one time step
-        at a time (:func:`~coxq_torchrl.collectors.make_collector` does it). Returns ``self``.
+        Sets ``unfreeze_after`` to :attr:`collected` ``+ transitions`` (a frozen budget); with
+        ``transitions=0`` the next collected transition is adapted. This is what
+        :func:`~coxq_torchrl.collectors.make_collector` does with its ``init_random_frames``
+        for a budget that has no schedule of its own. Returns ``self``.
+
+        Raises:
+            ValueError: ``transitions`` is not an integer ``>= 0``.
+        """
+        if isinstance(transitions, bool) or not isinstance(transitions, int) or transitions < 0:
+            raise ValueError(f"transitions must be an integer >= 0, got {transitions!r}.")
+        self._is_frozen = True
+        self._unfreeze_at = self._n_collected + transitions
+        self._frozen_on_purpose = False
+        self._sync_schedule()
+        return self
+
+    @property
+    def waits_for_unfreeze(self) -> bool:
+        """Frozen with no ``unfreeze_after`` and not frozen on purpose (:meth:`freeze`): such a
+        budget never adapts unless :meth:`unfreeze` is called."""
+        return self._is_frozen and self._unfreeze_at is None and not self._frozen_on_purpose
+
+    def observe(self, costs: torch.Tensor) -> Self:
+        """Account collected transitions: push ``costs`` into the window (flattened, in
+        order), then take the Adam steps they are owed.
+
+        The one update of δ: an env step of the attached transform calls it with that step's
+        costs, and :func:`~coxq_torchrl.collectors.make_collector` with workers calls it from
+        the main process with every collected batch, one time step at a time, so that one δ
+        serves every worker. Returns ``self``.
 
         Examples:
             >>> from coxq_torchrl.transforms import CostRecentBudget
@@ -215,66 +281,152 @@ class DeltaAdaptation:
     # -------------------------------------------------------------------------------- update
     def _push(self, costs: torch.Tensor) -> None:
         """Append a flat vector of costs to the ring buffer (oldest entries are overwritten)."""
-        n = costs.numel()
-        size = self.window
+        n, size, at = costs.numel(), self.window, self._n_next
+        costs = costs.to(self._costs)
+        window = self._costs
         if n >= size:
-            # Only the latest ``size`` survive; the write position advances as if all n were
-            # written one by one.
-            start = (self._next.item() + n) % size
-            idx = (torch.arange(size, device=self._costs.device) + start) % size
-            self._costs[idx] = costs[-size:].to(self._costs)
+            # Only the latest ``size`` survive, where writing all n one by one puts them: the
+            # i-th of them at (at + n + i) % size.
+            start = (at + n) % size
+            latest = costs[-size:]
+            window[start:] = latest[: size - start]
+            window[:start] = latest[size - start :]
+        elif at + n <= size:
+            window[at : at + n] = costs
         else:
-            idx = (torch.arange(n, device=self._costs.device) + self._next.item()) % size
-            self._costs[idx] = costs.to(self._costs)
-        self._next.fill_((self._next.item() + n) % size)
-        self._fill.fill_(min(size, self._fill.item() + n))
+            head = size - at
+            window[at:] = costs[:head]
+            window[: n - head] = costs[head:]
+        self._n_next = (at + n) % size
+        self._n_fill = min(size, self._n_fill + n)
+        self._next.fill_(self._n_next)
+        self._fill.fill_(self._n_fill)
 
     def _steps_for(self, n: int) -> int:
         """Adam steps owed for ``n`` newly collected transitions (advances the count)."""
-        before = self._collected.item()
-        self._collected.fill_(before + n)
+        before = self._n_collected
+        self._n_collected = before + n
+        self._collected.fill_(self._n_collected)
         first = before + 1
-        if self.frozen:
-            if self.unfreeze_after is None or before + n <= self.unfreeze_after:
+        if self._is_frozen:
+            if self._unfreeze_at is None or before + n <= self._unfreeze_at:
+                self._warn_if_never_unfreezing(n)
                 return 0
             # The transitions after the unfreeze_after-th are the first adapted ones.
-            first = max(first, self.unfreeze_after + 1)
-            self.frozen = False
+            first = max(first, self._unfreeze_at + 1)
+            self._is_frozen = False
+            self._sync_schedule()
         last = before + n
         every = self.step_every
         # Transition k (1-based) triggers a step when k is a multiple of step_every.
         return last // every - (first - 1) // every
 
+    def _warn_if_never_unfreezing(self, n: int) -> None:
+        if not self.waits_for_unfreeze or self._warned_frozen:
+            return
+        self._frozen_seen += n
+        threshold = max(self.window, FROZEN_WARNING_MIN)
+        if self._frozen_seen >= threshold:
+            self._warned_frozen = True
+            warnings.warn(
+                f"{type(self).__name__} has seen {self._frozen_seen} collected transitions while "
+                f"frozen, with no unfreeze_after: δ stays at {self.delta:.4g}. It is created "
+                "frozen so that spec checks and demo rollouts do not move δ; to adapt δ while "
+                "training, pass unfreeze_after=<warm-up transitions> (0: from the first), "
+                "call .unfreeze() when learning starts, or give it to make_collector(budget=), "
+                "which starts it when init_random_frames end. To keep δ fixed on purpose, "
+                "call .freeze().",
+                FrozenBudgetWarning,
+                stacklevel=2,
+            )
+
+    def _adam_param(self) -> torch.Tensor:
+        """The 0-dim tensor ``torch.optim.Adam`` steps: log δ itself (``"log"``) or a δ
+        scratch tensor (``"linear"``, written back to log δ after the steps)."""
+        if self.parametrization == "log":
+            return self._log_delta
+        scratch = self.__dict__.get("_delta_scratch")
+        if scratch is None or scratch.device != self._log_delta.device:
+            scratch = torch.empty((), dtype=self._log_delta.dtype, device=self._log_delta.device)
+            self.__dict__["_delta_scratch"] = scratch
+        return scratch.copy_(self._log_delta.exp())
+
+    def _optimizer(self, param: torch.Tensor) -> torch.optim.Adam:
+        """``torch.optim.Adam`` over ``param``, its state the ``_adam_*`` buffers themselves.
+
+        Held outside the module (rebuilt when the buffers are replaced, by ``.to()`` say), so
+        the state dict stays the buffers' and a checkpoint holds no optimizer object.
+        """
+        tensors = (param, self._adam_m, self._adam_v, self._adam_t)
+        cached = self.__dict__.get("_adam")
+        if cached is not None and all(a is b for a, b in zip(cached[1], tensors, strict=True)):
+            return cached[0]
+        # Adam reads its step count (``_adam_t``, on the CPU with the env's data here) as a
+        # Python number; a CPU tensor's value is read without waiting on any device.
+        optimizer = torch.optim.Adam(
+            [param], lr=self.lr, betas=self.betas, eps=self.eps, foreach=False
+        )
+        # Adam's per-parameter state, as it would create it, but living in the buffers: Adam
+        # updates exp_avg, exp_avg_sq and step in place.
+        optimizer.state[param] = {
+            "step": self._adam_t, "exp_avg": self._adam_m, "exp_avg_sq": self._adam_v,
+        }
+        param.grad = torch.zeros_like(param)
+        self.__dict__["_adam"] = (optimizer, tensors)
+        return optimizer
+
     def _adam_steps(self, n: int) -> None:
-        """``n`` sequential Adam steps for L = δ (c̄ − d*), c̄ fixed, each followed by the clamp."""
-        fill = self._fill.item()
+        """``n`` sequential Adam steps for L = δ (c̄ − d*), c̄ fixed, each followed by the clamp.
+
+        ``torch.optim.Adam`` on a 0-dim float64 parameter, the gradient written by hand:
+        ∂L/∂log δ = δ (c̄ − d*) (``"log"``) or ∂L/∂δ = c̄ − d* (``"linear"``). Nothing is read
+        back to the host.
+        """
+        fill = self._n_fill
         if n == 0 or fill == 0:
             return
-        excess = self._costs[:fill].mean().item() / (1.0 - self.gamma) - self.target
-        beta1, beta2 = self.betas
-        lr, eps = self.lr, self.eps
+        excess = self._costs[:fill].mean() / (1.0 - self.gamma) - self.target
         linear = self.parametrization == "linear"
-        lo, hi = self.delta_min, self.delta_max
         if linear:
-            x = math.exp(self._log_delta.item())
+            lo, hi = self.delta_min, self.delta_max
         else:
-            x = self._log_delta.item()
-            lo = math.log(lo) if lo > 0 else -math.inf
-            hi = math.log(hi)
-        m = self._adam_m.item()
-        v = self._adam_v.item()
-        t = self._adam_t.item()
-        for _ in range(n):
-            grad = excess if linear else math.exp(x) * excess
-            t += 1
-            m = beta1 * m + (1.0 - beta1) * grad
-            v = beta2 * v + (1.0 - beta2) * grad * grad
-            # torch.optim.Adam's arithmetic: lr / bc1 * m / (sqrt(v) / sqrt(bc2) + eps).
-            bias1 = 1.0 - beta1**t
-            bias2 = 1.0 - beta2**t
-            x -= (lr / bias1) * m / (math.sqrt(v) / math.sqrt(bias2) + eps)
-            x = min(max(x, lo), hi)
-        self._log_delta.fill_(math.log(x) if linear else x)
-        self._adam_m.fill_(m)
-        self._adam_v.fill_(v)
-        self._adam_t.fill_(t)
+            lo = math.log(self.delta_min) if self.delta_min > 0 else None
+            hi = math.log(self.delta_max)
+        param = self._adam_param()
+        optimizer = self._optimizer(param)
+        grad = param.grad
+        with torch.no_grad():
+            if linear:
+                grad.copy_(excess)
+            for _ in range(n):
+                if not linear:
+                    torch.mul(param.exp(), excess, out=grad)
+                optimizer.step()
+                param.clamp_(lo, hi)
+            if linear:
+                self._log_delta.copy_(param.log())
+
+    # ------------------------------------------------------------------------- checkpointing
+    def _sync_schedule(self) -> None:
+        """Write the schedule's Python mirror into its buffers (what ``state_dict`` saves)."""
+        self._frozen.fill_(self._is_frozen)
+        self._unfreeze_after.fill_(_NO_SCHEDULE if self._unfreeze_at is None else self._unfreeze_at)
+
+    def _load_from_state_dict(
+        self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys,
+        error_msgs,
+    ) -> None:
+        # Checkpoints written before the schedule was state have no ``_frozen`` /
+        # ``_unfreeze_after``: they keep this instance's (the constructor's), as they did.
+        for name in ("_frozen", "_unfreeze_after"):
+            state_dict.setdefault(prefix + name, getattr(self, name).clone())
+        super()._load_from_state_dict(
+            state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs
+        )
+        self._n_fill = int(self._fill.item())
+        self._n_next = int(self._next.item())
+        self._n_collected = int(self._collected.item())
+        self._is_frozen = bool(self._frozen.item())
+        after = int(self._unfreeze_after.item())
+        self._unfreeze_at = None if after == _NO_SCHEDULE else after
+        self.__dict__.pop("_adam", None)
