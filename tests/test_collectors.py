@@ -2,6 +2,7 @@
 and make_replay_buffer (stores only what the loss reads)."""
 
 import math
+import warnings
 
 import pytest
 import torch
@@ -93,7 +94,7 @@ def test_worker_envs_with_their_own_budget_are_refused():
 
 def test_single_process_budget_is_the_env_transform():
     budget = _budget()
-    env = toy_fn()
+    env = toy_fn().append_transform(budget)
     collector = make_collector(env, _actor(), frames_per_batch=4, total_frames=8, budget=budget)
     try:
         batches = list(collector)
@@ -132,6 +133,113 @@ def test_budget_of_another_env_is_refused():
     other = toy_fn().append_transform(budget)  # noqa: F841 (keeps the other env alive)
     with pytest.raises(ValueError, match="transform of another env"):
         make_collector(toy_fn(), _actor(), frames_per_batch=4, total_frames=8, budget=budget)
+
+
+def test_a_budget_the_env_lacks_is_refused_and_the_env_left_alone():
+    budget, env = _budget(), toy_fn()
+    before = list(env.transform)
+    with pytest.raises(ValueError, match=r"budget is not a transform of env: .* Append it "
+                                         r"first: env = env.append_transform\(budget\)"):
+        make_collector(env, _actor(), frames_per_batch=4, total_frames=8, budget=budget)
+    assert list(env.transform) == before and budget.parent is None
+    # The same from an env constructor: make_collector does not append to what it builds.
+    with pytest.raises(ValueError, match="budget is not a transform of env"):
+        make_collector(toy_fn, _actor(), frames_per_batch=4, total_frames=8, budget=budget)
+
+
+# ------------------------------------------------------------------ when δ starts adapting
+def _frozen_budget(**kw):
+    return CostRecentBudget(cost_limit=2.0, gamma=0.99, window=64, lr=1e-2, **kw)
+
+
+def test_a_budget_without_a_schedule_starts_when_the_random_frames_end():
+    # Created frozen with no unfreeze_after (the constructor's default): make_collector holds
+    # δ through its 4 random transitions, then adapts every transition after them.
+    budget = _frozen_budget()
+    env = toy_fn().append_transform(budget)
+    collector = make_collector(env, _actor(), frames_per_batch=4, total_frames=12,
+                               init_random_frames=4, budget=budget)
+    assert budget.frozen and budget.unfreeze_after == 4
+    try:
+        batches = list(collector)
+    finally:
+        collector.shutdown()
+    first = batches[0]["next", "cox_delta"]
+    assert (first == torch.tensor(math.e, dtype=torch.float32)).all()
+    assert not budget.frozen and budget.collected == 12 and budget._adam_t.item() == 8
+    assert budget.delta > math.e
+
+
+def test_a_budget_with_its_own_schedule_or_frozen_on_purpose_keeps_it():
+    scheduled = _frozen_budget(unfreeze_after=6)
+    env = toy_fn().append_transform(scheduled)
+    make_collector(env, _actor(), frames_per_batch=4, total_frames=8, init_random_frames=2,
+                   budget=scheduled).shutdown()
+    assert scheduled.unfreeze_after == 6
+    held = _frozen_budget().freeze()
+    env = toy_fn().append_transform(held)
+    collector = make_collector(env, _actor(), frames_per_batch=4, total_frames=8,
+                               init_random_frames=2, budget=held)
+    try:
+        list(collector)
+    finally:
+        collector.shutdown()
+    assert held.frozen and held.unfreeze_after is None and held.delta == math.e
+
+
+def test_workers_budget_without_a_schedule_starts_when_the_random_frames_end():
+    budget = _frozen_budget()
+    collector = make_collector(toy_fn, _actor(), frames_per_batch=8, total_frames=16,
+                               init_random_frames=8, workers=2, budget=budget)
+    try:
+        for _ in collector:
+            collector.update_policy_weights_()
+    finally:
+        collector.shutdown()
+    assert budget.collected == 16 and budget._adam_t.item() == 8
+
+
+# ------------------------------------------------------------------------- torchrl 0.15/0.16
+def _cox_policy(env):
+    from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic
+    from coxq_torchrl.objectives import TQCCostLoss
+
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    actor = make_tanh_normal_actor(obs_dim, env.action_spec_unbatched, num_cells=[8])
+    critic = lambda: make_quantile_critic(obs_dim, 2, 4, num_cells=[8])  # noqa: E731
+    loss = TQCCostLoss(actor, critic(), critic(), cost_limit=1.0, num_qvalue_nets=2,
+                       num_quantiles=4, top_quantiles_to_drop_per_net=1,
+                       bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
+    return COXExplorationModule(actor, loss, mode="cox")
+
+
+def test_plain_collector_with_the_exploration_policy_raises_no_future_warning():
+    # TorchRL 0.15 warns (FutureWarning) for any module policy on an env without "is_init",
+    # and 0.16 appends an InitTracker; make_env's envs carry one, so there is nothing to do.
+    from torchrl.collectors import Collector
+
+    env = toy_fn()
+    policy = _cox_policy(env)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FutureWarning)
+        plain = Collector(env, policy, frames_per_batch=4, total_frames=4)
+        try:
+            plain_keys = set(next(iter(plain)).keys(True, True))
+        finally:
+            plain.shutdown()
+        # What torchrl 0.16's default does: nothing is missing, so nothing is appended.
+        env16 = toy_fn()
+        n = len(env16.transform)
+        Collector(env16, policy, frames_per_batch=4, total_frames=4,
+                  auto_register_policy_transforms=True).shutdown()
+        assert len(env16.transform) == n
+        ours = make_collector(toy_fn(), policy, frames_per_batch=4, total_frames=4)
+        try:
+            our_keys = set(next(iter(ours)).keys(True, True))
+        finally:
+            ours.shutdown()
+    assert ("next", "is_init") in plain_keys and "is_init" in plain_keys
+    assert our_keys == plain_keys
 
 
 def test_synced_delta_is_a_buffer_of_the_policy_weights():

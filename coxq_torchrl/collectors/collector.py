@@ -1,14 +1,17 @@
 """``make_collector``: TorchRL's collectors set up for safe off-policy training.
 
-One process: ``torchrl.collectors.Collector`` on the env (a ``CostRecentBudget`` adapts δ as an
-env transform, one Adam step per collected transition). Several processes:
-``MultiSyncCollector`` with atomic shared-memory weight sync, and δ adapted once, in the main
-process, from every collected batch: :class:`SyncedDelta` holds δ as a buffer of the policy the
-workers run, so ``update_policy_weights_()`` carries the new δ together with the new weights.
+One process: ``torchrl.collectors.Collector`` on the env (a ``CostRecentBudget`` the caller
+appended to it adapts δ as an env transform, one Adam step per collected transition). Several
+processes: ``MultiSyncCollector`` with atomic shared-memory weight sync, and δ adapted once, in
+the main process, from every collected batch: :class:`SyncedDelta` holds δ as a buffer of the
+policy the workers run, so ``update_policy_weights_()`` carries the new δ together with the new
+weights. Both ways δ is updated by the same :meth:`CostRecentBudget.observe`. Neither modifies
+the env it is given.
 """
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -24,6 +27,8 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 from coxq_torchrl.transforms import CostRecentBudget, missing_cost_error
 
 __all__ = ["BudgetFromBatches", "SyncedDelta", "make_collector"]
+
+log = logging.getLogger(__name__)
 
 
 def _int(name: str, value: Any, low: int, allowed: str) -> int:
@@ -107,7 +112,8 @@ class BudgetFromBatches:
         time_dim = batch.ndim - 1
         for t in range(batch.shape[time_dim]):
             self.budget.observe(cost.select(time_dim, t))
-        self.synced.delta.fill_(self.budget.delta)
+        with torch.no_grad():  # from the buffer: no read back to the host
+            self.synced.delta.copy_(self.budget.delta_tensor())
         return batch
 
 
@@ -140,8 +146,10 @@ def make_collector(
     """A TorchRL collector for ``policy`` on ``env``, exploring (``ExplorationType.RANDOM``).
 
     ``workers=0``: a ``torchrl.collectors.Collector`` on ``env`` (an env, or a callable building
-    one). ``budget``, if given, must be one of the env's transforms or unattached; an unattached
-    one is appended to the env as its outermost transform, where it adapts δ after every step.
+    one). ``budget``, if given, must already be one of the env's transforms (append it first:
+    ``env.append_transform(budget)``, outermost, so that its window spans every env of the
+    batch); it adapts δ after every step. An env without it is refused: this function never
+    adds transforms to the env it is given.
 
     ``workers > 0``: a ``MultiSyncCollector`` over ``workers`` processes (``env``: one env
     constructor, or one per worker; ``frames_per_batch`` is split evenly between them) with
@@ -152,6 +160,18 @@ def make_collector(
     collected batch (:class:`BudgetFromBatches`), and the workers run the policy wrapped in
     :class:`SyncedDelta`, so each ``update_policy_weights_()`` also sends the new δ. Within a
     batch the workers act with the δ of the previous sync.
+
+    **When δ starts adapting.** A budget with a schedule of its own (``unfreeze_after``, or
+    unfrozen) keeps it. A budget that is frozen with none and not frozen on purpose (the
+    constructor's default) is set to start when this collector's random frames end:
+    ``budget.unfreeze_after_next(init_random_frames)`` (logged), so δ stays at its initial
+    value through the uniform-random warm-up and adapts from the first policy transition on. A
+    budget frozen with :meth:`~coxq_torchrl.transforms.CostRecentBudget.freeze` stays frozen.
+
+    Neither collector adds the ``InitTracker`` that TorchRL's collectors look for
+    (``auto_register_policy_transforms=False``, the same under torchrl 0.15 and 0.16): the
+    policies here do not read ``"is_init"``, and every env of
+    :func:`~coxq_torchrl.envs.make_env` carries one already.
 
     Data is stored on CPU; the first ``init_random_frames`` transitions (over all workers) use
     uniform random actions.
@@ -174,16 +194,25 @@ def make_collector(
 
     Raises:
         ValueError: an argument out of range, an env instance with ``workers > 0``, a budget
-            attached to another env, or (first batch) worker envs with their own budget.
+            that is not a transform of the env (``workers=0``) or is attached to another env,
+            or (first batch) worker envs with their own budget.
 
     Examples:
         >>> from coxq_torchrl.envs import make_env
         >>> from coxq_torchrl.modules import make_tanh_normal_actor
+        >>> from coxq_torchrl.transforms import CostRecentBudget
         >>> env = make_env("ToyHazard-v0", num_envs=2, seed=0)
         >>> actor = make_tanh_normal_actor(6, env.action_spec_unbatched, num_cells=[8])
-        >>> collector = make_collector(env, actor, frames_per_batch=4, total_frames=8)
+        >>> budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=8)
+        >>> env = env.append_transform(budget)  # the caller attaches it
+        >>> collector = make_collector(env, actor, frames_per_batch=4, total_frames=8,
+        ...                            init_random_frames=4, budget=budget)
+        >>> budget.unfreeze_after  # δ is held through the 4 random frames
+        4
         >>> [tuple(batch.shape) for batch in collector]
         [(2, 2), (2, 2)]
+        >>> budget.frozen, budget.collected
+        (False, 8)
         >>> collector.shutdown()
     """
     frames_per_batch = _int("frames_per_batch", frames_per_batch, 1, "an integer >= 1")
@@ -200,6 +229,8 @@ def make_collector(
         policy_device=device,
         storing_device="cpu",
         env_device="cpu",
+        # Never modify the env: the policies need no InitTracker (make_env's envs have one).
+        auto_register_policy_transforms=False,
     )
     if workers:
         if frames_per_batch % workers:
@@ -209,6 +240,7 @@ def make_collector(
         fns = _env_fns(env, workers)
         postproc = None
         if budget is not None:
+            _schedule(budget, init_random_frames)
             policy = SyncedDelta(policy, budget.delta, delta_key=budget.delta_key)
             postproc = BudgetFromBatches(budget, policy)
         schemes = {"policy": SharedMemWeightSyncScheme(atomic=True)}
@@ -226,6 +258,20 @@ def make_collector(
                 raise ValueError(
                     "budget is a transform of another env; attach it to the collected env only."
                 )
-            env = env.append_transform(budget)
-    # The policy needs no extra env transforms (it reads observations and cox_delta).
-    return Collector(env, policy, auto_register_policy_transforms=False, **common)
+            raise ValueError(
+                "budget is not a transform of env: with workers=0 it adapts δ as the env's "
+                "outermost transform, and make_collector does not add transforms to the env it "
+                "is given. Append it first: env = env.append_transform(budget)."
+            )
+        _schedule(budget, init_random_frames)
+    return Collector(env, policy, **common)
+
+
+def _schedule(budget: CostRecentBudget, init_random_frames: int) -> None:
+    """Start a budget that nothing schedules when the collector's random frames end."""
+    if budget.waits_for_unfreeze:
+        budget.unfreeze_after_next(init_random_frames)
+        log.info(
+            "CostRecentBudget had no schedule: delta adapts after the %d random frames "
+            "(unfreeze_after=%d).", init_random_frames, budget.unfreeze_after,
+        )

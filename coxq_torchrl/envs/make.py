@@ -10,6 +10,7 @@ from torchrl.envs import (
     Compose,
     DoubleToFloat,
     EnvBase,
+    InitTracker,
     ParallelEnv,
     SerialEnv,
     StepCounter,
@@ -26,10 +27,18 @@ def safe_env_transforms() -> Compose:
     """The transforms every safe env gets (docs/ALGORITHM.md, "Data contract"), in order.
 
     ``CostSignal`` (``"cost"`` → float32, reward-shaped; missing cost is a ``KeyError``),
-    ``DoubleToFloat`` (float32 observations), ``StepCounter`` (``"step_count"``) and
-    ``EpisodeSum`` (``"episode_reward"``, ``"episode_cost"``).
+    ``DoubleToFloat`` (float32 observations), ``StepCounter`` (``"step_count"``) with
+    ``InitTracker`` (``"is_init"``, true at an episode's first step) and ``EpisodeSum``
+    (``"episode_reward"``, ``"episode_cost"``).
+
+    ``InitTracker`` is there because TorchRL's collectors expect it of every policy that is a
+    module (``Collector(env, policy)`` warns in torchrl 0.15 that the env lacks it, and appends it
+    from 0.16): with it, a plain collector finds nothing missing in either version. It shares an
+    entry with ``StepCounter`` (neither has state) so that the stateful transforms appended
+    later (observation normalisation, ``CostRecentBudget``) keep their ``state_dict`` keys.
     """
-    return Compose(CostSignal(), DoubleToFloat(), StepCounter(), EpisodeSum())
+    return Compose(CostSignal(), DoubleToFloat(), Compose(StepCounter(), InitTracker()),
+                   EpisodeSum())
 
 
 def _build(task, device, task_kwargs: dict[str, Any], **extra: Any) -> EnvBase:
