@@ -746,3 +746,39 @@ def test_lean_lemma2_step_is_adaptive_step_to_the_bit(dtype, stop_when_rising):
     assert (sign > 0).any() and (sign < 0).any() and (eta == 0).any()
     if not stop_when_rising:
         assert 0 < eta[6] < delta[6] / norm[6]  # the r/s branch is taken
+
+
+# ------------------------------------------------------------------- device, dtype and inputs
+def test_to_converts_the_loss_with_the_actor():
+    # The actor's parameters are the loss's: converting the policy must not leave the loss
+    # half converted (float64 actor, float32 critics), which made the shift fail on mixed
+    # dtypes.
+    actor, loss = _random_setup()
+    policy = COXExplorationModule(actor, loss, mode="cox", delta=1.0)
+    assert policy.to(torch.float64) is policy
+    loss_tensors = [*loss.parameters(), *loss.buffers()]
+    floats = {t.dtype for t in loss_tensors if t.is_floating_point()}
+    assert floats == {torch.float64}
+    assert {p.dtype for p in actor.parameters()} == {torch.float64}
+    td = TensorDict(observation=torch.randn(5, OBS, dtype=torch.float64), batch_size=[5])
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        out = policy(td)
+    assert out["action"].dtype == torch.float64
+    assert (out["cox", "shift_norm"] <= 1.0 + 1e-9).all()
+    # Still the actor's parameters alone: converting the loss did not register it.
+    assert {id(p) for p in policy.parameters()} == {id(p) for p in actor.parameters()}
+
+
+def test_delta_key_is_an_optional_in_key():
+    # Listed in in_keys (what selects inputs by in_keys, e.g. a captured CUDA graph, passes δ
+    # on), read when present, the fixed delta when absent.
+    actor, loss = _random_setup()
+    policy = COXExplorationModule(actor, loss, mode="optimistic", delta=0.7)
+    assert "cox_delta" in policy.in_keys and "observation" in policy.in_keys
+    obs = torch.randn(3, OBS)
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        without = policy(TensorDict(observation=obs, batch_size=[3]))
+        with_delta = policy(TensorDict(observation=obs, cox_delta=torch.full((3, 1), 0.2),
+                                       batch_size=[3]))
+    torch.testing.assert_close(without["cox", "shift_norm"], torch.full((3, 1), 0.7))
+    torch.testing.assert_close(with_delta["cox", "shift_norm"], torch.full((3, 1), 0.2))

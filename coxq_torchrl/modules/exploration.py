@@ -60,10 +60,23 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
 
     δ is read from ``delta_key`` (written by
     :class:`~coxq_torchrl.transforms.CostRecentBudget`) when the input has it, else the fixed
-    ``delta``. The critics, λ and ``d`` are the loss's own (no copies), so collection always sees
-    the current critics; with ``register_critics=True`` weight sync carries them too (the loss is a
-    submodule). The written ``loc``/``scale`` are the *unshifted* ``μ_T``/``σ``, as the plain
-    actor writes them, so the replay buffer never stores the shifted distribution; the shift
+    ``delta``. ``delta_key`` is an optional entry of ``in_keys``, the way TorchRL's
+    ``LSTMModule`` lists its recurrent states (read with a default when absent): ``in_keys``
+    names everything the module reads, so what selects a policy's inputs by ``in_keys``
+    (``CudaGraphModule``, whose captured graph copies in only those entries; a
+    ``TensorDictSequential``) passes δ on; an input without it uses ``delta``. The critics, λ
+    and ``d`` are the loss's own (no copies), so collection always sees the current critics;
+    with ``register_critics=True`` weight sync carries them too (the loss is a submodule).
+
+    **Device and dtype.** The actor is the loss's own actor, so the module and its loss live
+    on one device and dtype: ``.to()`` (``.double()``, ``.cuda()``, ...) on this module
+    converts the whole loss too (critics, λ, target networks), registered or not, rather than
+    the actor alone, which would leave the loss half converted. ``parameters()`` and
+    ``state_dict()`` stay the actor's unless ``register_critics=True``. A ``loss`` that is not
+    an ``nn.Module`` (another object with the critic interface) is its owner's to convert.
+
+    The written ``loc``/``scale`` are the *unshifted* ``μ_T``/``σ``, as the plain actor writes
+    them, so the replay buffer never stores the shifted distribution; the shift
     is reported under ``("cox", ...)``: ``eta``, ``cap_violated``, ``mgda_active`` and
     ``shift_norm`` (``‖μ_E − μ_T‖_{Σ⁻¹} = η‖v‖_Σ ≤ δ``), each shaped ``(*batch, 1)``. What
     they mean depends on the mode:
@@ -286,6 +299,15 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
         self.out_keys = list(
             dict.fromkeys([*actor.out_keys, "loc", "scale"])
         ) + [(diagnostics_key, name) for name in DIAGNOSTICS]
+
+    def _apply(self, fn, recurse: bool = True):
+        # The actor's parameters are the loss's: converting them without the critics would
+        # leave the loss half converted (and the shift mixing dtypes or devices). A registered
+        # loss is converted as a submodule already.
+        super()._apply(fn, recurse)
+        if recurse and not self.register_critics and isinstance(self.loss, torch.nn.Module):
+            self.loss._apply(fn)  # (TorchRL's LossModule._apply takes fn alone)
+        return self
 
     def _build_compiled(self) -> None:
         # Held outside the module's state (not pickled: each process compiles its own).
