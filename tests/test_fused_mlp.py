@@ -1,4 +1,4 @@
-"""The ensemble ReLU MLP as one autograd node (coxq_torchrl/objectives/fused_mlp.py): its
+"""The ensemble ReLU MLP as one autograd node (coxq_torchrl/kernels/fused_mlp.py): its
 hand-written backward against finite differences (gradcheck, float64) and against autograd
 through the plain ``baddbmm`` chain (float32: values and input gradients bit-identical, weight
 gradients to the last bits), how the critic plan routes to
