@@ -14,7 +14,7 @@ from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
 from coxq_torchrl.envs import make_env
-from coxq_torchrl.trainers import Trainer, validate_config
+from coxq_torchrl.trainers import Trainer, builders, validate_config
 from coxq_torchrl.trainers.guards import TrainingDiverged, check_update
 from coxq_torchrl.transforms import NonFiniteSignalError
 
@@ -28,9 +28,13 @@ TINY = [
 ]
 
 
-def cfg(*extra):
+def cfg_of(overrides):
     with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        return compose("config", [*TINY, *extra])
+        return compose("config", overrides)
+
+
+def cfg(*extra):
+    return cfg_of([*TINY, *extra])
 
 
 @pytest.mark.parametrize("key, kind", [("reward", "reward"), ("cost", "cost"),
@@ -125,3 +129,32 @@ def test_diverged_script_exits_non_zero_without_traceback(tmp_path):
 
 def test_validation_accepts_a_task_registered_after_import():
     assert validate_config(cfg())["env"]["name"] == faulty_envs.NAME
+
+
+def test_nan_in_the_evaluation_env_names_the_evaluation_key_and_frame(tmp_path, monkeypatch):
+    # Training runs on the plain toy; only the evaluation env (2 copies, 50 steps per
+    # evaluation) gets the fault, at its 70th step: evaluation 2 (frame 80), env 1, step 20.
+    real = builders.make_eval_env
+
+    def faulty_eval_env(c):
+        env = {**c["env"], "name": faulty_envs.NAME,
+               "kwargs": {"fault_key": "cost", "fault_step": 70, "fault_env": 1}}
+        return real({**c, "env": env})
+
+    monkeypatch.setattr(builders, "make_eval_env", faulty_eval_env)
+    overrides = [o for o in TINY if not o.startswith(("env.name=", "eval.", "checkpoint."))]
+    trainer = Trainer(cfg_of([*overrides, "eval.every_frames=40", "eval.episodes=2",
+                              "checkpoint.every_frames=40"]), tmp_path)
+    try:
+        with pytest.raises(TrainingDiverged) as info:
+            trainer.run()
+    finally:
+        trainer.close()
+    assert str(info.value) == (
+        "non-finite cost 'cost' (nan) in the step output at env index 1, episode step 20: the "
+        "environment diverged or emitted an invalid value (evaluation 2 at frame 80, in the "
+        "evaluation env: env index 1 is its episode 2); training stopped, the last good "
+        f"checkpoint is {tmp_path / 'checkpoints' / 'frames_40'}."
+    )
+    assert trainer.evals == 1 and trainer.frames == 80
+    assert sorted(p.name for p in (tmp_path / "checkpoints").glob("frames_*")) == ["frames_40"]

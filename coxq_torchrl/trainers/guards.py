@@ -6,7 +6,8 @@ per update, that every loss term and every gradient is finite, and stops with
 :class:`TrainingDiverged` naming the term, the frame and the last good checkpoint. Non-finite
 env outputs are caught earlier, by :class:`~coxq_torchrl.transforms.CostSignal`
 (:class:`~coxq_torchrl.transforms.NonFiniteSignalError`); :func:`collection_error` adds the
-frame to that error.
+frame to that error, and :func:`evaluation_error` adds the evaluation and its frame when the
+evaluation env emits one.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from tensordict import TensorDictBase
 
 from coxq_torchrl.transforms.cost_signal import NonFiniteSignalError
 
-__all__ = ["TrainingDiverged", "check_update", "collection_error"]
+__all__ = ["TrainingDiverged", "check_update", "collection_error", "evaluation_error"]
 
 
 class TrainingDiverged(RuntimeError):
@@ -105,3 +106,35 @@ def collection_error(
     else:
         where = f"in frames {frames_before + 1}-{frames_before + frames_per_batch}"
     return TrainingDiverged(f"{err} ({where}); training stopped, {_last_good(last_checkpoint)}.")
+
+
+def evaluation_error(
+    err: NonFiniteSignalError,
+    *,
+    evaluation: int,
+    frame: int,
+    last_checkpoint: Path | None,
+) -> TrainingDiverged:
+    """The evaluation env's non-finite-output error, naming the evaluation and its frame.
+
+    ``evaluation`` counts from 1; ``frame`` is the training frame the evaluation ran at. The
+    env index in ``err`` is the evaluation episode (one eval-env copy per episode) and its
+    episode step is the step within that episode.
+
+    Examples:
+        >>> err = NonFiniteSignalError("non-finite cost 'cost' (nan) in the step output at env "
+        ...                            "index 1, episode step 20", "cost", 1)
+        >>> print(evaluation_error(err, evaluation=2, frame=80, last_checkpoint=None))
+        ... # doctest: +NORMALIZE_WHITESPACE
+        non-finite cost 'cost' (nan) in the step output at env index 1, episode step 20
+        (evaluation 2 at frame 80, in the evaluation env: env index 1 is its episode 2);
+        training stopped, no checkpoint was written before it.
+    """
+    episode = ""
+    if err.env_index is not None:
+        index = err.env_index if isinstance(err.env_index, int) else err.env_index[0]
+        episode = f": env index {index} is its episode {index + 1}"
+    return TrainingDiverged(
+        f"{err} (evaluation {evaluation} at frame {frame}, in the evaluation env{episode}); "
+        f"training stopped, {_last_good(last_checkpoint)}."
+    )

@@ -27,7 +27,12 @@ from coxq_torchrl.trainers import builders
 from coxq_torchrl.trainers.checkpoint import latest_checkpoint, load_checkpoint_state
 from coxq_torchrl.trainers.config import validate_config
 from coxq_torchrl.trainers.evaluate import evaluate_episodes
-from coxq_torchrl.trainers.guards import TrainingDiverged, check_update, collection_error
+from coxq_torchrl.trainers.guards import (
+    TrainingDiverged,
+    check_update,
+    collection_error,
+    evaluation_error,
+)
 from coxq_torchrl.trainers.metrics import MAY_BE_UNDEFINED, METRICS, TrainMetrics, loss_metrics
 from coxq_torchrl.trainers.metrics_file import FILE_NAME, MetricsFile
 from coxq_torchrl.trainers.progress import make_progress_bar, restart_rate
@@ -103,6 +108,8 @@ class Trainer(ResumableTrainer):
         # The newest intact checkpoint on disk: named when training diverges.
         self.last_checkpoint: Path | None = self.resume_from
         self.last_eval: dict[str, float] = {}
+        # The frame the last evaluation ran at (None: none ran), for the end-of-run summary.
+        self.last_eval_frame: int | None = None
         torch.set_num_threads(cfg["threads"])
         self.device = torch.device(cfg["device"])
         seed_everything(cfg["seed"])
@@ -238,13 +245,23 @@ class Trainer(ResumableTrainer):
             self._last_loss = loss_metrics(out)
 
     def evaluate(self) -> dict[str, float]:
-        """``eval.episodes`` deterministic episodes (one per eval-env copy), from fresh resets."""
+        """``eval.episodes`` deterministic episodes (one per eval-env copy), from fresh resets.
+
+        Raises:
+            TrainingDiverged: the evaluation env emitted a non-finite reward, cost or
+                observation (naming the evaluation, the key, the episode and the frame).
+        """
         builders.sync_observation_norm(self.train_env, self.eval_env)  # frozen train stats
-        self.last_eval = evaluate_episodes(
-            self.eval_env, self.actor, horizon=self.cfg["env"]["horizon"],
-            seed=self.cfg["seed"] + builders.EVAL_SEED_OFFSET + self.evals,
-        )
+        try:
+            self.last_eval = evaluate_episodes(
+                self.eval_env, self.actor, horizon=self.cfg["env"]["horizon"],
+                seed=self.cfg["seed"] + builders.EVAL_SEED_OFFSET + self.evals,
+            )
+        except NonFiniteSignalError as err:
+            raise evaluation_error(err, evaluation=self.evals + 1, frame=self.frames,
+                                   last_checkpoint=self.last_checkpoint) from None
         self.evals += 1
+        self.last_eval_frame = self.frames
         return dict(self.last_eval)
 
     def _log(self, values: dict[str, float]) -> None:
@@ -387,13 +404,22 @@ class Trainer(ResumableTrainer):
         return self.history
 
     def summary(self) -> dict[str, Any]:
-        """The end-of-training numbers: last evaluation vs D, collection cost vs the budget."""
+        """The end-of-training numbers: last evaluation vs D, collection cost vs the budget.
+
+        ``evaluations`` is how many evaluations ran; with none, ``eval_return`` and
+        ``eval_cost`` are NaN and ``eval_frame`` is ``None``. ``eval_frame`` is the frame the
+        reported evaluation ran at (``None`` too for a run resumed from a checkpoint that did
+        not record it).
+        """
         totals = self.metrics
         return {
             "frames": self.frames,
             "updates": self.updates,
+            "evaluations": self.evals,
+            "eval_frame": self.last_eval_frame,
             "eval_return": self.last_eval.get("eval/return", math.nan),
             "eval_cost": self.last_eval.get("eval/cost", math.nan),
+            "eval_every_frames": self.cfg["eval"]["every_frames"],
             "cost_limit": self.cfg["env"]["cost_limit"],
             "cumulative_cost": totals.cumulative_cost,
             "budget_cumulative": self.cfg["env"]["cost_limit"] * totals.episodes,
