@@ -45,11 +45,26 @@ def _summary(trainer: Trainer) -> None:
     s = trainer.summary()
     log.info("finished %d frames (%d updates) in %.0f s of wall time", s["frames"],
              s["updates"], s["wall_s"])
-    log.info("last evaluation: return %.3f, cost %.3f (limit D = %g per episode)",
-             s["eval_return"], s["eval_cost"], s["cost_limit"])
+    log.info("%s", _evaluation_line(s))
     log.info("collection cost %.1f over %d episodes (budget line D x episodes = %.1f)",
              s["cumulative_cost"], s["episodes"], s["budget_cumulative"])
     log.info("run dir %s; final checkpoint %s", s["run_dir"], s["checkpoint"])
+
+
+def _evaluation_line(s: dict) -> str:
+    """The summary's evaluation line: which evaluation (and its frame), or that none ran."""
+    if not s["evaluations"]:
+        why = ("eval.every_frames=0" if not s["eval_every_frames"] else
+               f"eval.every_frames={s['eval_every_frames']} > {s['frames']} frames")
+        return f"no evaluation ran ({why}); evaluate the final checkpoint with coxq-eval"
+    if s["eval_frame"] is None:
+        when = "at a frame the resumed checkpoint did not record"
+    elif s["eval_frame"] == s["frames"]:
+        when = f"at the final frame {s['frames']}"
+    else:
+        when = f"at frame {s['eval_frame']}, {s['frames'] - s['eval_frame']} frames before the end"
+    return (f"last evaluation ({when}): return {s['eval_return']:.3f}, cost "
+            f"{s['eval_cost']:.3f} (limit D = {s['cost_limit']:g} per episode)")
 
 
 def _continue_log_in(run_dir: Path) -> None:

@@ -63,6 +63,7 @@ class ResumableTrainer:
             "metrics": self.metrics.state_dict(),
             "timers": dict(self.timers),
             "last_eval": dict(self.last_eval),
+            "last_eval_frame": self.last_eval_frame,
             "actor": {
                 "state_dict": self.actor.state_dict(),
                 "obs_dim": self.train_env.observation_spec["observation"].shape[-1],
@@ -115,6 +116,8 @@ class ResumableTrainer:
         self.metrics.load_state_dict(state["metrics"])
         self.timers.update(state["timers"])
         self.last_eval = dict(state.get("last_eval", {}))
+        # Checkpoints written before the frame was recorded have none: the summary says so.
+        self.last_eval_frame = state.get("last_eval_frame")
 
     def _load_collector_state(self, collector, state: dict[str, Any]) -> None:
         # After the collector's own reset: put the envs and the carried step back.
