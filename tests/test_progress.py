@@ -2,6 +2,10 @@
 
 import io
 import math
+import os
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
@@ -9,7 +13,7 @@ from hydra import compose, initialize_config_dir
 from coxq_torchrl.train import _evaluation_line
 from coxq_torchrl.trainers import Trainer
 from coxq_torchrl.trainers import trainer as trainer_module
-from coxq_torchrl.trainers.progress import make_progress_bar, restart_rate
+from coxq_torchrl.trainers.progress import NON_TTY_MININTERVAL_S, make_progress_bar, restart_rate
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -24,6 +28,22 @@ def test_restart_rate_forgets_the_warmup():
     # tqdm's rate is (n - initial) / elapsed: 10 frames since the warm-up, not 410.
     assert d["initial"] == 400 and d["n"] == 410 and d["elapsed"] < 5
     bar.close()
+
+
+def test_off_a_terminal_the_bar_redraws_at_most_every_few_seconds():
+    out = io.StringIO()  # not a tty, as a batch job's log file
+    bar = make_progress_bar(1000, 0, enabled=True, file=out)
+    clock = [0.0]
+    bar._time = lambda: clock[0]
+    bar.start_t = bar.last_print_t = 0.0
+    for _ in range(1000):  # 1000 updates, 0.5 s apart: 500 s
+        clock[0] += 0.5
+        bar.update(1)
+    bar.close()
+    redraws = out.getvalue().count("frames/s")
+    # One redraw every 5 s of the 500 s (plus the first and the closing one), not 1000.
+    assert NON_TTY_MININTERVAL_S == 5.0
+    assert 100 <= redraws <= 102, redraws
 
 
 def test_trainer_restarts_the_rate_when_the_warmup_ends(tmp_path, monkeypatch):
@@ -92,3 +112,30 @@ def test_summary_line_when_the_evaluation_cadence_exceeds_the_run():
     assert _evaluation_line(resumed) == (
         "last evaluation (at a frame the resumed checkpoint did not record): return 1.500, "
         "cost 0.250 (limit D = 2 per episode)")
+
+
+def test_console_of_a_piped_run_keeps_log_lines_out_of_the_bar(tmp_path):
+    # stdout and stderr into one pipe, unbuffered: what a console (or `2>&1 | tee`) shows.
+    start = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "train_coxq.py"), "env=ToyHazard-v0", "frames=200",
+         "collector.warmup_frames=40", "collector.num_envs=2", "collector.frames_per_batch=2",
+         "eval.every_frames=0", "algo.hidden=[16,16]", "algo.num_qvalue_nets=2",
+         "optim.batch_size=16", "logger.backend=", "logger.log_every_frames=40",
+         "checkpoint.every_frames=0", "progress_bar=true", f"hydra.run.dir={tmp_path}"],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=240,
+        env=dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED="1"))
+    wall = time.perf_counter() - start
+    out = proc.stdout
+    assert proc.returncode == 0, out[-3000:]
+    # TorchRL's storage line starts a line of its own (tqdm cleared the bar before it), it is
+    # not glued to the end of a bar redraw.
+    [line] = [ln for ln in out.split("\n") if "Initialized LazyTensorStorage" in ln]
+    assert "frames/s" not in line.split("\r")[-1], repr(line)
+    assert line.split("\r")[-1].lstrip().startswith("\x1b[92m"), repr(line)
+    # One rate: the bar's own frames/s, no second (window) fps field beside it.
+    assert "fps=" not in out
+    assert "ret=" in out  # the postfix is still shown, at the next redraw
+    # Off a terminal the bar redraws every 5 s at most (plus its first and last draw).
+    redraws = out.count("frames/s")
+    assert redraws <= 3 + wall / NON_TTY_MININTERVAL_S, (redraws, wall)

@@ -35,7 +35,7 @@ from coxq_torchrl.trainers.guards import (
 )
 from coxq_torchrl.trainers.metrics import MAY_BE_UNDEFINED, METRICS, TrainMetrics, loss_metrics
 from coxq_torchrl.trainers.metrics_file import FILE_NAME, MetricsFile
-from coxq_torchrl.trainers.progress import make_progress_bar, restart_rate
+from coxq_torchrl.trainers.progress import logging_above, make_progress_bar, restart_rate
 from coxq_torchrl.trainers.resume import resume_config
 from coxq_torchrl.trainers.signals import Interrupted, StopOnSignal
 from coxq_torchrl.trainers.state import ResumableTrainer
@@ -354,7 +354,7 @@ class Trainer(ResumableTrainer):
         window_start, window_frames = time.perf_counter(), self.frames
         ret = cost = math.nan
         try:
-            with StopOnSignal() as stop:
+            with StopOnSignal() as stop, logging_above(bar):
                 start = time.perf_counter()
                 for batch in self._collect(collector):
                     self.timers["collect"] += time.perf_counter() - start
@@ -373,7 +373,8 @@ class Trainer(ResumableTrainer):
                         ret = values.get("train/episode_return", ret)
                         cost = values.get("train/episode_cost", cost)
                         self._log(values)
-                        bar.set_postfix(ret=f"{ret:.1f}", cost=f"{cost:.1f}", fps=f"{fps:.0f}")
+                        # The bar shows its own frames/s; the next redraw shows these.
+                        bar.set_postfix(ret=f"{ret:.1f}", cost=f"{cost:.1f}", refresh=False)
                         next_at["log"] = _next_multiple(self.frames, every["log"])
                     if self.eval_env is not None and self.frames >= next_at["eval"]:
                         t0 = time.perf_counter()
