@@ -150,6 +150,18 @@ def test_script_reports_config_errors_cleanly(tmp_path):
     assert "invalid config: config key 'optim.batch_size' must be an integer >= 1" in proc.stderr
 
 
+def test_rejected_config_leaves_no_run_directory(tmp_path):
+    # hydra's default run dir is outputs/<date>/<time> under the working directory.
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPT), "env=ToyHazard-v0", "optim.tau=2"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "invalid config: " in proc.stderr and "'optim.tau'" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert list(tmp_path.iterdir()) == [], "a rejected config created files"
+
+
 # ---------------------------------------------------------------------------- smoke
 
 

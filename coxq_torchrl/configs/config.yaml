@@ -64,5 +64,7 @@ hydra:
   job:
     name: train_coxq   # the log file is <run dir>/train_coxq.log whichever entry point runs
   callbacks:
+    validate_run:      # a run's config is validated before hydra creates its run directory
+      _target_: coxq_torchrl.trainers.sweep_check.ValidateRun
     validate_sweep:    # a multirun validates every job's config before the first one starts
       _target_: coxq_torchrl.trainers.sweep_check.ValidateSweep

@@ -1,4 +1,4 @@
-"""Validate every job of a hydra multirun before the first one starts.
+"""Validate a run's config, or every job of a hydra multirun, before hydra starts any job.
 
 Without this, a bad value in a sweep (``-m optim.batch_size=256,0``) is found only when its
 job starts, possibly hours into the sweep. ``coxq_torchrl/configs/config.yaml`` registers
@@ -7,6 +7,9 @@ way hydra's basic sweeper does, composes each job's config (hydra applies the ty
 of :mod:`coxq_torchrl.configs.schema` while composing) and runs
 :func:`~coxq_torchrl.trainers.validate_config` on it; if any job is invalid, the sweep stops
 before launching anything, listing every bad job with its overrides and the error.
+
+:class:`ValidateRun` does the same for a single run at ``on_run_start``, before hydra creates
+the run directory (``outputs/<date>/<time>``): a rejected config leaves no directory behind.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from hydra.errors import HydraException
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
-__all__ = ["ValidateSweep", "sweep_jobs"]
+__all__ = ["ValidateRun", "ValidateSweep", "sweep_jobs"]
 
 log = logging.getLogger(__name__)
 
@@ -39,13 +42,41 @@ def _reason(err: Exception) -> str:
     return str(err)
 
 
+def _validate_job(cfg: DictConfig) -> None:
+    """Validate one composed job config (its ``hydra`` node left out).
+
+    A resumed job is checked only key by key here: it is checked against its checkpoint's
+    config when it starts.
+    """
+    from coxq_torchrl.trainers.config import validate_config
+
+    with_hydra = OmegaConf.to_container(cfg, resolve=False)
+    with_hydra.pop("hydra", None)
+    plain = OmegaConf.to_container(OmegaConf.create(with_hydra), resolve=True)
+    resuming = bool(plain.get("checkpoint", {}).get("resume"))
+    validate_config(plain, whole=not resuming)
+
+
+class ValidateRun(Callback):
+    """Hydra callback: a single run's config is validated before its run directory exists."""
+
+    def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
+        from coxq_torchrl.trainers.config import ConfigError
+
+        try:
+            _validate_job(config)
+        except ConfigError as err:
+            # The message train_coxq prints for a config it rejects itself.
+            raise SystemExit(f"invalid config: {err}") from None
+
+
 class ValidateSweep(Callback):
     """Hydra callback: every job's config is validated before the multirun launches any."""
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         from hydra.core.global_hydra import GlobalHydra
 
-        from coxq_torchrl.trainers.config import ConfigError, validate_config
+        from coxq_torchrl.trainers.config import ConfigError
 
         loader = GlobalHydra.instance().config_loader()
         overrides = list(OmegaConf.to_container(config.hydra.overrides.task, resolve=False))
@@ -54,13 +85,7 @@ class ValidateSweep(Callback):
         common = set.intersection(*(set(job) for job in jobs))
         for num, job in enumerate(jobs):
             try:
-                cfg = loader.load_sweep_config(config, job)
-                with_hydra = OmegaConf.to_container(cfg, resolve=False)
-                with_hydra.pop("hydra", None)
-                plain = OmegaConf.to_container(OmegaConf.create(with_hydra), resolve=True)
-                resuming = bool(plain.get("checkpoint", {}).get("resume"))
-                # A resumed job is checked against its checkpoint when it starts.
-                validate_config(plain, whole=not resuming)
+                _validate_job(loader.load_sweep_config(config, job))
             except (ConfigError, ValueError, HydraException) as err:
                 swept = " ".join(o for o in job if o not in common)
                 bad.append(f"job {num} ({swept}): {_reason(err)}")
