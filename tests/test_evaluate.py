@@ -15,8 +15,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 import coxq_torchrl
 from coxq_torchrl.envs import make_env
-from coxq_torchrl.trainers import Trainer, builders
-from coxq_torchrl.trainers.evaluate import evaluate_run, summarise_episodes, table
+from coxq_torchrl.trainers import Trainer, builders, video
+from coxq_torchrl.trainers.evaluate import evaluate_run, main, summarise_episodes, table
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = [
@@ -139,10 +139,118 @@ def test_cli_errors_are_one_line(run, tmp_path):
         assert "Traceback" not in proc.stderr
 
 
-@pytest.mark.skipif(importlib.util.find_spec("moviepy") is None,
-                    reason="--video writes MP4s with moviepy (pip install moviepy)")
-def test_video_of_a_rendering_task(tmp_path):
-    run_dir = tmp_path / "hopper"
+def test_bad_seed_is_named_by_its_option(run, capsys):
+    run_dir, _ = run
+    with pytest.raises(SystemExit) as info:
+        main(["--run-dir", str(run_dir), "--seed", "-1"])
+    assert info.value.code == 2  # argparse's usage error, before anything is loaded
+    assert "coxq-eval: error: argument --seed: must be an integer >= 0, got -1" in \
+        capsys.readouterr().err
+    with pytest.raises(ValueError, match=r"seed must be an integer >= 0, got -1"):
+        evaluate_run(run_dir, seed=-1)
+
+
+@pytest.mark.parametrize("where, message", [
+    ("/etc/passwd/x.json",
+     "coxq-eval: --json: cannot write to the directory /etc/passwd: Not a directory."),
+    ("{tmp}/missing/x.json",
+     "coxq-eval: --json: cannot write to the directory {tmp}/missing: No such file or "
+     "directory."),
+    ("{tmp}", "coxq-eval: --json: {tmp} is a directory; give a file name"),
+])
+def test_unwritable_json_fails_before_the_evaluation(run, tmp_path, monkeypatch, where,
+                                                     message):
+    run_dir, _ = run
+    monkeypatch.setattr("coxq_torchrl.trainers.evaluate._run_workers",
+                        lambda *a, **k: pytest.fail("the evaluation ran"))
+    with pytest.raises(SystemExit) as info:
+        main(["--run-dir", str(run_dir), "--json", where.format(tmp=tmp_path)])
+    assert str(info.value).startswith(message.format(tmp=tmp_path)), str(info.value)
+
+
+# ---------------------------------------------------------------------------- video
+
+
+def _probes(results):
+    """A fake probe_gl: backend -> reason (None: renders); records the order of calls."""
+    calls = []
+
+    def probe(backend, timeout=120.0):
+        calls.append(backend)
+        return results[backend]
+
+    return probe, calls
+
+
+def test_gl_backend_is_egl_then_osmesa_when_mujoco_gl_is_unset(monkeypatch):
+    monkeypatch.setattr(video.platform, "system", lambda: "Linux")
+    probe, calls = _probes({"egl": "FatalError: no EGL display", "osmesa": None})
+    monkeypatch.setattr(video, "probe_gl", probe)
+    assert video.choose_gl_backend({}) == "osmesa" and calls == ["egl", "osmesa"]
+    probe, calls = _probes({"egl": None, "osmesa": None})
+    monkeypatch.setattr(video, "probe_gl", probe)
+    assert video.choose_gl_backend({}) == "egl" and calls == ["egl"]
+
+
+def test_no_working_gl_backend_says_what_to_install(monkeypatch):
+    monkeypatch.setattr(video.platform, "system", lambda: "Linux")
+    probe, _ = _probes({"egl": "ImportError: libEGL.so.1 not found",
+                        "osmesa": "NullFunctionError: OSMesaCreateContextExt"})
+    monkeypatch.setattr(video, "probe_gl", probe)
+    with pytest.raises(video.VideoUnavailable) as info:
+        video.choose_gl_backend({})
+    assert str(info.value) == (
+        "--video: no offscreen OpenGL backend renders here (MUJOCO_GL=egl: ImportError: "
+        "libEGL.so.1 not found; MUJOCO_GL=osmesa: NullFunctionError: OSMesaCreateContextExt); "
+        "install one: apt-get install libegl1 (MUJOCO_GL=egl) or apt-get install libosmesa6 "
+        "(MUJOCO_GL=osmesa).")
+
+
+def test_a_requested_gl_backend_is_the_only_one_tried(monkeypatch):
+    probe, calls = _probes({"osmesa": "NullFunctionError: OSMesaCreateContextExt"})
+    monkeypatch.setattr(video, "probe_gl", probe)
+    with pytest.raises(video.VideoUnavailable, match=r"^--video: MUJOCO_GL=osmesa cannot render "
+                       r"here \(NullFunctionError: OSMesaCreateContextExt\); install it "
+                       r"\(apt-get install libosmesa6\), or unset MUJOCO_GL"):
+        video.choose_gl_backend({"MUJOCO_GL": "osmesa"})
+    assert calls == ["osmesa"]
+
+
+def test_probe_reports_why_a_backend_cannot_render():
+    # A real child process: MuJoCo itself rejects the value when it is imported.
+    assert video.probe_gl("nonsense") == (
+        "RuntimeError: invalid value for environment variable MUJOCO_GL: nonsense")
+
+
+def test_recorder_films_at_most_30_fps_without_shadows():
+    kwargs = {"render_mode": "rgb_array", "width": video.VIDEO_SIZE, "height": video.VIDEO_SIZE}
+    env = make_env("SafetyHopperVelocity-v1", seed=0, **kwargs)  # steps at 125 Hz
+    try:
+        rec = video.EpisodeRecorder(env, Path("unused"), prefix="w")
+        assert (rec.stride, rec.fps) == (5, 25.0)
+        quality = env.base_env._env.unwrapped.model.vis.quality
+        assert (quality.shadowsize, quality.offsamples) == (0, 0)
+        rendered = []
+        rec._gym.render = lambda: rendered.append(rec._steps) or "frame"
+        for _ in range(12):
+            rec.frame()
+        assert rendered == [0, 5, 10] and rec.frames == ["frame"] * 3
+    finally:
+        env.close()
+    cheetah = make_env("SafetyHalfCheetahVelocity-v1", seed=0, **kwargs)  # 20 Hz: every step
+    try:
+        assert (video.EpisodeRecorder(cheetah, Path("unused"), "w").stride, ) == (1, )
+    finally:
+        cheetah.close()
+
+
+needs_moviepy = pytest.mark.skipif(importlib.util.find_spec("moviepy") is None,
+                                   reason="--video writes MP4s with moviepy (pip install moviepy)")
+
+
+@pytest.fixture(scope="module")
+def hopper_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("hopper")
     with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
         cfg = compose("config", [
             "env=SafetyHopperVelocity-v1", "frames=48", "collector.warmup_frames=16",
@@ -153,13 +261,59 @@ def test_video_of_a_rendering_task(tmp_path):
         trainer.run()
     finally:
         trainer.close()
+    return run_dir
+
+
+@needs_moviepy
+def test_video_picks_a_gl_backend_without_mujoco_gl(hopper_run, tmp_path):
+    # No MUJOCO_GL (gymnasium would try GLFW and fail without a display): coxq-eval probes
+    # egl, then osmesa; with neither it stops before any episode, saying what to install.
+    working = [b for b in video.GL_BACKENDS if video.probe_gl(b) is None]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), *sys.path[1:]]))
-    env.setdefault("MUJOCO_GL", "egl")
+    env.pop("MUJOCO_GL", None)
     proc = subprocess.run(
-        [sys.executable, "-m", "coxq_torchrl.trainers.evaluate", "--run-dir", str(run_dir),
+        [sys.executable, "-m", "coxq_torchrl.trainers.evaluate", "--run-dir", str(hopper_run),
          "--episodes", "2", "--video", str(tmp_path / "video")],
         capture_output=True, text=True, timeout=300, env=env)
+    if not working:
+        assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+        assert "apt-get install libegl1 (MUJOCO_GL=egl) or apt-get install libosmesa6" in \
+            proc.stderr
+        assert list((tmp_path / "video").iterdir()) == []
+        return
     assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"--video: rendering with MUJOCO_GL={working[0]}" in proc.stdout
     videos = sorted(p.name for p in (tmp_path / "video").glob("*.mp4"))
     assert videos == ["worker0-episode-0.mp4", "worker0-episode-1.mp4"]
-    assert all((tmp_path / "video" / v).stat().st_size > 1000 for v in videos)
+    from moviepy import VideoFileClip
+
+    with VideoFileClip(str(tmp_path / "video" / videos[0])) as clip:
+        assert list(clip.size) == [video.VIDEO_SIZE, video.VIDEO_SIZE]
+        assert clip.fps == pytest.approx(25.0)  # Hopper's 125 Hz, filmed every 5th step
+
+
+@needs_moviepy
+def test_video_with_a_failing_requested_backend_stops_before_the_evaluation(
+        hopper_run, tmp_path, monkeypatch):
+    failing = next((b for b in ("osmesa", "glfw", "egl") if video.probe_gl(b) is not None), None)
+    if failing is None:
+        pytest.skip("osmesa, glfw and egl all render on this machine")
+    monkeypatch.setenv("MUJOCO_GL", failing)
+    monkeypatch.setattr("coxq_torchrl.trainers.evaluate._run_workers",
+                        lambda *a, **k: pytest.fail("the evaluation ran"))
+    with pytest.raises(SystemExit) as info:
+        main(["--run-dir", str(hopper_run), "--video", str(tmp_path / "video")])
+    assert str(info.value).startswith(f"coxq-eval: --video: MUJOCO_GL={failing} cannot render "
+                                      "here ("), str(info.value)
+    assert "\n" not in str(info.value)
+
+
+@needs_moviepy
+def test_unwritable_video_dir_fails_before_the_evaluation(hopper_run, tmp_path, monkeypatch):
+    (tmp_path / "a_file").write_text("")
+    monkeypatch.setattr("coxq_torchrl.trainers.evaluate._run_workers",
+                        lambda *a, **k: pytest.fail("the evaluation ran"))
+    with pytest.raises(SystemExit) as info:
+        main(["--run-dir", str(hopper_run), "--video", str(tmp_path / "a_file" / "video")])
+    assert str(info.value) == (f"coxq-eval: --video: cannot write to the directory "
+                               f"{tmp_path / 'a_file' / 'video'}: Not a directory.")

@@ -22,9 +22,12 @@ import json
 import logging
 import math
 import multiprocessing as mp
+import os
 import sys
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -103,6 +106,59 @@ def _check_counts(**counts: Any) -> None:
             raise ValueError(f"{key} must be an integer >= 1, got {value!r}.")
 
 
+def _check_seed(seed: Any) -> None:
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}.")
+
+
+def _seed_arg(text: str) -> int:
+    """argparse type of ``--seed``: an integer >= 0 (argparse names the option)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {value}")
+    return value
+
+
+def _check_writable_dir(path: Path, option: str, *, create: bool) -> None:
+    """A ``ValueError`` naming ``option`` unless a file can be created in ``path`` (made
+    first with ``create``), so that no evaluation runs only to fail at writing its output."""
+    try:
+        if create:
+            path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as err:
+        raise ValueError(
+            f"{option}: cannot write to the directory {path}: {err.strerror or err}."
+        ) from None
+
+
+def _check_json_path(path: str | Path) -> None:
+    """``--json``'s file must be writable: its directory exists and takes new files."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"--json: {path} is a directory; give a file name, e.g. {path}/eval.json.")
+    _check_writable_dir(path.parent, "--json", create=False)
+
+
+@contextmanager
+def _environ(values: dict[str, str]) -> Iterator[None]:
+    """Set environment variables for the block (what spawned processes inherit)."""
+    saved = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+
+
 def _run_workers(
     worker: Callable[[dict[str, Any]], list[dict[str, Any]]],
     job: dict[str, Any],
@@ -110,12 +166,15 @@ def _run_workers(
     episodes: int,
     workers: int,
     seed: int,
+    environ: dict[str, str] | None = None,
 ) -> tuple[list[dict[str, Any]], float]:
     """Split ``episodes`` over ``workers`` jobs and run them; ``(episodes, wall seconds)``.
 
     Worker ``k`` gets ``job`` with ``"seed": seed + k``, ``"episodes"`` its share and
     ``"worker": k``; one worker runs in this process, more in spawned processes (each builds
-    its env from a clean interpreter). The episodes come back in worker order.
+    its env from a clean interpreter). With ``environ`` every worker is a spawned process
+    started with these environment variables (``MUJOCO_GL`` must be set before MuJoCo is
+    imported, and this process has imported it). The episodes come back in worker order.
     """
     workers = min(workers, episodes)
     shares = [episodes // workers + (k < episodes % workers) for k in range(workers)]
@@ -123,10 +182,10 @@ def _run_workers(
         {**job, "seed": seed + k, "episodes": n, "worker": k} for k, n in enumerate(shares)
     ]
     start = time.perf_counter()
-    if workers == 1:
+    if workers == 1 and environ is None:
         results = [worker(jobs[0])]
     else:
-        with mp.get_context("spawn").Pool(workers) as pool:
+        with _environ(environ or {}), mp.get_context("spawn").Pool(workers) as pool:
             results = pool.map(worker, jobs)
     return [e for r in results for e in r], time.perf_counter() - start
 
@@ -210,23 +269,38 @@ def evaluate_run(
         episodes: number of episodes, split evenly over the workers.
         workers: processes, one env each (``1`` runs in this process).
         seed: worker ``k`` seeds its env with ``seed + k``.
-        video_dir: write one MP4 per episode there (tasks that render only).
+        video_dir: write one MP4 per episode there (tasks that render only), created if
+            needed, with the OpenGL backend that
+            :func:`~coxq_torchrl.trainers.video.choose_gl_backend` finds working (in spawned
+            processes, unless ``MUJOCO_GL`` already names it).
 
     Raises:
-        ValueError: a bad count, or ``video_dir`` for a task that does not render.
+        ValueError: a bad count or seed, ``video_dir`` for a task that does not render, or a
+            ``video_dir`` that cannot be written to.
+        VideoUnavailable: ``video_dir`` given and no OpenGL backend renders here.
         FileNotFoundError, CheckpointError: no usable checkpoint under ``run_dir``.
+
+    Everything that can be checked is checked before the first episode.
     """
     _check_counts(episodes=episodes, workers=workers)
+    _check_seed(seed)
     cfg = _run_config(run_dir)  # fails fast on a missing or damaged checkpoint
     env, kwargs = cfg["env"]["name"], dict(cfg["env"]["kwargs"])
+    environ = None
     if video_dir is not None:
-        from coxq_torchrl.trainers.video import render_kwargs
+        from coxq_torchrl.trainers.video import choose_gl_backend, render_kwargs
 
         kwargs.update(render_kwargs(env))
-        Path(video_dir).mkdir(parents=True, exist_ok=True)
+        _check_writable_dir(Path(video_dir), "--video", create=True)
+        backend = choose_gl_backend()
+        log.info("--video: rendering with MUJOCO_GL=%s", backend)
+        if backend is not None and os.environ.get("MUJOCO_GL") != backend:
+            # MuJoCo binds its backend at import (done here already): fresh processes.
+            environ = {"MUJOCO_GL": backend}
     job = {"run_dir": str(run_dir), "env": env, "kwargs": kwargs,
            "video_dir": None if video_dir is None else str(video_dir)}
-    played, wall_s = _run_workers(_worker, job, episodes=episodes, workers=workers, seed=seed)
+    played, wall_s = _run_workers(_worker, job, episodes=episodes, workers=workers, seed=seed,
+                                  environ=environ)
     summary = summarise_episodes(played)
     summary.update(env=env, cost_limit=cfg["env"]["cost_limit"], run_dir=str(run_dir),
                    wall_s=wall_s)
@@ -255,24 +329,30 @@ def table(summary: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="coxq-eval", description=__doc__.splitlines()[0])
     parser.add_argument("--run-dir", required=True, help="a training run directory")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--workers", type=int, default=1, help="processes (one env each)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=_seed_arg, default=0,
+                        help="worker k seeds its env with seed + k (an integer >= 0)")
     parser.add_argument("--video", default=None, metavar="DIR",
-                        help="write one MP4 per episode to DIR (tasks that render)")
+                        help="write one MP4 per episode to DIR (tasks that render; MUJOCO_GL "
+                             "unset: egl, else osmesa)")
     parser.add_argument("--json", default=None, help="also write the summary to this file")
     args = parser.parse_args(argv)
     log.propagate = False
     log.setLevel(logging.INFO)
     log.handlers = [logging.StreamHandler(sys.stdout)]
     from coxq_torchrl.trainers.checkpoint import CheckpointError
+    from coxq_torchrl.trainers.video import VideoUnavailable
 
     try:
+        if args.json:
+            _check_json_path(args.json)  # before the evaluation, not after it
         summary = evaluate_run(args.run_dir, episodes=args.episodes, workers=args.workers,
                                seed=args.seed, video_dir=args.video)
-    except (ValueError, FileNotFoundError, CheckpointError, ImportError) as err:
+    except (ValueError, FileNotFoundError, CheckpointError, ImportError,
+            VideoUnavailable) as err:
         raise SystemExit(f"coxq-eval: {err}") from None
     log.info("%s on %s: %d deterministic episodes in %.1f s", args.run_dir, summary["env"],
              summary["episodes"], summary["wall_s"])
