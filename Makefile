@@ -47,7 +47,7 @@ demo: $(STAMP)
 # out, and the driving tests then skip with the reason.
 test: $(if $(SKIP_DRIVING),$(STAMP),$(DRIVING_STAMP))
 	$(BIN)/ruff check coxq_torchrl tests benchmarks
-	$(BIN)/lint-imports
+	$(BIN)/lint-imports --no-logo
 	@$(BIN)/python -m pytest $(XDIST) $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing" >&2; exit 1; fi; exit $$rc
 

@@ -113,12 +113,15 @@ def test_other_families_check_their_kwargs(env, override, message):
 
 
 def test_every_task_lists_or_builds_its_kwargs():
-    """No task leaves its keyword arguments unchecked."""
+    """No task of the package leaves its keyword arguments unchecked (tests register tasks of
+    their own, family "test", that need not say)."""
     from coxq_torchrl.envs import available_envs, get_task
 
-    for name in available_envs():
-        task = get_task(name)
-        assert task.accepted_kwargs is not None or task.cheap_build, name
+    tasks = [get_task(name) for name in available_envs()]
+    for task in tasks:
+        if task.family != "test":
+            assert task.accepted_kwargs is not None or task.cheap_build, task.name
+    assert sum(task.family != "test" for task in tasks) >= 30
 
 
 # ---------------------------------------------------------------------------- memory
