@@ -155,9 +155,9 @@ def test_estimate_memory_of_a_small_config_by_hand():
     assert mlp_parameters(6, [4], 4) == 6 * 4 + 4 + 4 * 4 + 4 == 48
     # actor 48, four critics of 8*4+4 + 4*3+3 = 51: 4 x (48 + 204) trainable + 204 targets
     assert est.networks == 1212 * 4
-    # reward: 8 x 2 x 3 x 2*(3-1) atoms, cost: 8 x 2 x 3 x 2*3 atoms, float32
-    assert est.quantile_loss == (192 + 288) * 4
-    assert est.in_memory == 264 + 6600 + 4848 + 1920 + 66000
+    # closed form, float64: reward 8 x (4 x 2*(3-1) + 12 x 2*3), cost 8 x (4 x 2*3 + 12 x 2*3)
+    assert est.quantile_loss == (704 + 768) * 8
+    assert est.in_memory == 264 + 6600 + 4848 + 11776 + 66000
 
 
 @pytest.mark.parametrize("algo", ["coxq", "sac_lag", "cal", "cppo_pid"])
@@ -197,8 +197,8 @@ def test_the_machine_memory_is_the_bound(monkeypatch):
     monkeypatch.setattr(memory, "machine_memory_bytes", lambda: need)
     memory.check_memory(plain)
     monkeypatch.setattr(memory, "machine_memory_bytes", lambda: need - 1)
-    with pytest.raises(ConfigError, match=r"the run needs at least 7.42e-05 GiB of memory, "
-                                          r"this machine has 7.42e-05 GiB: replay"):
+    with pytest.raises(ConfigError, match=r"the run needs at least 8.33e-05 GiB of memory, "
+                                          r"this machine has 8.33e-05 GiB: replay"):
         memory.check_memory(plain)
 
 
@@ -222,10 +222,6 @@ def test_machine_memory_is_the_physical_memory():
     (["algo.hidden=[50000,50000]"],
      r"at least 224 GiB of memory.*: networks 224 GiB \(algo.hidden.*The largest part is the "
      r"networks: lower its keys\.$"),
-    # 2 signals x 128 x 2 x 20000 x 40000 float32
-    (["algo.num_quantiles=20000"],
-     r"quantile loss 1,526 GiB \(optim.batch_size x N x M x N\*M\).*The largest part is the "
-     r"quantile loss"),
     # 10**9 copies x 50 steps x 66 bytes
     (["eval.episodes=1000000000"],
      r"evaluation 3,073 GiB \(eval.episodes x env.horizon steps x 66 bytes\)"),
@@ -240,6 +236,26 @@ def test_sizes_that_cannot_fit_are_refused_before_building(overrides, message, n
     monkeypatch.setattr(memory, "machine_memory_bytes", lambda: 64 * 2**30)
     with pytest.raises(ConfigError, match=message):
         Trainer(cfg(*TOY, *overrides), tmp_path)
+
+
+def test_the_quantile_loss_estimate_follows_the_path_that_runs(monkeypatch):
+    # 20,000 quantiles per critic (2 critics, 40,000 kept atoms at most per signal). The
+    # pairwise reference would hold 2 signals x 128 x 2 x 20000 x 40000 float32 (1,526 GiB);
+    # the closed form (the default) keeps float64 work arrays of 128 x (4 x 40000 + 12 x 40000)
+    # numbers per signal, about 1.2 GiB in all, and such a run does train (measured: 2.1 GiB
+    # peak for the whole process on the toy task).
+    from coxq_torchrl.kernels import use_kernels
+    from coxq_torchrl.trainers import memory
+
+    monkeypatch.setattr(memory, "machine_memory_bytes", lambda: 64 * 2**30)
+    big = cfg(*TOY, "algo.num_quantiles=20000")
+    plain = validate_config(big)
+    est = memory.estimate_memory(plain, memory.EnvSizes(6, 2, 66))
+    assert 1.0 * 2**30 < est.quantile_loss < 1.3 * 2**30
+    with use_kernels(False), pytest.raises(
+        ConfigError, match=r"quantile loss 1,52\d GiB \(optim.batch_size, algo.num_qvalue_nets, "
+                           r"algo.num_quantiles\).*The largest part is the quantile loss"):
+        validate_config(big)
 
 
 # ---------------------------------------------------------------------------- sweep

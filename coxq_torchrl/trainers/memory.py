@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from coxq_torchrl.configs.section import ConfigError
+from coxq_torchrl.kernels import enabled as kernels_enabled
 
 __all__ = [
     "EnvSizes",
@@ -119,13 +120,19 @@ def _network_bytes(cfg: Mapping[str, Any], sizes: EnvSizes) -> tuple[int, int]:
     networks = (_PER_TRAINABLE * (actor + critics) + critics) * FLOAT_BYTES  # + targets
     loss = 0
     if algo["loss"] == "tqc_cost":
-        # Each signal's loss compares every critic's m quantiles with every kept target atom:
-        # a batch x nets x m x kept tensor (reward: the top atoms dropped, cost: the bottom).
         batch = cfg["optim"]["batch_size"]
         for drop in (algo["top_quantiles_to_drop_per_net"],
                      algo["bottom_cost_quantiles_to_drop_per_net"]):
-            kept = nets * (m - drop)
-            loss += batch * nets * m * kept * FLOAT_BYTES
+            kept = nets * (m - drop)  # reward: the top atoms dropped, cost: the bottom
+            if kernels_enabled():
+                # The closed form keeps, per sample, the sorted kept atoms with their prefix
+                # sums and, per prediction, three searched edges with their sums: float64
+                # work arrays of about 4 x kept + 12 x nets x m numbers.
+                loss += batch * (4 * kept + 12 * nets * m) * 8
+            else:
+                # The pairwise reference compares every critic's m quantiles with every kept
+                # target atom: a batch x nets x m x kept float32 tensor.
+                loss += batch * nets * m * kept * FLOAT_BYTES
     return networks, loss
 
 
@@ -140,8 +147,10 @@ def estimate_memory(cfg: Mapping[str, Any], sizes: EnvSizes) -> MemoryEstimate:
     * networks: actor and critics (``num_qvalue_nets`` per signal, ``algo.cal``'s cost
       ensemble for CAL) with their gradients and Adam's two moments, plus the target
       critics, all float32;
-    * quantile loss (``algo.loss=tqc_cost``): per signal a ``batch x N x M x kept`` float32
-      tensor of pairwise differences, ``kept = N x (M - dropped per net)``.
+    * quantile loss (``algo.loss=tqc_cost``), per signal with ``kept = N x (M - dropped per
+      net)`` target atoms: the closed form's float64 work arrays, ``batch x (4 kept + 12 N M)``
+      numbers, or with the kernels off (:func:`coxq_torchrl.kernels.enabled`) the pairwise
+      reference's ``batch x N x M x kept`` float32 tensor.
 
     Examples (ToyHazard's 6-d observation, 2-d action, 66-byte transitions):
         >>> cfg = {"frames": 1000, "replay": {"size": None, "memmap": False},
@@ -158,8 +167,12 @@ def estimate_memory(cfg: Mapping[str, Any], sizes: EnvSizes) -> MemoryEstimate:
         >>> # 4 * (48 + 204) + 204 targets = 1212 floats
         >>> est.networks // 4
         1212
-        >>> # reward 8*2*3*(2*2) + cost 8*2*3*(2*3) = 192 + 288 floats
-        >>> est.quantile_loss // 4
+        >>> # closed form, float64: reward 8*(4*4 + 12*6) + cost 8*(4*6 + 12*6) = 704 + 768
+        >>> est.quantile_loss // 8
+        1472
+        >>> from coxq_torchrl.kernels import use_kernels
+        >>> with use_kernels(False):  # pairwise: reward 8*2*3*(2*2) + cost 8*2*3*(2*3) floats
+        ...     estimate_memory(cfg, EnvSizes(6, 2, 66)).quantile_loss // 4
         480
     """
     on_policy = cfg["algo"]["loss"] == "cppo_pid"
@@ -264,7 +277,8 @@ def check_memory(
         "evaluation": (est.evaluation, f"eval.episodes x env.horizon steps x {per} bytes"),
         "networks": (est.networks, "algo.hidden, algo.num_qvalue_nets, algo.num_quantiles; "
                                    "with gradients, Adam moments and target critics"),
-        "quantile loss": (est.quantile_loss, "optim.batch_size x N x M x N*M"),
+        "quantile loss": (est.quantile_loss, "optim.batch_size, algo.num_qvalue_nets, "
+                                            "algo.num_quantiles"),
     }
     device = str(cfg["device"])
     gpu = _gpu_memory_bytes(device) if device.startswith("cuda") else None
