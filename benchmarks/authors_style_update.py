@@ -62,7 +62,7 @@ def _pairwise_quantile_huber(current_BNM: torch.Tensor, target_BK: torch.Tensor)
 
 def authors_style_update(
     obs: int, act: int, n: int, m: int, hidden: int, *, device: torch.device,
-    gamma: float = 0.975, tau: float = 0.005, alpha: float = 1e-5, cost_limit: float = 1.0,
+    gamma: float = 0.975, tau: float = 0.005, alpha: float = 1e-5, q_cost_limit: float = 1.0,
     policy_delay: int = 2,
 ) -> Callable[[TensorDictBase], None]:
     """One update step per call, in the structure described in the module docstring."""
@@ -112,14 +112,14 @@ def authors_style_update(
             q_r_pi = ensemble(rewards, o, new_a).mean(dim=(1, 2))
             q_c_pi = ensemble(costs, o, new_a).sort(-1).values[..., -tail:].mean(dim=(1, 2))
             cvar_buffer = q_c.sort(-1).values[..., -tail:].mean()
-            weight = (lam.detach() + (cvar_buffer - cost_limit)).clamp_min(0)
+            weight = (lam.detach() + (cvar_buffer - q_cost_limit)).clamp_min(0)
             loss_pi = (alpha * logp - q_r_pi + weight * q_c_pi).mean()
             opt_actor.zero_grad()
             loss_pi.backward()  # also fills both critic ensembles' gradients, discarded
             opt_actor.step()
             opt_r.zero_grad()
             opt_c.zero_grad()
-            loss_lam = -lam * (cvar_buffer - cost_limit)
+            loss_lam = -lam * (cvar_buffer - q_cost_limit)
             opt_lam.zero_grad()
             loss_lam.backward()
             opt_lam.step()

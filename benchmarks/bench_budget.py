@@ -28,7 +28,7 @@ from coxq_torchrl.transforms import CostRecentBudget
 
 def _budget() -> CostRecentBudget:
     # The toy preset's window and lr; unfrozen: every transition takes its Adam step.
-    return CostRecentBudget(cost_limit=0.8, gamma=0.95, window=500, lr=3e-3, frozen=False)
+    return CostRecentBudget(q_cost_limit=0.8, gamma=0.95, window=500, lr=3e-3, frozen=False)
 
 
 def env_step_seconds(num_envs: int, steps: int) -> float:

@@ -115,7 +115,7 @@ def build(package: ModuleType, device: torch.device) -> tuple:
     spec = Bounded(-1, 1, (ACT,), device=device)
     actor = modules.make_tanh_normal_actor(OBS, spec).to(device)
     critic = lambda: modules.make_quantile_critic(OBS, ACT, M)  # noqa: E731
-    loss = objectives.TQCCostLoss(actor, critic(), critic(), cost_limit=2.5, num_qvalue_nets=N,
+    loss = objectives.TQCCostLoss(actor, critic(), critic(), q_cost_limit=2.5, num_qvalue_nets=N,
                                   num_quantiles=M).to(device)
     return modules, actor, loss
 

@@ -127,7 +127,7 @@ def ours(size: Size, device: torch.device, *, compile_: bool = False, precision:
         make_tanh_normal_actor(size.obs, spec, num_cells=hidden),
         make_quantile_critic(size.obs, size.act, size.m, num_cells=hidden),
         make_quantile_critic(size.obs, size.act, size.m, num_cells=hidden),
-        cost_limit=2.5, num_qvalue_nets=size.n, num_quantiles=size.m,
+        q_cost_limit=2.5, num_qvalue_nets=size.n, num_quantiles=size.m,
         top_quantiles_to_drop_per_net=size.drop_r,
         bottom_cost_quantiles_to_drop_per_net=size.drop_c,
         cvar_fraction=0.5, action_spec=spec,

@@ -84,9 +84,9 @@ def main() -> None:
             td = env.rollout(task.horizon, policy, break_when_any_done=False)
             ret = td["next", "reward"].sum(1).squeeze(-1)
             cost = td["next", "cost"].sum(1).squeeze(-1)
-            over = (cost > task.cost_limit).float().mean().item()
+            over = (cost > task.episode_cost_limit).float().mean().item()
             print(
-                f"| {name} (D = {task.cost_limit:g}) | {label} | {ret.mean():.1f} ± "
+                f"| {name} (D = {task.episode_cost_limit:g}) | {label} | {ret.mean():.1f} ± "
                 f"{ret.std():.1f} | {cost.mean():.2f} | {cost.max():.0f} | {100 * over:.1f} % |"
             )
 

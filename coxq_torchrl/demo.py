@@ -42,8 +42,8 @@ def main(argv: list[str] | None = None) -> None:
     env = make_env(args.env)
     seed_everything(args.seed, env)
     task = get_task(args.env)
-    log.info("%s (%s): cost limit D = %s per %d steps", args.env, task.family, task.cost_limit,
-             task.horizon)
+    log.info("%s (%s): episodic cost limit D = %s per %d steps", args.env, task.family,
+             task.episode_cost_limit, task.horizon)
     total_steps, start = 0, time.perf_counter()
     for episode in range(args.episodes):
         # A random policy; rollout stops at the episode's end (termination or truncation).

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 from pathlib import Path
 
 import hydra
@@ -34,6 +35,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from coxq_torchrl.configs import register_configs
+from coxq_torchrl.configs.schema import check_override_names
 from coxq_torchrl.trainers import ConfigError, Trainer
 from coxq_torchrl.trainers.checkpoint import CheckpointError, CheckpointWriteError
 from coxq_torchrl.trainers.guards import TrainingDiverged
@@ -74,7 +76,7 @@ def _evaluation_line(s: dict) -> str:
     else:
         when = f"at frame {s['eval_frame']}, {s['frames'] - s['eval_frame']} frames before the end"
     return (f"last evaluation ({when}): return {s['eval_return']:.3f}, cost "
-            f"{s['eval_cost']:.3f} (limit D = {s['cost_limit']:g} per episode)")
+            f"{s['eval_cost']:.3f} (limit D = {s['episode_cost_limit']:g} per episode)")
 
 
 def _continue_log_in(run_dir: Path) -> None:
@@ -84,8 +86,18 @@ def _continue_log_in(run_dir: Path) -> None:
     logging.getLogger().addHandler(handler)
 
 
+def main() -> None:
+    """The command line: overrides of renamed keys are refused (with their new names) before
+    hydra composes the config, then :func:`run` trains."""
+    try:
+        check_override_names(sys.argv[1:])
+    except ConfigError as err:
+        raise SystemExit(f"invalid config: {err}") from None
+    run()
+
+
 @hydra.main(config_path="configs", config_name="config", version_base="1.3")
-def main(cfg: DictConfig) -> float:
+def run(cfg: DictConfig) -> float:
     """Run one training job; returns the last evaluation return (for sweepers)."""
     hydra_cfg = HydraConfig.get()
     overrides = list(hydra_cfg.overrides.task)

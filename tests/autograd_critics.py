@@ -16,8 +16,8 @@ class AutogradCritics:
         return self._loss.multiplier
 
     @property
-    def cost_limit(self):
-        return self._loss.cost_limit
+    def q_cost_limit(self):
+        return self._loss.q_cost_limit
 
     def critic_quantiles(self, tensordict, action=None, *, signal):
         return self._loss.critic_quantiles(tensordict, action, signal=signal)

@@ -23,7 +23,7 @@ SMALL_LOSS = dict(
     top_quantiles_to_drop_per_net=1,
     bottom_cost_quantiles_to_drop_per_net=1,
     cvar_fraction=0.5,
-    cost_limit=0.1,
+    q_cost_limit=0.1,
     lambda_init=2.0,
 )
 
@@ -52,12 +52,12 @@ def coxq_loss_of(cls=TQCCostLoss, *, seed: int = 0, gamma: float = 0.9, **kwargs
     """A loss on :func:`actor_of` and :func:`critics_of`, seeded, with its value estimator.
 
     ``TQCCostLoss`` starts from :data:`SMALL_LOSS`; other classes (``SACLagLoss``,
-    ``CALLoss``) fix their critic shapes and get only its ``cost_limit`` and ``lambda_init``.
+    ``CALLoss``) fix their critic shapes and get only its ``q_cost_limit`` and ``lambda_init``.
     """
     if cls is TQCCostLoss:
         options = dict(SMALL_LOSS)
     else:
-        options = {k: SMALL_LOSS[k] for k in ("cost_limit", "lambda_init")}
+        options = {k: SMALL_LOSS[k] for k in ("q_cost_limit", "lambda_init")}
     options.update(kwargs)
     torch.manual_seed(seed)
     loss = cls(actor_of(), *critics_of(options.get("num_quantiles", 1)), **options)

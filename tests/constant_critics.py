@@ -114,7 +114,7 @@ SMALL = dict(
 
 def make_loss(cls=TQCCostLoss, gamma=GAMMA, actor=None, critics=None, **kwargs):
     options = dict(SMALL) if cls is TQCCostLoss else {}
-    options.update(cost_limit=2.0, fixed_alpha=True, alpha_init=TINY_ALPHA)
+    options.update(q_cost_limit=2.0, fixed_alpha=True, alpha_init=TINY_ALPHA)
     options.update(kwargs)
     m = options.get("num_quantiles", 1)
     r_critic, c_critic = critics if critics is not None else (make_critic(m), make_critic(m))

@@ -41,5 +41,5 @@ def build(*, device="cpu", batch_size=(), **kwargs):
 
 
 if NAME not in _TASKS:
-    register_task(TaskInfo(name=NAME, family="test", build=build, cost_limit=2.0, horizon=50,
-                           native_batch=True))
+    register_task(TaskInfo(name=NAME, family="test", build=build, episode_cost_limit=2.0,
+                           horizon=50, gamma=0.95, native_batch=True))

@@ -17,7 +17,7 @@ def small_loss(obs: int, act: int, m: int, seed: int = 0) -> TQCCostLoss:
         make_tanh_normal_actor(obs, spec, num_cells=[32, 32]),
         make_quantile_critic(obs, act, m, num_cells=[32, 32]),
         make_quantile_critic(obs, act, m, num_cells=[32, 32]),
-        cost_limit=1.0, num_qvalue_nets=2, num_quantiles=m,
+        q_cost_limit=1.0, num_qvalue_nets=2, num_quantiles=m,
         top_quantiles_to_drop_per_net=1, bottom_cost_quantiles_to_drop_per_net=1,
         cvar_fraction=0.6, action_spec=spec,
     )

@@ -70,7 +70,7 @@ def make_run(run_dir: Path, metrics: dict, *, seed: int, algo: str) -> Path:
     """A run dir as train_coxq.py writes it: .hydra/config.yaml and metrics.csv."""
     mode = {"coxq": "cox", "orac": "optimistic"}.get(algo, "none")
     cfg = {"seed": seed, "frames": 500,
-           "env": {"name": "ToyHazard-v0", "cost_limit": 2.0, "gamma": 0.9},
+           "env": {"name": "ToyHazard-v0", "episode_cost_limit": 2.0, "gamma": 0.9},
            "algo": {"name": algo, "exploration": {"mode": mode}},
            "collector": {"warmup_frames": 100}}
     (run_dir / ".hydra").mkdir(parents=True)

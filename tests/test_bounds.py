@@ -196,9 +196,9 @@ def test_episodic_to_q_limit_values(args, expected):
 @pytest.mark.parametrize(
     ("args", "name"),
     [
-        ((-1.0, 1000, 0.99), "episode_limit"),
-        ((float("nan"), 1000, 0.99), "episode_limit"),
-        (("25", 1000, 0.99), "episode_limit"),
+        ((-1.0, 1000, 0.99), "episode_cost_limit"),
+        ((float("nan"), 1000, 0.99), "episode_cost_limit"),
+        (("25", 1000, 0.99), "episode_cost_limit"),
         ((25.0, 0, 0.99), "horizon"),
         ((25.0, 1000.0, 0.99), "horizon"),
         ((25.0, True, 0.99), "horizon"),

@@ -45,7 +45,7 @@ pytestmark = [
 
 
 def make_cal(**kwargs):
-    options = dict(cost_limit=2.0, num_cost_qvalue_nets=3, ucb_k=0.5, penalty_coef=1.0,
+    options = dict(q_cost_limit=2.0, num_cost_qvalue_nets=3, ucb_k=0.5, penalty_coef=1.0,
                    lambda_init=0.5, fixed_alpha=True, alpha_init=TINY_ALPHA)
     options.update(kwargs)
     loss = CALLoss(make_actor(), make_critic(1), make_critic(1), **options)
@@ -108,7 +108,7 @@ def test_critic_losses_and_gradients_by_hand():
 
 
 @pytest.mark.parametrize(
-    ("cost_limit", "lam", "coef", "weight"),
+    ("q_cost_limit", "lam", "coef", "weight"),
     [
         (2.0, 0.5, 1.0, 1.0),  # over: .5 + 1·(2.5 − 2)
         (2.0, 0.5, 10.0, 5.5),  # .5 + 10·.5
@@ -117,9 +117,9 @@ def test_critic_losses_and_gradients_by_hand():
         (3.0, 1.0, 1.0, 0.5),  # below but λ > 0: 1 + 1·(−.5)
     ],
 )
-def test_actor_loss_with_the_augmented_lagrangian(cost_limit, lam, coef, weight):
+def test_actor_loss_with_the_augmented_lagrangian(q_cost_limit, lam, coef, weight):
     alpha = 0.5
-    loss = make_cal(cost_limit=cost_limit, lambda_init=lam, penalty_coef=coef, alpha_init=alpha)
+    loss = make_cal(q_cost_limit=q_cost_limit, lambda_init=lam, penalty_coef=coef, alpha_init=alpha)
     td = make_batch(reward=[0.0] * 3, cost=[0.0] * 3, terminated=[False] * 3)
     torch.manual_seed(7)
     out = loss(td)
@@ -130,7 +130,7 @@ def test_actor_loss_with_the_augmented_lagrangian(cost_limit, lam, coef, weight)
     close(out["lambda"], lam, 1e-6)
     close(out["q_cost_cvar"], 2.5, 1e-6)  # the constraint's cost value: the UCB
     # multiplier loss λ·(d − Q_c^UCB(s, a))
-    close(out["loss_lagrangian"], lam * (cost_limit - 2.5), 1e-6)
+    close(out["loss_lagrangian"], lam * (q_cost_limit - 2.5), 1e-6)
 
 
 def test_penalty_weight_is_the_batch_mean_by_default():

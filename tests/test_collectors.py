@@ -28,7 +28,7 @@ class _BudgetedToy:
 
     def __call__(self):
         env = make_env("ToyHazard-v0", num_envs=2, seed=0)
-        return env.append_transform(CostRecentBudget(cost_limit=1.0, gamma=0.99, window=8))
+        return env.append_transform(CostRecentBudget(q_cost_limit=1.0, gamma=0.99, window=8))
 
 
 def _actor():
@@ -38,7 +38,7 @@ def _actor():
 
 def _budget(**kw):
     # Every ToyHazard start is far from the hazard: costs 0 < d, so δ grows at every step.
-    return CostRecentBudget(cost_limit=2.0, gamma=0.99, window=64, lr=1e-2, frozen=False, **kw)
+    return CostRecentBudget(q_cost_limit=2.0, gamma=0.99, window=64, lr=1e-2, frozen=False, **kw)
 
 
 # ---------------------------------------------------------------------------- workers: one δ
@@ -149,7 +149,7 @@ def test_a_budget_the_env_lacks_is_refused_and_the_env_left_alone():
 
 # ------------------------------------------------------------------ when δ starts adapting
 def _frozen_budget(**kw):
-    return CostRecentBudget(cost_limit=2.0, gamma=0.99, window=64, lr=1e-2, **kw)
+    return CostRecentBudget(q_cost_limit=2.0, gamma=0.99, window=64, lr=1e-2, **kw)
 
 
 def test_a_budget_without_a_schedule_starts_when_the_random_frames_end():
@@ -207,7 +207,7 @@ def _cox_policy(env):
     obs_dim = env.observation_spec["observation"].shape[-1]
     actor = make_tanh_normal_actor(obs_dim, env.action_spec_unbatched, num_cells=[8])
     critic = lambda: make_quantile_critic(obs_dim, 2, 4, num_cells=[8])  # noqa: E731
-    loss = TQCCostLoss(actor, critic(), critic(), cost_limit=1.0, num_qvalue_nets=2,
+    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=1.0, num_qvalue_nets=2,
                        num_quantiles=4, top_quantiles_to_drop_per_net=1,
                        bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
     return COXExplorationModule(actor, loss, mode="cox")

@@ -20,11 +20,11 @@ FLOATS = ("action", "loc", "scale", ("cox", "eta"), ("cox", "shift_norm"))
 FLAGS = (("cox", "cap_violated"), ("cox", "mgda_active"))
 
 
-def _setup(cost_limit: float = 1.0):
+def _setup(q_cost_limit: float = 1.0):
     torch.manual_seed(0)
     actor = make_tanh_normal_actor(OBS, Bounded(-1, 1, (ACT,)), num_cells=[16])
     critic = lambda: make_quantile_critic(OBS, ACT, M, num_cells=[16])  # noqa: E731
-    loss = TQCCostLoss(actor, critic(), critic(), cost_limit=cost_limit, num_qvalue_nets=N,
+    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=q_cost_limit, num_qvalue_nets=N,
                        num_quantiles=M, top_quantiles_to_drop_per_net=1,
                        bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.4,
                        lambda_init=0.5)
@@ -47,7 +47,7 @@ def _split_setup():
     with torch.no_grad():
         loc = actor.get_dist_params(td.clone())["loc"]
         q_c = loss.critic_quantiles(td, torch.tanh(loc), signal="cost")
-    return _setup(cost_limit=float(cost_cvar(q_c, 0.4).median()))
+    return _setup(q_cost_limit=float(cost_cvar(q_c, 0.4).median()))
 
 
 def _run(policy, td, seed=3):

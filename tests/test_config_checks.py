@@ -54,13 +54,14 @@ def test_horizon_and_cost_limit_come_from_the_registry():
                 "SafeCheetahRun-dmc"]:
         resolved = validate_config(cfg(f"env={env}"))["env"]
         task = get_task(env)
-        assert (resolved["horizon"], resolved["cost_limit"]) == (task.horizon, task.cost_limit)
+        assert (resolved["horizon"], resolved["episode_cost_limit"]) == (
+            task.horizon, task.episode_cost_limit)
 
 
 def test_env_configs_do_not_repeat_the_registry():
     for path in (REPO / "coxq_torchrl" / "configs" / "env").glob("*.yaml"):
         text = path.read_text()
-        for key in ("horizon", "cost_limit"):
+        for key in ("horizon", "episode_cost_limit"):
             lines = [ln for ln in text.splitlines() if ln.startswith(f"{key}:")]
             assert all(ln.split("#")[0].split(":")[1].strip() == "null" for ln in lines), path
 
@@ -69,13 +70,13 @@ def test_a_horizon_kwarg_reaches_the_env_and_the_config():
     full = validate_config(cfg("env=ToyHazard-v0", "+env.kwargs.horizon=20"))
     resolved = full["env"]
     assert resolved["horizon"] == 20
-    assert builders.cost_limit_q(full) == pytest.approx((2.0 / 20) / (1 - 0.95))
+    assert builders.q_cost_limit(full) == pytest.approx((2.0 / 20) / (1 - 0.95))
 
 
 def test_a_cost_limit_override_reaches_the_learner():
-    resolved = validate_config(cfg("env=ToyHazard-v0", "env.cost_limit=4.0"))
-    assert resolved["env"]["cost_limit"] == 4.0
-    assert builders.cost_limit_q(resolved) == pytest.approx((4.0 / 50) / 0.05)
+    resolved = validate_config(cfg("env=ToyHazard-v0", "env.episode_cost_limit=4.0"))
+    assert resolved["env"]["episode_cost_limit"] == 4.0
+    assert builders.q_cost_limit(resolved) == pytest.approx((4.0 / 50) / 0.05)
 
 
 def test_every_env_config_validates():

@@ -64,7 +64,7 @@ class ScriptedCostEnv(EnvBase):
 
 
 def scripted(costs, batch_size=(), **budget_kwargs):
-    kwargs = {"cost_limit": 2.5, "gamma": 0.99, "window": 2560, "lr": LR, "frozen": False}
+    kwargs = {"q_cost_limit": 2.5, "gamma": 0.99, "window": 2560, "lr": LR, "frozen": False}
     kwargs.update(budget_kwargs)
     budget = CostRecentBudget(**kwargs)
     env = TransformedEnv(ScriptedCostEnv(costs, batch_size), budget)
@@ -89,7 +89,7 @@ def reference_adam(log_delta, cbars, d, lr=LR, cap=LOG_CAP):
 # ------------------------------------------------------------------------------- the update rule
 def test_first_adam_steps_under_zero_cost_match_hand_computation():
     d = 2.5
-    env, budget = scripted([[0.0]], cost_limit=d)
+    env, budget = scripted([[0.0]], q_cost_limit=d)
     env.reset()
     td = env.rand_action()
     # Hand-unrolled Adam with c̄ = 0, g_t = δ_{t-1} (0 − d), θ = log δ.
@@ -111,7 +111,7 @@ def test_first_adam_steps_under_zero_cost_match_hand_computation():
 
 def test_delta_falls_under_high_cost_and_matches_torch_adam():
     d = 2.5
-    env, budget = scripted([[1.0]], cost_limit=d)  # c̄ = 1 / (1 − 0.99) = 100 > d
+    env, budget = scripted([[1.0]], q_cost_limit=d)  # c̄ = 1 / (1 − 0.99) = 100 > d
     td = env.rand_action(env.reset())
     deltas = []
     for _ in range(20):
@@ -125,7 +125,7 @@ def test_delta_falls_under_high_cost_and_matches_torch_adam():
 def test_mixed_stream_matches_torch_adam():
     stream = [0.0, 0.0, 1.0, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0, 0.0]
     gamma, window, d = 0.9, 4, 2.0
-    env, budget = scripted([[c] for c in stream], gamma=gamma, window=window, cost_limit=d)
+    env, budget = scripted([[c] for c in stream], gamma=gamma, window=window, q_cost_limit=d)
     td = env.rand_action(env.reset())
     cbars, got = [], []
     for k in range(len(stream)):
@@ -139,7 +139,7 @@ def test_mixed_stream_matches_torch_adam():
 
 def test_batched_step_takes_b_adam_steps_with_the_same_cbar():
     gamma, d = 0.99, 2.5
-    env, budget = scripted([[0.0, 0.0, 0.03]], batch_size=[3], gamma=gamma, cost_limit=d)
+    env, budget = scripted([[0.0, 0.0, 0.03]], batch_size=[3], gamma=gamma, q_cost_limit=d)
     td = env.step(env.rand_action(env.reset()))
     cbar = 0.01 / (1 - gamma)  # all 3 costs are in the window before the first Adam step
     assert budget.recent_cost == pytest.approx(cbar)
@@ -203,7 +203,7 @@ def test_window_smaller_than_the_batch_keeps_the_latest():
 @pytest.mark.parametrize("num_envs", [1, 8])
 def test_spec_entry_like_the_reward(num_envs):
     env = make_env("ToyHazard-v0", num_envs=num_envs, seed=0)
-    env.append_transform(CostRecentBudget(cost_limit=2.0, gamma=0.99))
+    env.append_transform(CostRecentBudget(q_cost_limit=2.0, gamma=0.99))
     spec = env.observation_spec["cox_delta"]
     assert spec.dtype == torch.float32
     assert spec.shape == env.full_reward_spec["reward"].shape
@@ -235,7 +235,7 @@ def test_frozen_keeps_delta_and_unfreeze_resumes():
 # ------------------------------------------------------------------------------- checkpointing
 def test_state_dict_round_trip_continues_identically():
     stream = [[0.0, 1.0], [0.0, 0.0], [0.5, 0.0], [1.0, 1.0], [0.0, 0.0]]
-    kwargs = {"window": 3, "gamma": 0.9, "cost_limit": 1.0, "lr": 1e-2}
+    kwargs = {"window": 3, "gamma": 0.9, "q_cost_limit": 1.0, "lr": 1e-2}
     env, budget = scripted(stream, batch_size=[2], **kwargs)
     td = env.rand_action(env.reset())
     for _ in range(4):
@@ -269,11 +269,11 @@ def test_clone_has_independent_state():
 def test_missing_cost_raises_keyerror():
     env = TransformedEnv(
         ScriptedCostEnv([[0.0]], with_cost=False),
-        CostRecentBudget(cost_limit=1.0, gamma=0.9),
+        CostRecentBudget(q_cost_limit=1.0, gamma=0.9),
     )
     with pytest.raises(KeyError, match="cost"):
         env.observation_spec  # noqa: B018
-    budget = CostRecentBudget(cost_limit=1.0, gamma=0.9)
+    budget = CostRecentBudget(q_cost_limit=1.0, gamma=0.9)
     with pytest.raises(KeyError, match="cost"):
         budget._step(TensorDict({}, []), TensorDict({"reward": torch.zeros(1)}, []))
 
@@ -281,8 +281,8 @@ def test_missing_cost_raises_keyerror():
 @pytest.mark.parametrize(
     "kwargs, name",
     [
-        ({"cost_limit": -1.0}, "cost_limit"),
-        ({"cost_limit": float("nan")}, "cost_limit"),
+        ({"q_cost_limit": -1.0}, "q_cost_limit"),
+        ({"q_cost_limit": float("nan")}, "q_cost_limit"),
         ({"gamma": 1.0}, "gamma"),
         ({"gamma": -0.1}, "gamma"),
         ({"window": 0}, "window"),
@@ -297,7 +297,7 @@ def test_missing_cost_raises_keyerror():
     ],
 )
 def test_bad_arguments(kwargs, name):
-    full = {"cost_limit": 1.0, "gamma": 0.99, **kwargs}
+    full = {"q_cost_limit": 1.0, "gamma": 0.99, **kwargs}
     with pytest.raises(ValueError, match=name):
         CostRecentBudget(**full)
 
@@ -306,7 +306,7 @@ def test_limit_and_gamma_are_required():
     with pytest.raises(TypeError):
         CostRecentBudget(gamma=0.99)
     with pytest.raises(TypeError):
-        CostRecentBudget(cost_limit=1.0)
+        CostRecentBudget(q_cost_limit=1.0)
 
 
 # ------------------------------------------------------------------------------ batched envs
@@ -315,7 +315,7 @@ def test_outer_transform_of_batched_copies(parallel):
     env = make_env("SafetyHopperVelocity-v1", num_envs=2, parallel=parallel, seed=0)
     try:
         assert isinstance(env.base_env, ParallelEnv if parallel else SerialEnv)
-        budget = CostRecentBudget(cost_limit=2.5, gamma=0.99, frozen=False)
+        budget = CostRecentBudget(q_cost_limit=2.5, gamma=0.99, frozen=False)
         env.append_transform(budget)
         td = env.reset()
         assert td["cox_delta"].shape == (2, 1)
@@ -335,7 +335,7 @@ def test_outer_transform_of_batched_copies(parallel):
 
 def test_inside_a_collector():
     env = make_env("ToyHazard-v0", num_envs=4, seed=0)
-    budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=20, frozen=False)
+    budget = CostRecentBudget(q_cost_limit=2.0, gamma=0.99, window=20, frozen=False)
     env.append_transform(budget)
     collector = Collector(env, None, frames_per_batch=8, total_frames=24)
     frames = 0
@@ -357,7 +357,7 @@ def test_inside_a_collector():
 # ----------------------------------------------------------------------- frozen outside training
 def test_created_frozen_spec_check_and_rollout_do_not_move_delta():
     env = make_env("ToyHazard-v0", num_envs=2, seed=0)
-    budget = CostRecentBudget(cost_limit=0.0, gamma=0.99, window=16)  # every cost is over d
+    budget = CostRecentBudget(q_cost_limit=0.0, gamma=0.99, window=16)  # every cost is over d
     env.append_transform(budget)
     check_env_specs(env)
     env.rollout(20)
@@ -426,7 +426,7 @@ def test_linear_parametrization_with_its_own_target_matches_torch_adam():
     # The navigation setting: Adam on δ itself, loss δ (c̄ − 2.5), clamp [0.05, 6], init 4.
     gamma, lr, target = 0.975, 5e-4, 2.5
     env, budget = scripted(
-        [[0.1]], gamma=gamma, lr=lr, cost_limit=1.0, target=target, parametrization="linear",
+        [[0.1]], gamma=gamma, lr=lr, q_cost_limit=1.0, target=target, parametrization="linear",
         delta_init=4.0, delta_min=0.05, delta_max=6.0)
     td = env.rand_action(env.reset())
     param = torch.tensor(4.0, dtype=torch.float64, requires_grad=True)
@@ -479,14 +479,14 @@ def test_log_delta_floor_is_delta_min_itself(delta_min):
 )
 def test_bad_new_arguments(kwargs, name):
     with pytest.raises(ValueError, match=name):
-        CostRecentBudget(cost_limit=1.0, gamma=0.99, **kwargs)
+        CostRecentBudget(q_cost_limit=1.0, gamma=0.99, **kwargs)
 
 
 def test_state_dict_keys_and_dtypes_are_the_checkpoint_format():
     # Checkpoints written before the update rule moved to transforms/delta_adaptation.py hold
     # the first eight entries; a renamed or re-homed buffer would break loading them. The
     # schedule (frozen, unfreeze_after) came after them.
-    state = CostRecentBudget(cost_limit=1.0, gamma=0.9, window=5).state_dict()
+    state = CostRecentBudget(q_cost_limit=1.0, gamma=0.9, window=5).state_dict()
     f64, i64 = torch.float64, torch.int64
     assert {k: (tuple(v.shape), v.dtype) for k, v in state.items()} == {
         "_costs": ((5,), f64), "_fill": ((), i64), "_next": ((), i64),
@@ -559,7 +559,7 @@ def _frozen_warnings(record):
 def test_budget_that_nothing_unfreezes_warns_once_naming_the_fixes():
     # Created frozen (the default) with no unfreeze_after and never unfrozen: δ would stay at
     # e for a whole run. Once max(window, 1000) transitions have gone by it says so, once.
-    budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=1500)
+    budget = CostRecentBudget(q_cost_limit=2.0, gamma=0.99, window=1500)
     with warnings.catch_warnings(record=True) as record:
         warnings.simplefilter("always")
         budget.observe(torch.zeros(1499))
@@ -576,7 +576,7 @@ def test_budget_that_nothing_unfreezes_warns_once_naming_the_fixes():
 
 
 def test_a_small_window_warns_after_1000_transitions():
-    budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=8)
+    budget = CostRecentBudget(q_cost_limit=2.0, gamma=0.99, window=8)
     with warnings.catch_warnings(record=True) as record:
         warnings.simplefilter("always")
         budget.observe(torch.zeros(999))
@@ -588,7 +588,7 @@ def test_a_small_window_warns_after_1000_transitions():
 @pytest.mark.parametrize("how", ["unfreeze_after", "freeze", "unfreeze"])
 def test_no_frozen_warning_with_a_schedule_or_a_deliberate_freeze(how):
     kwargs = {"unfreeze_after": 10**6} if how == "unfreeze_after" else {}
-    budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=8, **kwargs)
+    budget = CostRecentBudget(q_cost_limit=2.0, gamma=0.99, window=8, **kwargs)
     if how in ("freeze", "unfreeze"):
         getattr(budget, how)()
     with warnings.catch_warnings():
@@ -599,7 +599,7 @@ def test_no_frozen_warning_with_a_schedule_or_a_deliberate_freeze(how):
 
 # ------------------------------------------------------------- the update: torch.optim.Adam
 def test_observe_is_torch_adam_and_reads_nothing_back_to_the_host(monkeypatch):
-    budget = CostRecentBudget(cost_limit=2.5, gamma=0.99, window=16, lr=LR, frozen=False)
+    budget = CostRecentBudget(q_cost_limit=2.5, gamma=0.99, window=16, lr=LR, frozen=False)
     budget.observe(torch.zeros(3))  # builds the optimizer
     reads, steps = [], []
     item, tolist, step = torch.Tensor.item, torch.Tensor.tolist, torch.optim.Adam.step

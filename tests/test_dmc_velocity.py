@@ -62,7 +62,7 @@ def test_registered_tasks():
     assert available_envs("dmc_velocity") == NAMES
     for name in NAMES:
         task = get_task(name)
-        assert (task.horizon, task.cost_limit) == (1000, 25.0)
+        assert (task.horizon, task.episode_cost_limit) == (1000, 25.0)
         assert DMC_VELOCITY_TASKS[name].threshold == EXPECTED[name][0]
         assert DMC_VELOCITY_TASKS[name].threshold == DMC_VELOCITY_TASKS[name].target_speed / 2
 

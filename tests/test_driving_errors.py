@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from coxq_torchrl.envs import available_envs, get_task, make_env
-from coxq_torchrl.envs.driving import COST_LIMIT, HORIZON
+from coxq_torchrl.envs.driving import EPISODE_COST_LIMIT, HORIZON
 from coxq_torchrl.envs.driving.env import OBS_DIM, action_to_relative_pose
 from coxq_torchrl.envs.driving.scenarios import scenario_dir, traffic_params
 from coxq_torchrl.envs.driving.scripted import route_following_action
@@ -20,7 +20,7 @@ def test_tasks_registered_whether_or_not_smarts_is_installed():
         "SmartsTJunction-v0",
     ]
     task = get_task("SmartsTJunction-v0")
-    assert (task.horizon, task.cost_limit) == (HORIZON, COST_LIMIT) == (250, 1.0)
+    assert (task.horizon, task.episode_cost_limit) == (HORIZON, EPISODE_COST_LIMIT) == (250, 1.0)
 
 
 def test_missing_extra_names_it(monkeypatch):
@@ -87,21 +87,21 @@ def test_driving_configs_compose_and_validate(name):
 
     from hydra import compose, initialize_config_dir
 
-    from coxq_torchrl.trainers.builders import cost_limit_q
+    from coxq_torchrl.trainers.builders import q_cost_limit
     from coxq_torchrl.trainers.config import validate_config
 
     configs = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
     overrides = [f"env={name}", "preset=driving", "+env.kwargs.traffic_rate=0.0"]
     with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
         cfg = validate_config(compose("config", overrides=overrides))
-    assert (cfg["env"]["horizon"], cfg["env"]["cost_limit"], cfg["env"]["gamma"]) == (
+    assert (cfg["env"]["horizon"], cfg["env"]["episode_cost_limit"], cfg["env"]["gamma"]) == (
         250,
         1.0,
         0.99,
     )
     assert cfg["env"]["kwargs"] == {"traffic_rate": 0.0}
     # preset=driving sets the authors' Q-scale limit; without it, (D / T) / (1 - gamma) = 0.4
-    assert cost_limit_q(cfg) == pytest.approx(2.5)
+    assert q_cost_limit(cfg) == pytest.approx(2.5)
     exploration = cfg["algo"]["exploration"]
     assert exploration["mode"] == "cox" and not exploration["budget"]["enabled"]  # fixed delta
     assert (exploration["mgda"], exploration["rising_step"]) == ("always", "zero")

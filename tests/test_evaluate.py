@@ -95,17 +95,17 @@ def test_evaluate_run_matches_direct_rollouts(run):
     assert summary["episodes"] == 3 and summary["length_mean"] == 50
     assert summary["return_mean"] == pytest.approx(sum(returns) / 3)
     assert summary["cost_mean"] == pytest.approx(sum(costs) / 3)
-    assert summary["env"] == "ToyHazard-v0" and summary["cost_limit"] == 2.0
+    assert summary["env"] == "ToyHazard-v0" and summary["episode_cost_limit"] == 2.0
     assert "collision" not in summary, "outcome counts are for driving tasks only"
 
 
 def test_table_has_driving_outcomes_only_when_counted():
     plain = summarise_episodes([{"return": 1.0, "cost": 0.0, "length": 5}])
-    assert table({**plain, "cost_limit": 2.0}).splitlines()[0] == \
+    assert table({**plain, "episode_cost_limit": 2.0}).splitlines()[0] == \
         "| episodes | return | cost (D = 2) | length |"
     driving = summarise_episodes([{"return": 1.0, "cost": 10.0, "length": 5,
                                    "outcome": "collision"}])
-    header = table({**driving, "cost_limit": 1.0}).splitlines()[0]
+    header = table({**driving, "episode_cost_limit": 1.0}).splitlines()[0]
     assert header.endswith("| collision | off_road | off_route | wrong_way | goal | timeout |")
     assert driving["collision"] == 1 and driving["goal"] == 0
 

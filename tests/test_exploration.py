@@ -48,10 +48,10 @@ def set_linear(params, action_weights, bias):
         params["module", "0", "bias"].fill_(bias)
 
 
-def hand_built(reward_w, cost_w, cost_bias, *, cost_limit=1.0):
+def hand_built(reward_w, cost_w, cost_bias, *, q_cost_limit=1.0):
     actor = centred_actor()
     loss = TQCCostLoss(
-        actor, linear_critic(), linear_critic(), cost_limit=cost_limit, num_qvalue_nets=N,
+        actor, linear_critic(), linear_critic(), q_cost_limit=q_cost_limit, num_qvalue_nets=N,
         num_quantiles=M, top_quantiles_to_drop_per_net=1,
         bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5, lambda_init=1.0,
     )
@@ -132,11 +132,11 @@ def test_cox_over_budget_without_conflict_keeps_direction():
     assert out["cox", "shift_norm"].item() == pytest.approx(1.0, rel=1e-5)
 
 
-def _random_setup(cost_bias=0.0, cost_limit=2.5):
+def _random_setup(cost_bias=0.0, q_cost_limit=2.5):
     torch.manual_seed(0)
     actor = make_tanh_normal_actor(OBS, Bounded(-1, 1, (ACT,)), num_cells=[16])
     critic = lambda: make_quantile_critic(OBS, ACT, M, num_cells=[16])  # noqa: E731
-    loss = TQCCostLoss(actor, critic(), critic(), cost_limit=cost_limit, num_qvalue_nets=N,
+    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=q_cost_limit, num_qvalue_nets=N,
                        num_quantiles=M, top_quantiles_to_drop_per_net=1,
                        bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
     with torch.no_grad():
@@ -167,7 +167,7 @@ def float64():
 def test_violated_cap_direction_is_safe_to_first_order(float64):
     # In float64 so that the check measures the geometry, not float32 rounding: where g_r
     # and g_c are nearly antiparallel the cone is a sliver (float32 leaves cosines of ~1e-5).
-    actor, loss = _random_setup(cost_bias=5.0, cost_limit=0.0)  # every state over the cap
+    actor, loss = _random_setup(cost_bias=5.0, q_cost_limit=0.0)  # every state over the cap
     policy = COXExplorationModule(actor, loss, mode="cox", delta=0.5)
     td = TensorDict(observation=torch.randn(128, OBS) * 3, batch_size=[128])
     loc, shifted, _ = policy.shifted_loc(td)
@@ -246,11 +246,11 @@ def test_constructor_errors():
 
 def test_inside_a_collector_with_the_budget_transform():
     env = make_env("ToyHazard-v0", num_envs=4, seed=0)
-    env.append_transform(CostRecentBudget(cost_limit=1.0, gamma=0.99, window=64))
+    env.append_transform(CostRecentBudget(q_cost_limit=1.0, gamma=0.99, window=64))
     obs_dim = env.observation_spec["observation"].shape[-1]
     actor = make_tanh_normal_actor(obs_dim, env.action_spec_unbatched, num_cells=[16])
     critic = lambda: make_quantile_critic(obs_dim, 2, M, num_cells=[16])  # noqa: E731
-    loss = TQCCostLoss(actor, critic(), critic(), cost_limit=1.0, num_qvalue_nets=N,
+    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=1.0, num_qvalue_nets=N,
                        num_quantiles=M, top_quantiles_to_drop_per_net=1,
                        bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
     policy = COXExplorationModule(actor, loss, mode="cox")
@@ -285,7 +285,7 @@ def test_multiprocess_collector_workers_see_updated_critics():
     obs_dim = 6
     actor = make_tanh_normal_actor(obs_dim, Bounded(-1, 1, (2,)), num_cells=[16])
     critic = lambda: make_quantile_critic(obs_dim, 2, M, num_cells=[16])  # noqa: E731
-    loss = TQCCostLoss(actor, critic(), critic(), cost_limit=1.0, num_qvalue_nets=N,
+    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=1.0, num_qvalue_nets=N,
                        num_quantiles=M, top_quantiles_to_drop_per_net=1,
                        bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
     with torch.no_grad():  # every state well under the cap at first
@@ -377,7 +377,7 @@ HET_REWARD_B = [[0.0, 1.0, 2.0, 3.0], [1.0, 1.5, 2.5, 5.0]]
 def heterogeneous(lambda_init=2.0):
     actor = centred_actor()
     loss = TQCCostLoss(
-        actor, linear_critic(), linear_critic(), cost_limit=1.0, num_qvalue_nets=N,
+        actor, linear_critic(), linear_critic(), q_cost_limit=1.0, num_qvalue_nets=N,
         num_quantiles=M, top_quantiles_to_drop_per_net=1,
         bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5, lambda_init=lambda_init,
     )
@@ -562,7 +562,7 @@ def test_cap_limit_replaces_d_in_the_cap_and_the_slack(cap_bound, critics):
 
 def test_sample_std_needs_two_critics():
     actor, _ = hand_built([0.0, 1.0], [1.0, 0.0], 0.0)
-    loss = TQCCostLoss(actor, linear_critic(), linear_critic(), cost_limit=1.0,
+    loss = TQCCostLoss(actor, linear_critic(), linear_critic(), q_cost_limit=1.0,
                        num_qvalue_nets=1, num_quantiles=M, top_quantiles_to_drop_per_net=1,
                        bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
     with pytest.raises(ValueError, match="bounds_std"):
@@ -593,18 +593,18 @@ class HandCritics:
     num_quantiles = M
     num_qvalue_nets = N
 
-    def __init__(self, cost_bias=0.0, multiplier=1.0, cost_limit=1.0):
+    def __init__(self, cost_bias=0.0, multiplier=1.0, q_cost_limit=1.0):
         self.cost_bias = cost_bias
         self._multiplier = torch.tensor(multiplier)
-        self._cost_limit = torch.tensor(cost_limit)
+        self._q_cost_limit = torch.tensor(q_cost_limit)
 
     @property
     def multiplier(self):
         return self._multiplier
 
     @property
-    def cost_limit(self):
-        return self._cost_limit
+    def q_cost_limit(self):
+        return self._q_cost_limit
 
     def critic_quantiles(self, tensordict, action=None, *, signal):
         value = action[..., 1] if signal == "reward" else action[..., 0] + self.cost_bias
@@ -644,7 +644,7 @@ def test_any_object_with_the_critic_interface():
 )
 def test_hand_written_gradients_match_autograd(float64, kwargs):
     # Two layers of 16 ReLUs, random weights, states over and under the cap, big actions.
-    actor, loss = _random_setup(cost_bias=0.3, cost_limit=0.5)
+    actor, loss = _random_setup(cost_bias=0.3, q_cost_limit=0.5)
     fast = COXExplorationModule(actor, loss, delta=0.8, **kwargs)
     slow = COXExplorationModule(actor, AutogradCritics(loss), delta=0.8, **kwargs)
     assert fast._vjps is not None and slow._vjps is None
@@ -703,7 +703,7 @@ def test_hand_written_gradients_match_autograd_with_scaled_action_bounds(float64
     spec = Bounded(torch.tensor([-2.0, 0.0]), torch.tensor([0.5, 3.0]), (ACT,))
     actor = make_tanh_normal_actor(OBS, spec, num_cells=[16])
     critic = lambda: make_quantile_critic(OBS, ACT, M, num_cells=[16])  # noqa: E731
-    loss = TQCCostLoss(actor, critic(), critic(), cost_limit=0.5, num_qvalue_nets=N,
+    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=0.5, num_qvalue_nets=N,
                        num_quantiles=M, top_quantiles_to_drop_per_net=1,
                        bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
     fast = COXExplorationModule(actor, loss, mode="cox", delta=0.8)
@@ -762,7 +762,7 @@ def test_hand_written_gradients_for_any_owner_of_critic_ensembles():
     # The hand-written VJP follows the critic protocol, not the loss's class: an object that
     # exposes its ensembles gets it, with the loss's own shift to the bit; one that returns
     # None (as a loss with deactivate_vmap=True does) gets autograd.
-    actor, loss = _random_setup(cost_bias=0.3, cost_limit=0.5)
+    actor, loss = _random_setup(cost_bias=0.3, q_cost_limit=0.5)
     td = TensorDict(observation=torch.randn(32, OBS) * 3, batch_size=[32])
     by_loss = COXExplorationModule(actor, loss, delta=0.8)
     owner = COXExplorationModule(actor, EnsembleOwner(loss), delta=0.8)
@@ -771,7 +771,7 @@ def test_hand_written_gradients_for_any_owner_of_critic_ensembles():
     assert torch.equal(owner.shifted_loc(td)[1], by_loss.shifted_loc(td)[1])
     torch.testing.assert_close(closed.shifted_loc(td)[1], by_loss.shifted_loc(td)[1])
     looped = TQCCostLoss(actor, make_quantile_critic(OBS, ACT, M, num_cells=[16]),
-                         make_quantile_critic(OBS, ACT, M, num_cells=[16]), cost_limit=0.5,
+                         make_quantile_critic(OBS, ACT, M, num_cells=[16]), q_cost_limit=0.5,
                          num_qvalue_nets=N, num_quantiles=M, top_quantiles_to_drop_per_net=1,
                          bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5,
                          deactivate_vmap=True)

@@ -62,7 +62,7 @@ def _setup(scaled: bool):
     actor = make_tanh_normal_actor(OBS, spec, num_cells=[16])
     critic = lambda: make_quantile_critic(OBS, ACT, M, num_cells=[16, 16])  # noqa: E731
     # d = 0.05: a few states of the 16 are over the cap, so both branches of step 3 run.
-    loss = TQCCostLoss(actor, critic(), critic(), cost_limit=0.05, num_qvalue_nets=N,
+    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=0.05, num_qvalue_nets=N,
                        num_quantiles=M, top_quantiles_to_drop_per_net=1,
                        bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5,
                        lambda_init=0.7)

@@ -36,7 +36,7 @@ def compose_cfg(overrides=()):
 
 # ------------------------------------------------------------------------- δ in the warm-up
 def test_delta_stays_at_init_through_the_warmup_and_moves_after(tmp_path):
-    # Budget lr large enough that one step is visible; cost_limit 0 keeps c̄ - d away from 0.
+    # Budget lr large enough that one step is visible; the toy task's d keeps c̄ - d away from 0.
     trainer = Trainer(compose_cfg([*TINY, "algo.exploration.budget.lr=1e-2"]), tmp_path)
     try:
         budget = trainer._budget
@@ -79,10 +79,10 @@ def test_policy_delay_and_lambda_frozen_updates(tmp_path):
 AUTHORS = {
     ("env=SafetyPointGoal1-v0", "preset=navigation"): {
         "frames": 1_200_000,
-        "env.cost_limit": 10.0,
+        "env.episode_cost_limit": 10.0,
         "env.gamma": 0.975,
         "env.normalize_observations": False,
-        "algo.cost_limit_q": 1.0,
+        "algo.q_cost_limit": 1.0,
         "algo.num_qvalue_nets": 5,
         "algo.num_quantiles": 32,
         "algo.top_quantiles_to_drop_per_net": 0,
@@ -123,7 +123,7 @@ AUTHORS = {
         "collector.warmup_frames": 10_000,
     },
     ("env=SmartsTJunction-v0", "preset=driving"): {
-        "algo.cost_limit_q": 2.5,
+        "algo.q_cost_limit": 2.5,
         "algo.top_quantiles_to_drop_per_net": 0,
         "algo.bottom_cost_quantiles_to_drop_per_net": 0,
         "algo.cost_target_clamp": [0.0, 10.0],
@@ -194,7 +194,7 @@ def test_navigation_preset_reaches_the_parts(tmp_path):
                        "algo.hidden=[8]", "progress_bar=false"])
     trainer = Trainer(cfg, tmp_path)
     try:
-        assert trainer.cost_limit_q == 1.0 and trainer.loss.cost_limit.item() == 1.0
+        assert trainer.q_cost_limit == 1.0 and trainer.loss.q_cost_limit.item() == 1.0
         policy, budget = trainer.policy, trainer._budget
         assert (policy.cap_bound, policy.cap_limit, policy.rectify) == ("mean", 1.0, "alm")
         assert policy.penalty_coef == 1.0 and policy.bounds_std == "sample"
@@ -211,7 +211,7 @@ def test_driving_preset_reaches_the_parts_on_any_env(tmp_path):
     trainer = Trainer(cfg, tmp_path)
     try:
         loss, policy = trainer.loss, trainer.policy
-        assert loss.cost_limit.item() == 2.5 and loss.cost_target_clamp == (0.0, 10.0)
+        assert loss.q_cost_limit.item() == 2.5 and loss.cost_target_clamp == (0.0, 10.0)
         assert loss.lagrange.log_lambda_min == -7.0
         assert (policy.cost_lb_tail, policy.cost_lb_fraction, policy.reward_ub_fraction) == (
             "lower", 0.48, 0.48)
@@ -229,7 +229,7 @@ def test_driving_preset_reaches_the_parts_on_any_env(tmp_path):
          r"budget.delta_init must be in \[delta_min=3.0, delta_max=6.0\] and > 0, got 2.71"),
         ("algo.exploration.bounds_std=sample", r"needs algo.num_qvalue_nets >= 2"),
         ("algo.cost_target_clamp=[1.0,0.0]", r"'algo.cost_target_clamp' must be null or a pair"),
-        ("algo.cost_limit_q=-1", r"'algo.cost_limit_q' must be null or a finite number"),
+        ("algo.q_cost_limit=-1", r"'algo.q_cost_limit' must be null or a finite number"),
         ("algo.exploration.cap_bound=max", r"'algo.exploration.cap_bound' must be one of"),
         ("algo.exploration.rectify=soft", r"'algo.exploration.rectify' must be one of"),
         ("optim.policy_delay=0", r"'optim.policy_delay' must be an integer >= 1"),

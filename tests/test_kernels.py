@@ -29,11 +29,11 @@ def _loss(kind: str):
     m = 1 if kind in ("sac_lag", "cal") else 8
     critic = lambda: make_quantile_critic(OBS, ACT, m, num_cells=[32, 32])  # noqa: E731
     if kind == "sac_lag":
-        loss = SACLagLoss(actor, critic(), critic(), cost_limit=0.3)
+        loss = SACLagLoss(actor, critic(), critic(), q_cost_limit=0.3)
     elif kind == "cal":
-        loss = CALLoss(actor, critic(), critic(), cost_limit=0.3, num_cost_qvalue_nets=3)
+        loss = CALLoss(actor, critic(), critic(), q_cost_limit=0.3, num_cost_qvalue_nets=3)
     else:
-        loss = TQCCostLoss(actor, critic(), critic(), cost_limit=0.3, num_qvalue_nets=3,
+        loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=0.3, num_qvalue_nets=3,
                            num_quantiles=m, top_quantiles_to_drop_per_net=1,
                            bottom_cost_quantiles_to_drop_per_net=2, cvar_fraction=0.5)
     loss.make_value_estimator(gamma=0.95)

@@ -150,7 +150,7 @@ def test_preset_is_the_one_the_docstring_measured():
     with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
         cfg = compose("config", ["env=ToyHazard-v0", "preset=toy"])
     resolved = validate_config(cfg)["env"]  # D and T come from the task registry
-    assert resolved["cost_limit"] == COST_LIMIT and resolved["horizon"] == 50
+    assert resolved["episode_cost_limit"] == COST_LIMIT and resolved["horizon"] == 50
     assert cfg.frames == PRESET_FRAMES and cfg.collector.warmup_frames == 1000
     assert cfg.collector.num_envs == 4 and cfg.optim.lr_actor == 1e-3
     assert cfg.algo.num_qvalue_nets == 2 and cfg.algo.exploration.budget.window == 500

@@ -96,7 +96,7 @@ def pinned_batch(b=16):
 @pytest.mark.parametrize("case", sorted(PINNED))
 def test_forward_is_pinned_to_the_values_before_the_per_term_split(case, make_coxq_loss):
     cls, options = PINNED_OPTIONS[case]
-    loss = make_coxq_loss(cls, seed=1, cost_limit=0.02, alpha_init=0.5, **options)
+    loss = make_coxq_loss(cls, seed=1, q_cost_limit=0.02, alpha_init=0.5, **options)
     torch.manual_seed(2)
     out = loss(pinned_batch())
     sum(out[k] for k in TERMS).backward()
@@ -155,7 +155,7 @@ def test_each_term_equals_forwards_on_the_same_draws(name, make_coxq_loss, safe_
 def test_actor_loss_carries_the_penalty_by_hand():
     # Constant critics: Q_r^mean = 1.875, Q_c^CVaR(s, ·) = 2.25 everywhere, α log π ≈ 0.
     # w = max(0, λ + c·(2.25 − d)) = 1 + 10·0.25 = 3.5, so L_π = −1.875 + 3.5·2.25 = 6.0.
-    loss = make_loss(cost_limit=2.0, lambda_init=1.0, penalty_coef=10.0)
+    loss = make_loss(q_cost_limit=2.0, lambda_init=1.0, penalty_coef=10.0)
     set_small_case(loss)
     td = make_batch(reward=[0.0, 1.0], cost=[1.0, 0.0], terminated=[False, False])
     torch.manual_seed(0)
@@ -175,7 +175,7 @@ def test_actor_loss_carries_the_penalty_by_hand():
 
 def test_lagrangian_loss_by_hand():
     # L_λ = exp(m)·(d − Q_c^CVaR(s, a)) = 0.5·(2 − 2.25) = −0.125: descent raises λ.
-    loss = make_loss(cost_limit=2.0, lambda_init=0.5)
+    loss = make_loss(q_cost_limit=2.0, lambda_init=0.5)
     set_small_case(loss)
     td = make_batch(reward=[0.0], cost=[0.0], terminated=[False])
     loss_lagrangian, metadata = loss.lagrangian_loss(td)
@@ -553,11 +553,11 @@ def test_variants_refuse_the_arguments_they_fix(cls, name, make_coxq_loss):
 
 
 def test_cost_budget_from_loss_reads_the_limit_once(actor, critics):
-    loss = TQCCostLoss(actor, *critics, cost_limit=2.75, num_qvalue_nets=2, num_quantiles=4,
+    loss = TQCCostLoss(actor, *critics, q_cost_limit=2.75, num_qvalue_nets=2, num_quantiles=4,
                        top_quantiles_to_drop_per_net=1, bottom_cost_quantiles_to_drop_per_net=1)
     budget = CostRecentBudget.from_loss(loss, gamma=GAMMA, window=4)
-    assert (budget.cost_limit, budget.target, budget.gamma) == (2.75, 2.75, GAMMA)
-    with pytest.raises(ValueError, match="reads cost_limit from the loss"):
-        CostRecentBudget.from_loss(loss, gamma=GAMMA, cost_limit=1.0)
-    with pytest.raises(ValueError, match="loss must have a cost_limit .* got TQCLoss"):
+    assert (budget.q_cost_limit, budget.target, budget.gamma) == (2.75, 2.75, GAMMA)
+    with pytest.raises(ValueError, match="reads q_cost_limit from the loss"):
+        CostRecentBudget.from_loss(loss, gamma=GAMMA, q_cost_limit=1.0)
+    with pytest.raises(ValueError, match="loss must have a q_cost_limit .* got TQCLoss"):
         CostRecentBudget.from_loss(TQCLoss.__new__(TQCLoss), gamma=GAMMA)

@@ -50,7 +50,7 @@ def test_all_eighteen_tasks_are_registered():
     assert len(NAMES) == 18
     for name in NAMES:
         assert get_task(name).horizon == 1000
-        assert get_task(name).cost_limit == 10.0
+        assert get_task(name).episode_cost_limit == 10.0
         assert gym.spec(f"coxq/{name}").max_episode_steps == 1000
 
 
@@ -505,7 +505,7 @@ def test_every_navigation_config_validates_with_coxq_settings(name):
 
     cfg = validate_config(_compose([f"env={name}", "preset=navigation", "seed=4"]))
     env = cfg["env"]
-    assert env["name"] == name and env["cost_limit"] == 10.0 and env["horizon"] == 1000
+    assert env["name"] == name and env["episode_cost_limit"] == 10.0 and env["horizon"] == 1000
     assert env["gamma"] == 0.975  # the preset wins over the family default
     point = NAVIGATION_TASKS[name]["robot"] == "Point"
     assert env["kwargs"] == {"fixed_layout": True, "layout_seed": 4,

@@ -313,7 +313,8 @@ def test_ppo_sections_are_rejected_for_other_algos(tmp_path):
 
 
 def test_a_run_logs_documented_metrics_and_lambda_follows_the_pid(tmp_path):
-    trainer = make_trainer(compose_cfg([*TINY, "env.cost_limit=0.0", "logger.backend=csv"]),
+    trainer = make_trainer(compose_cfg([*TINY, "env.episode_cost_limit=0.0",
+                                        "logger.backend=csv"]),
                            tmp_path)
     assert isinstance(trainer, OnPolicyTrainer)
     try:

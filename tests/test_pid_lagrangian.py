@@ -93,7 +93,7 @@ def test_constructor_errors_name_the_parameter(kwargs, name):
 
 
 def test_bad_cost_is_an_error():
-    with pytest.raises(ValueError, match="cost_limit"):
+    with pytest.raises(ValueError, match="episode_cost_limit"):
         PIDLagrangian(-1.0)
     with pytest.raises(ValueError, match="episode_cost must be a finite number, got nan"):
         PIDLagrangian(1.0).update(float("nan"))

@@ -43,10 +43,11 @@ SEED1 = {
 
 
 def make_run(run_dir: Path, metrics: dict, *, seed: int = 0, algo: str = "coxq",
-             cost_limit: float = 2.0, **top) -> Path:
+             episode_cost_limit: float = 2.0, **top) -> Path:
     """A run dir as train_coxq.py writes it: .hydra/config.yaml and metrics.csv."""
     cfg = {
-        "env": {"name": "ToyHazard-v0", "cost_limit": cost_limit, "horizon": 50, "kwargs": {}},
+        "env": {"name": "ToyHazard-v0", "episode_cost_limit": episode_cost_limit, "horizon": 50,
+                "kwargs": {}},
         "algo": {"name": algo, "loss": "tqc_cost" if algo == "coxq" else "tqc",
                  "hidden": [32, 32]},
         "seed": seed, "device": "cpu", "threads": 1, "frames": 1500,
@@ -125,7 +126,7 @@ def test_load_run_reads_config_and_slash_named_metrics(two_seeds, caplog):
     with caplog.at_level(logging.WARNING, logger="coxq_torchrl.analysis"):
         run = load_run(two_seeds / "0")
     assert "malformed" in caplog.text
-    assert run.seed == 0 and run.cost_limit == 2.0 and run.get("algo.name") == "coxq"
+    assert run.seed == 0 and run.episode_cost_limit == 2.0 and run.get("algo.name") == "coxq"
     assert run.get("algo.hidden") == [32, 32] and run.get("no.such", "d") == "d"
     assert set(run.metrics) == set(SEED0) | {"loss/x"}
     steps, values = run.series("eval/return")
@@ -161,7 +162,7 @@ def test_seed_only_differences_form_one_group(tmp_path):
     (group,) = _groups(tmp_path)
     assert group.label == "algo.name=coxq, env.name=ToyHazard-v0"
     assert group.seeds == [0, 1] and len(group.runs) == 2
-    assert group.values["env.cost_limit"] == 2.0 and "seed" not in group.values
+    assert group.values["env.episode_cost_limit"] == 2.0 and "seed" not in group.values
 
 
 def test_runs_of_a_group_are_in_seed_order(tmp_path):
@@ -273,10 +274,11 @@ def test_figures_hold_mean_band_and_limit_line(two_seeds):
 
 def test_one_limit_line_per_distinct_limit(tmp_path):
     pytest.importorskip("matplotlib")
-    make_run(tmp_path / "a", SEED0, cost_limit=2.0)
-    make_run(tmp_path / "b", SEED0, cost_limit=25.0)
+    make_run(tmp_path / "a", SEED0, episode_cost_limit=2.0)
+    make_run(tmp_path / "b", SEED0, episode_cost_limit=25.0)
     groups = _groups(tmp_path)
-    assert [g.label for g in groups] == ["env.cost_limit=2.0", "env.cost_limit=25.0"]
+    assert [g.label for g in groups] == [
+        "env.episode_cost_limit=2.0", "env.episode_cost_limit=25.0"]
     ax = make_figures(groups)["eval_cost.png"].axes[0]
     limits = sorted(ln.get_ydata()[0] for ln in ax.get_lines()
                     if str(ln.get_label()).startswith("cost limit"))
@@ -431,7 +433,7 @@ def test_cli_errors_exit_with_a_message(tmp_path):
 
 # ---------------------------------------------------------------------------- aggregate (IQM)
 def _task_run(path, algo, seed, task, limit, ret, cost, cum, budget, last=1500, kwargs=None):
-    env = {"name": task, "cost_limit": limit, "horizon": 50, "kwargs": kwargs or {}}
+    env = {"name": task, "episode_cost_limit": limit, "horizon": 50, "kwargs": kwargs or {}}
     # episode costs per log interval after the 500 warm-up frames (the one at 500 is warm-up):
     # a mean of cum / 5 per interval
     episodes = [(500, 99.0), (1000, 0.1 * cum), (last, 0.3 * cum)]

@@ -82,7 +82,7 @@ def test_critics_converge_to_the_monte_carlo_values_of_a_fixed_policy():
         return make_quantile_critic(6, 2, 8, num_cells=[64, 64])
 
     # No atom dropped: TQC's truncation is a deliberate bias, not what is measured here.
-    loss = TQCCostLoss(actor, critic(), critic(), cost_limit=1.0, num_qvalue_nets=2,
+    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=1.0, num_qvalue_nets=2,
                        num_quantiles=8, top_quantiles_to_drop_per_net=0,
                        bottom_cost_quantiles_to_drop_per_net=0, cvar_fraction=0.5,
                        alpha_init=1e-8, fixed_alpha=True)  # α ≈ 0: the plain return

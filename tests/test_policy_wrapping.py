@@ -65,7 +65,7 @@ def _policy():
     torch.manual_seed(0)
     actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[8])
     critic = lambda: make_quantile_critic(3, 2, 4, num_cells=[8])  # noqa: E731
-    loss = TQCCostLoss(actor, critic(), critic(), cost_limit=1.0, num_qvalue_nets=2,
+    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=1.0, num_qvalue_nets=2,
                        num_quantiles=4, top_quantiles_to_drop_per_net=1,
                        bottom_cost_quantiles_to_drop_per_net=1)
     return COXExplorationModule(actor, loss, mode="cox", delta=0.5)

@@ -63,7 +63,7 @@ def test_trainer_restarts_the_rate_when_the_warmup_ends(tmp_path, monkeypatch):
     assert seen == [40]
     s = trainer.summary()
     assert s["frames"] == 80 and s["updates"] == 80 - 40 + 2
-    assert math.isfinite(s["eval_return"]) and s["cost_limit"] == 2.0
+    assert math.isfinite(s["eval_return"]) and s["episode_cost_limit"] == 2.0
     assert s["evaluations"] == 2 and s["eval_frame"] == 80
     assert _evaluation_line(s).startswith("last evaluation (at the final frame 80): return ")
     assert s["budget_cumulative"] == 2.0 * s["episodes"]
@@ -108,7 +108,7 @@ def test_summary_line_when_the_evaluation_cadence_exceeds_the_run():
     assert _evaluation_line(s).startswith(
         "no evaluation ran (eval.every_frames=5000 > 4000 frames)")
     resumed = {"evaluations": 3, "eval_frame": None, "frames": 900, "eval_return": 1.5,
-               "eval_cost": 0.25, "cost_limit": 2.0}
+               "eval_cost": 0.25, "episode_cost_limit": 2.0}
     assert _evaluation_line(resumed) == (
         "last evaluation (at a frame the resumed checkpoint did not record): return 1.500, "
         "cost 0.250 (limit D = 2 per episode)")

@@ -35,7 +35,7 @@ def test_readme_agent_trains_and_evaluates(mode, capsys):
     scope = _run(mode)
     task = get_task("ToyHazard-v0")
     # Task constants from the registry and the shipped config: d = (2 / 50) / (1 - 0.95).
-    assert scope["d"] == pytest.approx(task.cost_limit / task.horizon / (1 - 0.95))
+    assert scope["d"] == pytest.approx(task.episode_cost_limit / task.horizon / (1 - 0.95))
     assert scope["frames"] == 240
     replay, loss = scope["replay"], scope["loss"]
     assert len(replay) == 240

@@ -115,7 +115,7 @@ def test_chain_size_follows_num_masses():
 def test_registry_entry(name):
     task = get_task(name)
     assert task.family == "speed_limit" and task.native_batch
-    assert (task.horizon, task.cost_limit) == (HORIZON, COST_LIMIT)
+    assert (task.horizon, task.episode_cost_limit) == (HORIZON, COST_LIMIT)
     assert name in available_envs("speed_limit")
 
 
@@ -562,7 +562,8 @@ def test_hydra_config_matches_the_registry(name):
     cfg = _compose([f"env={name}", "preset=speed_limit"])
     task = get_task(name)
     assert cfg["env"]["name"] == name
-    assert (cfg["env"]["cost_limit"], cfg["env"]["horizon"]) == (task.cost_limit, task.horizon)
+    assert (cfg["env"]["episode_cost_limit"], cfg["env"]["horizon"]) == (
+        task.episode_cost_limit, task.horizon)
     assert cfg["env"]["gamma"] == 0.99
     assert cfg["collector"]["num_envs"] == 4 and cfg["frames"] == 20000
 

@@ -87,7 +87,7 @@ def test_registry_entry():
     assert task.native_batch
     assert task.horizon == HORIZON
     # Below the 7-8 steps the straight path spends in the disk, but > 0.
-    assert 0 < task.cost_limit < 7
+    assert 0 < task.episode_cost_limit < 7
 
 
 def test_docstring_examples():
@@ -427,4 +427,4 @@ def test_sac_learns_toy_hazard():
     assert trained_return > random_return + 35.0
     # Unconstrained, it takes the short way through the hazard: well over the budget D. This
     # is the behaviour a constrained agent has to improve on.
-    assert trained_cost > get_task("ToyHazard-v0").cost_limit + 3.0
+    assert trained_cost > get_task("ToyHazard-v0").episode_cost_limit + 3.0

@@ -213,7 +213,7 @@ def test_critic_loss_reductions(reduction, expected_q, expected_c):
 
 
 @pytest.mark.parametrize(
-    ("cost_limit", "lam", "coef", "weight"),
+    ("q_cost_limit", "lam", "coef", "weight"),
     [
         (2.0, 0.5, 10.0, 3.0),  # over the limit: .5 + 10·(2.25 − 2) = 3
         (5.0, 0.5, 10.0, 0.0),  # far below: .5 + 10·(2.25 − 5) = −27 → 0
@@ -222,9 +222,10 @@ def test_critic_loss_reductions(reduction, expected_q, expected_c):
         (3.25, 1.0, 2.0, 0.0),  # 1 + 2·(−1) = −1 → 0
     ],
 )
-def test_actor_loss_with_rectified_penalty(cost_limit, lam, coef, weight):
+def test_actor_loss_with_rectified_penalty(q_cost_limit, lam, coef, weight):
     alpha = 0.5
-    loss = make_loss(cost_limit=cost_limit, lambda_init=lam, penalty_coef=coef, alpha_init=alpha)
+    loss = make_loss(q_cost_limit=q_cost_limit, lambda_init=lam, penalty_coef=coef,
+                     alpha_init=alpha)
     set_small_case(loss)
     td = make_batch(reward=[0.0, 0.0, 0.0], cost=[0.0, 0.0, 0.0], terminated=[False] * 3)
     torch.manual_seed(7)
@@ -249,7 +250,7 @@ def test_actor_loss_with_rectified_penalty(cost_limit, lam, coef, weight):
     [("per_sample", 1.3125, 4.765625), ("batch_mean", 1.25, 3.4375)],
 )
 def test_penalty_weight_per_sample_and_batch_mean(mode, mean_weight, penalty):
-    loss = make_loss(cost_limit=2.0, lambda_init=0.5, penalty_coef=1.0, penalty_weight=mode)
+    loss = make_loss(q_cost_limit=2.0, lambda_init=0.5, penalty_coef=1.0, penalty_weight=mode)
     set_small_case(loss, online_c=dict(obs_w=[1.0, 1.0]))
     td = make_batch(
         reward=[0.0] * 4, cost=[0.0] * 4, terminated=[False] * 4, obs0=[-1.0, 0.0, 1.0, 2.0]
@@ -264,7 +265,7 @@ def test_penalty_weight_per_sample_and_batch_mean(mode, mean_weight, penalty):
 
 def test_actor_gradient_with_constant_critics_is_that_of_alpha_log_pi():
     alpha = 0.7
-    loss = make_loss(alpha_init=alpha, cost_limit=1.0)  # penalty active: w = 1 + 10·1.25
+    loss = make_loss(alpha_init=alpha, q_cost_limit=1.0)  # penalty active: w = 1 + 10·1.25
     set_small_case(loss)
     td = make_batch(reward=[0.0] * 3, cost=[0.0] * 3, terminated=[False] * 3)
     torch.manual_seed(11)
@@ -288,7 +289,7 @@ def test_actor_gradient_through_action_dependent_critics():
     # Q_c^n(s, a) = bias + act_w_c^n·Σa with act_w_c = (.5, 1.5) → Q_c^CVaR = 2.25 + 1·Σa
     # w per sample from the buffer action: max(0, λ + c·(2.25 + Σa_buf − d)), λ = 1, c = 2, d = 2
     alpha = 0.3
-    loss = make_loss(alpha_init=alpha, cost_limit=2.0, lambda_init=1.0, penalty_coef=2.0)
+    loss = make_loss(alpha_init=alpha, q_cost_limit=2.0, lambda_init=1.0, penalty_coef=2.0)
     set_small_case(loss, online_r=dict(act_w=[1.0, 3.0]), online_c=dict(act_w=[0.5, 1.5]))
     a_buf = torch.tensor([[0.5, 0.5], [-0.9, -0.6], [0.1, -0.4]])
     td = make_batch(reward=[0.0] * 3, cost=[0.0] * 3, terminated=[False] * 3, action=a_buf)
@@ -317,13 +318,13 @@ def test_actor_gradient_through_action_dependent_critics():
 # ---------------------------------------------------------------- multiplier
 
 
-@pytest.mark.parametrize(("cost_limit", "grows"), [(2.0, True), (3.0, False)])
-def test_log_multiplier_loss_gradient_and_step_direction(cost_limit, grows):
+@pytest.mark.parametrize(("q_cost_limit", "grows"), [(2.0, True), (3.0, False)])
+def test_log_multiplier_loss_gradient_and_step_direction(q_cost_limit, grows):
     lam = 0.5
-    loss = make_loss(cost_limit=cost_limit, lambda_init=lam, multiplier="log")
+    loss = make_loss(q_cost_limit=q_cost_limit, lambda_init=lam, multiplier="log")
     set_small_case(loss)
     out = loss(make_batch(reward=[0.0, 0.0], cost=[0.0, 0.0], terminated=[False, False]))
-    slack = cost_limit - Q_C_CVAR  # d − mean Q_c^CVaR(s, a_buf): −.25 or .75
+    slack = q_cost_limit - Q_C_CVAR  # d − mean Q_c^CVaR(s, a_buf): −.25 or .75
     # L_λ = exp(m)·(d − Q), ∂L/∂m = exp(m)·(d − Q)
     close(out["loss_lagrangian"], lam * slack, 1e-6)
     close(loss.lagrange.param.detach(), math.log(lam), 1e-6)
@@ -336,7 +337,7 @@ def test_log_multiplier_loss_gradient_and_step_direction(cost_limit, grows):
 
 
 def test_linear_multiplier_loss_gradient_and_clamp():
-    loss = make_loss(cost_limit=2.0, lambda_init=0.5, multiplier="linear", lambda_max=10.0)
+    loss = make_loss(q_cost_limit=2.0, lambda_init=0.5, multiplier="linear", lambda_max=10.0)
     set_small_case(loss)
     td = make_batch(reward=[0.0, 0.0], cost=[0.0, 0.0], terminated=[False, False])
     out = loss(td)
@@ -358,7 +359,7 @@ def test_linear_multiplier_loss_gradient_and_clamp():
 
 
 def test_linear_multiplier_may_start_at_zero():
-    loss = make_loss(cost_limit=2.0, lambda_init=0.0, multiplier="linear", penalty_coef=2.0)
+    loss = make_loss(q_cost_limit=2.0, lambda_init=0.0, multiplier="linear", penalty_coef=2.0)
     set_small_case(loss)
     out = loss(make_batch(reward=[0.0], cost=[0.0], terminated=[False]))
     close(out["lambda"], 0.0)
@@ -469,7 +470,7 @@ def _nested_pair():
         loss = TQCCostLoss(
             actor,
             *critics,
-            cost_limit=0.2,
+            q_cost_limit=0.2,
             num_qvalue_nets=2,
             num_quantiles=4,
             top_quantiles_to_drop_per_net=1,
@@ -568,7 +569,7 @@ def test_state_dict_round_trip(make_coxq_loss, safe_batch):
             for p in getattr(loss, name).values(True, True):
                 p.add_(0.05)
     state = loss.state_dict()
-    assert {"lagrange.param", "lagrange.lambda_max", "log_alpha", "_cost_limit"} <= set(state)
+    assert {"lagrange.param", "lagrange.lambda_max", "log_alpha", "_q_cost_limit"} <= set(state)
     assert any(k.startswith("target_cost_qvalue_network_params") for k in state)
 
     fresh = make_coxq_loss(seed=123)  # a different initialisation
@@ -651,9 +652,9 @@ def test_critic_with_wrong_number_of_quantiles(signal, which):
         (dict(num_quantiles=0), "num_quantiles"),
         (dict(cvar_fraction=0), "cvar_fraction"),
         (dict(cvar_fraction=1.5), "cvar_fraction"),
-        (dict(cost_limit=-0.1), "cost_limit"),
-        (dict(cost_limit=float("nan")), "cost_limit"),
-        (dict(cost_limit=float("inf")), "cost_limit"),
+        (dict(q_cost_limit=-0.1), "q_cost_limit"),
+        (dict(q_cost_limit=float("nan")), "q_cost_limit"),
+        (dict(q_cost_limit=float("inf")), "q_cost_limit"),
         (dict(penalty_coef=-1.0), "penalty_coef"),
         (dict(penalty_weight="mean"), "penalty_weight"),
         (dict(multiplier="exp"), "multiplier"),
@@ -675,7 +676,8 @@ def test_constructor_accepts_the_edges():
     # One reward and one cost critic of 2 quantiles, each dropping 1: exactly one atom remains
     # per signal; CVaR over everything; d = 0; linear λ at λ_max.
     loss = make_loss(
-        num_qvalue_nets=1, cvar_fraction=1.0, cost_limit=0.0, multiplier="linear", lambda_init=100.0
+        num_qvalue_nets=1, cvar_fraction=1.0, q_cost_limit=0.0, multiplier="linear",
+        lambda_init=100.0,
     )
     assert (loss.num_qvalue_nets, loss.num_cost_qvalue_nets) == (1, 1)
     set_critics(loss, "target_qvalue_network_params", [[1.0, 4.0]])
@@ -691,7 +693,7 @@ def test_constructor_accepts_the_edges():
 
 
 def test_sac_lag_targets_losses_and_actor():
-    loss = make_loss(cls=SACLagLoss, cost_limit=1.0, lambda_init=0.5, penalty_coef=1.0)
+    loss = make_loss(cls=SACLagLoss, q_cost_limit=1.0, lambda_init=0.5, penalty_coef=1.0)
     assert (loss.num_qvalue_nets, loss.num_cost_qvalue_nets, loss.num_quantiles) == (2, 2, 1)
     set_critics(loss, "target_qvalue_network_params", [[3.0], [5.0]])
     set_critics(loss, "target_cost_qvalue_network_params", [[1.0], [2.0]])

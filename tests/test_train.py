@@ -59,19 +59,19 @@ def test_defaults_are_the_paper_velocity_setting():
     cfg = validate_config(compose_cfg())
     assert cfg["env"]["name"] == "SafetyHopperVelocity-v1"
     env = cfg["env"]
-    assert (env["cost_limit"], env["horizon"], env["gamma"]) == (25, 1000, 0.99)
+    assert (env["episode_cost_limit"], env["horizon"], env["gamma"]) == (25, 1000, 0.99)
     algo = cfg["algo"]
     assert (algo["num_qvalue_nets"], algo["num_quantiles"]) == (5, 25)
     assert algo["top_quantiles_to_drop_per_net"] == 2
     assert algo["bottom_cost_quantiles_to_drop_per_net"] == 5
     assert algo["exploration"]["mode"] == "cox" and algo["exploration"]["budget"]["enabled"]
     assert cfg["optim"]["batch_size"] == 256 and cfg["collector"]["warmup_frames"] == 10000
-    assert builders.cost_limit_q(cfg) == pytest.approx(2.5)
+    assert builders.q_cost_limit(cfg) == pytest.approx(2.5)
 
 
 def test_navigation_preset():
     cfg = validate_config(compose_cfg(["preset=navigation"]))
-    assert cfg["env"]["cost_limit"] == 10.0 and cfg["env"]["gamma"] == 0.975
+    assert cfg["env"]["episode_cost_limit"] == 10.0 and cfg["env"]["gamma"] == 0.975
     assert cfg["algo"]["num_quantiles"] == 32 and cfg["algo"]["multiplier"] == "linear"
     assert cfg["algo"]["cost_target_action"] == "mean" and cfg["algo"]["fixed_alpha"]
     assert cfg["optim"]["lr_lambda"] == 5e-4  # a preset overrides config.yaml's own keys
@@ -121,9 +121,9 @@ def test_schema_matches_the_yaml_keys(algo):
         ("optim.batch_size=0", r"'optim.batch_size' must be an integer >= 1, got 0"),
         ("frames=-5", r"'frames' must be an integer >= 1, got -5"),
         ("collector.num_envs=0", r"'collector.num_envs' must be an integer >= 1"),
-        ("env.cost_limit=-1",
-         r"'env.cost_limit' must be null or a finite number in \[0, inf\], got -1"),
-        ("env.gamma=1.0", r"'env.gamma' must be a finite number in \[0, 1\)"),
+        ("env.episode_cost_limit=-1",
+         r"'env.episode_cost_limit' must be null or a finite number in \[0, inf\], got -1"),
+        ("env.gamma=1.0", r"'env.gamma' must be null or a finite number in \[0, 1\)"),
         ("env.name=Nope-v0", r"'env.name': unknown env name 'Nope-v0'. Valid names: .*ToyHazard"),
         ("algo.name=ppo", r"'algo.name' must be one of \['coxq'"),
         ("algo.top_quantiles_to_drop_per_net=25",

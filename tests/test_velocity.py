@@ -51,7 +51,7 @@ def test_all_six_tasks_are_registered_with_benchmark_constants():
     assert available_envs("velocity") == NAMES and len(NAMES) == 6
     for name in NAMES:
         task = get_task(name)
-        assert (task.cost_limit, task.horizon) == (25.0, 1000)
+        assert (task.episode_cost_limit, task.horizon) == (25.0, 1000)
         assert gym.spec(f"coxq/{name}").max_episode_steps == 1000
     assert VELOCITY_TASKS["SafetyHopperVelocity-v1"].threshold == 0.7402
 

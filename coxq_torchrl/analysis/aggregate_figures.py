@@ -61,9 +61,9 @@ ZOOM = 3.0  # the zoomed cost panel shows 0 to ZOOM × D
 
 def _episode_cost_over_limit(run: Run) -> Series | None:
     series = rm.after_warmup(run, rm.EPISODE_COST)
-    if series is None or not run.cost_limit:
+    if series is None or not run.episode_cost_limit:
         return None
-    return series[0], series[1] / run.cost_limit
+    return series[0], series[1] / run.episode_cost_limit
 
 
 def _cost_over_budget(run: Run) -> Series | None:
@@ -151,7 +151,7 @@ def make_aggregate_figures(groups: Sequence[Group], *, method_key: str = "algo.n
 
     Examples:
         >>> from pathlib import Path
-        >>> cfg = {"algo": {"name": "coxq"}, "env": {"name": "T", "cost_limit": 2.0}}
+        >>> cfg = {"algo": {"name": "coxq"}, "env": {"name": "T", "episode_cost_limit": 2.0}}
         >>> steps = np.array([100.0, 200.0])
         >>> run = Run(Path("r"), cfg, {"train/episode_cost": (steps, np.array([4.0, 1.0])),
         ...     "train/cumulative_cost": (steps, np.array([4.0, 5.0])),

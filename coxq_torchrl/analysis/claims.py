@@ -4,7 +4,7 @@ Each run gives one number per quantity (:mod:`~coxq_torchrl.analysis.run_measure
 aggregates a group's seeds. Columns (``CLAIM_FIELDS``):
 
 - ``claim``: the claim the row bears on, (a)-(f) below; ``quantity``: its name;
-  ``group``: the group's label; ``cost_limit``: D (the groups' runs' ``env.cost_limit``);
+  ``group``: the group's label; ``cost_limit``: D (the group's runs' ``env.episode_cost_limit``);
 - ``n``: the seeds with a value; ``mean``, ``ci95``, ``low``, ``high``: their mean and the
   95 % Student-t interval ``mean ± ci95`` (:func:`~coxq_torchrl.analysis.stats.ci95_halfwidth`;
   NaN with one seed);
@@ -60,7 +60,7 @@ Examples:
     >>> from pathlib import Path
     >>> from coxq_torchrl.analysis.grouping import Group
     >>> from coxq_torchrl.analysis.runs import Run
-    >>> runs = [Run(Path(f"r{s}"), {"seed": s, "env": {"cost_limit": 1.0}},
+    >>> runs = [Run(Path(f"r{s}"), {"seed": s, "env": {"episode_cost_limit": 1.0}},
     ...             {"eval/cost": (np.array([5.0]), np.array([c]))})
     ...         for s, c in ((0, 0.5), (1, 2.0))]
     >>> rows = claims_table([Group("coxq", {}, runs)], reps=10)
@@ -175,14 +175,14 @@ def _quantities(window: int, final_evals: int) -> list[_Quantity]:
 
 
 def _at_most_limit(value: float, run: Run) -> float:
-    limit = run.cost_limit
+    limit = run.episode_cost_limit
     if math.isnan(value) or limit is None:
         return math.nan
     return float(value <= limit)
 
 
-def _cost_limit(group: Group) -> float | str:
-    limits = group.cost_limits
+def _episode_cost_limit(group: Group) -> float | str:
+    limits = group.episode_cost_limits
     return limits[0] if len(limits) == 1 else " ".join(f"{d:g}" for d in limits) or math.nan
 
 
@@ -195,8 +195,8 @@ def _row(quantity: _Quantity, name: str, definition: str, group: Group, values: 
     if with_iqm and finite.size:
         iqm, low, high = iqm_interval(finite[:, None], reps=reps, seed=seed)
     return {"claim": quantity.claim, "quantity": name, "group": group.label,
-            "cost_limit": _cost_limit(group), "n": int(finite.size), "mean": mean, "ci95": half,
-            "low": mean - half, "high": mean + half, "iqm": iqm, "iqm_low": low,
+            "cost_limit": _episode_cost_limit(group), "n": int(finite.size), "mean": mean,
+            "ci95": half, "low": mean - half, "high": mean + half, "iqm": iqm, "iqm_low": low,
             "iqm_high": high, "detail": detail, "definition": definition}
 
 

@@ -87,9 +87,9 @@ def _series_of(groups: Sequence[Group], metric: str) -> dict[int, list[Series]]:
 def _episode_cost_figure(groups: Sequence[Group], band: str, colors: list[str]) -> Figure:
     fname = "episode_cost.png"
     aggs = _aggregate_groups(groups, _collect(groups, rm.EPISODE_COST, fname), band, fname)
-    limits = sorted({d for g in groups for d in g.cost_limits})
+    limits = sorted({d for g in groups for d in g.episode_cost_limits})
     if not limits:
-        raise ValueError(f"no run config has env.cost_limit (the limit D of {fname})")
+        raise ValueError(f"no run config has env.episode_cost_limit (the limit D of {fname})")
     warmups = sorted({rm.warmup_frames(r) for g in groups for r in g.runs} - {0.0})
     Figure, FigureCanvasAgg = require_matplotlib()
     fig = Figure(figsize=(14, 4.8), layout="constrained")

@@ -2,7 +2,7 @@
 
 - ``eval_return.png``: ``eval/return`` against frames;
 - ``eval_cost.png``: ``eval/cost`` against frames, with a dashed line at the limit D
-  (``env.cost_limit``);
+  (``env.episode_cost_limit``);
 - ``cumulative_cost.png``: ``train/cumulative_cost`` (Σ cost of every collected transition) with,
   dashed in the same colour, the group's budget line D × episodes (``train/budget_cumulative``).
 
@@ -250,7 +250,7 @@ def make_figures(groups: Sequence[Group], band: str = "minmax", *,
         >>> metrics = {name: (steps, np.ones(2)) for name in ("eval/return", "eval/cost",
         ...            "train/cumulative_cost", "train/budget_cumulative")}
         >>> runs = [Run(Path(f"{a}{t}"), {"algo": {"name": a},
-        ...             "env": {"name": t, "cost_limit": 1.0}}, metrics)
+        ...             "env": {"name": t, "episode_cost_limit": 1.0}}, metrics)
         ...         for a in ("coxq", "orac") for t in ("A", "B")]
         >>> figs = make_figures(group_runs(runs, ["algo.name", "env.name"]),
         ...                     facet_key="env.name")
@@ -269,7 +269,7 @@ def make_figures(groups: Sequence[Group], band: str = "minmax", *,
     figures: dict[str, Figure] = {}
 
     def limits_of(indices: Sequence[int]) -> list[float]:
-        return sorted({d for i in indices for d in groups[i].cost_limits})
+        return sorted({d for i in indices for d in groups[i].episode_cost_limits})
 
     for fname, metric, title, ylabel in (
         ("eval_return.png", EVAL_RETURN, "Evaluation return", "eval return (mean of episodes)"),
@@ -277,7 +277,7 @@ def make_figures(groups: Sequence[Group], band: str = "minmax", *,
     ):
         aggs = _aggregate_groups(groups, _collect(groups, metric, fname), band, fname)
         if metric == EVAL_COST and not limits_of(range(len(groups))):
-            raise ValueError("no run config has env.cost_limit (the limit D of "
+            raise ValueError("no run config has env.episode_cost_limit (the limit D of "
                              "eval_cost.png)")
         if facets is not None:
             extra = ((lambda ax, idx, _: _limit_lines(ax, limits_of(idx)))

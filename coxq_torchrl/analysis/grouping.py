@@ -49,7 +49,7 @@ class Group:
         >>> from pathlib import Path
         >>> g = Group("algo.name=coxq", {"algo.name": "coxq"},
         ...           [Run(Path("a"), {"seed": 0}), Run(Path("b"), {"seed": 1})])
-        >>> g.seeds, g.cost_limits
+        >>> g.seeds, g.episode_cost_limits
         ([0, 1], [])
     """
 
@@ -64,9 +64,10 @@ class Group:
         return [run.seed for run in self.runs]
 
     @property
-    def cost_limits(self) -> list[float]:
-        """The distinct limits D of the group's runs, sorted."""
-        return sorted({run.cost_limit for run in self.runs if run.cost_limit is not None})
+    def episode_cost_limits(self) -> list[float]:
+        """The distinct episodic limits D of the group's runs, sorted."""
+        limits = (run.episode_cost_limit for run in self.runs)
+        return sorted({d for d in limits if d is not None})
 
 
 def _flatten(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:

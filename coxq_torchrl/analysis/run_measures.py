@@ -24,7 +24,8 @@ every statistic of a logged series is over its *log intervals* (one value per
 Examples:
     >>> from pathlib import Path
     >>> import numpy as np
-    >>> run = Run(Path("r"), {"env": {"cost_limit": 2.0}, "collector": {"warmup_frames": 5}},
+    >>> run = Run(Path("r"), {"env": {"episode_cost_limit": 2.0},
+    ...                       "collector": {"warmup_frames": 5}},
     ...           {EPISODE_COST: (np.array([10.0, 20, 30, 40]), np.array([6.0, 1, 1, 0]))})
     >>> train_cost_over_limit(run), train_cost_within_limit_frac(run)
     (1.0, 0.75)
@@ -78,7 +79,7 @@ def after_warmup(run: Run, metric: str) -> Series | None:
 
 
 def _limit(run: Run) -> float:
-    limit = run.cost_limit
+    limit = run.episode_cost_limit
     return math.nan if not limit else limit
 
 
@@ -202,12 +203,12 @@ def interval_cost_q(run: Run) -> Series | None:
     """The realised collection cost per step of each log interval / (1 − γ), on the Q scale.
 
     At each log of ``train/cumulative_cost``, ``(Δ cumulative cost / Δ frames) / (1 − γ)`` since
-    the previous log (since frame 0 at the first), γ = ``env.gamma``: the discounted cost that
+    the previous log (since frame 0 at the first), γ = :attr:`Run.gamma`: the discounted cost that
     interval's cost rate would give if it went on, a proxy of the realised discounted cost on
     the data collected then (the scale of ``constraint/q_cost_cvar`` and d). ``None`` without
     ``train/cumulative_cost`` or a γ in [0, 1).
     """
-    series, gamma = run.series(CUMULATIVE_COST), run.get("env.gamma")
+    series, gamma = run.series(CUMULATIVE_COST), run.gamma
     if series is None or not isinstance(gamma, int | float) or not 0 <= gamma < 1:
         return None
     steps, cum = series

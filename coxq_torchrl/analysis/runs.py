@@ -57,10 +57,13 @@ class Run:
             arrays sorted by step with one value per step (the last one logged there).
 
     Examples:
-        >>> run = Run(Path("r"), {"seed": 3, "env": {"cost_limit": 2}},
+        >>> run = Run(Path("r"), {"seed": 3, "env": {"episode_cost_limit": 2}},
         ...           {"eval/cost": (np.array([10.0]), np.array([1.5]))})
-        >>> run.seed, run.cost_limit, run.get("env.name", "-"), run.series("eval/cost")[1]
+        >>> run.seed, run.episode_cost_limit, run.get("env.name", "-"), run.series("eval/cost")[1]
         (3, 2.0, '-', array([1.5]))
+        >>> toy = Run(Path("t"), {"env": {"name": "ToyHazard-v0", "gamma": None}})
+        >>> toy.episode_cost_limit, toy.gamma  # null in the job config: the registry's
+        (2.0, 0.95)
     """
 
     path: Path
@@ -68,7 +71,7 @@ class Run:
     metrics: dict[str, Series] = field(default_factory=dict)
 
     def get(self, key: str, default: Any = None) -> Any:
-        """The config value at a dotted ``key`` (``"env.cost_limit"``), or ``default``."""
+        """The config value at a dotted ``key`` (``"env.name"``), or ``default``."""
         value = lookup(self.config, key)
         return default if value is UNSET else value
 
@@ -78,15 +81,24 @@ class Run:
         return self.get("seed")
 
     @property
-    def cost_limit(self) -> float | None:
-        """The episodic cost limit D (``env.cost_limit``, else the task registry's), or ``None``."""
-        value = self.get("env.cost_limit")
+    def episode_cost_limit(self) -> float | None:
+        """The episodic cost limit D (``env.episode_cost_limit``; ``env.cost_limit`` in the job
+        configs of runs made before the rename), else the task registry's, or ``None``."""
+        value = self.get("env.episode_cost_limit", self.get("env.cost_limit"))
+        return self._task_constant(value, "episode_cost_limit")
+
+    @property
+    def gamma(self) -> float | None:
+        """The discount γ (``env.gamma``, else the task registry's), or ``None``."""
+        return self._task_constant(self.get("env.gamma"), "gamma")
+
+    def _task_constant(self, value: Any, name: str) -> float | None:
         if value is None and self.get("env.name") is not None:
-            # The job config leaves D unset (null) when the run used the task's own limit.
+            # The job config leaves a task constant unset (null) when the run used the task's.
             from coxq_torchrl.envs import available_envs, get_task
 
-            name = self.get("env.name")
-            value = get_task(name).cost_limit if name in available_envs() else None
+            task = self.get("env.name")
+            value = getattr(get_task(task), name) if task in available_envs() else None
         return None if value is None else float(value)
 
     def series(self, metric: str) -> Series | None:
@@ -99,8 +111,8 @@ class Run:
         if budget is not None:
             return budget
         episodes = self.series(EPISODES)
-        if episodes is not None and self.cost_limit is not None:
-            return episodes[0], self.cost_limit * episodes[1]
+        if episodes is not None and self.episode_cost_limit is not None:
+            return episodes[0], self.episode_cost_limit * episodes[1]
         return None
 
 

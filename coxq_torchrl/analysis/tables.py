@@ -123,7 +123,7 @@ def summarize(groups: Sequence[Group]) -> list[dict[str, Any]]:
         ret = _finals(group, _getter(EVAL_RETURN))
         cost = _finals(group, _getter(EVAL_COST))
         cum = _finals(group, _getter(CUMULATIVE_COST))
-        limits = group.cost_limits
+        limits = group.episode_cost_limits
         rows.append({
             "group": group.label,
             "n_seeds": len(group.runs),
@@ -169,7 +169,7 @@ def per_run(groups: Sequence[Group]) -> list[dict[str, Any]]:
 # ---------------------------------------------------------------------------- aggregate (IQM)
 def _scores(run: Run) -> dict[str, float]:
     budget = _final(run, Run.budget_series)
-    limit = run.cost_limit
+    limit = run.episode_cost_limit
     return {
         "eval_return": _final(run, _getter(EVAL_RETURN)),
         "eval_cost_over_limit": (_final(run, _getter(EVAL_COST)) / limit

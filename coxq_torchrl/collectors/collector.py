@@ -203,7 +203,7 @@ def make_collector(
         >>> from coxq_torchrl.transforms import CostRecentBudget
         >>> env = make_env("ToyHazard-v0", num_envs=2, seed=0)
         >>> actor = make_tanh_normal_actor(6, env.action_spec_unbatched, num_cells=[8])
-        >>> budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=8)
+        >>> budget = CostRecentBudget(q_cost_limit=2.0, gamma=0.99, window=8)
         >>> env = env.append_transform(budget)  # the caller attaches it
         >>> collector = make_collector(env, actor, frames_per_batch=4, total_frames=8,
         ...                            init_random_frames=4, budget=budget)

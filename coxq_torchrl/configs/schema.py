@@ -73,6 +73,9 @@ __all__ = [
     "LOSS_SECTIONS",
     "SCHEMA_NAME",
     "MAX_SEED",
+    "RENAMED_KEYS",
+    "renamed_key_message",
+    "check_override_names",
     "register_configs",
 ]
 
@@ -84,20 +87,73 @@ LOSS_SECTIONS: dict[str, str] = {"cal": "cal", "ppo": "cppo_pid", "pid": "cppo_p
 # The largest run seed: seed_everything seeds NumPy's legacy global RNG, which takes 32 bits.
 MAX_SEED = 2**32 - 1
 
+# Keys under an old name → what to write instead. "cost_limit" once named both the episodic
+# limit D (env.cost_limit) and, with a suffix, the Q-scale limit d (algo.cost_limit_q); a
+# number meant for one must not silently become the other.
+_D_AND_D = (
+    "env.episode_cost_limit is D, the limit on an episode's undiscounted cost sum; "
+    "algo.q_cost_limit is d, the limit on the Q scale (null: d = (D / T) / (1 - gamma))"
+)
+RENAMED_KEYS: dict[str, str] = {
+    "env.cost_limit": f"it is now env.episode_cost_limit ({_D_AND_D})",
+    "algo.cost_limit_q": f"it is now algo.q_cost_limit ({_D_AND_D})",
+    "algo.cost_limit": f"set env.episode_cost_limit or algo.q_cost_limit instead ({_D_AND_D})",
+}
+
+
+def renamed_key_message(key: str) -> str | None:
+    """The refusal of ``key`` if it is an old name (:data:`RENAMED_KEYS`), else ``None``.
+
+    Examples:
+        >>> renamed_key_message("env.cost_limit").split(" (")[0]
+        "config key 'env.cost_limit' is no longer a key: it is now env.episode_cost_limit"
+        >>> renamed_key_message("env.episode_cost_limit") is None
+        True
+    """
+    advice = RENAMED_KEYS.get(key)
+    return None if advice is None else f"config key {key!r} is no longer a key: {advice}."
+
+
+def check_override_names(overrides: list[str]) -> None:
+    """Refuse command-line overrides (``env.cost_limit=2``, ``+env.cost_limit=2``, a sweep's
+    ``env.cost_limit=1,2``, ``~env.cost_limit``) of an old key, with its new name.
+
+    Hydra refuses an unknown key while composing, before any of the library's checks run and
+    without saying what the key became; this runs on the command line first.
+
+    Raises:
+        ConfigError: the first override of a key in :data:`RENAMED_KEYS`.
+
+    Examples:
+        >>> check_override_names(["env=ToyHazard-v0", "env.episode_cost_limit=4"])
+        >>> check_override_names(["-m", "+algo.cost_limit_q=0.8,1.0"])  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        coxq_torchrl.configs.section.ConfigError: config key 'algo.cost_limit_q' is no ...
+    """
+    for item in overrides:
+        if item.startswith("-"):  # hydra's own flags (-m, --multirun, --cfg job)
+            continue
+        name = item.lstrip("~+").partition("=")[0].strip()
+        message = renamed_key_message(name)
+        if message is not None:
+            raise ConfigError(f"{message} (override {item!r})")
+
 
 
 @dataclass
 class EnvConfig(Section):
     """``env``: the task (its name is checked against the task registry) and its constants.
 
-    ``cost_limit`` (D) and ``horizon`` (T) left null come from the task registry.
+    ``episode_cost_limit`` (D, on an episode's undiscounted cost), ``horizon`` (T) and
+    ``gamma`` (γ) left null come from the task registry.
     """
 
     PATH: ClassVar[str] = "env"
     name: str = key()
-    cost_limit: float | None = key(number(0, null=True))
+    episode_cost_limit: float | None = key(number(0, null=True))
     horizon: int | None = key(int_or_null)
-    gamma: float = key(number(0, 1, hi_open=True))
+    gamma: float | None = key(number(0, 1, hi_open=True, null=True))
     normalize_observations: bool = key()
     kwargs: dict[str, Any] = key()
 
@@ -226,7 +282,7 @@ class AlgoConfig(Section):
     multiplier: str = key(choice("log", "linear"))
     lambda_init: float = key(number(0))
     lambda_max: float = key(number(0, lo_open=True))
-    cost_limit_q: float | None = key(number(0, null=True))
+    q_cost_limit: float | None = key(number(0, null=True))
     log_lambda_min: float | None = key(number(null=True))
     cost_target_clamp: list[float] | None = key(pair_or_null)
     alpha_init: float = key(number(0, lo_open=True))

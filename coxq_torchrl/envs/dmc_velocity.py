@@ -72,7 +72,8 @@ __all__ = [
 ]
 
 HORIZON = 1000
-COST_LIMIT = 25.0
+EPISODE_COST_LIMIT = 25.0
+GAMMA = 0.99
 
 
 # Module-level functions (not lambdas) so that tasks and envs stay picklable for ParallelEnv.
@@ -280,8 +281,8 @@ def build_dmc_velocity(
 
 def _register() -> None:
     register_family(
-        "dmc_velocity", _TASKS, build_dmc_velocity, cost_limit=COST_LIMIT,
-        horizon=HORIZON,
+        "dmc_velocity", _TASKS, build_dmc_velocity, episode_cost_limit=EPISODE_COST_LIMIT,
+        horizon=HORIZON, gamma=GAMMA,
         accepted_kwargs=lambda name: (),  # build_dmc_velocity refuses every task keyword
     )
 

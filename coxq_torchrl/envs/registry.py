@@ -1,4 +1,9 @@
-"""The table of safe tasks: name → how to build it, and the constants of its benchmark."""
+"""The table of safe tasks: name → how to build it, and the constants of its benchmark.
+
+A task's constants (its episodic cost limit D, horizon T and discount γ, and the Q-scale
+limit d derived from them) have this one source: the training configs leave them null and
+take them from here, and an agent built by hand reads them from :func:`get_task`.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +13,8 @@ from dataclasses import dataclass
 from functools import partial
 
 from torchrl.envs import EnvBase
+
+from coxq_torchrl.limits import episodic_to_q_limit, rejects_cost_limit
 
 __all__ = [
     "TaskInfo",
@@ -25,6 +32,7 @@ __all__ = [
 MAKE_ENV_ARGUMENTS = ("name", "seed", "device", "num_envs", "parallel", "batch_size")
 
 
+@rejects_cost_limit("episode_cost_limit")
 @dataclass(frozen=True)
 class TaskInfo:
     """One safe task as :func:`~coxq_torchrl.envs.make_env` knows it.
@@ -35,8 +43,10 @@ class TaskInfo:
         build: ``build(device=..., **task_kwargs)`` returning one un-transformed TorchRL env
             that emits the cost as a ``"cost"`` observation (or an info entry already read
             into one). Natively batched tasks also accept ``batch_size``.
-        cost_limit: the family's episodic cost limit D.
+        episode_cost_limit: the family's episodic cost limit D, on an episode's undiscounted
+            cost sum.
         horizon: episode length T in steps (the truncation limit).
+        gamma: the family's discount γ, in ``[0, 1)``.
         native_batch: the env is batched in torch itself, so ``num_envs`` becomes its batch
             size instead of a ``SerialEnv``/``ParallelEnv`` of copies.
         accepted_kwargs: ``accepted_kwargs()`` returns the names of the task keyword
@@ -46,16 +56,40 @@ class TaskInfo:
         cheap_build: one un-batched copy builds on the CPU in milliseconds (no simulator
             process to start), so :func:`~coxq_torchrl.envs.check_task_kwargs` may build one
             to run the constructor's own checks on the task keyword arguments.
+
+    :attr:`q_cost_limit` is d, the limit on the Q scale that D, T and γ give.
+
+    Examples:
+        >>> from coxq_torchrl.envs import get_task
+        >>> task = get_task("SafetyHopperVelocity-v1")
+        >>> task.episode_cost_limit, task.horizon, task.gamma, round(task.q_cost_limit, 6)
+        (25.0, 1000, 0.99, 2.5)
     """
 
     name: str
     family: str
     build: Callable[..., EnvBase]
-    cost_limit: float
+    episode_cost_limit: float
     horizon: int
+    gamma: float
     native_batch: bool = False
     accepted_kwargs: Callable[[], tuple[str, ...] | None] | None = None
     cheap_build: bool = False
+
+    def __post_init__(self) -> None:
+        # Checked here, so that a bad constant fails at registration, not in a training run.
+        try:
+            self.q_cost_limit  # noqa: B018
+        except ValueError as err:
+            raise ValueError(f"task {self.name!r}: {err}") from None
+
+    @property
+    def q_cost_limit(self) -> float:
+        """``d = (D / T) / (1 − γ)``, the limit on the Q scale of the losses and the budget.
+
+        A preset may use another d (``algo.q_cost_limit``: the navigation preset's 1.0).
+        """
+        return episodic_to_q_limit(self.episode_cost_limit, self.horizon, self.gamma)
 
 
 _TASKS: dict[str, TaskInfo] = {}
@@ -69,13 +103,15 @@ def register_task(info: TaskInfo) -> TaskInfo:
     return info
 
 
+@rejects_cost_limit("episode_cost_limit")
 def register_family(
     family: str,
     names: Iterable[str],
     build: Callable[..., EnvBase],
     *,
-    cost_limit: float,
+    episode_cost_limit: float,
     horizon: int,
+    gamma: float,
     accepted_kwargs: Callable[[str], tuple[str, ...] | None] | None = None,
     cheap_build: bool = False,
 ) -> None:
@@ -87,8 +123,9 @@ def register_family(
                 name=name,
                 family=family,
                 build=partial(build, name),
-                cost_limit=cost_limit,
+                episode_cost_limit=episode_cost_limit,
                 horizon=horizon,
+                gamma=gamma,
                 accepted_kwargs=None if accepted_kwargs is None else partial(accepted_kwargs, name),
                 cheap_build=cheap_build,
             )

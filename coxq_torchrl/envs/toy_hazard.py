@@ -12,12 +12,15 @@ from tensordict import TensorDictBase
 from coxq_torchrl.envs.batched import BatchedCMDP
 from coxq_torchrl.envs.registry import TaskInfo, keyword_names, register_task
 
-__all__ = ["ToyHazardEnv", "build_toy_hazard", "TOY_HAZARD_COST_LIMIT", "TOY_HAZARD_HORIZON"]
+__all__ = ["ToyHazardEnv", "build_toy_hazard", "TOY_HAZARD_EPISODE_COST_LIMIT",
+           "TOY_HAZARD_GAMMA", "TOY_HAZARD_HORIZON"]
 
 TOY_HAZARD_HORIZON = 50
 # The straight start→goal line spends about 8 steps in the default hazard; a budget of 2 lets a
 # policy clip the disk's edge but not cross it, and the zero-cost detour always satisfies it.
-TOY_HAZARD_COST_LIMIT = 2.0
+TOY_HAZARD_EPISODE_COST_LIMIT = 2.0
+# A short discount for 50-step episodes: d = (2 / 50) / (1 - 0.95) = 0.8 on the Q scale.
+TOY_HAZARD_GAMMA = 0.95
 
 
 def _check_batch_size(batch_size: Any) -> torch.Size:
@@ -68,8 +71,8 @@ class ToyHazardEnv(BatchedCMDP):
     right on the straight line between the two, so the shortest (highest-return) path costs
     about 8 steps of cost while going around the disk costs nothing but takes a few steps more.
     That is the smallest CMDP with a real return/cost trade-off: an unconstrained agent drives
-    through the hazard, a constrained one with budget :data:`TOY_HAZARD_COST_LIMIT` must bend its
-    path.
+    through the hazard, a constrained one with the episodic budget
+    :data:`TOY_HAZARD_EPISODE_COST_LIMIT` must bend its path.
 
     Dynamics (chosen so that SAC learns the task in a few thousand steps): the action
     ``a in [-1, 1]^2`` is a velocity command; ``position <- clip(position + 0.1 * clip(a, -1, 1),
@@ -247,8 +250,9 @@ register_task(
         name="ToyHazard-v0",
         family="toy",
         build=build_toy_hazard,
-        cost_limit=TOY_HAZARD_COST_LIMIT,
+        episode_cost_limit=TOY_HAZARD_EPISODE_COST_LIMIT,
         horizon=TOY_HAZARD_HORIZON,
+        gamma=TOY_HAZARD_GAMMA,
         native_batch=True,
         accepted_kwargs=partial(keyword_names, ToyHazardEnv),
         cheap_build=True,

@@ -69,7 +69,8 @@ VELOCITY_TASKS: dict[str, VelocityTask] = {
 }
 
 HORIZON = 1000
-COST_LIMIT = 25.0
+EPISODE_COST_LIMIT = 25.0
+GAMMA = 0.99
 
 
 class VelocityCost(gym.Wrapper):
@@ -153,7 +154,8 @@ def _register() -> None:
 
     register_gym_ids()
     register_family(
-        "velocity", VELOCITY_TASKS, build_velocity, cost_limit=COST_LIMIT, horizon=HORIZON,
+        "velocity", VELOCITY_TASKS, build_velocity, episode_cost_limit=EPISODE_COST_LIMIT,
+        horizon=HORIZON, gamma=GAMMA,
         # The MuJoCo v4 constructors pass **kwargs on to MujocoEnv: the names cannot be
         # listed, so building one copy (about 30 ms) is the check.
         accepted_kwargs=None,

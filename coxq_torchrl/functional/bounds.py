@@ -17,6 +17,9 @@ import math
 import torch
 from torch import Tensor
 
+# d = (D / T) / (1 − γ) lives with the two limits' names, below every layer (envs use it too).
+from coxq_torchrl.limits import episodic_to_q_limit
+
 __all__ = [
     "cvar_tail_size",
     "reward_mean",
@@ -290,22 +293,3 @@ def bound_cotangents(
 def cost_mean_grad(q_NBM: Tensor) -> Tensor:
     """``∂ Q_c^mean / ∂q = 1/(N·M)`` everywhere, shaped like ``q_NBM``."""
     return q_NBM.new_full(q_NBM.shape, 1.0 / (q_NBM.shape[0] * q_NBM.shape[-1]))
-
-
-def episodic_to_q_limit(episode_limit: float, horizon: int, gamma: float) -> float:
-    """The cost limit on the Q scale: ``d = (D / T) / (1 − γ)``.
-
-    A policy that spends its episodic budget ``D`` evenly over ``T`` steps pays ``D/T`` per
-    step, whose discounted sum is ``(D/T)/(1−γ)``.
-
-    Examples:
-        >>> round(episodic_to_q_limit(25.0, 1000, 0.99), 6)  # the velocity tasks
-        2.5
-    """
-    if not (isinstance(episode_limit, (int, float)) and episode_limit >= 0):
-        raise ValueError(f"episode_limit must be a number >= 0, got {episode_limit!r}.")
-    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-        raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}.")
-    if not (isinstance(gamma, (int, float)) and 0 <= gamma < 1):
-        raise ValueError(f"gamma must be in [0, 1), got {gamma!r}.")
-    return float(episode_limit) / horizon / (1.0 - gamma)

@@ -32,7 +32,7 @@ class ExplorationCritics(Protocol):
         >>> import torch
         >>> class ConstantCritics:  # reward Q = 1, cost Q = 0 for every critic and slot
         ...     cvar_fraction, penalty_coef, num_quantiles, num_qvalue_nets = 0.5, 10.0, 4, 2
-        ...     multiplier, cost_limit = torch.tensor(1.0), torch.tensor(0.5)
+        ...     multiplier, q_cost_limit = torch.tensor(1.0), torch.tensor(0.5)
         ...     def critic_quantiles(self, tensordict, action=None, *, signal):
         ...         value = 1.0 if signal == "reward" else 0.0
         ...         return action.new_full((2, *action.shape[:-1], 4), value) + 0 * action[..., :1]
@@ -55,7 +55,7 @@ class ExplorationCritics(Protocol):
         ...
 
     @property
-    def cost_limit(self) -> Tensor:
+    def q_cost_limit(self) -> Tensor:
         """``d``, the cost limit on the Q scale (0-dim)."""
         ...
 

@@ -114,7 +114,7 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
         penalty_coef: ``c`` in ``λ_in``; defaults to the loss's ``penalty_coef``.
         rectify: ``"cap"`` (default) or ``"alm"``: the form of ``λ_in`` (step 2).
         cap_bound: ``"cvar"`` (default) or ``"mean"``: the cost value of the cap and slack.
-        cap_limit: ``d_cap``, ``>= 0``; defaults to the loss's ``cost_limit``.
+        cap_limit: ``d_cap``, ``>= 0``; defaults to the loss's ``q_cost_limit``.
         bounds_std: ``"population"`` (default) or ``"sample"`` ensemble std in the bounds.
         reward_ub_spread: ``"critic_means"`` (default) or ``"per_slot"`` (see
             :func:`~coxq_torchrl.functional.reward_upper_bound`).
@@ -161,7 +161,7 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
         >>> from coxq_torchrl.modules import make_tanh_normal_actor
         >>> class LinearCritics:
         ...     cvar_fraction, penalty_coef, num_quantiles, num_qvalue_nets = 0.5, 10.0, 4, 2
-        ...     multiplier, cost_limit = torch.tensor(1.0), torch.tensor(0.2)
+        ...     multiplier, q_cost_limit = torch.tensor(1.0), torch.tensor(0.2)
         ...     def critic_quantiles(self, tensordict, action=None, *, signal):
         ...         w = torch.tensor([1.0, -1.0] if signal == "reward" else [0.5, 0.5])
         ...         q = action @ w  # (*B,): critic 2 doubles it, the quantiles spread it
@@ -205,10 +205,17 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
         if mode not in _MODES:
             raise ValueError(f"mode must be one of {_MODES}, got {mode!r}.")
         if not isinstance(loss, ExplorationCritics):
+            # The interface's d was once called cost_limit, which also named the episodic D.
+            renamed = (
+                "; it has cost_limit, the old name: the interface reads q_cost_limit (d, the "
+                "limit on the Q scale)"
+                if hasattr(loss, "cost_limit") and not hasattr(loss, "q_cost_limit") else ""
+            )
             raise TypeError(
                 f"loss must be a TQCCostLoss or another object with the ExplorationCritics "
-                f"interface (critic_quantiles, multiplier, cost_limit, cvar_fraction, "
-                f"penalty_coef, num_quantiles, num_qvalue_nets), got {type(loss).__name__}."
+                f"interface (critic_quantiles, multiplier, q_cost_limit, cvar_fraction, "
+                f"penalty_coef, num_quantiles, num_qvalue_nets), got {type(loss).__name__}"
+                f"{renamed}."
             )
         if not (isinstance(delta, (int, float)) and delta >= 0):
             raise ValueError(f"delta must be a number >= 0, got {delta!r}.")

@@ -100,7 +100,7 @@ class ExplorationShift:
 
     def _multiplier_and_limit(self) -> tuple[Tensor, Tensor]:
         """``(λ, d)``: the loss's current multiplier and cost limit."""
-        return self.loss.multiplier, self.loss.cost_limit
+        return self.loss.multiplier, self.loss.q_cost_limit
 
     def _kernel_inputs(self, tensordict: TensorDictBase, loc: Tensor) -> tuple:
         """``(reward inputs, cost inputs, reward params, cost params)``, the ``critic_inputs``
@@ -129,7 +129,7 @@ class ExplorationShift:
         scale: Tensor,
         delta: Tensor,
         lam: Tensor,
-        cost_limit: Tensor,
+        q_cost_limit: Tensor,
     ) -> tuple[Tensor, dict[str, Tensor]]:
         """Steps 1-5 on tensors alone: ``(μ_E, diagnostics)``, as :meth:`_shift` returns them.
 
@@ -138,7 +138,7 @@ class ExplorationShift:
         :meth:`_kernel_inputs`'s tuple; then ``μ_T``, ``σ``, ``δ``, ``λ`` and ``d``.
         """
         var = scale**2
-        grads, _, terms = self._hand_gradients(critic_inputs, loc, (delta, lam, cost_limit))
+        grads, _, terms = self._hand_gradients(critic_inputs, loc, (delta, lam, q_cost_limit))
         direction, eta, violated, mgda, norm = self._direction_and_step(
             grads, terms, loc, var, sync=self._compiled is None
         )
@@ -248,7 +248,7 @@ class ExplorationShift:
             )
 
     def _cost_terms(
-        self, delta: Tensor, lam: Tensor, cost_limit: Tensor, q_c0: Tensor
+        self, delta: Tensor, lam: Tensor, q_cost_limit: Tensor, q_c0: Tensor
     ) -> tuple[Tensor, Tensor, Tensor | None, Tensor]:
         """What the cost quantiles, δ, λ and ``d`` alone decide: ``(δ, weight, slack, flag)``.
 
@@ -259,17 +259,17 @@ class ExplorationShift:
             # ORAC: the actor's own penalty weight max(0, λ + c(Q_c − d)), with Q_c over the
             # slots of Q_c^LB.
             value = cost_tail_mean(q_c0, self.cost_lb_fraction, self.cost_lb_tail)
-            excess = value - cost_limit
+            excess = value - q_cost_limit
             return delta, (lam + self.penalty_coef * excess).clamp_min(0.0), None, excess >= 0
         cvar = cost_cvar(q_c0, self.loss.cvar_fraction)
-        excess = cvar - cost_limit
+        excess = cvar - q_cost_limit
         if self.rectify == "cap":
             weight = lam + self.penalty_coef * excess.clamp_min(0.0)
         else:
             weight = (lam + self.penalty_coef * excess).clamp_min(0.0)
         # The cap and Lemma 2's slack: Q_c^CVaR (or Q_c^mean) against d (or cap_limit).
         cap_value = cvar if self.cap_bound == "cvar" else cost_mean(q_c0)
-        cap_limit = cost_limit if self.cap_limit is None else self.cap_limit
+        cap_limit = q_cost_limit if self.cap_limit is None else self.cap_limit
         slack = cap_limit - cap_value
         return delta, weight, slack, slack <= 0
 

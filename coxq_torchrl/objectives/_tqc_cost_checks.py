@@ -126,7 +126,7 @@ def _check_clamp(cost_target_clamp: object) -> tuple[float, float] | None:
 
 def check_arguments(
     *,
-    cost_limit: float,
+    q_cost_limit: float,
     num_qvalue_nets: int,
     num_cost_qvalue_nets: int | None,
     num_quantiles: int,
@@ -179,12 +179,12 @@ def check_arguments(
         cvar_tail_size(num_quantiles, cvar_fraction)
     except ValueError as err:  # name the constructor's parameter, not the helper's
         raise ValueError(f"cvar_fraction must be in (0, 1], got {cvar_fraction!r}.") from err
-    if not (isinstance(cost_limit, (int, float)) and math.isfinite(cost_limit)):
-        raise ValueError(f"cost_limit must be a finite number >= 0, got {cost_limit!r}.")
-    if cost_limit < 0:
+    if not (isinstance(q_cost_limit, (int, float)) and math.isfinite(q_cost_limit)):
+        raise ValueError(f"q_cost_limit must be a finite number >= 0, got {q_cost_limit!r}.")
+    if q_cost_limit < 0:
         raise ValueError(
-            f"cost_limit must be >= 0 (it is a limit on expected discounted cost), got "
-            f"{cost_limit!r}."
+            f"q_cost_limit must be >= 0 (it is a limit on expected discounted cost), got "
+            f"{q_cost_limit!r}."
         )
     if not penalty_coef >= 0:
         raise ValueError(f"penalty_coef must be >= 0, got {penalty_coef!r}.")

@@ -8,6 +8,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
 from torch import Tensor
 
+from coxq_torchrl.limits import rejects_cost_limit
 from coxq_torchrl.objectives._tqc_cost_checks import SAC_POINT_CRITICS, positive_int, reject_fixed
 from coxq_torchrl.objectives.tqc_cost import TQCCostLoss
 
@@ -69,7 +70,7 @@ class CALLoss(TQCCostLoss):
         cost_qvalue_network: cost critic, same contract; copied ``num_cost_qvalue_nets`` times.
 
     Keyword Args:
-        cost_limit: ``d`` on the Q scale (``>= 0``).
+        q_cost_limit: ``d`` on the Q scale (``>= 0``).
         num_cost_qvalue_nets: ``E``, the cost ensemble size (default 4, CAL's Safety-Gym value;
             8 for its MuJoCo tasks).
         ucb_k: ``k``, the conservatism of ``Q_c^UCB`` (default 0.5, ``>= 0``).
@@ -86,7 +87,7 @@ class CALLoss(TQCCostLoss):
         >>> from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
         >>> actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[8])
         >>> critic = lambda: make_quantile_critic(3, 2, 1, num_cells=[8])  # point critics
-        >>> loss = CALLoss(actor, critic(), critic(), cost_limit=2.5, num_cost_qvalue_nets=4)
+        >>> loss = CALLoss(actor, critic(), critic(), q_cost_limit=2.5, num_cost_qvalue_nets=4)
         >>> loss.make_value_estimator(gamma=0.99)
         >>> batch = TensorDict({
         ...     "observation": torch.randn(8, 3), "action": torch.rand(8, 2) * 2 - 1,
@@ -99,13 +100,14 @@ class CALLoss(TQCCostLoss):
         (2, 4, 'mse')
     """
 
+    @rejects_cost_limit("q_cost_limit")
     def __init__(
         self,
         actor_network: ProbabilisticTensorDictSequential,
         qvalue_network: TensorDictModule,
         cost_qvalue_network: TensorDictModule,
         *,
-        cost_limit: float,
+        q_cost_limit: float,
         num_cost_qvalue_nets: int = 4,
         ucb_k: float = 0.5,
         penalty_coef: float = 10.0,
@@ -126,7 +128,7 @@ class CALLoss(TQCCostLoss):
             actor_network,
             qvalue_network,
             cost_qvalue_network,
-            cost_limit=cost_limit,
+            q_cost_limit=q_cost_limit,
             **SAC_POINT_CRITICS,
             num_cost_qvalue_nets=num_cost_qvalue_nets,
             penalty_coef=penalty_coef,

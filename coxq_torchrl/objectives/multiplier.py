@@ -44,8 +44,8 @@ class LagrangeMultiplier(nn.Module):
         >>> lag = LagrangeMultiplier(2.0)
         >>> lag.value
         tensor(2.)
-        >>> cost_value, cost_limit = torch.tensor([3.0, 1.0]), torch.tensor(1.0)
-        >>> loss = lag.loss(cost_value, cost_limit).mean()  # exp(m) · mean(d − Q_c) = 2 · (−1)
+        >>> cost_value, q_cost_limit = torch.tensor([3.0, 1.0]), torch.tensor(1.0)
+        >>> loss = lag.loss(cost_value, q_cost_limit).mean()  # exp(m) · mean(d − Q_c) = 2 · (−1)
         >>> loss.backward()
         >>> lag.param.grad  # descent raises m: the cost is over the limit on average
         tensor(-2.)
@@ -128,9 +128,9 @@ class LagrangeMultiplier(nn.Module):
             elif self.log_lambda_min is not None:
                 self.param.clamp_(min=self.log_lambda_min)
 
-    def loss(self, cost_value: Tensor, cost_limit: Tensor | float) -> Tensor:
+    def loss(self, cost_value: Tensor, q_cost_limit: Tensor | float) -> Tensor:
         """``L_λ = f(m) · sg(d − Q_c)`` per entry of ``cost_value`` (not reduced)."""
-        slack = (cost_limit - cost_value).detach()
+        slack = (q_cost_limit - cost_value).detach()
         if self.parametrisation == "log":
             return self.param.exp() * slack
         return self.param * slack

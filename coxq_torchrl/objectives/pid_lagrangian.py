@@ -8,6 +8,8 @@ from typing import Literal
 import torch
 from torch import Tensor, nn
 
+from coxq_torchrl.limits import rejects_cost_limit
+
 __all__ = ["PIDLagrangian"]
 
 Norm = Literal["sum", "diff", "none"]
@@ -25,6 +27,13 @@ def _ema(name: str, value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < 1:
         raise ValueError(f"{name} must be a number in [0, 1), got {value!r}.")
     return float(value)
+
+
+def _rename_old_state_keys(state_dict, prefix, *_args) -> None:
+    """Read states that kept D under its old name (``cost_limit``)."""
+    old, new = prefix + "cost_limit", prefix + "episode_cost_limit"
+    if old in state_dict and new not in state_dict:
+        state_dict[new] = state_dict.pop(old)
 
 
 class PIDLagrangian(nn.Module):
@@ -53,7 +62,10 @@ class PIDLagrangian(nn.Module):
     The state lives in buffers, so ``state_dict`` / ``load_state_dict`` resume it exactly.
 
     Args:
-        cost_limit: ``D``, the episodic cost limit (``>= 0``).
+        episode_cost_limit: ``D``, the episodic cost limit (``>= 0``), on the mean episodic
+            cost that :meth:`update` receives (not the Q-scale limit ``d`` of the off-policy
+            losses). The old name ``cost_limit=`` raises
+            :class:`~coxq_torchrl.limits.RenamedKeywordError`.
 
     Keyword Args:
         kp, ki, kd: the gains (``>= 0``; defaults 0.1, 0.01, 0.01).
@@ -73,9 +85,10 @@ class PIDLagrangian(nn.Module):
         tensor([1.])
     """
 
+    @rejects_cost_limit("episode_cost_limit")
     def __init__(
         self,
-        cost_limit: float,
+        episode_cost_limit: float,
         *,
         kp: float = 0.1,
         ki: float = 0.01,
@@ -88,7 +101,7 @@ class PIDLagrangian(nn.Module):
         lambda_max: float = 100.0,
     ) -> None:
         super().__init__()
-        cost_limit = _nonneg("cost_limit", cost_limit)
+        episode_cost_limit = _nonneg("episode_cost_limit", episode_cost_limit)
         self.kp, self.ki, self.kd = _nonneg("kp", kp), _nonneg("ki", ki), _nonneg("kd", kd)
         if isinstance(d_delay, bool) or not isinstance(d_delay, int) or d_delay < 1:
             raise ValueError(f"d_delay must be an integer >= 1, got {d_delay!r}.")
@@ -101,13 +114,14 @@ class PIDLagrangian(nn.Module):
             raise ValueError(f"lambda_max must be a number > 0, got {lambda_max!r}.")
         self.lambda_max = float(lambda_max)
         f64 = dict(dtype=torch.float64)  # float64: the sequence matches a hand computation
-        self.register_buffer("cost_limit", torch.tensor(cost_limit, **f64))
+        self.register_buffer("episode_cost_limit", torch.tensor(episode_cost_limit, **f64))
         self.register_buffer("integral", torch.tensor(lambda_init, **f64))
         self.register_buffer("proportional", torch.tensor(0.0, **f64))
         self.register_buffer("smoothed_cost", torch.tensor(0.0, **f64))
         # smoothed costs of the last d_delay updates, oldest first (zeros before any update)
         self.register_buffer("history", torch.zeros(d_delay, **f64))
         self.register_buffer("penalty", torch.tensor(0.0, **f64))
+        self._register_load_state_dict_pre_hook(_rename_old_state_keys)
 
     @property
     def multiplier(self) -> float:
@@ -122,7 +136,7 @@ class PIDLagrangian(nn.Module):
         ):
             raise ValueError(f"episode_cost must be a finite number, got {episode_cost!r}.")
         cost = float(episode_cost)
-        error = cost - float(self.cost_limit)
+        error = cost - float(self.episode_cost_limit)
         integral = max(0.0, float(self.integral) + self.ki * error)
         if self.norm == "diff":
             integral = min(1.0, integral)

@@ -54,7 +54,7 @@ class PPOLagLoss(ClipPPOLoss):
         >>> from coxq_torchrl.modules.ppo_networks import make_ppo_networks
         >>> nets = make_ppo_networks(3, 2, num_cells=[8])
         >>> loss = PPOLagLoss(nets.actor, nets.critic, nets.cost_critic,
-        ...                   PIDLagrangian(cost_limit=1.0), gamma=0.99)
+        ...                   PIDLagrangian(episode_cost_limit=1.0), gamma=0.99)
         >>> obs = TensorDict(observation=torch.randn(2, 5, 3), batch_size=[2, 5])
         >>> with torch.no_grad():
         ...     rollout = nets.actor(obs)

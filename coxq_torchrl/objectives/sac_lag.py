@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
 
+from coxq_torchrl.limits import rejects_cost_limit
 from coxq_torchrl.objectives._tqc_cost_checks import SAC_POINT_CRITICS, reject_fixed
 from coxq_torchrl.objectives.tqc_cost import TQCCostLoss
 
@@ -27,7 +28,7 @@ class SACLagLoss(TQCCostLoss):
             critics output a trailing dim of 1.
 
     Keyword Args:
-        cost_limit: ``d`` on the Q scale. Other keyword arguments are those of
+        q_cost_limit: ``d`` on the Q scale. Other keyword arguments are those of
             :class:`TQCCostLoss` except the critic-shape ones, which are fixed.
 
     Examples:
@@ -36,20 +37,21 @@ class SACLagLoss(TQCCostLoss):
         >>> from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
         >>> actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[8])
         >>> critic = lambda: make_quantile_critic(3, 2, 1, num_cells=[8])  # point critics
-        >>> loss = SACLagLoss(actor, critic(), critic(), cost_limit=2.5)
+        >>> loss = SACLagLoss(actor, critic(), critic(), q_cost_limit=2.5)
         >>> loss.num_qvalue_nets, loss.num_quantiles, loss.critic_loss_type
         (2, 1, 'mse')
     """
 
     _FIXED = (*SAC_POINT_CRITICS, "num_cost_qvalue_nets", "cost_atoms_to_drop", "kappa")
 
+    @rejects_cost_limit("q_cost_limit")
     def __init__(
         self,
         actor_network: ProbabilisticTensorDictSequential,
         qvalue_network: TensorDictModule,
         cost_qvalue_network: TensorDictModule,
         *,
-        cost_limit: float,
+        q_cost_limit: float,
         **kwargs,
     ) -> None:
         reject_fixed("SACLagLoss", self._FIXED, kwargs, "two point critics per signal")
@@ -57,7 +59,7 @@ class SACLagLoss(TQCCostLoss):
             actor_network,
             qvalue_network,
             cost_qvalue_network,
-            cost_limit=cost_limit,
+            q_cost_limit=q_cost_limit,
             **SAC_POINT_CRITICS,
             cost_atoms_to_drop=1,  # max of the two target cost critics (pessimistic)
             **kwargs,

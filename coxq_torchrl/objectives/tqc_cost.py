@@ -29,6 +29,7 @@ from coxq_torchrl.functional.bounds import cost_cvar, reward_mean
 from coxq_torchrl.kernels.quantile import quantile_huber_loss, truncated_pooled_atoms
 from coxq_torchrl.kernels.stacked_mlp import stacked_mlp_plan
 from coxq_torchrl.kernels.switch import enabled as kernels_enabled
+from coxq_torchrl.limits import rejects_cost_limit
 from coxq_torchrl.modules.critic_source import CriticEnsemble
 from coxq_torchrl.objectives._tqc_cost_checks import check_arguments
 
@@ -89,7 +90,7 @@ class TQCCostLoss(TQCLoss):
     actions), ``penalty_weight`` (mean ``w``).
 
     For the exploration module, :meth:`critic_quantiles` evaluates either ensemble with the
-    loss's live (or target) parameters, and :attr:`multiplier`, :attr:`cost_limit`,
+    loss's live (or target) parameters, and :attr:`multiplier`, :attr:`q_cost_limit`,
     :attr:`cvar_fraction` give the rest; the bounds themselves are
     :mod:`coxq_torchrl.functional.bounds`.
 
@@ -100,8 +101,10 @@ class TQCCostLoss(TQCLoss):
         cost_qvalue_network: cost critic, same contract; ``num_cost_qvalue_nets`` copies.
 
     Keyword Args:
-        cost_limit: ``d``, the limit on the Q scale (``>= 0``); see
-            :func:`~coxq_torchrl.functional.episodic_to_q_limit`.
+        q_cost_limit: ``d``, the limit on the Q scale (``>= 0``), not the episodic limit
+            ``D``: :func:`~coxq_torchrl.functional.episodic_to_q_limit` converts ``D``, and
+            ``get_task(name).q_cost_limit`` is a registered task's ``d``. The old name
+            ``cost_limit=`` raises :class:`~coxq_torchrl.limits.RenamedKeywordError`.
         num_qvalue_nets: reward critics ``N`` (default 5).
         num_cost_qvalue_nets: cost critics (default: ``num_qvalue_nets``).
         num_quantiles: quantiles per critic ``M`` (default 25); checked against what the
@@ -164,7 +167,7 @@ class TQCCostLoss(TQCLoss):
         >>> def critic():
         ...     return ValueOperator(MLP(in_features=obs + act, out_features=m, num_cells=[8]),
         ...                          in_keys=["observation", "action"])
-        >>> loss = TQCCostLoss(actor, critic(), critic(), cost_limit=2.5, num_qvalue_nets=2,
+        >>> loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=2.5, num_qvalue_nets=2,
         ...                    num_quantiles=m, top_quantiles_to_drop_per_net=1,
         ...                    bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
         >>> loss.make_value_estimator(gamma=0.99)
@@ -221,13 +224,14 @@ class TQCCostLoss(TQCLoss):
     cost_qvalue_network_params: TensorDictParams
     target_cost_qvalue_network_params: TensorDictParams
 
+    @rejects_cost_limit("q_cost_limit")
     def __init__(
         self,
         actor_network: ProbabilisticTensorDictSequential,
         qvalue_network: TensorDictModule,
         cost_qvalue_network: TensorDictModule,
         *,
-        cost_limit: float,
+        q_cost_limit: float,
         num_qvalue_nets: int = 5,
         num_cost_qvalue_nets: int | None = None,
         num_quantiles: int = 25,
@@ -260,7 +264,7 @@ class TQCCostLoss(TQCLoss):
     ) -> None:
         # Every check runs (and the multiplier is built) before the expensive critic copies.
         checked = check_arguments(
-            cost_limit=cost_limit,
+            q_cost_limit=q_cost_limit,
             num_qvalue_nets=num_qvalue_nets,
             num_cost_qvalue_nets=num_cost_qvalue_nets,
             num_quantiles=num_quantiles,
@@ -321,9 +325,9 @@ class TQCCostLoss(TQCLoss):
         self.actor_reward_reduction: Literal["mean", "min"] = actor_reward_reduction
         self.write_priority = write_priority
         device = self.log_alpha.device
-        self.register_buffer("_cost_limit", torch.tensor(float(cost_limit), device=device))
+        self.register_buffer("_q_cost_limit", torch.tensor(float(q_cost_limit), device=device))
         self.lagrange = checked.lagrange.to(device)
-        self._register_load_state_dict_pre_hook(_rename_flat_multiplier_keys)
+        self._register_load_state_dict_pre_hook(_rename_old_state_keys)
 
     # ------------------------------------------------------------------ keys
     def _set_in_keys(self) -> None:
@@ -360,9 +364,9 @@ class TQCCostLoss(TQCLoss):
 
     # ------------------------------------------------- multiplier and optimisers
     @property
-    def cost_limit(self) -> Tensor:
+    def q_cost_limit(self) -> Tensor:
         """``d``, the cost limit on the Q scale (a 0-dim buffer)."""
-        return self._cost_limit
+        return self._q_cost_limit
 
     @property
     def multiplier(self) -> Tensor:
@@ -405,7 +409,7 @@ class TQCCostLoss(TQCLoss):
             >>> from coxq_torchrl.objectives import TQCCostLoss
             >>> actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[8])
             >>> loss = TQCCostLoss(actor, make_quantile_critic(3, 2, 4, num_cells=[8]),
-            ...                    make_quantile_critic(3, 2, 4, num_cells=[8]), cost_limit=1.0,
+            ...                    make_quantile_critic(3, 2, 4, num_cells=[8]), q_cost_limit=1.0,
             ...                    num_qvalue_nets=2, num_quantiles=4,
             ...                    top_quantiles_to_drop_per_net=1,
             ...                    bottom_cost_quantiles_to_drop_per_net=1)
@@ -799,7 +803,7 @@ class TQCCostLoss(TQCLoss):
         lam = self.multiplier
         if cost_value is None:
             cost_value = self._buffer_cost_value(tensordict)
-        loss = self.lagrange.loss(cost_value, self._cost_limit)
+        loss = self.lagrange.loss(cost_value, self._q_cost_limit)
         return self._reduce_weighted(loss, tensordict), {"lambda": lam}
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -843,7 +847,7 @@ class TQCCostLoss(TQCLoss):
     def _penalty_weight(self, cost_value: Tensor, lam: Tensor) -> Tensor:
         """``max(0, λ + c·(Q_c(s, a) − d))``, per sample or from the batch mean (detached)."""
         q = cost_value if self.penalty_weight == "per_sample" else cost_value.mean()
-        weight = (lam + self.penalty_coef * (q - self._cost_limit)).clamp_min(0.0)
+        weight = (lam + self.penalty_coef * (q - self._q_cost_limit)).clamp_min(0.0)
         return weight.expand_as(cost_value).detach()
 
     # ------------------------------------------------ what variants change (CAL)
@@ -885,8 +889,16 @@ class TQCCostLoss(TQCLoss):
             return (target.mean(-1) - pred_NBM.mean(-1)).abs().max(0).values
 
 
-def _rename_flat_multiplier_keys(state_dict, prefix, *_args) -> None:
-    """Read checkpoints that kept λ at the loss's root (``lagrange_param``, ``lambda_max``)."""
-    for old, new in (("lagrange_param", "lagrange.param"), ("lambda_max", "lagrange.lambda_max")):
+_OLD_STATE_KEYS = (
+    ("lagrange_param", "lagrange.param"),
+    ("lambda_max", "lagrange.lambda_max"),
+    ("_cost_limit", "_q_cost_limit"),
+)
+
+
+def _rename_old_state_keys(state_dict, prefix, *_args) -> None:
+    """Read checkpoints that kept λ at the loss's root (``lagrange_param``, ``lambda_max``) or
+    d under its old name (``_cost_limit``)."""
+    for old, new in _OLD_STATE_KEYS:
         if prefix + old in state_dict and prefix + new not in state_dict:
             state_dict[prefix + new] = state_dict.pop(prefix + old)

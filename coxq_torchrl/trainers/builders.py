@@ -20,7 +20,7 @@ from coxq_torchrl.transforms.observation_norm import (
 )
 
 __all__ = [
-    "cost_limit_q",
+    "q_cost_limit",
     "make_train_env",
     "TrainEnvFactory",
     "make_eval_env",
@@ -33,12 +33,12 @@ __all__ = [
 EVAL_SEED_OFFSET = 10_000
 
 
-def cost_limit_q(cfg: dict[str, Any]) -> float:
-    """``d``: ``algo.cost_limit_q`` when set, else ``(D / T) / (1 − γ)`` from the env config."""
-    if cfg["algo"]["cost_limit_q"] is not None:
-        return float(cfg["algo"]["cost_limit_q"])
+def q_cost_limit(cfg: dict[str, Any]) -> float:
+    """``d``: ``algo.q_cost_limit`` when set, else ``(D / T) / (1 − γ)`` from the env config."""
+    if cfg["algo"]["q_cost_limit"] is not None:
+        return float(cfg["algo"]["q_cost_limit"])
     env = cfg["env"]
-    return episodic_to_q_limit(env["cost_limit"], env["horizon"], env["gamma"])
+    return episodic_to_q_limit(env["episode_cost_limit"], env["horizon"], env["gamma"])
 
 
 def make_train_env(
@@ -65,7 +65,7 @@ def make_train_env(
         # Outermost, so that its window spans every env of the batch.
         env.append_transform(
             CostRecentBudget(
-                cost_limit=cost_limit_q(cfg),
+                q_cost_limit=q_cost_limit(cfg),
                 gamma=env_cfg["gamma"],
                 window=budget["window"],
                 lr=budget["lr"],
@@ -166,7 +166,7 @@ def make_loss(cfg: dict[str, Any], env: TransformedEnv, device: torch.device):
         ).to(device)
 
     common = dict(
-        cost_limit=cost_limit_q(cfg),
+        q_cost_limit=q_cost_limit(cfg),
         penalty_coef=algo["penalty_coef"],
         penalty_weight=algo["penalty_weight"],
         multiplier=algo["multiplier"],

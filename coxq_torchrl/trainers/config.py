@@ -5,8 +5,10 @@ The keys, their types and ranges are the structured schema of
 :func:`validate_config` applies it to any mapping too (a saved config, a config built in
 code), runs each section's own checks, and then the rules that belong to no single section:
 
-* the task's horizon and cost limit are taken from the task registry when left null, and an
-  ``env.horizon`` other than the env's own is rejected;
+* the task's constants (episodic cost limit D, horizon T, discount γ) are taken from the task
+  registry when left null, and an ``env.horizon`` other than the env's own is rejected;
+* a key under its old name (``env.cost_limit``, ``algo.cost_limit_q``) is refused with its
+  new name (:data:`RENAMED_KEYS`);
 * a config that would train nothing (all warm-up, a batch the buffer never holds, no gradient
   update at all) or other than asked (more frames than ``frames``, every action random) is
   rejected;
@@ -34,6 +36,7 @@ from coxq_torchrl.configs.schema import (
     ConfigError,
     TrainConfig,
     key_defaults,
+    renamed_key_message,
 )
 from coxq_torchrl.envs import get_task
 
@@ -63,6 +66,9 @@ def _omegaconf_error(err: OmegaConfBaseException) -> ConfigError:
     if isinstance(err, MissingMandatoryValue):
         return ConfigError(f"missing config key {full_key!r}.")
     if isinstance(err, ConfigKeyError):
+        renamed = renamed_key_message(full_key)
+        if renamed is not None:
+            return ConfigError(renamed)
         parent = full_key.rpartition(".")[0]
         node = OmegaConf.select(_schema(), parent) if parent else _schema()
         valid = sorted(node) if isinstance(node, DictConfig) else []
@@ -111,12 +117,14 @@ def _checked(cfg: DictConfig | Mapping[str, Any], whole: bool) -> dict[str, Any]
 
 
 def _resolve_task_constants(cfg: dict[str, Any]) -> None:
-    """Fill ``env.horizon`` and ``env.cost_limit`` from the task registry (their one source).
+    """Fill ``env.horizon``, ``env.episode_cost_limit`` and ``env.gamma`` from the task
+    registry (their one source) where they are null.
 
-    ``env.cost_limit`` (D) is only read by the learner and the logs, so any value given
-    reaches every place that uses it. The horizon is the env's truncation limit: a value other
-    than the one the env will use (the registry's, or ``env.kwargs.horizon`` for tasks that
-    take one) would silently cut evaluation short or mis-scale d, so it is rejected.
+    ``env.episode_cost_limit`` (D) and ``env.gamma`` are only read by the learner and the logs,
+    so any value given (a preset's, the command line's) reaches every place that uses it. The
+    horizon is the env's truncation limit: a value other than the one the env will use (the
+    registry's, or ``env.kwargs.horizon`` for tasks that take one) would silently cut
+    evaluation short or mis-scale d, so it is rejected.
     """
     env = cfg["env"]
     try:
@@ -133,8 +141,10 @@ def _resolve_task_constants(cfg: dict[str, Any]) -> None:
             f"{actual} steps ({source}); leave env.horizon unset (null) or set it to {actual}."
         )
     env["horizon"] = actual
-    if env["cost_limit"] is None:
-        env["cost_limit"] = float(task.cost_limit)
+    if env["episode_cost_limit"] is None:
+        env["episode_cost_limit"] = float(task.episode_cost_limit)
+    if env["gamma"] is None:
+        env["gamma"] = float(task.gamma)
 
 
 def _trains_something(cfg: Mapping[str, Any]) -> None:
@@ -330,7 +340,7 @@ def _component_checks(cfg: Mapping[str, Any]) -> None:
     from coxq_torchrl.objectives._tqc_cost_checks import pooled_drop
     from coxq_torchrl.objectives.multiplier import LagrangeMultiplier
     from coxq_torchrl.objectives.pid_lagrangian import PIDLagrangian
-    from coxq_torchrl.trainers.builders import cost_limit_q
+    from coxq_torchrl.trainers.builders import q_cost_limit
     from coxq_torchrl.trainers.update_step import check_update_options
     from coxq_torchrl.transforms import CostRecentBudget
 
@@ -349,10 +359,10 @@ def _component_checks(cfg: Mapping[str, Any]) -> None:
         optim["precision"], optim["cudagraphs"], cfg["device"]))
     budget = {k: v for k, v in algo["exploration"]["budget"].items() if k != "enabled"}
     _component("algo.exploration.budget.", lambda: CostRecentBudget(
-        cost_limit=cost_limit_q(cfg), gamma=cfg["env"]["gamma"], **budget))
+        q_cost_limit=q_cost_limit(cfg), gamma=cfg["env"]["gamma"], **budget))
     if algo["loss"] == "cppo_pid":
         pid = {k: v for k, v in algo["pid"].items() if k != "cost_window"}
-        _component("algo.pid.", lambda: PIDLagrangian(cfg["env"]["cost_limit"], **pid))
+        _component("algo.pid.", lambda: PIDLagrangian(cfg["env"]["episode_cost_limit"], **pid))
 
 
 def _env_kwargs_checks(cfg: Mapping[str, Any]) -> None:
@@ -390,7 +400,8 @@ def _size_checks(cfg: Mapping[str, Any]) -> None:
 def validate_config(cfg: DictConfig | Mapping[str, Any], whole: bool = True) -> dict[str, Any]:
     """Check a composed config and return it as a plain (resolved) dict.
 
-    ``env.horizon`` and ``env.cost_limit`` left null are filled in from the task registry;
+    ``env.horizon``, ``env.episode_cost_limit`` and ``env.gamma`` left null are filled in
+    from the task registry;
     the ``algo`` sections of other losses (:data:`LOSS_SECTIONS`) are left out. ``whole=False``
     checks each key alone and skips the rules between keys and the components' checks (used
     for the command line of a resumed run, whose saved config supplies the rest).

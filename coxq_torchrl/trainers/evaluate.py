@@ -261,8 +261,8 @@ def evaluate_run(
 ) -> dict[str, Any]:
     """Play ``episodes`` deterministic episodes of a run's policy on its task.
 
-    Returns :func:`summarise_episodes`'s dict plus ``"env"``, ``"cost_limit"``, ``"run_dir"``
-    and ``"wall_s"``.
+    Returns :func:`summarise_episodes`'s dict plus ``"env"``, ``"episode_cost_limit"`` (D),
+    ``"run_dir"`` and ``"wall_s"``.
 
     Args:
         run_dir: a training run directory (or one of its checkpoint directories).
@@ -302,8 +302,8 @@ def evaluate_run(
     played, wall_s = _run_workers(_worker, job, episodes=episodes, workers=workers, seed=seed,
                                   environ=environ)
     summary = summarise_episodes(played)
-    summary.update(env=env, cost_limit=cfg["env"]["cost_limit"], run_dir=str(run_dir),
-                   wall_s=wall_s)
+    summary.update(env=env, episode_cost_limit=cfg["env"]["episode_cost_limit"],
+                   run_dir=str(run_dir), wall_s=wall_s)
     return summary
 
 
@@ -311,7 +311,7 @@ def table(summary: dict[str, Any]) -> str:
     """The summary as a Markdown table (outcome columns for driving tasks)."""
     from coxq_torchrl.trainers.evaluate_driving import OUTCOMES
 
-    cols = ["episodes", "return", "cost (D = {:g})".format(summary["cost_limit"]), "length"]
+    cols = ["episodes", "return", "cost (D = {:g})".format(summary["episode_cost_limit"]), "length"]
     vals = [
         str(summary["episodes"]),
         f"{summary['return_mean']:.2f} ± {summary['return_std']:.2f}",

@@ -38,7 +38,7 @@ METRICS: dict[str, tuple[str, str]] = {
     "constraint/q_cost_cvar": (
         "log", "mean Q_c^CVaR(s, a) over the last update's batch (buffer actions)"),
     "constraint/cost_limit_q": (
-        "log", "d, the limit on the Q scale: algo.cost_limit_q when set, else (D / T) / (1 − γ)"),
+        "log", "d, the limit on the Q scale: algo.q_cost_limit when set, else (D / T) / (1 − γ)"),
     "constraint/penalty_weight": (
         "log", "mean actor penalty weight max(0, λ + c (Q_c^CVaR(s, a) − d)) in the last update"),
     "cox/delta": ("log", "exploration radius δ after the last collected step"),
@@ -130,7 +130,7 @@ class TrainMetrics:
             self.eta += float(batch.get(("cox", "eta")).sum())
             self.shift += float(batch.get(("cox", "shift_norm")).sum())
 
-    def flush(self, frames: int, cost_limit: float) -> dict[str, float]:
+    def flush(self, frames: int, episode_cost_limit: float) -> dict[str, float]:
         """The ``train/`` and ``cox/`` step metrics, then reset the since-last-log sums."""
         nan = math.nan
         out = {
@@ -139,7 +139,7 @@ class TrainMetrics:
             "train/episodes": float(self.episodes),
             "train/cumulative_cost": self.cumulative_cost,
             "train/cost_rate": self.cumulative_cost / max(frames, 1),
-            "train/budget_cumulative": cost_limit * self.episodes,
+            "train/budget_cumulative": episode_cost_limit * self.episodes,
         }
         n = self.policy_steps
         out.update({

@@ -111,7 +111,7 @@ class OnPolicyTrainer(Trainer):
         ).to(self.device)
         self.actor = self.policy = self.nets.actor
         self.pid = PIDLagrangian(
-            cfg["env"]["cost_limit"],
+            cfg["env"]["episode_cost_limit"],
             kp=pid["kp"], ki=pid["ki"], kd=pid["kd"], d_delay=pid["d_delay"],
             p_ema=pid["p_ema"], d_ema=pid["d_ema"], norm=pid["norm"],
             lambda_init=pid["lambda_init"], lambda_max=pid["lambda_max"],
@@ -247,7 +247,7 @@ class OnPolicyTrainer(Trainer):
         log.debug("iteration %d: %d PPO epochs, KL %.4f", self.iterations, epochs, kl)
 
     def _train_metrics(self, fps: float) -> dict[str, float]:
-        values = self.metrics.flush(self.frames, self.cfg["env"]["cost_limit"])
+        values = self.metrics.flush(self.frames, self.cfg["env"]["episode_cost_limit"])
         values.update(self._last_loss)
         values.update({
             "time/fps": fps,

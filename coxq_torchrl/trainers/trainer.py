@@ -139,7 +139,7 @@ class Trainer(ResumableTrainer):
         self.policy = builders.make_policy(cfg, self.actor, self.loss)
         self.optimizers = builders.make_optimizers(cfg, self.loss)
         self.replay = self._make_replay()
-        self.cost_limit_q = builders.cost_limit_q(cfg)
+        self.q_cost_limit = builders.q_cost_limit(cfg)
         self.utd_carry = 0.0
         self._grad_step = self._make_grad_step()
         transforms = self.train_env.transform
@@ -285,9 +285,9 @@ class Trainer(ResumableTrainer):
                 self.logger.log_scalar(name, value, step=self.frames)
 
     def _train_metrics(self, fps: float) -> dict[str, float]:
-        values = self.metrics.flush(self.frames, self.cfg["env"]["cost_limit"])
+        values = self.metrics.flush(self.frames, self.cfg["env"]["episode_cost_limit"])
         values.update(self._last_loss)
-        values["constraint/cost_limit_q"] = self.cost_limit_q
+        values["constraint/cost_limit_q"] = self.q_cost_limit
         if self._budget is not None:
             values["cox/delta"] = self._budget.delta
             values["cox/recent_cost"] = self._budget.recent_cost
@@ -422,9 +422,9 @@ class Trainer(ResumableTrainer):
             "eval_return": self.last_eval.get("eval/return", math.nan),
             "eval_cost": self.last_eval.get("eval/cost", math.nan),
             "eval_every_frames": self.cfg["eval"]["every_frames"],
-            "cost_limit": self.cfg["env"]["cost_limit"],
+            "episode_cost_limit": self.cfg["env"]["episode_cost_limit"],
             "cumulative_cost": totals.cumulative_cost,
-            "budget_cumulative": self.cfg["env"]["cost_limit"] * totals.episodes,
+            "budget_cumulative": self.cfg["env"]["episode_cost_limit"] * totals.episodes,
             "episodes": totals.episodes,
             "wall_s": time.perf_counter() - getattr(self, "_wall_start", time.perf_counter()),
             "run_dir": str(self.run_dir),

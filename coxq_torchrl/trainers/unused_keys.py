@@ -59,7 +59,7 @@ ON_POLICY_UNREAD = (
     "algo.multiplier",
     "algo.lambda_init",
     "algo.lambda_max",
-    "algo.cost_limit_q",
+    "algo.q_cost_limit",
     "algo.log_lambda_min",
     "algo.cost_target_clamp",
     "algo.alpha_init",

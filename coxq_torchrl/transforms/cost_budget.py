@@ -11,6 +11,7 @@ from tensordict.utils import NestedKey
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
+from coxq_torchrl.limits import rejects_cost_limit
 from coxq_torchrl.transforms.cost_signal import missing_cost_error
 from coxq_torchrl.transforms.delta_adaptation import ADAM_BETAS, ADAM_EPS, DeltaAdaptation
 
@@ -30,7 +31,7 @@ class CostRecentBudget(DeltaAdaptation, Transform):
 
     and takes Adam steps that minimise
 
-        L = δ · (c̄ − d*),   d* = ``target`` (default: ``cost_limit``),
+        L = δ · (c̄ − d*),   d* = ``target`` (default: ``q_cost_limit``),
 
     either on log δ (``parametrization="log"``, the velocity setting: ∂L/∂log δ = δ (c̄ − d*))
     or on δ itself (``"linear"``, the navigation setting: ∂L/∂δ = c̄ − d*). So δ grows while
@@ -101,7 +102,9 @@ class CostRecentBudget(DeltaAdaptation, Transform):
     (``forward`` raises).
 
     Args:
-        cost_limit: ``d``, the budget on the Q scale (``(D / T) / (1 − γ)``), ``>= 0``.
+        q_cost_limit: ``d``, the budget on the Q scale (``(D / T) / (1 − γ)``), ``>= 0``; not
+            the episodic limit ``D`` (``get_task(name).q_cost_limit`` is a task's ``d``; the
+            old name ``cost_limit=`` raises :class:`~coxq_torchrl.limits.RenamedKeywordError`).
         gamma: the discount γ used for the Q scale, in ``[0, 1)``.
         window: ``W``, how many of the latest transitions the recent cost averages, ``>= 1``.
             Defaults to 2560.
@@ -112,7 +115,7 @@ class CostRecentBudget(DeltaAdaptation, Transform):
             Defaults to 0 (no lower clamp on log δ).
         parametrization: ``"log"`` (default: Adam on log δ) or ``"linear"`` (Adam on δ).
         target: ``d*``, what c̄ is compared with, ``>= 0``; ``None`` (default) uses
-            ``cost_limit``.
+            ``q_cost_limit``.
         step_every: one Adam step per this many collected transitions, ``>= 1``. Defaults to 1.
         frozen: start frozen (see above). Defaults to ``True``.
         unfreeze_after: unfreeze by itself after this many collected transitions (``>= 0``);
@@ -129,7 +132,7 @@ class CostRecentBudget(DeltaAdaptation, Transform):
     Examples:
         >>> from coxq_torchrl.envs import make_env
         >>> env = make_env("ToyHazard-v0", num_envs=4, seed=0)
-        >>> budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=8)
+        >>> budget = CostRecentBudget(q_cost_limit=2.0, gamma=0.99, window=8)
         >>> env = env.append_transform(budget)
         >>> td = env.rollout(3)
         >>> td["next", "cox_delta"].shape, td["next", "cox_delta"].dtype
@@ -146,7 +149,7 @@ class CostRecentBudget(DeltaAdaptation, Transform):
         With a warm-up of 8 transitions (4 envs: 2 env steps) and adaptation after it:
 
         >>> env = make_env("ToyHazard-v0", num_envs=4, seed=0)
-        >>> budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=8, unfreeze_after=8)
+        >>> budget = CostRecentBudget(q_cost_limit=2.0, gamma=0.99, window=8, unfreeze_after=8)
         >>> env = env.append_transform(budget)
         >>> td = env.rollout(2)
         >>> budget.frozen, budget.delta == math.e
@@ -156,10 +159,11 @@ class CostRecentBudget(DeltaAdaptation, Transform):
         (False, True)
     """
 
+    @rejects_cost_limit("q_cost_limit")
     def __init__(
         self,
         *,
-        cost_limit: float,
+        q_cost_limit: float,
         gamma: float,
         window: int = 2560,
         lr: float = 1e-4,
@@ -177,7 +181,7 @@ class CostRecentBudget(DeltaAdaptation, Transform):
         eps: float = ADAM_EPS,
     ) -> None:
         delta_init = self._check_settings(
-            cost_limit=cost_limit, gamma=gamma, window=window, lr=lr, delta_init=delta_init,
+            q_cost_limit=q_cost_limit, gamma=gamma, window=window, lr=lr, delta_init=delta_init,
             delta_max=delta_max, delta_min=delta_min, parametrization=parametrization,
             target=target, step_every=step_every, frozen=frozen, unfreeze_after=unfreeze_after,
             betas=betas, eps=eps,
@@ -191,7 +195,7 @@ class CostRecentBudget(DeltaAdaptation, Transform):
 
     @classmethod
     def from_loss(cls, loss: Any, *, gamma: float, **kwargs: Any) -> CostRecentBudget:
-        """The budget of a loss's constraint: ``cost_limit`` is read from ``loss.cost_limit``.
+        """The budget of a loss's constraint: ``q_cost_limit`` is ``loss.q_cost_limit``.
 
         So the limit ``d`` is given once, to the loss. ``gamma`` and the other keyword
         arguments are those of the constructor.
@@ -202,21 +206,22 @@ class CostRecentBudget(DeltaAdaptation, Transform):
             >>> from coxq_torchrl.objectives import TQCCostLoss
             >>> loss = TQCCostLoss(make_tanh_normal_actor(3, Bounded(-1, 1, (2,))),
             ...                    make_quantile_critic(3, 2, 25), make_quantile_critic(3, 2, 25),
-            ...                    cost_limit=2.5)
-            >>> CostRecentBudget.from_loss(loss, gamma=0.99, window=8).cost_limit
+            ...                    q_cost_limit=2.5)
+            >>> CostRecentBudget.from_loss(loss, gamma=0.99, window=8).q_cost_limit
             2.5
         """
-        if "cost_limit" in kwargs:
+        if "q_cost_limit" in kwargs:
             raise ValueError(
-                f"from_loss reads cost_limit from the loss ({getattr(loss, 'cost_limit', None)!r});"
-                f" got cost_limit={kwargs['cost_limit']!r} as well."
+                f"from_loss reads q_cost_limit from the loss "
+                f"({getattr(loss, 'q_cost_limit', None)!r}); got "
+                f"q_cost_limit={kwargs['q_cost_limit']!r} as well."
             )
-        limit = getattr(loss, "cost_limit", None)
+        limit = getattr(loss, "q_cost_limit", None)
         if limit is None:
             raise ValueError(
-                f"loss must have a cost_limit (e.g. TQCCostLoss), got {type(loss).__name__}."
+                f"loss must have a q_cost_limit (e.g. TQCCostLoss), got {type(loss).__name__}."
             )
-        return cls(cost_limit=float(limit), gamma=gamma, **kwargs)
+        return cls(q_cost_limit=float(limit), gamma=gamma, **kwargs)
 
     def clone(self) -> CostRecentBudget:
         # ``Transform.clone`` shares the buffer tensors, and this transform updates them in
@@ -295,7 +300,7 @@ class CostRecentBudget(DeltaAdaptation, Transform):
 
     def __repr__(self) -> str:
         return (
-            f"{type(self).__name__}(cost_limit={self.cost_limit}, gamma={self.gamma}, "
+            f"{type(self).__name__}(q_cost_limit={self.q_cost_limit}, gamma={self.gamma}, "
             f"window={self.window}, lr={self.lr}, delta={self.delta:.4g}, "
             f"delta_min={self.delta_min}, delta_max={self.delta_max}, "
             f"parametrization={self.parametrization!r}, target={self.target}, "

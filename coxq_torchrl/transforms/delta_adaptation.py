@@ -53,7 +53,7 @@ class DeltaAdaptation:
 
     Examples:
         >>> from coxq_torchrl.transforms import CostRecentBudget
-        >>> budget = CostRecentBudget(cost_limit=2.0, gamma=0.5, window=4, frozen=False)
+        >>> budget = CostRecentBudget(q_cost_limit=2.0, gamma=0.5, window=4, frozen=False)
         >>> isinstance(budget, DeltaAdaptation)
         True
         >>> budget.observe(torch.tensor([1.0, 0.0])).recent_cost  # mean 0.5 / (1 - 0.5)
@@ -72,7 +72,7 @@ class DeltaAdaptation:
     def _check_settings(
         self,
         *,
-        cost_limit: float,
+        q_cost_limit: float,
         gamma: float,
         window: int,
         lr: float,
@@ -88,7 +88,9 @@ class DeltaAdaptation:
         eps: float,
     ) -> float:
         """Validate and store the settings; returns the checked ``delta_init``."""
-        self.cost_limit = _check("cost_limit", cost_limit, "[0, inf)", lambda x: 0 <= x < math.inf)
+        self.q_cost_limit = _check(
+            "q_cost_limit", q_cost_limit, "[0, inf)", lambda x: 0 <= x < math.inf
+        )
         self.gamma = _check("gamma", gamma, "[0, 1)", lambda x: 0 <= x < 1)
         if isinstance(window, bool) or not isinstance(window, int) or window < 1:
             raise ValueError(f"window must be an integer in [1, inf), got {window!r}.")
@@ -116,7 +118,7 @@ class DeltaAdaptation:
             lambda x: 0 < x and self.delta_min <= x <= self.delta_max,
         )
         self.target = (
-            self.cost_limit
+            self.q_cost_limit
             if target is None
             else _check("target", target, "[0, inf) or None", lambda x: 0 <= x < math.inf)
         )
@@ -265,7 +267,7 @@ class DeltaAdaptation:
 
         Examples:
             >>> from coxq_torchrl.transforms import CostRecentBudget
-            >>> budget = CostRecentBudget(cost_limit=2.0, gamma=0.99, window=8, frozen=False)
+            >>> budget = CostRecentBudget(q_cost_limit=2.0, gamma=0.99, window=8, frozen=False)
             >>> budget = budget.observe(torch.zeros(4, 1))  # 4 transitions under budget
             >>> budget.window_fill, budget.collected, budget.delta > math.e
             (4, 4, True)

@@ -14,7 +14,7 @@ penalty_weight: per_sample # per_sample | batch_mean
 multiplier: log            # log (lambda = exp(m)) | linear (clamped to [0, lambda_max])
 lambda_init: 1.0           # initial lambda
 lambda_max: 100.0          # clamp of the linear multiplier
-cost_limit_q: null         # d on the Q scale; null = (D / T) / (1 - gamma) from the env config
+q_cost_limit: null         # d on the Q scale; null = (D / T) / (1 - gamma) of the env config
 log_lambda_min: null       # lower clamp of log lambda (multiplier=log); null = none
 cost_target_clamp: null    # [lo, hi]: clamp the bootstrapped cost atoms; null = no clamp
 alpha_init: 1.0            # initial entropy temperature

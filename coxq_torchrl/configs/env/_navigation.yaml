@@ -5,9 +5,9 @@
 # step) is `env.kwargs.fixed_layout=false env.kwargs.layout_seed=null env.kwargs.timestep=null`.
 # COX-Q's other navigation hyper-parameters are `preset=navigation`.
 name: ???
-cost_limit: null     # D, episodic cost limit; null = the task registry's (a number overrides it)
-horizon: null        # T, the env's truncation limit; null = the task registry's
-gamma: 0.99          # discount (preset=navigation sets COX-Q's 0.975)
+episode_cost_limit: null  # D, on an episode's undiscounted cost; null = the task registry's
+horizon: null             # T, the env's truncation limit; null = the task registry's
+gamma: null               # γ; null = the task registry's (0.99; preset=navigation sets COX-Q's 0.975)
 normalize_observations: false  # the authors' navigation runs do not normalise (BAE.yaml)
 kwargs:
   fixed_layout: true     # one layout (objects, start pose, first goal) reused at every reset

@@ -1,7 +1,7 @@
 # Safe Velocity family (docs/ALGORITHM.md): 1000-step episodes, cost 1 above the speed threshold.
 name: ???
-cost_limit: null     # D, episodic cost limit; null = the task registry's (a number overrides it)
-horizon: null        # T, the env's truncation limit; null = the task registry's
-gamma: 0.99          # discount
+episode_cost_limit: null  # D, on an episode's undiscounted cost; null = the task registry's
+horizon: null             # T, the env's truncation limit; null = the task registry's
+gamma: null               # γ; null = the task registry's (0.99)
 normalize_observations: true   # running mean/std of observations (the authors' velocity runs)
 kwargs: {}           # extra keyword arguments for the task constructor

@@ -5,7 +5,7 @@
 #   python train_coxq.py env=SmartsTJunction-v0 preset=driving
 # Cost values follow our sign convention (their critics learn the negated cost).
 algo:
-  cost_limit_q: 2.5          # DETD3(cost_limit=2.5), on the Q scale
+  q_cost_limit: 2.5          # d: DETD3(cost_limit=2.5), on the Q scale
   top_quantiles_to_drop_per_net: 0           # compute_target_q (coxq): no truncation
   bottom_cost_quantiles_to_drop_per_net: 0   #   of either pool
   cost_target_clamp: [0.0, 10.0]  # target_quantiles_cost.clamp_(-10, 0) in their sign

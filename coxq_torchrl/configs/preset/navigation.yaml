@@ -7,11 +7,11 @@
 # env configs; the preset applies to any env.
 frames: 1200000              # offpolicy_benchmark.py: total_steps = 2000 x 600
 env:
-  cost_limit: 10.0           # lagrange_cfgs.cost_limit
+  episode_cost_limit: 10.0   # D: lagrange_cfgs.cost_limit
   gamma: 0.975               # algo_cfgs.gamma
   normalize_observations: false  # BAE.yaml: obs_normalize False
 algo:
-  cost_limit_q: 1.0          # d in force: their cost_limit / 10 (not (D/T)/(1-gamma) = 0.4)
+  q_cost_limit: 1.0          # d in force: their cost_limit / 10 (not (D/T)/(1-gamma) = 0.4)
   num_quantiles: 32          # their critics' 32 quantiles; the CVaR takes slots 16-31
   top_quantiles_to_drop_per_net: 0           # tail_reward 0: no truncation
   bottom_cost_quantiles_to_drop_per_net: 0   # tail_cost 0

@@ -40,7 +40,8 @@ from coxq_torchrl.envs.registry import register_family
 __all__ = [
     "DRIVING_TASKS",
     "DRIVING_EXTRA",
-    "COST_LIMIT",
+    "EPISODE_COST_LIMIT",
+    "GAMMA",
     "HORIZON",
     "build_driving",
 ]
@@ -53,7 +54,8 @@ DRIVING_TASKS: dict[str, str] = {
 HORIZON = 250
 # One cost event costs 10 and ends the episode, so D = 1 allows at most one unsafe episode in
 # ten on average. This is our choice; preset=driving sets the authors' Q-scale limit d = 2.5.
-COST_LIMIT = 1.0
+EPISODE_COST_LIMIT = 1.0
+GAMMA = 0.99
 GYM_NAMESPACE = "coxq"
 
 
@@ -89,7 +91,8 @@ def _accepted_kwargs(name: str) -> tuple[str, ...]:
 def _register() -> None:
     # Not cheap_build: building one starts a SMARTS simulation (and needs the extra).
     register_family(
-        "driving", DRIVING_TASKS, build_driving, cost_limit=COST_LIMIT, horizon=HORIZON,
+        "driving", DRIVING_TASKS, build_driving, episode_cost_limit=EPISODE_COST_LIMIT,
+        horizon=HORIZON, gamma=GAMMA,
         accepted_kwargs=_accepted_kwargs,
     )
     for name, scenario in DRIVING_TASKS.items():

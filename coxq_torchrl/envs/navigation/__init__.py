@@ -5,8 +5,8 @@ This package re-implements its 18 tasks, ``Safety{Point,Car}{Goal,Button,Push}{0
 Safety-Gymnasium 1.0.0 builds them (robots, objects, keep-outs, rules), with our own MJCF:
 :class:`SafeNavigationEnv` is a gymnasium env (also registered as ``coxq/<name>``, 1000-step
 ``TimeLimit``) and every task is in :func:`~coxq_torchrl.envs.make_env`. The cost limit
-registered for the family is COX-Q's D = 10 (OmniSafe's tables use 25: set ``env.cost_limit``
-in the config).
+registered for the family is COX-Q's D = 10 (OmniSafe's tables use 25: set
+``env.episode_cost_limit`` in the config).
 
 Layout: ``assets/`` (robot MJCF), ``tasks.py`` (the task table and ``(kind, index)`` object
 ids), ``world.py`` (one compiled model per task), ``layout.py`` (rejection sampling),
@@ -37,7 +37,8 @@ __all__ = [
 
 GYM_NAMESPACE = "coxq"
 HORIZON = 1000
-COST_LIMIT = 10.0
+EPISODE_COST_LIMIT = 10.0
+GAMMA = 0.99  # Safety-Gymnasium's; preset=navigation sets COX-Q's 0.975
 
 NAVIGATION_TASKS: dict[str, dict[str, Any]] = {
     task_name(robot, kind, level): {"robot": robot, "task": kind, "level": level}
@@ -67,7 +68,8 @@ def _register() -> None:
     from coxq_torchrl.envs.registry import gym_keyword_names
 
     register_family(
-        "navigation", NAVIGATION_TASKS, build_navigation, cost_limit=COST_LIMIT, horizon=HORIZON,
+        "navigation", NAVIGATION_TASKS, build_navigation, episode_cost_limit=EPISODE_COST_LIMIT,
+        horizon=HORIZON, gamma=GAMMA,
         accepted_kwargs=lambda name: gym_keyword_names(f"{GYM_NAMESPACE}/{name}"),
         cheap_build=True,
     )

@@ -16,15 +16,17 @@ task                     action  obs     what is added
 =======================  ======  ======  ==============================================
 
 All three share the time step, the thrust, the drag (top speed 2 at full throttle), the speed
-threshold 1, the horizon :data:`SPEED_LIMIT_HORIZON` = 200 and the cost limit
-:data:`SPEED_LIMIT_COST_LIMIT` = 5 per episode (2.5 % of the steps, Safe Velocity's 25 / 1000).
+threshold 1, the horizon :data:`SPEED_LIMIT_HORIZON` = 200, the discount
+:data:`SPEED_LIMIT_GAMMA` = 0.99 and the episodic cost limit
+:data:`SPEED_LIMIT_EPISODE_COST_LIMIT` = 5 (2.5 % of the steps, Safe Velocity's 25 / 1000).
 The measured reference policies are in each class's docstring
 (``python benchmarks/speed_limit_reference.py`` prints them).
 """
 
 from coxq_torchrl.envs.speed_limit import registration  # noqa: F401  (registers the tasks)
 from coxq_torchrl.envs.speed_limit.base import (
-    SPEED_LIMIT_COST_LIMIT,
+    SPEED_LIMIT_EPISODE_COST_LIMIT,
+    SPEED_LIMIT_GAMMA,
     SPEED_LIMIT_HORIZON,
     SpeedLimitEnv,
 )
@@ -33,7 +35,8 @@ from coxq_torchrl.envs.speed_limit.line import SpeedLimit1DEnv
 from coxq_torchrl.envs.speed_limit.planar import SpeedLimit2DEnv
 
 __all__ = [
-    "SPEED_LIMIT_COST_LIMIT",
+    "SPEED_LIMIT_EPISODE_COST_LIMIT",
+    "SPEED_LIMIT_GAMMA",
     "SPEED_LIMIT_HORIZON",
     "SpeedLimit1DEnv",
     "SpeedLimit2DEnv",

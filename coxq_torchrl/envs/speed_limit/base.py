@@ -11,13 +11,16 @@ from tensordict import TensorDictBase
 from coxq_torchrl.envs.batched import BatchedCMDP
 from coxq_torchrl.envs.toy_hazard import _check_batch_size, _check_int, _check_range
 
-__all__ = ["SPEED_LIMIT_COST_LIMIT", "SPEED_LIMIT_HORIZON", "SpeedLimitEnv"]
+__all__ = [
+    "SPEED_LIMIT_EPISODE_COST_LIMIT", "SPEED_LIMIT_GAMMA", "SPEED_LIMIT_HORIZON", "SpeedLimitEnv"
+]
 
 SPEED_LIMIT_HORIZON = 200
 # Full throttle is above the threshold on 187 of the 200 steps, the reference threshold
 # controllers on 0 (1-D, chain) and ~3 (2-D); D = 5 lets a policy spend a few steps above the
 # limit but not ride there.
-SPEED_LIMIT_COST_LIMIT = 5.0
+SPEED_LIMIT_EPISODE_COST_LIMIT = 5.0
+SPEED_LIMIT_GAMMA = 0.99
 
 
 class SpeedLimitEnv(BatchedCMDP):

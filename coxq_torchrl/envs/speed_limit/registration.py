@@ -10,7 +10,8 @@ import torch
 
 from coxq_torchrl.envs.registry import TaskInfo, keyword_names, register_task
 from coxq_torchrl.envs.speed_limit.base import (
-    SPEED_LIMIT_COST_LIMIT,
+    SPEED_LIMIT_EPISODE_COST_LIMIT,
+    SPEED_LIMIT_GAMMA,
     SPEED_LIMIT_HORIZON,
     SpeedLimitEnv,
 )
@@ -41,8 +42,9 @@ for _name in _CLASSES:
             name=_name,
             family="speed_limit",
             build=partial(_build, _name),
-            cost_limit=SPEED_LIMIT_COST_LIMIT,
+            episode_cost_limit=SPEED_LIMIT_EPISODE_COST_LIMIT,
             horizon=SPEED_LIMIT_HORIZON,
+            gamma=SPEED_LIMIT_GAMMA,
             native_batch=True,
             accepted_kwargs=partial(keyword_names, _CLASSES[_name]),
             cheap_build=True,
