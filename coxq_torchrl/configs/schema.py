@@ -129,7 +129,7 @@ def check_override_names(overrides: list[str]) -> None:
         >>> check_override_names(["-m", "+algo.cost_limit_q=0.8,1.0"])  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
-        coxq_torchrl.configs.section.ConfigError: config key 'algo.cost_limit_q' is no ...
+        coxq_torchrl.configs.section.ConfigError: override '+algo.cost_limit_q=0.8,1.0': ...
     """
     for item in overrides:
         if item.startswith("-"):  # hydra's own flags (-m, --multirun, --cfg job)
@@ -137,7 +137,7 @@ def check_override_names(overrides: list[str]) -> None:
         name = item.lstrip("~+").partition("=")[0].strip()
         message = renamed_key_message(name)
         if message is not None:
-            raise ConfigError(f"{message} (override {item!r})")
+            raise ConfigError(f"override {item!r}: {message}")
 
 
 
