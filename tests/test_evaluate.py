@@ -99,6 +99,20 @@ def test_evaluate_run_matches_direct_rollouts(run):
     assert "collision" not in summary, "outcome counts are for driving tasks only"
 
 
+def test_evaluate_run_reads_d_of_a_checkpoint_saved_before_the_rename(run, monkeypatch):
+    from coxq_torchrl.trainers import evaluate
+
+    saved = evaluate._run_config
+
+    def old_config(run_dir):  # the episodic limit under its old name, env.cost_limit
+        cfg = saved(run_dir)
+        cfg["env"]["cost_limit"] = cfg["env"].pop("episode_cost_limit")
+        return cfg
+
+    monkeypatch.setattr(evaluate, "_run_config", old_config)
+    assert evaluate_run(run[0], episodes=1)["episode_cost_limit"] == 2.0
+
+
 def test_table_has_driving_outcomes_only_when_counted():
     plain = summarise_episodes([{"return": 1.0, "cost": 0.0, "length": 5}])
     assert table({**plain, "episode_cost_limit": 2.0}).splitlines()[0] == \

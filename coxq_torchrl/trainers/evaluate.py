@@ -302,8 +302,9 @@ def evaluate_run(
     played, wall_s = _run_workers(_worker, job, episodes=episodes, workers=workers, seed=seed,
                                   environ=environ)
     summary = summarise_episodes(played)
-    summary.update(env=env, episode_cost_limit=cfg["env"]["episode_cost_limit"],
-                   run_dir=str(run_dir), wall_s=wall_s)
+    # D; a checkpoint written before the rename has it as env.cost_limit.
+    limit = cfg["env"].get("episode_cost_limit", cfg["env"].get("cost_limit"))
+    summary.update(env=env, episode_cost_limit=limit, run_dir=str(run_dir), wall_s=wall_s)
     return summary
 
 
