@@ -9,8 +9,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.modules import ProbabilisticActor
 
+from coxq_torchrl.checkpoints.store import latest_checkpoint, load_checkpoint_state
 from coxq_torchrl.modules import make_tanh_normal_actor
-from coxq_torchrl.trainers.checkpoint import latest_checkpoint, load_checkpoint_state
 
 __all__ = ["NormalizedObservationPolicy", "load_policy"]
 

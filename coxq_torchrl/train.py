@@ -33,18 +33,18 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
+from coxq_torchrl.checkpoints.store import CheckpointError, CheckpointWriteError
 from coxq_torchrl.configs import register_configs
-from coxq_torchrl.trainers import ConfigError, Trainer
-from coxq_torchrl.trainers.checkpoint import CheckpointError, CheckpointWriteError
-from coxq_torchrl.trainers.guards import TrainingDiverged
-from coxq_torchrl.trainers.on_policy import make_trainer
-from coxq_torchrl.trainers.recorded_config import (
+from coxq_torchrl.configs.recorded_config import (
     RECORD,
     record_resumed_config,
     restore_recorded_configs,
 )
+from coxq_torchrl.configs.unused_keys import unused_settings_warning
+from coxq_torchrl.trainers import ConfigError, Trainer
+from coxq_torchrl.trainers.guards import TrainingDiverged
+from coxq_torchrl.trainers.on_policy import make_trainer
 from coxq_torchrl.trainers.signals import Interrupted
-from coxq_torchrl.trainers.unused_keys import unused_settings_warning
 
 log = logging.getLogger("train_coxq")
 

@@ -33,10 +33,10 @@ from constant_critics import (
 from hydra import compose, initialize_config_dir
 from torchrl.objectives import SoftUpdate
 
+from coxq_torchrl.configs.validation import ConfigError, validate_config
 from coxq_torchrl.envs import make_env
 from coxq_torchrl.objectives import CALLoss, cost_upper_bound
 from coxq_torchrl.trainers import builders
-from coxq_torchrl.trainers.config import ConfigError, validate_config
 
 pytestmark = [
     pytest.mark.filterwarnings("ignore:No target network updater"),

@@ -9,13 +9,13 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from coxq_torchrl.trainers import ConfigError, Trainer
-from coxq_torchrl.trainers.checkpoint import (
+from coxq_torchrl.checkpoints.store import (
     CheckpointError,
     latest_checkpoint,
     load_checkpoint_state,
     verify_checkpoint,
 )
+from coxq_torchrl.trainers import ConfigError, Trainer
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = [

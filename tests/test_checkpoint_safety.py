@@ -20,9 +20,9 @@ import torch
 from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
-from coxq_torchrl.trainers import Trainer
-from coxq_torchrl.trainers import checkpoint as ckpt_mod
-from coxq_torchrl.trainers.checkpoint import (
+from coxq_torchrl.checkpoints import store as ckpt_mod
+from coxq_torchrl.checkpoints.plain_state import decode, encode
+from coxq_torchrl.checkpoints.store import (
     CheckpointWriteError,
     UnsafeCheckpointError,
     _write_manifest,
@@ -30,7 +30,7 @@ from coxq_torchrl.trainers.checkpoint import (
     save_checkpoint,
     verify_checkpoint,
 )
-from coxq_torchrl.trainers.plain_state import decode, encode
+from coxq_torchrl.trainers import Trainer
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "train_coxq.py"
@@ -249,7 +249,7 @@ def test_run_dir_that_cannot_be_created_is_one_line(tmp_path):
 
 
 def test_run_dir_problem():
-    from coxq_torchrl.trainers.run_dir_check import run_dir_problem
+    from coxq_torchrl.configs.run_dir_check import run_dir_problem
 
     assert run_dir_problem("/etc/passwd/x") == "/etc/passwd is not a directory"
     assert run_dir_problem("/etc/passwd/x/y") == "/etc/passwd is not a directory"
@@ -296,7 +296,7 @@ def test_load_policy_never_runs_code_from_the_checkpoint(run, tmp_path):
 
 
 def test_coxq_eval_never_runs_code_from_the_checkpoint(run, tmp_path):
-    from coxq_torchrl.trainers.evaluate import main
+    from coxq_torchrl.evaluation.evaluate import main
 
     run, state_pt, marker = _plant(run, tmp_path)
     with pytest.raises(SystemExit) as err:
@@ -321,7 +321,7 @@ def test_policy_and_eval_never_read_the_replay_buffer(run, tmp_path):
     """TorchRL unpickles its own replay metadata on resume (resuming trusts the run dir); a
     policy and an evaluation read state.pt alone."""
     from coxq_torchrl import load_policy
-    from coxq_torchrl.trainers.evaluate import evaluate_run
+    from coxq_torchrl.evaluation.evaluate import evaluate_run
 
     run = _copy(run, tmp_path)
     marker = tmp_path / "code_ran"
@@ -379,9 +379,9 @@ def test_a_value_a_checkpoint_cannot_hold_is_refused_on_save(tmp_path):
 def test_mujoco_env_state_resumes_exactly_through_a_checkpoint(tmp_path, name):
     """MuJoCo's MjData and the navigation tasks' NumPy episode state, written to state.pt and
     read weights-only, put a fresh env back mid-episode: the same steps follow."""
+    from coxq_torchrl.checkpoints.store import load_checkpoint_state
     from coxq_torchrl.envs import make_env
     from coxq_torchrl.envs.state import get_env_state, set_env_state
-    from coxq_torchrl.trainers.checkpoint import load_checkpoint_state
 
     env, fresh = make_env(name, seed=0), make_env(name, seed=1)
     try:

@@ -130,8 +130,8 @@ SMALL = [*TOY, "frames=1000", "collector.warmup_frames=100", "collector.num_envs
 
 
 def test_toy_transition_bytes_from_its_specs():
+    from coxq_torchrl.configs.memory import EnvSizes, env_sizes
     from coxq_torchrl.envs import make_env
-    from coxq_torchrl.trainers.memory import EnvSizes, env_sizes
 
     # observation and next observation 2 x 6 float32, action 2 float32, reward and cost
     # float32, done and terminated bool: 48 + 8 + 4 + 4 + 2 = 66 bytes
@@ -142,7 +142,7 @@ def test_toy_transition_bytes_from_its_specs():
 
 
 def test_estimate_memory_of_a_small_config_by_hand():
-    from coxq_torchrl.trainers.memory import env_sizes, estimate_memory, mlp_parameters
+    from coxq_torchrl.configs.memory import env_sizes, estimate_memory, mlp_parameters
 
     plain = validate_config(cfg(*SMALL))
     sizes = env_sizes("ToyHazard-v0", {})
@@ -160,7 +160,7 @@ def test_estimate_memory_of_a_small_config_by_hand():
 @pytest.mark.parametrize("algo", ["coxq", "sac_lag", "cal", "cppo_pid"])
 def test_the_network_estimate_counts_what_the_trainer_builds(algo, tmp_path):
     """Parameters, gradients and Adam moments of everything optimised, and the targets."""
-    from coxq_torchrl.trainers.memory import env_sizes, estimate_memory
+    from coxq_torchrl.configs.memory import env_sizes, estimate_memory
 
     overrides = [*TOY, f"algo={algo}", "algo.hidden=[16,8]", "logger.backend=",
                  "eval.every_frames=0"]
@@ -187,7 +187,7 @@ def test_the_network_estimate_counts_what_the_trainer_builds(algo, tmp_path):
 
 
 def test_the_machine_memory_is_the_bound(monkeypatch):
-    from coxq_torchrl.trainers import memory
+    from coxq_torchrl.configs import memory
 
     plain = validate_config(cfg(*SMALL))
     need = memory.check_memory(plain).in_memory
@@ -202,7 +202,7 @@ def test_the_machine_memory_is_the_bound(monkeypatch):
 def test_machine_memory_is_the_physical_memory():
     import os
 
-    from coxq_torchrl.trainers.memory import machine_memory_bytes
+    from coxq_torchrl.configs.memory import machine_memory_bytes
 
     assert machine_memory_bytes() == os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
 
@@ -232,7 +232,7 @@ def test_machine_memory_is_the_physical_memory():
 ])
 def test_sizes_that_cannot_fit_are_refused_before_building(overrides, message, no_env_built,
                                                           tmp_path, monkeypatch):
-    from coxq_torchrl.trainers import memory
+    from coxq_torchrl.configs import memory
 
     monkeypatch.setattr(memory, "machine_memory_bytes", lambda: 64 * 2**30)
     with pytest.raises(ConfigError, match=message):

@@ -12,9 +12,9 @@ from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffe
 
 from coxq_torchrl._compat import storage_tensordict
 from coxq_torchrl.collectors import CostPrioritizedSampler, make_replay_buffer
+from coxq_torchrl.configs.validation import validate_config
 from coxq_torchrl.trainers import ConfigError, Trainer
 from coxq_torchrl.trainers.builders import make_optimizers
-from coxq_torchrl.trainers.config import validate_config
 
 LRS = dict(lr_actor=1.0, lr_critic=2.0, lr_alpha=3.0, lr_lambda=4.0)
 

@@ -124,7 +124,7 @@ def test_no_sumo_process_left_after_close(tmp_path):
 
 
 def test_evaluation_command_counts_outcomes():
-    from coxq_torchrl.trainers.evaluate_driving import evaluate_driving
+    from coxq_torchrl.evaluation.evaluate_driving import evaluate_driving
 
     # Two worker processes, no traffic: the route follower reaches the goal every time.
     summary = evaluate_driving(
@@ -143,10 +143,10 @@ def test_evaluation_loads_the_checkpointed_actor(tmp_path):
     from tensordict import TensorDict
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+    from coxq_torchrl.checkpoints.store import save_checkpoint
+    from coxq_torchrl.configs.validation import validate_config
+    from coxq_torchrl.evaluation.evaluate_driving import _make_policy
     from coxq_torchrl.trainers import builders
-    from coxq_torchrl.trainers.checkpoint import save_checkpoint
-    from coxq_torchrl.trainers.config import validate_config
-    from coxq_torchrl.trainers.evaluate_driving import _make_policy
 
     configs = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
     overrides = ["env=SmartsTJunction-v0", "preset=driving", "algo.hidden=[8,8]"]

@@ -87,8 +87,8 @@ def test_driving_configs_compose_and_validate(name):
 
     from hydra import compose, initialize_config_dir
 
+    from coxq_torchrl.configs.validation import validate_config
     from coxq_torchrl.trainers.builders import cost_limit_q
-    from coxq_torchrl.trainers.config import validate_config
 
     configs = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
     overrides = [f"env={name}", "preset=driving", "+env.kwargs.traffic_rate=0.0"]
@@ -108,7 +108,7 @@ def test_driving_configs_compose_and_validate(name):
 
 
 def test_evaluation_arguments_validated():
-    from coxq_torchrl.trainers.evaluate_driving import evaluate_driving
+    from coxq_torchrl.evaluation.evaluate_driving import evaluate_driving
 
     with pytest.raises(ValueError, match="env must be one of"):
         evaluate_driving("ToyHazard-v0")

@@ -15,8 +15,9 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 import coxq_torchrl
 from coxq_torchrl.envs import make_env
-from coxq_torchrl.trainers import Trainer, builders, video
-from coxq_torchrl.trainers.evaluate import evaluate_run, main, summarise_episodes, table
+from coxq_torchrl.evaluation import video
+from coxq_torchrl.evaluation.evaluate import evaluate_run, main, summarise_episodes, table
+from coxq_torchrl.trainers import Trainer, builders
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = [
@@ -114,7 +115,7 @@ def test_cli_with_workers(run, tmp_path):
     run_dir, _ = run
     out = tmp_path / "summary.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "coxq_torchrl.trainers.evaluate", "--run-dir", str(run_dir),
+        [sys.executable, "-m", "coxq_torchrl.evaluation.evaluate", "--run-dir", str(run_dir),
          "--episodes", "4", "--workers", "2", "--json", str(out)],
         capture_output=True, text=True, timeout=180, env=dict(os.environ, PYTHONPATH=str(REPO)))
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -132,7 +133,7 @@ def test_cli_errors_are_one_line(run, tmp_path):
         (["--run-dir", str(run_dir), "--episodes", "0"], "coxq-eval: episodes must be"),
     ]:
         proc = subprocess.run(
-            [sys.executable, "-m", "coxq_torchrl.trainers.evaluate", *args],
+            [sys.executable, "-m", "coxq_torchrl.evaluation.evaluate", *args],
             capture_output=True, text=True, timeout=120,
             env=dict(os.environ, PYTHONPATH=str(REPO)))
         assert proc.returncode == 1 and message in proc.stderr, proc.stderr[-2000:]
@@ -161,7 +162,7 @@ def test_bad_seed_is_named_by_its_option(run, capsys):
 def test_unwritable_json_fails_before_the_evaluation(run, tmp_path, monkeypatch, where,
                                                      message):
     run_dir, _ = run
-    monkeypatch.setattr("coxq_torchrl.trainers.evaluate._run_workers",
+    monkeypatch.setattr("coxq_torchrl.evaluation.evaluate._run_workers",
                         lambda *a, **k: pytest.fail("the evaluation ran"))
     with pytest.raises(SystemExit) as info:
         main(["--run-dir", str(run_dir), "--json", where.format(tmp=tmp_path)])
@@ -272,7 +273,7 @@ def test_video_picks_a_gl_backend_without_mujoco_gl(hopper_run, tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), *sys.path[1:]]))
     env.pop("MUJOCO_GL", None)
     proc = subprocess.run(
-        [sys.executable, "-m", "coxq_torchrl.trainers.evaluate", "--run-dir", str(hopper_run),
+        [sys.executable, "-m", "coxq_torchrl.evaluation.evaluate", "--run-dir", str(hopper_run),
          "--episodes", "2", "--video", str(tmp_path / "video")],
         capture_output=True, text=True, timeout=300, env=env)
     if not working:
@@ -299,7 +300,7 @@ def test_video_with_a_failing_requested_backend_stops_before_the_evaluation(
     if failing is None:
         pytest.skip("osmesa, glfw and egl all render on this machine")
     monkeypatch.setenv("MUJOCO_GL", failing)
-    monkeypatch.setattr("coxq_torchrl.trainers.evaluate._run_workers",
+    monkeypatch.setattr("coxq_torchrl.evaluation.evaluate._run_workers",
                         lambda *a, **k: pytest.fail("the evaluation ran"))
     with pytest.raises(SystemExit) as info:
         main(["--run-dir", str(hopper_run), "--video", str(tmp_path / "video")])
@@ -311,7 +312,7 @@ def test_video_with_a_failing_requested_backend_stops_before_the_evaluation(
 @needs_moviepy
 def test_unwritable_video_dir_fails_before_the_evaluation(hopper_run, tmp_path, monkeypatch):
     (tmp_path / "a_file").write_text("")
-    monkeypatch.setattr("coxq_torchrl.trainers.evaluate._run_workers",
+    monkeypatch.setattr("coxq_torchrl.evaluation.evaluate._run_workers",
                         lambda *a, **k: pytest.fail("the evaluation ran"))
     with pytest.raises(SystemExit) as info:
         main(["--run-dir", str(hopper_run), "--video", str(tmp_path / "a_file" / "video")])

@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
+from coxq_torchrl.configs.validation import validate_config
 from coxq_torchrl.trainers import ConfigError, Trainer
-from coxq_torchrl.trainers.config import validate_config
 
 CONFIGS = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
 

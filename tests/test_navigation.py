@@ -501,7 +501,7 @@ def _compose(overrides):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_every_navigation_config_validates_with_coxq_settings(name):
-    from coxq_torchrl.trainers.config import validate_config
+    from coxq_torchrl.configs.validation import validate_config
 
     cfg = validate_config(_compose([f"env={name}", "preset=navigation", "seed=4"]))
     env = cfg["env"]

@@ -214,7 +214,7 @@ def test_running_observation_norm_matches_the_pooled_moments():
 
 
 def test_algo_cppo_pid_has_omnisafe_defaults():
-    from coxq_torchrl.trainers.config import validate_config
+    from coxq_torchrl.configs.validation import validate_config
 
     cfg = validate_config(compose_cfg(["algo=cppo_pid"]))
     ppo, pid = cfg["algo"]["ppo"], cfg["algo"]["pid"]
@@ -247,9 +247,9 @@ def test_cppo_pid_with_the_toy_preset_is_the_measured_toy_setting():
     # CPPO-PID does not read are all that differ.
     from test_learning_baselines import CPPO_PID
 
-    from coxq_torchrl.trainers.config import validate_config
-    from coxq_torchrl.trainers.resume import differing_keys
-    from coxq_torchrl.trainers.unused_keys import unread_keys
+    from coxq_torchrl.configs.resume import differing_keys
+    from coxq_torchrl.configs.unused_keys import unread_keys
+    from coxq_torchrl.configs.validation import validate_config
 
     preset = validate_config(compose_cfg(["algo=cppo_pid", "env=ToyHazard-v0", "preset=toy"]))
     measured = validate_config(compose_cfg(["env=ToyHazard-v0", *CPPO_PID]))
@@ -261,7 +261,7 @@ def test_cppo_pid_with_the_toy_preset_is_the_measured_toy_setting():
 
 
 def test_unused_settings_are_only_the_keys_given_that_the_algo_does_not_read():
-    from coxq_torchrl.trainers.unused_keys import unused_settings, unused_settings_warning
+    from coxq_torchrl.configs.unused_keys import unused_settings, unused_settings_warning
 
     overrides = ["algo=cppo_pid", "env=ToyHazard-v0", "preset=toy", "replay.memmap=true",
                  "replay.size=5000", "frames=4000", "algo.ppo.epochs=2", "optim.tau=0.01"]

@@ -10,6 +10,7 @@ from tensordict import TensorDict
 from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from coxq_torchrl.configs.validation import validate_config
 from coxq_torchrl.modules import (
     COXExplorationModule,
     CudaGraphPolicy,
@@ -19,7 +20,6 @@ from coxq_torchrl.modules import (
 )
 from coxq_torchrl.objectives import TQCCostLoss
 from coxq_torchrl.trainers import builders
-from coxq_torchrl.trainers.config import validate_config
 
 CONFIGS = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
 

@@ -13,9 +13,9 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from coxq_torchrl.analysis import load_run
+from coxq_torchrl.checkpoints.store import latest_checkpoint
+from coxq_torchrl.configs.resume import resume_config
 from coxq_torchrl.trainers import ConfigError, Trainer
-from coxq_torchrl.trainers.checkpoint import latest_checkpoint
-from coxq_torchrl.trainers.resume import resume_config
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "train_coxq.py"
@@ -180,7 +180,7 @@ def test_resume_from_code_of_a_checkpoint_saved_before_newer_keys(tmp_path):
     resumes from a config built in code: the missing key compares as its default."""
     import torch
 
-    from coxq_torchrl.trainers.checkpoint import _write_manifest
+    from coxq_torchrl.checkpoints.store import _write_manifest
 
     run = tmp_path / "run"
     cfg = _cfg([*TINY, "frames=60"])
@@ -218,7 +218,7 @@ def test_a_checkpoint_saved_before_a_newer_rule_resumes_with_a_config_that_keeps
     run resumes with, so a run made before a rule existed continues once that config keeps it."""
     import torch
 
-    from coxq_torchrl.trainers.checkpoint import _write_manifest
+    from coxq_torchrl.checkpoints.store import _write_manifest
 
     run = tmp_path / "run"
     trainer = Trainer(_cfg([*TINY, "frames=60"]), run)

@@ -16,6 +16,7 @@ from hydra import compose, initialize_config_dir
 from tensordict import TensorDictBase
 from torchrl.envs.utils import check_env_specs, step_mdp
 
+from coxq_torchrl.configs.validation import validate_config
 from coxq_torchrl.envs import (
     SpeedLimit1DEnv,
     SpeedLimit2DEnv,
@@ -27,7 +28,6 @@ from coxq_torchrl.envs import (
 from coxq_torchrl.envs import speed_limit as speed_limit_module
 from coxq_torchrl.envs.state import get_env_state, set_env_state
 from coxq_torchrl.trainers import Trainer
-from coxq_torchrl.trainers.config import validate_config
 
 torch.set_num_threads(1)
 

@@ -11,8 +11,8 @@ import pytest
 from hydra import compose, initialize_config_dir
 from sigkill_resume import assert_resume_after_sigkill_matches
 
+from coxq_torchrl.configs.validation import schema_for, validate_config
 from coxq_torchrl.trainers import METRICS, ConfigError, Trainer, builders, metrics_table_markdown
-from coxq_torchrl.trainers.config import schema_for, validate_config
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "coxq_torchrl" / "configs"

@@ -66,10 +66,10 @@ hydra:
     name: train_coxq   # the log file is <run dir>/train_coxq.log whichever entry point runs
   callbacks:
     validate_run:      # a run's config is validated before hydra creates its run directory
-      _target_: coxq_torchrl.trainers.sweep_check.ValidateRun
+      _target_: coxq_torchrl.configs.sweep_check.ValidateRun
     check_run_dir:     # a run dir that cannot be created stops in one line naming it
-      _target_: coxq_torchrl.trainers.run_dir_check.CheckRunDir
+      _target_: coxq_torchrl.configs.run_dir_check.CheckRunDir
     validate_sweep:    # a multirun validates every job's config before the first one starts
-      _target_: coxq_torchrl.trainers.sweep_check.ValidateSweep
+      _target_: coxq_torchrl.configs.sweep_check.ValidateSweep
     keep_recorded_config:  # a resumed run's .hydra/config.yaml stays the run's own
-      _target_: coxq_torchrl.trainers.recorded_config.KeepRecordedConfig
+      _target_: coxq_torchrl.configs.recorded_config.KeepRecordedConfig

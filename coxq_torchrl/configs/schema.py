@@ -16,7 +16,7 @@ Each section checks each of its keys when it is built (``__post_init__``, reache
 checks the rules between its keys (``relations()``), e.g. ``collector.frames_per_batch`` a
 multiple of ``collector.num_envs``. Rules that a component owns (the task registry,
 ``CostRecentBudget``, ``PIDLagrangian``, the losses' quantile truncation) and rules across
-sections live in :mod:`coxq_torchrl.trainers.config`.
+sections live in :mod:`coxq_torchrl.configs.validation`.
 
 Examples:
     >>> from omegaconf import OmegaConf

@@ -27,14 +27,14 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.modules import IndependentNormal
 
+from coxq_torchrl.checkpoints.store import (
+    latest_checkpoint,
+    load_checkpoint_state,
+)
 from coxq_torchrl.collectors import make_collector
 from coxq_torchrl.modules.ppo_networks import make_ppo_networks
 from coxq_torchrl.objectives.pid_lagrangian import PIDLagrangian
 from coxq_torchrl.objectives.ppo_lag import PPOLagLoss
-from coxq_torchrl.trainers.checkpoint import (
-    latest_checkpoint,
-    load_checkpoint_state,
-)
 from coxq_torchrl.trainers.guards import check_update
 from coxq_torchrl.trainers.trainer import Trainer
 

@@ -22,11 +22,12 @@ from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.record.loggers import get_logger
 
+from coxq_torchrl.checkpoints.store import latest_checkpoint, load_checkpoint_state
 from coxq_torchrl.collectors import make_collector, make_replay_buffer
+from coxq_torchrl.configs.resume import resume_config
+from coxq_torchrl.configs.validation import validate_config
+from coxq_torchrl.evaluation.evaluate import evaluate_episodes
 from coxq_torchrl.trainers import builders
-from coxq_torchrl.trainers.checkpoint import latest_checkpoint, load_checkpoint_state
-from coxq_torchrl.trainers.config import validate_config
-from coxq_torchrl.trainers.evaluate import evaluate_episodes
 from coxq_torchrl.trainers.guards import (
     TrainingDiverged,
     check_update,
@@ -36,9 +37,8 @@ from coxq_torchrl.trainers.guards import (
 from coxq_torchrl.trainers.metrics import MAY_BE_UNDEFINED, METRICS, TrainMetrics, loss_metrics
 from coxq_torchrl.trainers.metrics_file import FILE_NAME, MetricsFile
 from coxq_torchrl.trainers.progress import logging_above, make_progress_bar, restart_rate
-from coxq_torchrl.trainers.resume import resume_config
+from coxq_torchrl.trainers.resumable import ResumableTrainer
 from coxq_torchrl.trainers.signals import Interrupted, StopOnSignal
-from coxq_torchrl.trainers.state import ResumableTrainer
 from coxq_torchrl.trainers.update_step import make_grad_step
 from coxq_torchrl.transforms import CostRecentBudget, NonFiniteSignalError
 from coxq_torchrl.utils import seed_everything
@@ -57,7 +57,7 @@ class Trainer(ResumableTrainer):
     The loop: collect a batch (:func:`~coxq_torchrl.collectors.make_collector`), store what the
     loss reads (:func:`~coxq_torchrl.collectors.make_replay_buffer`), update, sync the
     collector workers' weights (and δ), then log, evaluate and checkpoint on their cadences.
-    Checkpoint state and resume: :class:`~coxq_torchrl.trainers.state.ResumableTrainer`.
+    Checkpoint state and resume: :class:`~coxq_torchrl.trainers.resumable.ResumableTrainer`.
 
     Args:
         cfg: a composed config (``coxq_torchrl/configs/config.yaml`` and its groups);
@@ -67,7 +67,7 @@ class Trainer(ResumableTrainer):
         overrides: with ``checkpoint.resume``, the command-line overrides of this call
             (``key=value`` strings): the run continues with its saved config and takes only
             these keys from ``cfg``, if they are safe to change
-            (:data:`~coxq_torchrl.trainers.resume.SAFE_ON_RESUME`). ``None``: every key of
+            (:data:`~coxq_torchrl.configs.resume.SAFE_ON_RESUME`). ``None``: every key of
             ``cfg`` must match the saved config, except the safe ones.
         loaded: ``(checkpoint dir, state)`` of ``checkpoint.resume`` when the caller has
             already verified and loaded it (:func:`make_trainer` does, to pick the trainer),

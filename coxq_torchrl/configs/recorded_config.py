@@ -3,7 +3,7 @@
 Hydra writes the job's composed config to ``<hydra.run.dir>/.hydra/config.yaml`` before the
 task starts. For ``python train_coxq.py checkpoint.resume=R frames=N``, that config is the
 command line's (the 1M-frame Hopper defaults plus ``frames=N``), not what the run trains: the
-trainer continues R with R's saved config (:func:`~coxq_torchrl.trainers.resume.resume_config`).
+trainer continues R with R's saved config (:func:`~coxq_torchrl.configs.resume.resume_config`).
 With ``hydra.run.dir=R`` the file hydra overwrites is R's own record, which ``coxq-plot``
 reads to label and group the run; in a fresh job dir it would describe a run that never was.
 
@@ -32,7 +32,7 @@ from typing import Any
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
-from coxq_torchrl.trainers.resume import is_safe_on_resume, override_key
+from coxq_torchrl.configs.resume import is_safe_on_resume, override_key
 
 __all__ = [
     "KeepRecordedConfig",
@@ -115,7 +115,7 @@ def record_resumed_config(
     """Write the resumed run's config where it is recorded; returns what was written.
 
     The record is the run's own (as it was before this job) with the command line's overrides
-    of the keys a resume may change (:data:`~coxq_torchrl.trainers.resume.SAFE_ON_RESUME`:
+    of the keys a resume may change (:data:`~coxq_torchrl.configs.resume.SAFE_ON_RESUME`:
     ``frames``, ``checkpoint.resume``, ...) applied, their values taken from ``cfg``, the
     config the trainer resumes with; any other key given has the saved value already (a resume
     refuses another). A run without a record (trained in code) gets ``cfg`` itself.

@@ -6,7 +6,7 @@ episodes (action ``tanh(μ(s))``) over ``--workers`` processes::
 
     coxq-eval --run-dir outputs/2026-12-13/10-00-00 --episodes 20 --workers 2
     coxq-eval --run-dir outputs/2026-12-13/10-00-00 --video videos/   # MP4s, rendering tasks
-    python -m coxq_torchrl.trainers.evaluate --help
+    python -m coxq_torchrl.evaluation.evaluate --help
 
 It prints a table of the mean (and standard deviation) of return, cost and episode length,
 next to the run's cost limit D, and for driving tasks the count of each episode outcome
@@ -72,7 +72,7 @@ def evaluate_episodes(env, policy, *, horizon: int, seed: int) -> dict[str, floa
 
 
 def _run_config(run_dir: str | Path) -> dict[str, Any]:
-    from coxq_torchrl.trainers.checkpoint import latest_checkpoint, load_checkpoint_state
+    from coxq_torchrl.checkpoints.store import latest_checkpoint, load_checkpoint_state
 
     return load_checkpoint_state(latest_checkpoint(run_dir), keys=("config",))["config"]
 
@@ -202,7 +202,7 @@ def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
     env = make_env(job["env"], seed=job["seed"], **job["kwargs"])
     recorder = None
     if job["video_dir"] is not None:
-        from coxq_torchrl.trainers.video import EpisodeRecorder
+        from coxq_torchrl.evaluation.video import EpisodeRecorder
 
         recorder = EpisodeRecorder(env, Path(job["video_dir"]), prefix=f"worker{job['worker']}")
     try:
@@ -215,7 +215,7 @@ def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
                     recorder.save(episode)
                 row = _episode_row(nxt)
                 if driving:
-                    from coxq_torchrl.trainers.evaluate_driving import _outcome
+                    from coxq_torchrl.evaluation.evaluate_driving import _outcome
 
                     row["outcome"] = _outcome(nxt)
                 episodes.append(row)
@@ -245,7 +245,7 @@ def summarise_episodes(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     for key in ("return", "cost", "length"):
         out[f"{key}_mean"], out[f"{key}_std"] = _mean_std([float(e[key]) for e in episodes])
     if "outcome" in episodes[0]:
-        from coxq_torchrl.trainers.evaluate_driving import OUTCOMES
+        from coxq_torchrl.evaluation.evaluate_driving import OUTCOMES
 
         out.update({k: sum(e["outcome"] == k for e in episodes) for k in OUTCOMES})
     return out
@@ -271,7 +271,7 @@ def evaluate_run(
         seed: worker ``k`` seeds its env with ``seed + k``.
         video_dir: write one MP4 per episode there (tasks that render only), created if
             needed, with the OpenGL backend that
-            :func:`~coxq_torchrl.trainers.video.choose_gl_backend` finds working (in spawned
+            :func:`~coxq_torchrl.evaluation.video.choose_gl_backend` finds working (in spawned
             processes, unless ``MUJOCO_GL`` already names it).
 
     Raises:
@@ -288,7 +288,7 @@ def evaluate_run(
     env, kwargs = cfg["env"]["name"], dict(cfg["env"]["kwargs"])
     environ = None
     if video_dir is not None:
-        from coxq_torchrl.trainers.video import choose_gl_backend, render_kwargs
+        from coxq_torchrl.evaluation.video import choose_gl_backend, render_kwargs
 
         kwargs.update(render_kwargs(env))
         _check_writable_dir(Path(video_dir), "--video", create=True)
@@ -309,7 +309,7 @@ def evaluate_run(
 
 def table(summary: dict[str, Any]) -> str:
     """The summary as a Markdown table (outcome columns for driving tasks)."""
-    from coxq_torchrl.trainers.evaluate_driving import OUTCOMES
+    from coxq_torchrl.evaluation.evaluate_driving import OUTCOMES
 
     cols = ["episodes", "return", "cost (D = {:g})".format(summary["cost_limit"]), "length"]
     vals = [
@@ -343,8 +343,8 @@ def main(argv: list[str] | None = None) -> None:
     log.propagate = False
     log.setLevel(logging.INFO)
     log.handlers = [logging.StreamHandler(sys.stdout)]
-    from coxq_torchrl.trainers.checkpoint import CheckpointError
-    from coxq_torchrl.trainers.video import VideoUnavailable
+    from coxq_torchrl.checkpoints.store import CheckpointError
+    from coxq_torchrl.evaluation.video import VideoUnavailable
 
     try:
         if args.json:

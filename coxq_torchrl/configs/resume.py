@@ -13,7 +13,7 @@ import copy
 from collections.abc import Mapping
 from typing import Any
 
-from coxq_torchrl.trainers.config import ConfigError
+from coxq_torchrl.configs.validation import ConfigError
 
 __all__ = [
     "SAFE_ON_RESUME", "resume_config", "differing_keys", "is_safe_on_resume", "override_key",

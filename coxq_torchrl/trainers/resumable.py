@@ -21,9 +21,9 @@ import torch
 from torchrl.envs.batched_envs import BatchedEnvBase
 
 from coxq_torchrl import _compat
+from coxq_torchrl.checkpoints.store import load_replay, save_checkpoint
 from coxq_torchrl.envs.state import UnsupportedEnvState, get_env_state, set_env_state
 from coxq_torchrl.trainers import builders
-from coxq_torchrl.trainers.checkpoint import load_replay, save_checkpoint
 
 __all__ = ["ResumableTrainer"]
 

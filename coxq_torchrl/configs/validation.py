@@ -381,8 +381,8 @@ def _env_copies_fit(cfg: Mapping[str, Any]) -> None:
 
 
 def _size_checks(cfg: Mapping[str, Any]) -> None:
-    """Sizes the machine cannot hold (:func:`~coxq_torchrl.trainers.memory.check_memory`)."""
-    from coxq_torchrl.trainers.memory import check_memory
+    """Sizes the machine cannot hold (:func:`~coxq_torchrl.configs.memory.check_memory`)."""
+    from coxq_torchrl.configs.memory import check_memory
 
     check_memory(cfg)
 

@@ -9,7 +9,7 @@ run (its latest checkpoint, deterministic actor ``tanh(μ)``) or for a scripted 
 
     coxq-eval-driving --env SmartsTJunction-v0 --run-dir outputs/2026-12-13/11-00-00
     coxq-eval-driving --env SmartsOvertaking-v0 --policy route --episodes 200 --workers 2
-    python -m coxq_torchrl.trainers.evaluate_driving --help
+    python -m coxq_torchrl.evaluation.evaluate_driving --help
 
 Episodes are split evenly over ``--workers`` processes, each with one env (one SUMO process,
 ~220 MB) seeded ``seed + worker``; its episodes follow one another from that seed, so a run is
@@ -28,7 +28,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from coxq_torchrl.trainers.evaluate import _check_counts, _episode_row, _play_episode, _run_workers
+from coxq_torchrl.evaluation.evaluate import (
+    _check_counts,
+    _episode_row,
+    _play_episode,
+    _run_workers,
+)
 
 __all__ = ["OUTCOMES", "evaluate_driving", "main", "summarise"]
 

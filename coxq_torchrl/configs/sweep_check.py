@@ -48,7 +48,7 @@ def _validate_job(cfg: DictConfig) -> None:
     A resumed job is checked only key by key here: it is checked against its checkpoint's
     config when it starts.
     """
-    from coxq_torchrl.trainers.config import validate_config
+    from coxq_torchrl.configs.validation import validate_config
 
     with_hydra = OmegaConf.to_container(cfg, resolve=False)
     with_hydra.pop("hydra", None)
@@ -61,7 +61,7 @@ class ValidateRun(Callback):
     """Hydra callback: a single run's config is validated before its run directory exists."""
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
-        from coxq_torchrl.trainers.config import ConfigError
+        from coxq_torchrl.configs.validation import ConfigError
 
         try:
             _validate_job(config)
@@ -76,7 +76,7 @@ class ValidateSweep(Callback):
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         from hydra.core.global_hydra import GlobalHydra
 
-        from coxq_torchrl.trainers.config import ConfigError
+        from coxq_torchrl.configs.validation import ConfigError
 
         loader = GlobalHydra.instance().config_loader()
         overrides = list(OmegaConf.to_container(config.hydra.overrides.task, resolve=False))

@@ -4,7 +4,7 @@ Layout under ``<run_dir>/checkpoints/``::
 
     latest                   text file naming the newest complete checkpoint directory
     frames_<N>/state.pt      everything but the replay buffer (torch.save of tensors and
-                             plain data only, see :mod:`~coxq_torchrl.trainers.plain_state`)
+                             plain data only, see :mod:`~coxq_torchrl.checkpoints.plain_state`)
     frames_<N>/replay/       the replay buffer (TorchRL's ``ReplayBuffer.dumps``), if kept
     frames_<N>/manifest.json size and SHA-256 of every file above, written last
 
@@ -46,7 +46,7 @@ from typing import Any
 import torch
 
 from coxq_torchrl import _compat
-from coxq_torchrl.trainers import plain_state
+from coxq_torchrl.checkpoints import plain_state
 
 __all__ = [
     "CheckpointError",
