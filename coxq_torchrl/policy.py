@@ -7,16 +7,16 @@ from pathlib import Path
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torchrl.modules import ProbabilisticActor
 
-from coxq_torchrl.checkpoints.store import latest_checkpoint, load_checkpoint_state
+from coxq_torchrl.checkpoints.store import CheckpointError, latest_checkpoint, load_checkpoint_state
 from coxq_torchrl.modules import make_tanh_normal_actor
+from coxq_torchrl.modules.ppo_networks import make_ppo_networks
 
-__all__ = ["NormalizedObservationPolicy", "load_policy"]
+__all__ = ["NormalizedObservationPolicy", "actor_entry", "load_policy"]
 
-# The checkpoint entries load_policy reads (the actor, or the PPO networks, or an older
-# checkpoint's loss state) and the config that rebuilds them.
-POLICY_KEYS = ("actor", "config", "loss", "nets")
+# The checkpoint entries load_policy reads: the actor (or the on-policy trainer's PPO networks,
+# which hold the actor and its observation normaliser) and the config that rebuilds it.
+POLICY_KEYS = ("actor", "config", "nets")
 
 
 class NormalizedObservationPolicy(TensorDictModuleBase):
@@ -67,29 +67,57 @@ class NormalizedObservationPolicy(TensorDictModuleBase):
         return tensordict
 
 
-def load_policy(
-    run_dir: str | Path, device: str | torch.device = "cpu", env=None
-) -> TensorDictModuleBase:
+def actor_entry(
+    actor: TensorDictModuleBase,
+    obs_dim: int,
+    action_spec,
+    obs_norm: dict[str, torch.Tensor] | None = None,
+) -> dict:
+    """The checkpoint's ``actor`` entry, what :func:`load_policy` rebuilds the actor from.
+
+    Args:
+        actor: the actor of :func:`~coxq_torchrl.modules.make_tanh_normal_actor` (its weights
+            are stored).
+        obs_dim: the size of one observation.
+        action_spec: the unbatched action spec (stored on CPU).
+        obs_norm: ``{"loc", "scale"}`` of the observation normalisation the actor was trained
+            behind, or ``None`` (the actor reads raw observations).
+
+    Examples:
+        >>> from torchrl.data import Bounded
+        >>> from coxq_torchrl.modules import make_tanh_normal_actor
+        >>> actor = make_tanh_normal_actor(2, Bounded(-1.0, 1.0, (1,)), num_cells=[8])
+        >>> sorted(actor_entry(actor, 2, Bounded(-1.0, 1.0, (1,))))
+        ['action_spec', 'obs_dim', 'obs_norm', 'state_dict']
+    """
+    return {
+        "state_dict": actor.state_dict(),
+        "obs_dim": int(obs_dim),
+        "action_spec": action_spec.cpu(),
+        "obs_norm": obs_norm,
+    }
+
+
+def load_policy(run_dir: str | Path, device: str | torch.device = "cpu") -> TensorDictModuleBase:
     """The deterministic actor ``tanh(μ(s))`` of a run's newest intact checkpoint.
 
-    The actor is rebuilt from the checkpoint alone (its config, observation size, action spec
-    and weights): no env, loss or critic is built. It reads ``"observation"`` and writes
-    ``"action"``, so it acts in an env from :func:`~coxq_torchrl.envs.make_env` for the run's
-    task; a run trained with ``env.normalize_observations`` gets its checkpointed statistics
-    applied by :class:`NormalizedObservationPolicy`. It acts deterministically (the mean
-    action) unless a caller asks for another exploration type with
-    ``torchrl.envs.utils.set_exploration_type``.
+    The actor alone is rebuilt: the network from the checkpoint's config, observation size and
+    action spec, and only its weights read from the checkpoint (its ``actor`` entry; the
+    on-policy trainer's ``nets`` for CPPO-PID). No env, loss or critic is built, and the
+    critics', optimisers' and simulator's entries of ``state.pt`` are never decoded. It reads
+    ``"observation"`` and writes ``"action"``, so it acts in an env from
+    :func:`~coxq_torchrl.envs.make_env` for the run's task; a run trained with
+    ``env.normalize_observations`` gets its checkpointed statistics applied by
+    :class:`NormalizedObservationPolicy`. It acts deterministically (the mean action) unless a
+    caller asks for another exploration type with ``torchrl.envs.utils.set_exploration_type``.
 
     Args:
         run_dir: a training run directory, or one of its ``checkpoints/frames_N`` directories.
         device: where the actor's parameters go.
-        env: only for checkpoints without an ``actor`` entry (an older format, which keeps
-            the actor inside the loss's state): an env of the run's task whose specs rebuild
-            the loss; built from the saved config when not given.
 
     Raises:
         FileNotFoundError: no checkpoint under ``run_dir``.
-        CheckpointError: every checkpoint is damaged.
+        CheckpointError: every checkpoint is damaged, or the checkpoint holds no actor.
         UnsafeCheckpointError: the checkpoint's ``state.pt`` holds objects other than
             tensors and plain data; it is refused unread, so no code from it runs.
 
@@ -100,37 +128,33 @@ def load_policy(
         >>> td = make_env("ToyHazard-v0").rollout(50, policy)  # doctest: +SKIP
     """
     ckpt = latest_checkpoint(run_dir)
-    # Only what a policy needs: the simulator state and RNGs (MuJoCo's, NumPy's) stay unbuilt.
+    # Only what a policy needs: the critics, optimisers, simulator state and RNGs stay unread.
     state = load_checkpoint_state(ckpt, keys=POLICY_KEYS)
-    saved = state.get("actor")
     device = torch.device(device)
     if "nets" in state:  # the on-policy trainer's PPO networks (CPPO-PID)
         return _actor_from_ppo_nets(state, device)
+    saved = state.get("actor")
     if saved is None:
-        return _actor_from_loss_state(state, ckpt, device, env)
+        raise CheckpointError(
+            f"{ckpt}: its state.pt holds neither an 'actor' nor a 'nets' entry, so no policy "
+            f"can be rebuilt from it (checkpoints of coxq_torchrl's trainers hold one)."
+        )
     actor = make_tanh_normal_actor(
         saved["obs_dim"],
-        saved["action_spec"].to(device),
+        # A copy: the loaded tensors map the checkpoint's file, which may be pruned later.
+        saved["action_spec"].to(device).clone(),
         num_cells=state["config"]["algo"]["hidden"],
     ).to(device)
     actor.load_state_dict(saved["state_dict"])
     actor.eval()
     actor.requires_grad_(False)
-    stats = saved.get("obs_norm")
+    stats = saved["obs_norm"]
     if stats is not None:
         return NormalizedObservationPolicy(actor, stats["loc"], stats["scale"]).to(device)
-    if state["config"]["env"].get("normalize_observations"):
-        raise ValueError(
-            f"load_policy: {ckpt} was trained with env.normalize_observations=true but holds no "
-            f"observation statistics in its 'actor' entry; resume the run once with the current "
-            f"version to write them."
-        )
     return actor
 
 
 def _actor_from_ppo_nets(state, device: torch.device) -> TensorDictModuleBase:
-    from coxq_torchrl.modules.ppo_networks import make_ppo_networks
-
     cfg, nets_state = state["config"], state["nets"]
     # The sizes are read off the saved weights (the normaliser's mean, the actor's log-std).
     obs_dim = nets_state["obs_norm.mean"].shape[-1]
@@ -145,25 +169,3 @@ def _actor_from_ppo_nets(state, device: torch.device) -> TensorDictModuleBase:
     actor.eval()
     actor.requires_grad_(False)
     return actor
-
-
-def _actor_from_loss_state(state, ckpt: Path, device: torch.device, env) -> ProbabilisticActor:
-    from coxq_torchrl.trainers import builders
-
-    cfg = state["config"]
-    own_env = env is None
-    if own_env:
-        from coxq_torchrl.envs import make_env
-
-        env = make_env(cfg["env"]["name"], **cfg["env"]["kwargs"])
-    try:
-        actor, loss, _ = builders.make_loss(cfg, env, device)
-    finally:
-        if own_env:
-            env.close()
-    # The actor's parameters are the loss's actor_network_params (shared storage).
-    loss.load_state_dict(state["loss"])
-    actor.eval()
-    actor.requires_grad_(False)
-    return actor
-

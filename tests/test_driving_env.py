@@ -146,6 +146,7 @@ def test_evaluation_loads_the_checkpointed_actor(tmp_path):
     from coxq_torchrl.checkpoints.store import save_checkpoint
     from coxq_torchrl.configs.validation import validate_config
     from coxq_torchrl.evaluation.evaluate_driving import _make_policy
+    from coxq_torchrl.policy import actor_entry
     from coxq_torchrl.trainers import builders
 
     configs = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
@@ -158,8 +159,9 @@ def test_evaluation_loads_the_checkpointed_actor(tmp_path):
         with torch.no_grad():
             for p in loss.actor_network_params.values(True, True):
                 p.add_(torch.randn_like(p))  # "training": the actor moves away from its init
-        save_checkpoint(tmp_path, 100, {"config": cfg, "loss": loss.state_dict()})
-        loaded = _make_policy("route", str(tmp_path), env)
+        entry = actor_entry(trained, OBS_DIM, env.action_spec_unbatched)
+        save_checkpoint(tmp_path, 100, {"config": cfg, "actor": entry})
+        loaded = _make_policy("route", str(tmp_path))
         fresh, _, _ = builders.make_loss(cfg, env, torch.device("cpu"))
     finally:
         env.close()

@@ -41,10 +41,30 @@ def run(tmp_path_factory):
     return run_dir, trainer.actor
 
 
+def _fail_to_build_critics_or_losses(monkeypatch):
+    """Every way the package builds a critic or an off-policy loss raises."""
+    import sys
+
+    from coxq_torchrl.objectives import CALLoss, SACLagLoss, TQCCostLoss
+
+    for name, module in list(sys.modules.items()):
+        if name.startswith("coxq_torchrl") and hasattr(module, "make_quantile_critic"):
+            monkeypatch.setattr(module, "make_quantile_critic",
+                                lambda *a, **k: pytest.fail("built a critic"))
+    for cls in (TQCCostLoss, SACLagLoss, CALLoss):
+        monkeypatch.setattr(cls, "__init__", lambda *a, **k: pytest.fail("built a loss"))
+    monkeypatch.setattr(builders, "make_loss", lambda *a, **k: pytest.fail("built the loss"))
+
+
 def test_load_policy_is_the_trained_actor_without_loss_or_critics(run, monkeypatch):
     run_dir, trained = run
-    monkeypatch.setattr(builders, "make_loss", lambda *a, **k: pytest.fail("built the loss"))
+    _fail_to_build_critics_or_losses(monkeypatch)
     policy = coxq_torchrl.load_policy(run_dir)
+    # The actor's parameters and nothing else: no critic hides inside the policy.
+    names = sorted(name for name, _ in policy.named_parameters())
+    assert names == sorted(name for name, _ in trained.named_parameters())
+    assert sum(p.numel() for p in policy.parameters()) == sum(
+        p.numel() for p in trained.parameters())
     env = make_env("ToyHazard-v0", seed=3)
     td = env.reset()
     with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -55,6 +75,34 @@ def test_load_policy_is_the_trained_actor_without_loss_or_critics(run, monkeypat
     rollout = env.rollout(50, policy)
     assert rollout["next", "episode_reward"].shape == (50, 1)
     assert not any(p.requires_grad for p in policy.parameters())
+
+
+def test_load_policy_decodes_only_the_actor_and_the_config(run, monkeypatch):
+    # The critics' weights, the optimisers' moments and the simulator state of state.pt are
+    # never decoded (and, memory-mapped, never read from disk).
+    from coxq_torchrl.checkpoints import plain_state
+
+    run_dir, _ = run
+    decoded = []
+    real = plain_state.decode
+
+    def spy(obj, where="state"):
+        if where == "state":
+            decoded.append(sorted(obj))
+        return real(obj, where)
+
+    monkeypatch.setattr(plain_state, "decode", spy)
+    coxq_torchrl.load_policy(run_dir)
+    assert decoded == [["actor", "config"]]
+
+
+def test_load_policy_refuses_a_checkpoint_without_an_actor(tmp_path):
+    from coxq_torchrl.checkpoints.store import CheckpointError, save_checkpoint
+
+    save_checkpoint(tmp_path, 10, {"config": {"algo": {"hidden": [8]}}, "loss": {}})
+    with pytest.raises(CheckpointError, match=r"frames_10: its state.pt holds neither an "
+                                              r"'actor' nor a 'nets' entry"):
+        coxq_torchrl.load_policy(tmp_path)
 
 
 def test_load_policy_applies_the_runs_observation_normalisation(tmp_path):
@@ -162,7 +210,7 @@ def test_bad_seed_is_named_by_its_option(run, capsys):
 def test_unwritable_json_fails_before_the_evaluation(run, tmp_path, monkeypatch, where,
                                                      message):
     run_dir, _ = run
-    monkeypatch.setattr("coxq_torchrl.evaluation.evaluate._run_workers",
+    monkeypatch.setattr("coxq_torchrl.evaluation.evaluate.run_workers",
                         lambda *a, **k: pytest.fail("the evaluation ran"))
     with pytest.raises(SystemExit) as info:
         main(["--run-dir", str(run_dir), "--json", where.format(tmp=tmp_path)])
@@ -300,7 +348,7 @@ def test_video_with_a_failing_requested_backend_stops_before_the_evaluation(
     if failing is None:
         pytest.skip("osmesa, glfw and egl all render on this machine")
     monkeypatch.setenv("MUJOCO_GL", failing)
-    monkeypatch.setattr("coxq_torchrl.evaluation.evaluate._run_workers",
+    monkeypatch.setattr("coxq_torchrl.evaluation.evaluate.run_workers",
                         lambda *a, **k: pytest.fail("the evaluation ran"))
     with pytest.raises(SystemExit) as info:
         main(["--run-dir", str(hopper_run), "--video", str(tmp_path / "video")])
@@ -312,7 +360,7 @@ def test_video_with_a_failing_requested_backend_stops_before_the_evaluation(
 @needs_moviepy
 def test_unwritable_video_dir_fails_before_the_evaluation(hopper_run, tmp_path, monkeypatch):
     (tmp_path / "a_file").write_text("")
-    monkeypatch.setattr("coxq_torchrl.evaluation.evaluate._run_workers",
+    monkeypatch.setattr("coxq_torchrl.evaluation.evaluate.run_workers",
                         lambda *a, **k: pytest.fail("the evaluation ran"))
     with pytest.raises(SystemExit) as info:
         main(["--run-dir", str(hopper_run), "--video", str(tmp_path / "a_file" / "video")])

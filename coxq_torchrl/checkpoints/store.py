@@ -39,6 +39,7 @@ import os
 import pickle
 import shutil
 import tempfile
+import zipfile
 from collections.abc import Collection
 from pathlib import Path
 from typing import Any
@@ -318,7 +319,8 @@ def load_checkpoint_state(
     It is read with ``weights_only=True``: tensors and plain data only, so no code in the file
     runs. ``keys``: decode only these top-level entries (:func:`plain_state.decode`) and drop
     the rest, e.g. ``("actor", "config")`` for a policy, which then never builds the
-    simulator state; ``None``: every entry.
+    simulator state; the file is then memory-mapped, so the tensors of the other entries (the
+    critics, the optimisers' moments) are never read from disk. ``None``: every entry.
 
     Raises:
         UnsafeCheckpointError: the file holds other objects (a checkpoint written by an older
@@ -326,8 +328,11 @@ def load_checkpoint_state(
         CheckpointError: the file cannot be read.
     """
     path = Path(ckpt) / "state.pt"
+    # Memory-mapping needs torch.save's zip format; any other file goes to the plain loader,
+    # whose refusal names what it holds.
+    mmap = keys is not None and zipfile.is_zipfile(path)
     try:
-        raw = torch.load(path, map_location="cpu", weights_only=True)
+        raw = torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
     except pickle.UnpicklingError as err:
         raise _unsafe(path, err) from None
     except Exception as err:  # noqa: BLE001 - torch raises zip, pickle and EOF errors

@@ -20,90 +20,30 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
-import multiprocessing as mp
 import os
 import sys
 import tempfile
-import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-__all__ = ["evaluate_episodes", "evaluate_run", "main", "summarise_episodes", "table"]
+from coxq_torchrl.evaluation.episodes import (
+    OUTCOMES,
+    episode_outcome,
+    episode_row,
+    play_episode,
+    summarise_episodes,
+)
+from coxq_torchrl.evaluation.workers import check_counts, run_workers
+
+__all__ = ["evaluate_run", "main", "table"]
 
 log = logging.getLogger("coxq_torchrl.evaluate")
-
-
-def evaluate_episodes(env, policy, *, horizon: int, seed: int) -> dict[str, float]:
-    """Mean return, cost and length of one deterministic episode per copy of a batched ``env``.
-
-    What the trainer's periodic evaluation runs: ``env`` (``k`` copies) is seeded with ``seed``
-    and rolled out for ``horizon`` steps from fresh resets under
-    ``ExplorationType.DETERMINISTIC``; each copy's first episode counts (every episode ends by
-    the horizon). Returns ``{"eval/return", "eval/cost", "eval/episode_length"}``.
-
-    Examples:
-        >>> from coxq_torchrl.envs import make_env
-        >>> from coxq_torchrl.modules import make_tanh_normal_actor
-        >>> env = make_env("ToyHazard-v0", num_envs=2)
-        >>> actor = make_tanh_normal_actor(6, env.action_spec_unbatched, num_cells=[8])
-        >>> out = evaluate_episodes(env, actor, horizon=50, seed=0)
-        >>> sorted(out), out["eval/episode_length"] <= 50
-        (['eval/cost', 'eval/episode_length', 'eval/return'], True)
-    """
-    import torch
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
-
-    env.set_seed(seed)
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        td = env.rollout(horizon, policy, break_when_any_done=False)
-    k = env.batch_size.numel()
-    td = td.reshape(k, -1)
-    done = td.get(("next", "done")).squeeze(-1)
-    first = torch.where(done.any(-1), done.float().argmax(-1), done.shape[-1] - 1)
-    rows = torch.arange(k)
-    return {
-        "eval/return": td.get(("next", "episode_reward"))[rows, first].mean().item(),
-        "eval/cost": td.get(("next", "episode_cost"))[rows, first].mean().item(),
-        "eval/episode_length": (first + 1).float().mean().item(),
-    }
 
 
 def _run_config(run_dir: str | Path) -> dict[str, Any]:
     from coxq_torchrl.checkpoints.store import latest_checkpoint, load_checkpoint_state
 
     return load_checkpoint_state(latest_checkpoint(run_dir), keys=("config",))["config"]
-
-
-def _play_episode(env, policy, recorder=None):
-    """Play one episode of a single (unbatched) env; returns its last step's ``"next"`` td."""
-    td = env.reset()
-    while True:
-        td = env.step(policy(td))
-        if recorder is not None:
-            recorder.frame()
-        nxt = td["next"]
-        if nxt["done"].all():
-            return nxt
-        td = nxt
-
-
-def _episode_row(last) -> dict[str, Any]:
-    """An episode's return, cost and length, read from its last step's ``"next"`` td."""
-    return {
-        "return": last["episode_reward"].item(),
-        "cost": last["episode_cost"].item(),
-        "length": int(last["step_count"].item()),
-    }
-
-
-def _check_counts(**counts: Any) -> None:
-    """A ``ValueError`` naming the first count that is not an integer ``>= 1``."""
-    for key, value in counts.items():
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{key} must be an integer >= 1, got {value!r}.")
 
 
 def _check_seed(seed: Any) -> None:
@@ -144,52 +84,6 @@ def _check_json_path(path: str | Path) -> None:
     _check_writable_dir(path.parent, "--json", create=False)
 
 
-@contextmanager
-def _environ(values: dict[str, str]) -> Iterator[None]:
-    """Set environment variables for the block (what spawned processes inherit)."""
-    saved = {k: os.environ.get(k) for k in values}
-    os.environ.update(values)
-    try:
-        yield
-    finally:
-        for key, value in saved.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
-
-
-def _run_workers(
-    worker: Callable[[dict[str, Any]], list[dict[str, Any]]],
-    job: dict[str, Any],
-    *,
-    episodes: int,
-    workers: int,
-    seed: int,
-    environ: dict[str, str] | None = None,
-) -> tuple[list[dict[str, Any]], float]:
-    """Split ``episodes`` over ``workers`` jobs and run them; ``(episodes, wall seconds)``.
-
-    Worker ``k`` gets ``job`` with ``"seed": seed + k``, ``"episodes"`` its share and
-    ``"worker": k``; one worker runs in this process, more in spawned processes (each builds
-    its env from a clean interpreter). With ``environ`` every worker is a spawned process
-    started with these environment variables (``MUJOCO_GL`` must be set before MuJoCo is
-    imported, and this process has imported it). The episodes come back in worker order.
-    """
-    workers = min(workers, episodes)
-    shares = [episodes // workers + (k < episodes % workers) for k in range(workers)]
-    jobs = [
-        {**job, "seed": seed + k, "episodes": n, "worker": k} for k, n in enumerate(shares)
-    ]
-    start = time.perf_counter()
-    if workers == 1 and environ is None:
-        results = [worker(jobs[0])]
-    else:
-        with _environ(environ or {}), mp.get_context("spawn").Pool(workers) as pool:
-            results = pool.map(worker, jobs)
-    return [e for r in results for e in r], time.perf_counter() - start
-
-
 def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
     import torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -210,45 +104,16 @@ def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
         episodes = []
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             for episode in range(job["episodes"]):
-                nxt = _play_episode(env, policy, recorder)
+                nxt = play_episode(env, policy, recorder)
                 if recorder is not None:
                     recorder.save(episode)
-                row = _episode_row(nxt)
+                row = episode_row(nxt)
                 if driving:
-                    from coxq_torchrl.evaluation.evaluate_driving import _outcome
-
-                    row["outcome"] = _outcome(nxt)
+                    row["outcome"] = episode_outcome(nxt)
                 episodes.append(row)
         return episodes
     finally:
         env.close()
-
-
-def _mean_std(values: list[float]) -> tuple[float, float]:
-    mean = sum(values) / len(values)
-    return mean, math.sqrt(sum((v - mean) ** 2 for v in values) / len(values))
-
-
-def summarise_episodes(episodes: list[dict[str, Any]]) -> dict[str, Any]:
-    """Mean and std of return, cost and length; outcome counts when episodes have one.
-
-    Examples:
-        >>> summarise_episodes([{"return": 10.0, "cost": 0.0, "length": 50},
-        ...                     {"return": 20.0, "cost": 4.0, "length": 30}])
-        ... # doctest: +NORMALIZE_WHITESPACE
-        {'episodes': 2, 'return_mean': 15.0, 'return_std': 5.0, 'cost_mean': 2.0,
-         'cost_std': 2.0, 'length_mean': 40.0, 'length_std': 10.0}
-    """
-    if not episodes:
-        raise ValueError("summarise_episodes needs at least one episode, got none.")
-    out: dict[str, Any] = {"episodes": len(episodes)}
-    for key in ("return", "cost", "length"):
-        out[f"{key}_mean"], out[f"{key}_std"] = _mean_std([float(e[key]) for e in episodes])
-    if "outcome" in episodes[0]:
-        from coxq_torchrl.evaluation.evaluate_driving import OUTCOMES
-
-        out.update({k: sum(e["outcome"] == k for e in episodes) for k in OUTCOMES})
-    return out
 
 
 def evaluate_run(
@@ -282,7 +147,7 @@ def evaluate_run(
 
     Everything that can be checked is checked before the first episode.
     """
-    _check_counts(episodes=episodes, workers=workers)
+    check_counts(episodes=episodes, workers=workers)
     _check_seed(seed)
     cfg = _run_config(run_dir)  # fails fast on a missing or damaged checkpoint
     env, kwargs = cfg["env"]["name"], dict(cfg["env"]["kwargs"])
@@ -299,7 +164,7 @@ def evaluate_run(
             environ = {"MUJOCO_GL": backend}
     job = {"run_dir": str(run_dir), "env": env, "kwargs": kwargs,
            "video_dir": None if video_dir is None else str(video_dir)}
-    played, wall_s = _run_workers(_worker, job, episodes=episodes, workers=workers, seed=seed,
+    played, wall_s = run_workers(_worker, job, episodes=episodes, workers=workers, seed=seed,
                                   environ=environ)
     summary = summarise_episodes(played)
     summary.update(env=env, cost_limit=cfg["env"]["cost_limit"], run_dir=str(run_dir),
@@ -309,8 +174,6 @@ def evaluate_run(
 
 def table(summary: dict[str, Any]) -> str:
     """The summary as a Markdown table (outcome columns for driving tasks)."""
-    from coxq_torchrl.evaluation.evaluate_driving import OUTCOMES
-
     cols = ["episodes", "return", "cost (D = {:g})".format(summary["cost_limit"]), "length"]
     vals = [
         str(summary["episodes"]),

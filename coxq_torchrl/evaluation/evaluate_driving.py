@@ -28,37 +28,23 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from coxq_torchrl.evaluation.evaluate import (
-    _check_counts,
-    _episode_row,
-    _play_episode,
-    _run_workers,
-)
+from coxq_torchrl.evaluation.episodes import OUTCOMES, episode_outcome, episode_row, play_episode
+from coxq_torchrl.evaluation.workers import check_counts, run_workers
 
 __all__ = ["OUTCOMES", "evaluate_driving", "main", "summarise"]
 
 log = logging.getLogger("coxq_torchrl.evaluate_driving")
 
-OUTCOMES = ("collision", "off_road", "off_route", "wrong_way", "goal", "timeout")
 
-
-def _outcome(last) -> str:
-    for flag in ("collision", "off_road", "off_route", "wrong_way"):
-        if bool(last[flag].item()):
-            return flag
-    if bool(last["reached_goal"].item()):
-        return "goal"
-    return "timeout"
-
-
-def _make_policy(policy: str, run_dir: str | None, env):
+def _make_policy(policy: str, run_dir: str | None):
+    """The run's actor (:func:`~coxq_torchrl.load_policy`), or the scripted ``policy``."""
     from coxq_torchrl.envs.driving.scripted import RouteFollowingPolicy
 
     if run_dir is None:
         return RouteFollowingPolicy(stationary=policy == "stationary")
     from coxq_torchrl.policy import load_policy
 
-    return load_policy(run_dir, env=env)
+    return load_policy(run_dir)
 
 
 def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
@@ -70,12 +56,12 @@ def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
     torch.set_num_threads(1)
     env = make_env(job["env"], seed=job["seed"], **job["kwargs"])
     try:
-        policy = _make_policy(job["policy"], job["run_dir"], env)
+        policy = _make_policy(job["policy"], job["run_dir"])
         episodes = []
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             for _ in range(job["episodes"]):
-                nxt = _play_episode(env, policy)
-                episodes.append({"outcome": _outcome(nxt), **_episode_row(nxt)})
+                nxt = play_episode(env, policy)
+                episodes.append({"outcome": episode_outcome(nxt), **episode_row(nxt)})
         return episodes
     finally:
         env.close()
@@ -138,7 +124,7 @@ def evaluate_driving(
 
     if env not in available_envs("driving"):
         raise ValueError(f"env must be one of {available_envs('driving')}, got {env!r}.")
-    _check_counts(episodes=episodes, workers=workers)
+    check_counts(episodes=episodes, workers=workers)
     if policy not in ("route", "stationary"):
         raise ValueError(f"policy must be 'route' or 'stationary', got {policy!r}.")
     job = {
@@ -148,7 +134,7 @@ def evaluate_driving(
         "run_dir": None if run_dir is None else str(run_dir),
     }
     # Spawned workers: every one starts its own SMARTS/SUMO from a clean interpreter.
-    played, wall_s = _run_workers(_worker, job, episodes=episodes, workers=workers, seed=seed)
+    played, wall_s = run_workers(_worker, job, episodes=episodes, workers=workers, seed=seed)
     summary = summarise(played)
     summary["wall_s"] = wall_s
     return summary

@@ -23,6 +23,7 @@ from torchrl.envs.batched_envs import BatchedEnvBase
 from coxq_torchrl import _compat
 from coxq_torchrl.checkpoints.store import load_replay, save_checkpoint
 from coxq_torchrl.envs.state import UnsupportedEnvState, get_env_state, set_env_state
+from coxq_torchrl.policy import actor_entry
 from coxq_torchrl.trainers import builders
 
 __all__ = ["ResumableTrainer"]
@@ -64,13 +65,13 @@ class ResumableTrainer:
             "timers": dict(self.timers),
             "last_eval": dict(self.last_eval),
             "last_eval_frame": self.last_eval_frame,
-            "actor": {
-                "state_dict": self.actor.state_dict(),
-                "obs_dim": self.train_env.observation_spec["observation"].shape[-1],
-                "action_spec": self.train_env.action_spec_unbatched.cpu(),
-                # The actor acts on normalised observations: load_policy applies the same map.
-                "obs_norm": builders.observation_norm_stats(self.train_env),
-            },
+            # The actor acts on normalised observations: load_policy applies the same map.
+            "actor": actor_entry(
+                self.actor,
+                self.train_env.observation_spec["observation"].shape[-1],
+                self.train_env.action_spec_unbatched,
+                builders.observation_norm_stats(self.train_env),
+            ),
             "rng": {
                 "python": random.getstate(),
                 "numpy": np.random.get_state(),

@@ -26,7 +26,7 @@ from coxq_torchrl.checkpoints.store import latest_checkpoint, load_checkpoint_st
 from coxq_torchrl.collectors import make_collector, make_replay_buffer
 from coxq_torchrl.configs.resume import resume_config
 from coxq_torchrl.configs.validation import validate_config
-from coxq_torchrl.evaluation.evaluate import evaluate_episodes
+from coxq_torchrl.evaluation.episodes import evaluate_episodes
 from coxq_torchrl.trainers import builders
 from coxq_torchrl.trainers.guards import (
     TrainingDiverged,
