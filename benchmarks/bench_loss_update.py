@@ -55,8 +55,9 @@ from authors_style_update import authors_style_update  # noqa: E402
 from coxq_torchrl.modules import make_quantile_critic, make_tanh_normal_actor  # noqa: E402
 from coxq_torchrl.objectives import TQCCostLoss  # noqa: E402
 from coxq_torchrl.trainers.builders import ForeachSoftUpdate, make_optimizers  # noqa: E402
-from coxq_torchrl.trainers.update_step import bf16_support, make_grad_step  # noqa: E402
+from coxq_torchrl.trainers.update_step import make_grad_step  # noqa: E402
 from coxq_torchrl.utils import retain_freed_memory  # noqa: E402
+from coxq_torchrl.utils.devices import bf16_support  # noqa: E402
 
 MALLOC_CHOICES = ("retain", "default")
 MALLOC_HELP = (

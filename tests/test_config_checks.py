@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from coxq_torchrl.configs.validation import planned_updates
+from coxq_torchrl.configs.run_plan import planned_updates
 from coxq_torchrl.envs import available_envs, get_task
 from coxq_torchrl.trainers import ConfigError, Trainer, builders, validate_config
 from coxq_torchrl.trainers.on_policy import make_trainer

@@ -13,7 +13,7 @@ from hydra.errors import ConfigCompositionException
 from coxq_torchrl.configs import CONFIG_DIR
 from coxq_torchrl.configs.schema import SCHEMA_NAME, OptimConfig
 from coxq_torchrl.trainers import ConfigError, validate_config
-from coxq_torchrl.trainers.update_step import bf16_support
+from coxq_torchrl.utils.devices import bf16_support
 
 
 def cfg(*overrides):

@@ -11,7 +11,7 @@ from torch import nn
 
 from coxq_torchrl.kernels import stacked_mlp_plan, stacked_relu_mlp
 from coxq_torchrl.modules import make_quantile_critic
-from coxq_torchrl.trainers.update_step import bf16_support
+from coxq_torchrl.utils.devices import bf16_support
 
 N, B, IN, HID, OUT = 3, 7, 5, 6, 4
 

@@ -16,11 +16,9 @@ from torchrl.objectives import SoftUpdate
 from coxq_torchrl.modules.networks import Float32OutputMLP
 from coxq_torchrl.objectives import quantile_huber_loss, quantile_huber_loss_pairwise
 from coxq_torchrl.trainers import builders, update_step
-from coxq_torchrl.trainers.update_step import (
-    bf16_support,
-    check_update_options,
-    make_grad_step,
-)
+from coxq_torchrl.trainers.update_step import make_grad_step
+from coxq_torchrl.utils import devices
+from coxq_torchrl.utils.devices import bf16_support, check_update_options
 
 REPO = Path(__file__).resolve().parents[1]
 OBS, ACT, M = 4, 2, 5
@@ -54,7 +52,7 @@ def test_unknown_precision_is_refused():
 
 
 def test_bf16_refused_on_a_cpu_without_bf16_units(monkeypatch):
-    monkeypatch.setattr(update_step, "_cpu_flags", lambda: frozenset({"avx2", "avx512f"}))
+    monkeypatch.setattr(devices, "_cpu_flags", lambda: frozenset({"avx2", "avx512f"}))
     ok, why = bf16_support("cpu")
     assert not ok and "bf16 flags none" in why
     with pytest.raises(ValueError, match=r"optim\.precision=bf16 .*no native bf16.*amx_bf16"):
@@ -62,7 +60,7 @@ def test_bf16_refused_on_a_cpu_without_bf16_units(monkeypatch):
 
 
 def test_bf16_accepted_with_amx(monkeypatch):
-    monkeypatch.setattr(update_step, "_cpu_flags", lambda: frozenset({"amx_bf16", "avx2"}))
+    monkeypatch.setattr(devices, "_cpu_flags", lambda: frozenset({"amx_bf16", "avx2"}))
     ok, why = bf16_support("cpu")
     assert ok and "amx_bf16" in why
     check_update_options("bf16", False, "cpu")  # no error

@@ -8,10 +8,11 @@ import torch
 from torchrl.envs import TransformedEnv
 from torchrl.objectives import SoftUpdate
 
+from coxq_torchrl.configs.run_plan import cost_limit_q
 from coxq_torchrl.envs import make_env
 from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
 from coxq_torchrl.modules.cudagraph import CudaGraphPolicy, cudagraph_policy
-from coxq_torchrl.objectives import CALLoss, SACLagLoss, TQCCostLoss, episodic_to_q_limit
+from coxq_torchrl.objectives import CALLoss, SACLagLoss, TQCCostLoss
 from coxq_torchrl.transforms import CostRecentBudget
 from coxq_torchrl.transforms.observation_norm import (
     add_observation_norm,
@@ -31,14 +32,6 @@ __all__ = [
 ]
 
 EVAL_SEED_OFFSET = 10_000
-
-
-def cost_limit_q(cfg: dict[str, Any]) -> float:
-    """``d``: ``algo.cost_limit_q`` when set, else ``(D / T) / (1 − γ)`` from the env config."""
-    if cfg["algo"]["cost_limit_q"] is not None:
-        return float(cfg["algo"]["cost_limit_q"])
-    env = cfg["env"]
-    return episodic_to_q_limit(env["cost_limit"], env["horizon"], env["gamma"])
 
 
 def make_train_env(
