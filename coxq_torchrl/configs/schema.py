@@ -5,11 +5,15 @@
 composed config is typed: an override of a wrong type (``frames=abc``, ``algo.hidden=[1.5]``)
 is refused by hydra while composing, naming the key. A key the schema lacks is refused too:
 by hydra (``optim.momentum=0.9``), or, when added with ``+``, by
-:func:`~coxq_torchrl.trainers.validate_config`, which merges any config (a composed one, a
+:func:`~coxq_torchrl.configs.validation.validate_config`, which merges any config (a composed one, a
 saved one, a dict built in code) into the schema. The YAML files hold the values (and say
 why); the dataclasses hold the keys, their types and their ranges. A field without a default
 (``MISSING``) must be set by the YAML files; the few fields with a default
 (``optim.precision``, ``optim.cudagraphs``) may be left out of them.
+
+This module holds the root (:class:`TrainConfig`), the task's section and the algorithm's
+sections; the training loop's sections (collector, optim, replay, eval, logger, checkpoint)
+are in :mod:`coxq_torchrl.configs.loop_schema`.
 
 Each section checks each of its keys when it is built (``__post_init__``, reached through
 ``OmegaConf.to_object``): the range or choice in the field's metadata. Its ``validate()``
@@ -37,6 +41,14 @@ from typing import Any, ClassVar, get_type_hints
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
+from coxq_torchrl.configs.loop_schema import (
+    CheckpointConfig,
+    CollectorConfig,
+    EvalConfig,
+    LoggerConfig,
+    OptimConfig,
+    ReplayConfig,
+)
 from coxq_torchrl.configs.section import (
     ConfigError,
     Section,
@@ -46,7 +58,6 @@ from coxq_torchrl.configs.section import (
     int_or_null,
     integer,
     key,
-    non_empty,
     number,
     pair_or_null,
 )
@@ -260,103 +271,6 @@ class AlgoConfig(Section):
 
 
 @dataclass
-class CollectorConfig(Section):
-    """``collector``: how transitions are collected (batched envs, worker processes).
-
-    ``compile_policy`` (default false) may be omitted from the YAML.
-    """
-
-    PATH: ClassVar[str] = "collector"
-    num_envs: int = key(integer(1))
-    parallel_envs: bool = key()
-    frames_per_batch: int = key(integer(1))
-    workers: int = key(integer(0))
-    warmup_frames: int = key(integer(0))
-    compile_policy: bool = key(default=False)
-
-    def relations(self) -> None:
-        if self.frames_per_batch % self.num_envs:
-            raise ConfigError(
-                f"collector.frames_per_batch={self.frames_per_batch} must be a multiple of "
-                f"collector.num_envs={self.num_envs} (each collection step yields one "
-                f"transition per env)."
-            )
-        if self.workers and self.frames_per_batch % self.workers:
-            raise ConfigError(
-                f"collector.frames_per_batch={self.frames_per_batch} must be a multiple of "
-                f"collector.workers={self.workers}."
-            )
-
-
-@dataclass
-class OptimConfig(Section):
-    """``optim``: update-to-data ratio, batch, learning rates, target rate and speed options.
-
-    ``precision`` (``fp32`` | ``bf16``), ``cudagraphs`` and ``lr_cost_critic`` (null: the cost
-    critics share ``lr_critic``) have defaults: the YAML may omit them.
-    """
-
-    PATH: ClassVar[str] = "optim"
-    utd: float = key(number(0, lo_open=True))
-    batch_size: int = key(integer(1))
-    lr_actor: float = key(number(0, lo_open=True))
-    lr_critic: float = key(number(0, lo_open=True))
-    lr_cost_critic: float | None = key(number(0, lo_open=True, null=True), default=None)
-    lr_alpha: float = key(number(0, lo_open=True))
-    lr_lambda: float = key(number(0, lo_open=True))
-    tau: float = key(number(0, 1, lo_open=True))
-    policy_delay: int = key(integer(1))
-    lambda_frozen_updates: int = key(integer(0))
-    compile: bool = key()
-    precision: str = key(choice("fp32", "bf16"), default="fp32")
-    cudagraphs: bool = key(default=False)
-
-
-@dataclass
-class ReplayConfig(Section):
-    """``replay``: the buffer's capacity (null = ``frames``), storage and sampling.
-
-    ``cost_priority`` (default 1: uniform) may be omitted from the YAML.
-    """
-
-    PATH: ClassVar[str] = "replay"
-    size: int | None = key(int_or_null)
-    memmap: bool = key()
-    cost_priority: float = key(number(0, lo_open=True), default=1.0)
-
-
-@dataclass
-class EvalConfig(Section):
-    """``eval``: how often and how many deterministic episodes."""
-
-    PATH: ClassVar[str] = "eval"
-    every_frames: int = key(integer(0))
-    episodes: int = key(integer(1))
-
-
-@dataclass
-class LoggerConfig(Section):
-    """``logger``: backend (``""`` = none), cadence and names."""
-
-    PATH: ClassVar[str] = "logger"
-    backend: str = key(choice("csv", "tensorboard", "wandb", ""))
-    log_every_frames: int = key(integer(1))
-    project: str = key(non_empty)
-    exp_name: str | None = key()
-
-
-@dataclass
-class CheckpointConfig(Section):
-    """``checkpoint``: cadence, how many are kept, and the run to resume."""
-
-    PATH: ClassVar[str] = "checkpoint"
-    every_frames: int = key(integer(0))
-    keep: int = key(integer(1))
-    replay_buffer: bool = key()
-    resume: str | None = key()
-
-
-@dataclass
 class TrainConfig(Section):
     """The whole training config (``config.yaml`` with its groups composed)."""
 
@@ -382,7 +296,7 @@ def register_configs() -> None:
     composed config, which would refuse the task keywords in the form the env configs show,
     ``env.kwargs={hazard_radius:0.3}``, and in ``env.kwargs.x=1`` (only ``+env.kwargs.x=1``
     would pass). Its names are checked instead against the task's constructor by
-    :func:`~coxq_torchrl.trainers.validate_config`.
+    :func:`~coxq_torchrl.configs.validation.validate_config`.
     """
     ConfigStore.instance().store(name=SCHEMA_NAME, node=_hydra_schema())
 

@@ -5,8 +5,8 @@ job starts, possibly hours into the sweep. ``coxq_torchrl/configs/config.yaml`` 
 :class:`ValidateSweep` as a hydra callback: at ``on_multirun_start`` it expands the sweep the
 way hydra's basic sweeper does, composes each job's config (hydra applies the typed schema
 of :mod:`coxq_torchrl.configs.schema` while composing) and runs
-:func:`~coxq_torchrl.trainers.validate_config` on it; if any job is invalid, the sweep stops
-before launching anything, listing every bad job with its overrides and the error.
+:func:`~coxq_torchrl.configs.validation.validate_config` on it; if any job is invalid, the
+sweep stops before launching anything, listing every bad job with its overrides and the error.
 
 :class:`ValidateRun` does the same for a single run at ``on_run_start``, before hydra creates
 the run directory (``outputs/<date>/<time>``): a rejected config leaves no directory behind.

@@ -8,9 +8,9 @@ on the command line or by the chosen preset changes nothing, which the user shou
 rather than left to find out: :func:`unused_settings` lists them and ``train_coxq`` logs the
 list as a warning before training starts. Keys left at their defaults are never listed (every
 default of an unread key would be noise). Keys whose values would make an algorithm train
-something else are refused by :func:`~coxq_torchrl.trainers.validate_config` instead (e.g.
-``collector.warmup_frames`` or ``replay.cost_priority`` set on the command line with
-``algo=cppo_pid``).
+something else are refused by :func:`~coxq_torchrl.configs.validation.validate_config`
+instead (e.g. ``collector.warmup_frames`` or ``replay.cost_priority`` set on the command line
+with ``algo=cppo_pid``).
 
 Examples:
     >>> cfg = {"algo": {"name": "cppo_pid", "loss": "cppo_pid",
