@@ -20,7 +20,6 @@ from tensordict import TensorDictBase
 from tensordict.utils import unravel_key
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import TensorDictReplayBuffer
-from torchrl.record.loggers import get_logger
 
 from coxq_torchrl.checkpoints.store import latest_checkpoint, load_checkpoint_state
 from coxq_torchrl.collectors import make_collector, make_replay_buffer
@@ -29,24 +28,20 @@ from coxq_torchrl.configs.validation import validate_config
 from coxq_torchrl.evaluation.episodes import evaluate_episodes
 from coxq_torchrl.trainers import builders
 from coxq_torchrl.trainers.guards import (
-    TrainingDiverged,
     check_update,
     collection_error,
     evaluation_error,
 )
-from coxq_torchrl.trainers.metrics import MAY_BE_UNDEFINED, METRICS, TrainMetrics, loss_metrics
-from coxq_torchrl.trainers.metrics_file import FILE_NAME, MetricsFile
+from coxq_torchrl.trainers.metrics import TrainMetrics, loss_metrics
 from coxq_torchrl.trainers.progress import logging_above, make_progress_bar, restart_rate
 from coxq_torchrl.trainers.resumable import ResumableTrainer
+from coxq_torchrl.trainers.run_log import RunLog
 from coxq_torchrl.trainers.signals import Interrupted, StopOnSignal
-from coxq_torchrl.trainers.update_step import make_grad_step
+from coxq_torchrl.trainers.update_step import make_grad_step, step_optimizers
 from coxq_torchrl.transforms import CostRecentBudget, NonFiniteSignalError
 from coxq_torchrl.utils import seed_everything
 
 __all__ = ["Trainer"]
-
-# Optimisers that step on every update (the others wait for the policy_delay-th).
-CRITIC_GROUPS = ("critic", "cost_critic")
 
 log = logging.getLogger(__name__)
 
@@ -122,13 +117,11 @@ class Trainer(ResumableTrainer):
         self.evals = 0
         self.metrics = TrainMetrics()
         self.timers = {"collect": 0.0, "update": 0.0, "eval": 0.0}
-        self.history: list[dict[str, float]] = []
         self._last_loss: dict[str, float] = {}
         self._build_learner()
         if self._resume_state is not None:
             self._load_learner_state(self._resume_state)
-        self.logger = self._make_logger()
-        self.metrics_file = MetricsFile(self.run_dir / FILE_NAME)
+        self.run_log = RunLog(cfg, self.run_dir)
 
     # ------------------------------------------------------------------ construction
     def _build_learner(self) -> None:
@@ -160,18 +153,6 @@ class Trainer(ResumableTrainer):
             cost_priority=self.cfg["replay"]["cost_priority"],
             cost_key=unravel_key(("next", self.loss.tensor_keys.cost)),
         )
-
-    def _make_logger(self):
-        lcfg = self.cfg["logger"]
-        if not lcfg["backend"]:
-            return None
-        name = lcfg["exp_name"] or (
-            f"{self.cfg['algo']['name']}_{self.cfg['env']['name']}_seed{self.cfg['seed']}"
-        )
-        kwargs = {}
-        if lcfg["backend"] == "wandb":
-            kwargs["project"] = lcfg["project"]
-        return get_logger(lcfg["backend"], str(self.run_dir / "logs"), name, **kwargs)
 
     def _make_grad_step(self):
         optim = self.cfg["optim"]
@@ -229,16 +210,8 @@ class Trainer(ResumableTrainer):
             if not graphs or i == n_updates - 1:
                 check_update(out, self.optimizers, frame=self.frames, update=self.updates,
                              last_checkpoint=self.last_checkpoint)
-            # Critics (reward, and cost with optim.lr_cost_critic) step every update; actor, α
-            # and λ every policy_delay-th (λ not at all during the first
-            # lambda_frozen_updates); unused gradients are dropped.
-            policy_step = (self.updates + 1) % delay == 0
-            for name, opt in self.optimizers.items():
-                if name in CRITIC_GROUPS or (
-                    policy_step and not (name == "lambda" and self.updates < lambda_frozen)
-                ):
-                    opt.step()
-                opt.zero_grad(set_to_none=not graphs)
+            step_optimizers(self.optimizers, self.updates, policy_delay=delay,
+                            lambda_frozen_updates=lambda_frozen, set_to_none=not graphs)
             self.updater.step()
             self.updates += 1
         if n_updates:
@@ -266,23 +239,7 @@ class Trainer(ResumableTrainer):
         return dict(self.last_eval)
 
     def _log(self, values: dict[str, float]) -> None:
-        unknown = set(values) - set(METRICS)
-        if unknown:
-            raise RuntimeError(f"undocumented metrics {sorted(unknown)}; add them to METRICS.")
-        bad = sorted(k for k, v in values.items() if not math.isfinite(v)
-                     and not (math.isnan(v) and k in MAY_BE_UNDEFINED))
-        if bad:
-            raise TrainingDiverged(
-                f"non-finite metrics {bad} at frame {self.frames}; training stopped, the last "
-                f"good checkpoint is {self.last_checkpoint}."
-            )
-        # NaN = not defined in this interval (no episode ended, ...): a gap in the CSV.
-        row = {k: v for k, v in values.items() if not math.isnan(v)}
-        self.history.append({"frames": self.frames, **row})
-        self.metrics_file.append(self.frames, row)
-        if self.logger is not None:
-            for name, value in row.items():
-                self.logger.log_scalar(name, value, step=self.frames)
+        self.run_log.write(self.frames, values, last_checkpoint=self.last_checkpoint)
 
     def _train_metrics(self, fps: float) -> dict[str, float]:
         values = self.metrics.flush(self.frames, self.cfg["env"]["cost_limit"])
@@ -321,6 +278,11 @@ class Trainer(ResumableTrainer):
 
     # ------------------------------------------------------------------ run
     @property
+    def history(self) -> list[dict[str, float]]:
+        """The rows logged so far (``{"frames": ..., metric: value}``), what :meth:`run` returns."""
+        return self.run_log.history
+
+    @property
     def finished(self) -> bool:
         """Whether ``frames`` transitions were collected (a resumed finished run is)."""
         return self.frames >= self.cfg["frames"]
@@ -340,7 +302,7 @@ class Trainer(ResumableTrainer):
             return self.history
         self._wall_start = time.perf_counter()
         # A resumed run logs the rows after its checkpoint again; a fresh one starts empty.
-        self.metrics_file.truncate(self.frames)
+        self.run_log.truncate(self.frames)
         collector = self._make_collector()
         if self._resume_state is not None:
             self._load_collector_state(collector, self._resume_state)
@@ -401,8 +363,7 @@ class Trainer(ResumableTrainer):
         finally:
             bar.close()
             collector.shutdown()
-            if self.logger is not None and hasattr(self.logger, "close"):
-                self.logger.close()
+            self.run_log.close()
         return self.history
 
     def summary(self) -> dict[str, Any]:

@@ -31,9 +31,48 @@ from tensordict import TensorDict, TensorDictBase
 from coxq_torchrl.trainers.compile_options import inductor_options
 from coxq_torchrl.utils.devices import check_update_options
 
-__all__ = ["make_grad_step", "matmul_autocast"]
+__all__ = ["CRITIC_GROUPS", "make_grad_step", "matmul_autocast", "step_optimizers"]
 
 log = logging.getLogger(__name__)
+
+# Optimisers that step on every update (the others wait for the policy_delay-th).
+CRITIC_GROUPS = ("critic", "cost_critic")
+
+
+def step_optimizers(
+    optimizers: dict[str, torch.optim.Optimizer],
+    update: int,
+    *,
+    policy_delay: int,
+    lambda_frozen_updates: int,
+    set_to_none: bool = True,
+) -> list[str]:
+    """Step the optimisers that update number ``update`` (0-based) steps, then zero every
+    gradient; returns the names of those stepped.
+
+    The critics (:data:`CRITIC_GROUPS`: reward, and cost with ``optim.lr_cost_critic``) step
+    on every update; the actor, α and λ on every ``policy_delay``-th, λ not at all during the
+    first ``lambda_frozen_updates``. The gradients of the others are dropped.
+    ``set_to_none=False`` zeroes them in place (a CUDA graph keeps its gradient buffers).
+
+    Examples:
+        >>> import torch
+        >>> p = torch.nn.Parameter(torch.zeros(1))
+        >>> opts = {k: torch.optim.SGD([p], lr=1.0) for k in ("critic", "actor", "lambda")}
+        >>> [step_optimizers(opts, n, policy_delay=2, lambda_frozen_updates=2) for n in range(4)]
+        [['critic'], ['critic', 'actor'], ['critic'], ['critic', 'actor', 'lambda']]
+    """
+    policy_step = (update + 1) % policy_delay == 0
+    stepped = []
+    for name, opt in optimizers.items():
+        if name in CRITIC_GROUPS or (
+            policy_step and not (name == "lambda" and update < lambda_frozen_updates)
+        ):
+            opt.step()
+            stepped.append(name)
+        opt.zero_grad(set_to_none=set_to_none)
+    return stepped
+
 
 def matmul_autocast(precision: str, device: torch.device | str):
     """The context the loss runs in: bf16 autocast for ``"bf16"``, nothing for ``"fp32"``."""
