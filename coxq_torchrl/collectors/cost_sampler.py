@@ -23,7 +23,7 @@ from tensordict.utils import NestedKey, unravel_key
 from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.data.replay_buffers.storages import Storage
 
-from coxq_torchrl._compat import storage_tensordict
+from coxq_torchrl._compat import sampler_generator, storage_tensordict
 
 __all__ = ["CostPrioritizedSampler"]
 
@@ -90,11 +90,12 @@ class CostPrioritizedSampler(Sampler):
         keep_costly, keep_free = w / max(w, 1.0), 1.0 / max(w, 1.0)
         chunk = math.ceil(1.25 * batch_size * max(w, 1.0 / w)) + 16
         kept, have = [], 0
+        generator = sampler_generator(self)
         while have < batch_size:
-            index = torch.randint(n, (chunk,), generator=self._rng, device=cost.device)
+            index = torch.randint(n, (chunk,), generator=generator, device=cost.device)
             costly = (cost[index].reshape(chunk, -1) > 0).any(-1)
             threshold = torch.where(costly, keep_costly, keep_free)
-            uniform = torch.rand(chunk, generator=self._rng, device=cost.device)
+            uniform = torch.rand(chunk, generator=generator, device=cost.device)
             kept.append(index[uniform < threshold])
             have += kept[-1].numel()
         return torch.cat(kept)[:batch_size], {}

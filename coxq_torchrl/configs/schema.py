@@ -41,6 +41,7 @@ from typing import Any, ClassVar, get_type_hints
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
+from coxq_torchrl import _compat
 from coxq_torchrl.configs.loop_schema import (
     CheckpointConfig,
     CollectorConfig,
@@ -307,7 +308,7 @@ def _hydra_schema() -> Any:
     schema = OmegaConf.structured(TrainConfig)
     # The node itself (its value is MISSING until the env config sets it): a flag set here
     # survives the merges of composition and hydra's set_struct on the root.
-    OmegaConf.set_struct(schema.env._get_node("kwargs"), False)
+    OmegaConf.set_struct(_compat.omegaconf_node(schema.env, "kwargs"), False)
     return schema
 
 

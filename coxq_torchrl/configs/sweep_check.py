@@ -21,6 +21,8 @@ from hydra.errors import HydraException
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from coxq_torchrl import _compat
+
 __all__ = ["ValidateRun", "ValidateSweep", "sweep_jobs"]
 
 log = logging.getLogger(__name__)
@@ -28,11 +30,10 @@ log = logging.getLogger(__name__)
 
 def sweep_jobs(task_overrides: list[str], config_loader) -> list[list[str]]:
     """The override list of each job of a sweep, in hydra's basic-sweeper order."""
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     parsed = OverridesParser.create(config_loader=config_loader).parse_overrides(task_overrides)
-    return [list(job) for chunk in BasicSweeper.split_arguments(parsed, None) for job in chunk]
+    return _compat.basic_sweeper_jobs(parsed)
 
 
 def _reason(err: Exception) -> str:

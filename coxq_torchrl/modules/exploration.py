@@ -12,6 +12,7 @@ from torch import Tensor
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import ProbabilisticActor, TanhNormal
 
+from coxq_torchrl import _compat
 from coxq_torchrl.functional.bounds import cvar_tail_size
 from coxq_torchrl.modules.critic_source import ExplorationCritics
 from coxq_torchrl.modules.exploration_shift import ExplorationShift, ensemble_vjps
@@ -317,7 +318,7 @@ class COXExplorationModule(TensorDictModuleBase, ExplorationShift):
         # loss is converted as a submodule already.
         super()._apply(fn, recurse)
         if recurse and not self.register_critics and isinstance(self.loss, torch.nn.Module):
-            self.loss._apply(fn)  # (TorchRL's LossModule._apply takes fn alone)
+            _compat.apply_to_module(self.loss, fn)
         return self
 
     def _build_compiled(self) -> None:

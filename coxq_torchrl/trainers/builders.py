@@ -8,6 +8,7 @@ import torch
 from torchrl.envs import TransformedEnv
 from torchrl.objectives import SoftUpdate
 
+from coxq_torchrl import _compat
 from coxq_torchrl.configs.run_plan import cost_limit_q
 from coxq_torchrl.envs import make_env
 from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
@@ -134,10 +135,7 @@ class ForeachSoftUpdate(SoftUpdate):
         if not self.initialized:
             super().step()  # raises TorchRL's own error
         sources, targets = [], []
-        for name in self._target_names:
-            getattr(self.loss_module, name)
-        for key, param in self._sources.items():
-            target = self._targets.get(f"target_{key}")
+        for param, target in _compat.target_updater_pairs(self):
             if target.requires_grad:
                 raise RuntimeError("the target parameter is part of a graph.")
             sources.extend(v.data for v in param.values(True, True))

@@ -19,6 +19,8 @@ from contextlib import contextmanager
 from tqdm.auto import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
+from coxq_torchrl import _compat
+
 __all__ = ["NON_TTY_MININTERVAL_S", "logging_above", "make_progress_bar", "restart_rate"]
 
 # Seconds between two redraws when the bar is not written to a terminal.
@@ -80,5 +82,5 @@ def restart_rate(bar: tqdm) -> None:
     bar.initial = bar.n
     if bar.disable:
         return
-    bar.start_t = bar.last_print_t = bar._time()
+    bar.start_t = bar.last_print_t = _compat.tqdm_time(bar)
     bar.last_print_n = bar.n

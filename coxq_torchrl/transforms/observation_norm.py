@@ -47,12 +47,15 @@ def add_observation_norm(env: TransformedEnv, *, frozen: bool = False) -> VecNor
     Returns the ``VecNormV2`` transform.
 
     Examples:
+        >>> import torch
         >>> from coxq_torchrl.envs import make_env
         >>> env = make_env("ToyHazard-v0", num_envs=2, seed=0)
         >>> norm = add_observation_norm(env)
         >>> td = env.rollout(3)
-        >>> int(norm._count["observation"])  # 2 resets + 3 steps of 2 envs
-        8
+        >>> # Exact moments of every observation emitted: 2 resets + 3 steps of 2 envs.
+        >>> seen = torch.cat([td["observation_raw"][:, :1], td["next", "observation_raw"]], 1)
+        >>> seen.shape[:2], torch.allclose(norm.loc["observation"], seen.flatten(0, 1).mean(0))
+        (torch.Size([2, 4]), True)
         >>> sorted(k for k in td.keys() if k.startswith("observation"))
         ['observation', 'observation_raw']
     """
