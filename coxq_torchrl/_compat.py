@@ -63,6 +63,12 @@ def wrapped_env(env: Any) -> Any:
     return env._env
 
 
+def wrapped_env_if_any(env: Any) -> Any:
+    """:func:`wrapped_env`, or ``None`` for an env that wraps no library env (one written on
+    ``EnvBase``)."""
+    return getattr(env, "_env", None)
+
+
 def gym_counters(layer: Any) -> dict[str, Any]:
     """The :data:`GYM_COUNTERS` one gymnasium wrapper layer has (gymnasium 1.4.0)."""
     return {k: getattr(layer, k) for k in GYM_COUNTERS if hasattr(layer, k)}

@@ -67,9 +67,7 @@ def _evaluation_line(s: dict) -> str:
         why = ("eval.every_frames=0" if not s["eval_every_frames"] else
                f"eval.every_frames={s['eval_every_frames']} > {s['frames']} frames")
         return f"no evaluation ran ({why}); evaluate the final checkpoint with coxq-eval"
-    if s["eval_frame"] is None:
-        when = "at a frame the resumed checkpoint did not record"
-    elif s["eval_frame"] == s["frames"]:
+    if s["eval_frame"] == s["frames"]:
         when = f"at the final frame {s['frames']}"
     else:
         when = f"at frame {s['eval_frame']}, {s['frames'] - s['eval_frame']} frames before the end"

@@ -26,7 +26,7 @@ PRIVATE = re.compile(
     r"|from (torchrl|gymnasium|hydra|tqdm|omegaconf)[\w.]* import _"
 )
 # `self._env` of a TorchRL wrapper; the driving env's `_env` is its own attribute (its SMARTS env).
-WRAPPED = re.compile(r"\._env\b")
+WRAPPED = re.compile(r"\._env\b|['\"]_env['\"]")
 OWN_ENV_ATTRIBUTE = {PACKAGE / "envs" / "driving" / "env.py"}
 # Envs written on EnvBase that keep their own torch.Generator as `self._rng` (EnvBase has none).
 OWN_RNG = re.compile(r"\bself\._rng\b")

@@ -534,21 +534,17 @@ def test_freeze_after_the_unfreeze_point_survives_a_checkpoint():
     assert restored.delta == before and restored._adam_t.item() == 2
 
 
-def test_a_state_dict_from_before_the_schedule_was_state_loads():
-    # What older checkpoints hold: no _frozen, no _unfreeze_after. The constructor's schedule
-    # stays, as it did when those checkpoints were written.
+def test_a_state_dict_without_the_schedule_is_refused():
+    # The schedule (frozen, unfreeze_after) is state: a state dict lacking it is incomplete.
     env, budget = scripted([[0.0]], frozen=True, unfreeze_after=2)
     td = env.rand_action(env.reset())
     for _ in range(3):
         td = env.step(td)
-    old = {k: v for k, v in budget.state_dict().items()
-           if k not in ("_frozen", "_unfreeze_after")}
+    partial = {k: v for k, v in budget.state_dict().items()
+               if k not in ("_frozen", "_unfreeze_after")}
     _, restored = scripted([[0.0]], frozen=True, unfreeze_after=2)
-    restored.load_state_dict(old)  # strict
-    assert restored.collected == 3 and restored.window_fill == 3
-    assert restored.frozen and restored.unfreeze_after == 2  # unfreezes at its next transition
-    restored.observe(torch.zeros(1))
-    assert not restored.frozen and restored._adam_t.item() == 2
+    with pytest.raises(RuntimeError, match=r"Missing key\(s\).*_frozen.*_unfreeze_after"):
+        restored.load_state_dict(partial)
 
 
 # --------------------------------------------------------------- a budget nothing unfreezes

@@ -494,16 +494,18 @@ def test_every_lagrangian_loss_holds_the_multiplier_module(name, make_coxq_loss)
     assert {"lagrange.param", "lagrange.lambda_max"} <= set(loss.state_dict())
 
 
-def test_a_state_dict_with_the_flat_multiplier_keys_still_loads(make_coxq_loss):
+def test_the_multiplier_state_loads_only_under_its_module(make_coxq_loss):
+    # λ lives in ``lagrange`` (a LagrangeMultiplier); the loss's root holds no multiplier key.
     source = make_coxq_loss(lambda_init=3.0)
-    old = {
+    fresh = make_coxq_loss(lambda_init=1.0, seed=5)
+    fresh.load_state_dict(source.state_dict())
+    assert fresh.multiplier.item() == pytest.approx(3.0)
+    flat = {
         {"lagrange.param": "lagrange_param", "lagrange.lambda_max": "lambda_max"}.get(k, k): v
         for k, v in source.state_dict().items()
     }
-    assert "lagrange_param" in old and "lagrange.param" not in old
-    fresh = make_coxq_loss(lambda_init=1.0, seed=5)
-    fresh.load_state_dict(old)
-    assert fresh.multiplier.item() == pytest.approx(3.0)
+    with pytest.raises(RuntimeError, match=r"Missing key\(s\).*lagrange\.param"):
+        make_coxq_loss(seed=5).load_state_dict(flat)
 
 
 # ---------------------------------------------------------------- SAC-Lag by constructor

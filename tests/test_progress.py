@@ -107,11 +107,6 @@ def test_summary_line_when_the_evaluation_cadence_exceeds_the_run():
     s = {"evaluations": 0, "eval_every_frames": 5000, "frames": 4000, "eval_frame": None}
     assert _evaluation_line(s).startswith(
         "no evaluation ran (eval.every_frames=5000 > 4000 frames)")
-    resumed = {"evaluations": 3, "eval_frame": None, "frames": 900, "eval_return": 1.5,
-               "eval_cost": 0.25, "cost_limit": 2.0}
-    assert _evaluation_line(resumed) == (
-        "last evaluation (at a frame the resumed checkpoint did not record): return 1.500, "
-        "cost 0.250 (limit D = 2 per episode)")
 
 
 def test_console_of_a_piped_run_keeps_log_lines_out_of_the_bar(tmp_path):

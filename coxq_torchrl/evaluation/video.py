@@ -29,6 +29,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from coxq_torchrl import _compat
+
 __all__ = [
     "GL_BACKENDS",
     "MAX_VIDEO_FPS",
@@ -172,7 +174,7 @@ class EpisodeRecorder:
 
     def __init__(self, env, video_dir: Path, prefix: str) -> None:
         base = env.base_env
-        self._gym = getattr(base, "_env", None)
+        self._gym = _compat.wrapped_env_if_any(base)
         if self._gym is None or not hasattr(self._gym, "render"):
             raise ValueError(f"--video: {type(base).__name__} has no gymnasium env to render.")
         self.video_dir, self.prefix = Path(video_dir), prefix

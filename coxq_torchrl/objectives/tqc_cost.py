@@ -323,7 +323,6 @@ class TQCCostLoss(TQCLoss):
         device = self.log_alpha.device
         self.register_buffer("_cost_limit", torch.tensor(float(cost_limit), device=device))
         self.lagrange = checked.lagrange.to(device)
-        self._register_load_state_dict_pre_hook(_rename_flat_multiplier_keys)
 
     # ------------------------------------------------------------------ keys
     def _set_in_keys(self) -> None:
@@ -883,10 +882,3 @@ class TQCCostLoss(TQCLoss):
         """
         with torch.no_grad():
             return (target.mean(-1) - pred_NBM.mean(-1)).abs().max(0).values
-
-
-def _rename_flat_multiplier_keys(state_dict, prefix, *_args) -> None:
-    """Read checkpoints that kept λ at the loss's root (``lagrange_param``, ``lambda_max``)."""
-    for old, new in (("lagrange_param", "lagrange.param"), ("lambda_max", "lagrange.lambda_max")):
-        if prefix + old in state_dict and prefix + new not in state_dict:
-            state_dict[prefix + new] = state_dict.pop(prefix + old)

@@ -116,9 +116,8 @@ class ResumableTrainer:
         self.evals = state["evals"]
         self.metrics.load_state_dict(state["metrics"])
         self.timers.update(state["timers"])
-        self.last_eval = dict(state.get("last_eval", {}))
-        # Checkpoints written before the frame was recorded have none: the summary says so.
-        self.last_eval_frame = state.get("last_eval_frame")
+        self.last_eval = dict(state["last_eval"])
+        self.last_eval_frame = state["last_eval_frame"]
 
     def _load_collector_state(self, collector, state: dict[str, Any]) -> None:
         # After the collector's own reset: put the envs and the carried step back.

@@ -371,8 +371,7 @@ class Trainer(ResumableTrainer):
 
         ``evaluations`` is how many evaluations ran; with none, ``eval_return`` and
         ``eval_cost`` are NaN and ``eval_frame`` is ``None``. ``eval_frame`` is the frame the
-        reported evaluation ran at (``None`` too for a run resumed from a checkpoint that did
-        not record it).
+        reported evaluation ran at.
         """
         totals = self.metrics
         return {

@@ -84,9 +84,8 @@ class CostRecentBudget(DeltaAdaptation, Transform):
     State (registered buffers, so ``state_dict()``/``load_state_dict()`` checkpoint it whole): the
     ring buffer of costs, its fill count and next write position, log δ, Adam's first and second
     moments and step count (``torch.optim.Adam``'s state for the 0-dim parameter), the number
-    of transitions collected, whether it is frozen and ``unfreeze_after`` (``-1``: none). A
-    state dict written before the last two were state loads too, and keeps this instance's
-    schedule. :meth:`clone` gives an independent copy of that state.
+    of transitions collected, whether it is frozen and ``unfreeze_after`` (``-1``: none).
+    :meth:`clone` gives an independent copy of that state.
 
     **Where to put it.** On the *training* env only (an evaluation env would mix evaluation
     costs into the budget, or, with a separate instance, adapt a δ nobody uses), after

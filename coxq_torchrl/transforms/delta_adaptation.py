@@ -416,10 +416,6 @@ class DeltaAdaptation:
         self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys,
         error_msgs,
     ) -> None:
-        # Checkpoints written before the schedule was state have no ``_frozen`` /
-        # ``_unfreeze_after``: they keep this instance's (the constructor's), as they did.
-        for name in ("_frozen", "_unfreeze_after"):
-            state_dict.setdefault(prefix + name, getattr(self, name).clone())
         super()._load_from_state_dict(
             state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs
         )

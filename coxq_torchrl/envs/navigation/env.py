@@ -495,17 +495,15 @@ class SafeNavigationEnv(gym.Env):
         self._gremlins.centres = np.array(state["gremlin_centres"], dtype=float)
         self._gremlins.yaws = np.array(state["gremlin_yaws"], dtype=float)
         self._fixed = state["fixed"]
-        # States saved before these entries existed had no Safety-Gymnasium stream and no
-        # failed step; their absence means exactly that.
-        self._layout = {k: np.array(v, dtype=float) for k, v in state.get("layout", {}).items()}
-        self._failed = bool(state.get("failed", False))
-        stream = state.get("safety_gymnasium_stream")
+        self._layout = {k: np.array(v, dtype=float) for k, v in state["layout"].items()}
+        self._failed = bool(state["failed"])
+        stream = state["safety_gymnasium_stream"]
         if stream is None:
             self._sg = None
         else:
             self._sg = SafetyGymnasiumDraws(np.random.RandomState())
             self._sg.rs.set_state(stream)
-        self._sg_fixed_state = state.get("safety_gymnasium_fixed_state")
+        self._sg_fixed_state = state["safety_gymnasium_fixed_state"]
         # The physics (restored before this call) gives the observation of the saved step.
         self._last_obs = self._observer(self.data, self._kind.timer > 0)
 
