@@ -34,19 +34,19 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
+from coxq_torchrl.checkpoints.store import CheckpointError, CheckpointWriteError
 from coxq_torchrl.configs import register_configs
-from coxq_torchrl.configs.schema import check_override_names
-from coxq_torchrl.trainers import ConfigError, Trainer
-from coxq_torchrl.trainers.checkpoint import CheckpointError, CheckpointWriteError
-from coxq_torchrl.trainers.guards import TrainingDiverged
-from coxq_torchrl.trainers.on_policy import make_trainer
-from coxq_torchrl.trainers.recorded_config import (
+from coxq_torchrl.configs.recorded_config import (
     RECORD,
     record_resumed_config,
     restore_recorded_configs,
 )
+from coxq_torchrl.configs.schema import check_override_names
+from coxq_torchrl.configs.unused_keys import unused_settings_warning
+from coxq_torchrl.trainers import ConfigError, Trainer
+from coxq_torchrl.trainers.guards import TrainingDiverged
+from coxq_torchrl.trainers.on_policy import make_trainer
 from coxq_torchrl.trainers.signals import Interrupted
-from coxq_torchrl.trainers.unused_keys import unused_settings_warning
 
 log = logging.getLogger("train_coxq")
 
@@ -69,9 +69,7 @@ def _evaluation_line(s: dict) -> str:
         why = ("eval.every_frames=0" if not s["eval_every_frames"] else
                f"eval.every_frames={s['eval_every_frames']} > {s['frames']} frames")
         return f"no evaluation ran ({why}); evaluate the final checkpoint with coxq-eval"
-    if s["eval_frame"] is None:
-        when = "at a frame the resumed checkpoint did not record"
-    elif s["eval_frame"] == s["frames"]:
+    if s["eval_frame"] == s["frames"]:
         when = f"at the final frame {s['frames']}"
     else:
         when = f"at frame {s['eval_frame']}, {s['frames'] - s['eval_frame']} frames before the end"

@@ -239,21 +239,7 @@ def test_the_script_refuses_env_cost_limit_with_its_new_name(tmp_path):
     assert "Traceback" not in proc.stderr and list(tmp_path.iterdir()) == []
 
 
-# ------------------------------------------------------------- old states and run configs
-def test_states_saved_under_the_old_names_still_load():
-    loss = TQCCostLoss(actor_of(), *critics_of(), **SMALL_LOSS)
-    state = loss.state_dict()
-    state["_cost_limit"] = state.pop("_q_cost_limit")
-    other = TQCCostLoss(actor_of(), *critics_of(), **{**SMALL_LOSS, "q_cost_limit": 5.0})
-    other.load_state_dict(state)
-    assert other.q_cost_limit.item() == pytest.approx(0.1)
-    pid_state = PIDLagrangian(2.0).state_dict()
-    pid_state["cost_limit"] = pid_state.pop("episode_cost_limit")
-    pid = PIDLagrangian(7.0)
-    pid.load_state_dict(pid_state)
-    assert pid.episode_cost_limit.item() == 2.0
-
-
+# ------------------------------------------------------------------- old run configs
 def test_the_analysis_reads_old_and_new_run_configs_and_fills_gamma_from_the_registry():
     from coxq_torchrl.analysis.run_measures import CUMULATIVE_COST, interval_cost_q
     from coxq_torchrl.analysis.runs import Run

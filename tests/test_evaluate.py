@@ -15,8 +15,9 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 import coxq_torchrl
 from coxq_torchrl.envs import make_env
-from coxq_torchrl.trainers import Trainer, builders, video
-from coxq_torchrl.trainers.evaluate import evaluate_run, main, summarise_episodes, table
+from coxq_torchrl.evaluation import video
+from coxq_torchrl.evaluation.evaluate import evaluate_run, main, summarise_episodes, table
+from coxq_torchrl.trainers import Trainer, builders
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = [
@@ -40,10 +41,30 @@ def run(tmp_path_factory):
     return run_dir, trainer.actor
 
 
+def _fail_to_build_critics_or_losses(monkeypatch):
+    """Every way the package builds a critic or an off-policy loss raises."""
+    import sys
+
+    from coxq_torchrl.objectives import CALLoss, SACLagLoss, TQCCostLoss
+
+    for name, module in list(sys.modules.items()):
+        if name.startswith("coxq_torchrl") and hasattr(module, "make_quantile_critic"):
+            monkeypatch.setattr(module, "make_quantile_critic",
+                                lambda *a, **k: pytest.fail("built a critic"))
+    for cls in (TQCCostLoss, SACLagLoss, CALLoss):
+        monkeypatch.setattr(cls, "__init__", lambda *a, **k: pytest.fail("built a loss"))
+    monkeypatch.setattr(builders, "make_loss", lambda *a, **k: pytest.fail("built the loss"))
+
+
 def test_load_policy_is_the_trained_actor_without_loss_or_critics(run, monkeypatch):
     run_dir, trained = run
-    monkeypatch.setattr(builders, "make_loss", lambda *a, **k: pytest.fail("built the loss"))
+    _fail_to_build_critics_or_losses(monkeypatch)
     policy = coxq_torchrl.load_policy(run_dir)
+    # The actor's parameters and nothing else: no critic hides inside the policy.
+    names = sorted(name for name, _ in policy.named_parameters())
+    assert names == sorted(name for name, _ in trained.named_parameters())
+    assert sum(p.numel() for p in policy.parameters()) == sum(
+        p.numel() for p in trained.parameters())
     env = make_env("ToyHazard-v0", seed=3)
     td = env.reset()
     with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -54,6 +75,34 @@ def test_load_policy_is_the_trained_actor_without_loss_or_critics(run, monkeypat
     rollout = env.rollout(50, policy)
     assert rollout["next", "episode_reward"].shape == (50, 1)
     assert not any(p.requires_grad for p in policy.parameters())
+
+
+def test_load_policy_decodes_only_the_actor_and_the_config(run, monkeypatch):
+    # The critics' weights, the optimisers' moments and the simulator state of state.pt are
+    # never decoded (and, memory-mapped, never read from disk).
+    from coxq_torchrl.checkpoints import plain_state
+
+    run_dir, _ = run
+    decoded = []
+    real = plain_state.decode
+
+    def spy(obj, where="state"):
+        if where == "state":
+            decoded.append(sorted(obj))
+        return real(obj, where)
+
+    monkeypatch.setattr(plain_state, "decode", spy)
+    coxq_torchrl.load_policy(run_dir)
+    assert decoded == [["actor", "config"]]
+
+
+def test_load_policy_refuses_a_checkpoint_without_an_actor(tmp_path):
+    from coxq_torchrl.checkpoints.store import CheckpointError, save_checkpoint
+
+    save_checkpoint(tmp_path, 10, {"config": {"algo": {"hidden": [8]}}, "loss": {}})
+    with pytest.raises(CheckpointError, match=r"frames_10: its state.pt holds neither an "
+                                              r"'actor' nor a 'nets' entry"):
+        coxq_torchrl.load_policy(tmp_path)
 
 
 def test_load_policy_applies_the_runs_observation_normalisation(tmp_path):
@@ -99,20 +148,6 @@ def test_evaluate_run_matches_direct_rollouts(run):
     assert "collision" not in summary, "outcome counts are for driving tasks only"
 
 
-def test_evaluate_run_reads_d_of_a_checkpoint_saved_before_the_rename(run, monkeypatch):
-    from coxq_torchrl.trainers import evaluate
-
-    saved = evaluate._run_config
-
-    def old_config(run_dir):  # the episodic limit under its old name, env.cost_limit
-        cfg = saved(run_dir)
-        cfg["env"]["cost_limit"] = cfg["env"].pop("episode_cost_limit")
-        return cfg
-
-    monkeypatch.setattr(evaluate, "_run_config", old_config)
-    assert evaluate_run(run[0], episodes=1)["episode_cost_limit"] == 2.0
-
-
 def test_table_has_driving_outcomes_only_when_counted():
     plain = summarise_episodes([{"return": 1.0, "cost": 0.0, "length": 5}])
     assert table({**plain, "episode_cost_limit": 2.0}).splitlines()[0] == \
@@ -128,7 +163,7 @@ def test_cli_with_workers(run, tmp_path):
     run_dir, _ = run
     out = tmp_path / "summary.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "coxq_torchrl.trainers.evaluate", "--run-dir", str(run_dir),
+        [sys.executable, "-m", "coxq_torchrl.evaluation.evaluate", "--run-dir", str(run_dir),
          "--episodes", "4", "--workers", "2", "--json", str(out)],
         capture_output=True, text=True, timeout=180, env=dict(os.environ, PYTHONPATH=str(REPO)))
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -146,7 +181,7 @@ def test_cli_errors_are_one_line(run, tmp_path):
         (["--run-dir", str(run_dir), "--episodes", "0"], "coxq-eval: episodes must be"),
     ]:
         proc = subprocess.run(
-            [sys.executable, "-m", "coxq_torchrl.trainers.evaluate", *args],
+            [sys.executable, "-m", "coxq_torchrl.evaluation.evaluate", *args],
             capture_output=True, text=True, timeout=120,
             env=dict(os.environ, PYTHONPATH=str(REPO)))
         assert proc.returncode == 1 and message in proc.stderr, proc.stderr[-2000:]
@@ -175,7 +210,7 @@ def test_bad_seed_is_named_by_its_option(run, capsys):
 def test_unwritable_json_fails_before_the_evaluation(run, tmp_path, monkeypatch, where,
                                                      message):
     run_dir, _ = run
-    monkeypatch.setattr("coxq_torchrl.trainers.evaluate._run_workers",
+    monkeypatch.setattr("coxq_torchrl.evaluation.evaluate.run_workers",
                         lambda *a, **k: pytest.fail("the evaluation ran"))
     with pytest.raises(SystemExit) as info:
         main(["--run-dir", str(run_dir), "--json", where.format(tmp=tmp_path)])
@@ -286,7 +321,7 @@ def test_video_picks_a_gl_backend_without_mujoco_gl(hopper_run, tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), *sys.path[1:]]))
     env.pop("MUJOCO_GL", None)
     proc = subprocess.run(
-        [sys.executable, "-m", "coxq_torchrl.trainers.evaluate", "--run-dir", str(hopper_run),
+        [sys.executable, "-m", "coxq_torchrl.evaluation.evaluate", "--run-dir", str(hopper_run),
          "--episodes", "2", "--video", str(tmp_path / "video")],
         capture_output=True, text=True, timeout=300, env=env)
     if not working:
@@ -313,7 +348,7 @@ def test_video_with_a_failing_requested_backend_stops_before_the_evaluation(
     if failing is None:
         pytest.skip("osmesa, glfw and egl all render on this machine")
     monkeypatch.setenv("MUJOCO_GL", failing)
-    monkeypatch.setattr("coxq_torchrl.trainers.evaluate._run_workers",
+    monkeypatch.setattr("coxq_torchrl.evaluation.evaluate.run_workers",
                         lambda *a, **k: pytest.fail("the evaluation ran"))
     with pytest.raises(SystemExit) as info:
         main(["--run-dir", str(hopper_run), "--video", str(tmp_path / "video")])
@@ -325,7 +360,7 @@ def test_video_with_a_failing_requested_backend_stops_before_the_evaluation(
 @needs_moviepy
 def test_unwritable_video_dir_fails_before_the_evaluation(hopper_run, tmp_path, monkeypatch):
     (tmp_path / "a_file").write_text("")
-    monkeypatch.setattr("coxq_torchrl.trainers.evaluate._run_workers",
+    monkeypatch.setattr("coxq_torchrl.evaluation.evaluate.run_workers",
                         lambda *a, **k: pytest.fail("the evaluation ran"))
     with pytest.raises(SystemExit) as info:
         main(["--run-dir", str(hopper_run), "--video", str(tmp_path / "a_file" / "video")])

@@ -29,13 +29,6 @@ def _ema(name: str, value: object) -> float:
     return float(value)
 
 
-def _rename_old_state_keys(state_dict, prefix, *_args) -> None:
-    """Read states that kept D under its old name (``cost_limit``)."""
-    old, new = prefix + "cost_limit", prefix + "episode_cost_limit"
-    if old in state_dict and new not in state_dict:
-        state_dict[new] = state_dict.pop(old)
-
-
 class PIDLagrangian(nn.Module):
     r"""λ from a PID controller on the episodic cost (Stooke et al., 2020).
 
@@ -121,7 +114,6 @@ class PIDLagrangian(nn.Module):
         # smoothed costs of the last d_delay updates, oldest first (zeros before any update)
         self.register_buffer("history", torch.zeros(d_delay, **f64))
         self.register_buffer("penalty", torch.tensor(0.0, **f64))
-        self._register_load_state_dict_pre_hook(_rename_old_state_keys)
 
     @property
     def multiplier(self) -> float:

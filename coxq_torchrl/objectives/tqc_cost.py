@@ -327,7 +327,6 @@ class TQCCostLoss(TQCLoss):
         device = self.log_alpha.device
         self.register_buffer("_q_cost_limit", torch.tensor(float(q_cost_limit), device=device))
         self.lagrange = checked.lagrange.to(device)
-        self._register_load_state_dict_pre_hook(_rename_old_state_keys)
 
     # ------------------------------------------------------------------ keys
     def _set_in_keys(self) -> None:
@@ -887,18 +886,3 @@ class TQCCostLoss(TQCLoss):
         """
         with torch.no_grad():
             return (target.mean(-1) - pred_NBM.mean(-1)).abs().max(0).values
-
-
-_OLD_STATE_KEYS = (
-    ("lagrange_param", "lagrange.param"),
-    ("lambda_max", "lagrange.lambda_max"),
-    ("_cost_limit", "_q_cost_limit"),
-)
-
-
-def _rename_old_state_keys(state_dict, prefix, *_args) -> None:
-    """Read checkpoints that kept λ at the loss's root (``lagrange_param``, ``lambda_max``) or
-    d under its old name (``_cost_limit``)."""
-    for old, new in _OLD_STATE_KEYS:
-        if prefix + old in state_dict and prefix + new not in state_dict:
-            state_dict[prefix + new] = state_dict.pop(prefix + old)

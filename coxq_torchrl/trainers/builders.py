@@ -8,10 +8,12 @@ import torch
 from torchrl.envs import TransformedEnv
 from torchrl.objectives import SoftUpdate
 
+from coxq_torchrl import _compat
+from coxq_torchrl.configs.run_plan import q_cost_limit
 from coxq_torchrl.envs import make_env
 from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
 from coxq_torchrl.modules.cudagraph import CudaGraphPolicy, cudagraph_policy
-from coxq_torchrl.objectives import CALLoss, SACLagLoss, TQCCostLoss, episodic_to_q_limit
+from coxq_torchrl.objectives import CALLoss, SACLagLoss, TQCCostLoss
 from coxq_torchrl.transforms import CostRecentBudget
 from coxq_torchrl.transforms.observation_norm import (
     add_observation_norm,
@@ -31,14 +33,6 @@ __all__ = [
 ]
 
 EVAL_SEED_OFFSET = 10_000
-
-
-def q_cost_limit(cfg: dict[str, Any]) -> float:
-    """``d``: ``algo.q_cost_limit`` when set, else ``(D / T) / (1 − γ)`` from the env config."""
-    if cfg["algo"]["q_cost_limit"] is not None:
-        return float(cfg["algo"]["q_cost_limit"])
-    env = cfg["env"]
-    return episodic_to_q_limit(env["episode_cost_limit"], env["horizon"], env["gamma"])
 
 
 def make_train_env(
@@ -141,10 +135,7 @@ class ForeachSoftUpdate(SoftUpdate):
         if not self.initialized:
             super().step()  # raises TorchRL's own error
         sources, targets = [], []
-        for name in self._target_names:
-            getattr(self.loss_module, name)
-        for key, param in self._sources.items():
-            target = self._targets.get(f"target_{key}")
+        for param, target in _compat.target_updater_pairs(self):
             if target.requires_grad:
                 raise RuntimeError("the target parameter is part of a graph.")
             sources.extend(v.data for v in param.values(True, True))

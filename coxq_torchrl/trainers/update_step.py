@@ -20,102 +20,58 @@ live in the graph's buffers, so they are zeroed in place, never set to ``None``.
 
 from __future__ import annotations
 
-import functools
 import logging
 import warnings
 from collections.abc import Callable
 from contextlib import nullcontext
-from pathlib import Path
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 
 from coxq_torchrl.trainers.compile_options import inductor_options
+from coxq_torchrl.utils.devices import check_update_options
 
-__all__ = [
-    "PRECISIONS",
-    "bf16_support",
-    "check_update_options",
-    "make_grad_step",
-    "matmul_autocast",
-]
+__all__ = ["CRITIC_GROUPS", "make_grad_step", "matmul_autocast", "step_optimizers"]
 
 log = logging.getLogger(__name__)
 
-PRECISIONS = ("fp32", "bf16")
-_CPU_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
+# Optimisers that step on every update (the others wait for the policy_delay-th).
+CRITIC_GROUPS = ("critic", "cost_critic")
 
 
-@functools.lru_cache(maxsize=1)
-def _cpu_flags() -> frozenset[str]:
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return frozenset()
-    for line in text.splitlines():
-        if line.startswith("flags"):
-            return frozenset(line.split(":", 1)[1].split())
-    return frozenset()
+def step_optimizers(
+    optimizers: dict[str, torch.optim.Optimizer],
+    update: int,
+    *,
+    policy_delay: int,
+    lambda_frozen_updates: int,
+    set_to_none: bool = True,
+) -> list[str]:
+    """Step the optimisers that update number ``update`` (0-based) steps, then zero every
+    gradient; returns the names of those stepped.
 
-
-def bf16_support(device: torch.device | str) -> tuple[bool, str]:
-    """Whether ``device`` multiplies bf16 matrices natively, and what was found.
-
-    CUDA: ``torch.cuda.is_bf16_supported()``. CPU: the ``amx_bf16`` or ``avx512_bf16`` flag in
-    ``/proc/cpuinfo`` (PyTorch's oneDNN kernels use them); without them bf16 is emulated and
-    slower than float32.
+    The critics (:data:`CRITIC_GROUPS`: reward, and cost with ``optim.lr_cost_critic``) step
+    on every update; the actor, α and λ on every ``policy_delay``-th, λ not at all during the
+    first ``lambda_frozen_updates``. The gradients of the others are dropped.
+    ``set_to_none=False`` zeroes them in place (a CUDA graph keeps its gradient buffers).
 
     Examples:
-        >>> ok, why = bf16_support("cpu")
-        >>> isinstance(ok, bool) and "cpu" in why.lower()
-        True
+        >>> import torch
+        >>> p = torch.nn.Parameter(torch.zeros(1))
+        >>> opts = {k: torch.optim.SGD([p], lr=1.0) for k in ("critic", "actor", "lambda")}
+        >>> [step_optimizers(opts, n, policy_delay=2, lambda_frozen_updates=2) for n in range(4)]
+        [['critic'], ['critic', 'actor'], ['critic'], ['critic', 'actor', 'lambda']]
     """
-    device = torch.device(device)
-    if device.type == "cuda":
-        ok = torch.cuda.is_available() and torch.cuda.is_bf16_supported()
-        return ok, f"CUDA bf16 supported: {ok}"
-    if device.type == "cpu":
-        found = sorted(f for f in _CPU_BF16_FLAGS if f in _cpu_flags())
-        capability = torch.backends.cpu.get_cpu_capability()
-        why = (
-            f"CPU capability {capability}, bf16 flags "
-            f"{', '.join(found) if found else 'none'} (looked for {', '.join(_CPU_BF16_FLAGS)})"
-        )
-        return bool(found), why
-    return False, f"device type {device.type!r} is not supported for bf16 here"
-
-
-def check_update_options(precision: str, cudagraphs: bool, device: torch.device | str) -> None:
-    """Refuse ``optim.precision`` / ``optim.cudagraphs`` settings the device cannot run.
-
-    Raises:
-        ValueError: an unknown precision; bf16 on a device without bf16 matrix units;
-            ``cudagraphs=True`` on a device that is not CUDA.
-
-    Examples:
-        >>> check_update_options("fp32", False, "cpu")
-        >>> try:
-        ...     check_update_options("fp32", True, "cpu")
-        ... except ValueError as err:
-        ...     print(str(err).split(":")[0])
-        optim.cudagraphs=true needs device=cuda
-    """
-    device = torch.device(device)
-    if precision not in PRECISIONS:
-        raise ValueError(f"optim.precision must be one of {PRECISIONS}, got {precision!r}.")
-    if precision == "bf16":
-        ok, why = bf16_support(device)
-        if not ok:
-            raise ValueError(
-                f"optim.precision=bf16 on device={str(device)!r}, which has no native bf16 "
-                f"matrix units ({why}): bf16 would be emulated and slower than fp32; use "
-                f"optim.precision=fp32."
-            )
-    if cudagraphs and device.type != "cuda":
-        raise ValueError(
-            f"optim.cudagraphs=true needs device=cuda: CUDA graphs capture GPU kernels; got "
-            f"device={str(device)!r}. Use optim.cudagraphs=false on this device."
-        )
+    policy_step = (update + 1) % policy_delay == 0
+    stepped = []
+    for name, opt in optimizers.items():
+        if name in CRITIC_GROUPS or (
+            policy_step and not (name == "lambda" and update < lambda_frozen_updates)
+        ):
+            opt.step()
+            stepped.append(name)
+        opt.zero_grad(set_to_none=set_to_none)
+    return stepped
 
 
 def matmul_autocast(precision: str, device: torch.device | str):

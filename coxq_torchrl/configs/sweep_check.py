@@ -5,8 +5,8 @@ job starts, possibly hours into the sweep. ``coxq_torchrl/configs/config.yaml`` 
 :class:`ValidateSweep` as a hydra callback: at ``on_multirun_start`` it expands the sweep the
 way hydra's basic sweeper does, composes each job's config (hydra applies the typed schema
 of :mod:`coxq_torchrl.configs.schema` while composing) and runs
-:func:`~coxq_torchrl.trainers.validate_config` on it; if any job is invalid, the sweep stops
-before launching anything, listing every bad job with its overrides and the error.
+:func:`~coxq_torchrl.configs.validation.validate_config` on it; if any job is invalid, the
+sweep stops before launching anything, listing every bad job with its overrides and the error.
 
 :class:`ValidateRun` does the same for a single run at ``on_run_start``, before hydra creates
 the run directory (``outputs/<date>/<time>``): a rejected config leaves no directory behind.
@@ -21,6 +21,8 @@ from hydra.errors import HydraException
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from coxq_torchrl import _compat
+
 __all__ = ["ValidateRun", "ValidateSweep", "sweep_jobs"]
 
 log = logging.getLogger(__name__)
@@ -28,11 +30,10 @@ log = logging.getLogger(__name__)
 
 def sweep_jobs(task_overrides: list[str], config_loader) -> list[list[str]]:
     """The override list of each job of a sweep, in hydra's basic-sweeper order."""
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     parsed = OverridesParser.create(config_loader=config_loader).parse_overrides(task_overrides)
-    return [list(job) for chunk in BasicSweeper.split_arguments(parsed, None) for job in chunk]
+    return _compat.basic_sweeper_jobs(parsed)
 
 
 def _reason(err: Exception) -> str:
@@ -48,7 +49,7 @@ def _validate_job(cfg: DictConfig) -> None:
     A resumed job is checked only key by key here: it is checked against its checkpoint's
     config when it starts.
     """
-    from coxq_torchrl.trainers.config import validate_config
+    from coxq_torchrl.configs.validation import validate_config
 
     with_hydra = OmegaConf.to_container(cfg, resolve=False)
     with_hydra.pop("hydra", None)
@@ -61,7 +62,7 @@ class ValidateRun(Callback):
     """Hydra callback: a single run's config is validated before its run directory exists."""
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
-        from coxq_torchrl.trainers.config import ConfigError
+        from coxq_torchrl.configs.validation import ConfigError
 
         try:
             _validate_job(config)
@@ -76,7 +77,7 @@ class ValidateSweep(Callback):
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         from hydra.core.global_hydra import GlobalHydra
 
-        from coxq_torchrl.trainers.config import ConfigError
+        from coxq_torchrl.configs.validation import ConfigError
 
         loader = GlobalHydra.instance().config_loader()
         overrides = list(OmegaConf.to_container(config.hydra.overrides.task, resolve=False))
