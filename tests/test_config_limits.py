@@ -245,7 +245,7 @@ def test_the_quantile_loss_estimate_follows_the_path_that_runs(monkeypatch):
     # numbers per signal, about 1.2 GiB in all, and such a run does train (measured: 2.1 GiB
     # peak for the whole process on the toy task).
     from coxq_torchrl.kernels import use_kernels
-    from coxq_torchrl.trainers import memory
+    from coxq_torchrl.configs import memory
 
     monkeypatch.setattr(memory, "machine_memory_bytes", lambda: 64 * 2**30)
     big = cfg(*TOY, "algo.num_quantiles=20000")
