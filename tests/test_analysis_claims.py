@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from omegaconf import OmegaConf
+from toy_run import write_run
 
 from coxq_torchrl.analysis import (
     claims_markdown,
@@ -73,12 +73,7 @@ def make_run(run_dir: Path, metrics: dict, *, seed: int, algo: str) -> Path:
            "env": {"name": "ToyHazard-v0", "episode_cost_limit": 2.0, "gamma": 0.9},
            "algo": {"name": algo, "exploration": {"mode": mode}},
            "collector": {"warmup_frames": 100}}
-    (run_dir / ".hydra").mkdir(parents=True)
-    OmegaConf.save(OmegaConf.create(cfg), run_dir / ".hydra" / "config.yaml")
-    rows = sorted((s, name, v) for name, series in metrics.items() for s, v in series)
-    (run_dir / "metrics.csv").write_text(
-        "frames,metric,value\n" + "".join(f"{s},{name},{v}\n" for s, name, v in rows))
-    return run_dir
+    return write_run(run_dir, cfg, metrics)
 
 
 @pytest.fixture

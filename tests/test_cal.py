@@ -30,8 +30,8 @@ from constant_critics import (
     set_critics,
     tanh_normal,
 )
-from hydra import compose, initialize_config_dir
 from torchrl.objectives import SoftUpdate
+from toy_run import compose_config
 
 from coxq_torchrl.envs import make_env
 from coxq_torchrl.objectives import CALLoss, cost_upper_bound
@@ -209,21 +209,15 @@ def test_constructor_errors_name_the_parameter(kwargs, name):
 # ---------------------------------------------------------------- config and builders
 
 
-def _compose(overrides):
-    configs = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
-    with initialize_config_dir(str(configs), version_base="1.3"):
-        return compose("config", list(overrides))
-
-
 def test_algo_cal_config_has_the_authors_defaults_and_builds_the_loss():
-    cfg = validate_config(_compose(["algo=cal"]))
+    cfg = validate_config(compose_config("algo=cal"))
     algo, optim = cfg["algo"], cfg["optim"]
     assert (algo["cal"]["num_cost_qvalue_nets"], algo["cal"]["ucb_k"]) == (8, 0.5)
     assert (algo["penalty_coef"], algo["penalty_weight"], algo["lambda_init"]) == (
         10.0, "batch_mean", 0.6931)
     assert (optim["utd"], optim["batch_size"], optim["lr_lambda"]) == (10.0, 12, 3e-4)
     assert cfg["collector"]["warmup_frames"] == 5000
-    cfg = validate_config(_compose(["algo=cal", "env=ToyHazard-v0", "algo.hidden=[8]"]))
+    cfg = validate_config(compose_config("algo=cal", "env=ToyHazard-v0", "algo.hidden=[8]"))
     env = make_env("ToyHazard-v0", seed=0)
     _, loss, _ = builders.make_loss(cfg, env, torch.device("cpu"))
     assert isinstance(loss, CALLoss)
@@ -244,7 +238,7 @@ def test_algo_cal_config_has_the_authors_defaults_and_builds_the_loss():
 )
 def test_bad_cal_config_is_rejected(overrides, message):
     with pytest.raises(ConfigError, match=message):
-        validate_config(_compose(overrides))
+        validate_config(compose_config(*overrides))
 
 
 def test_script_smoke_on_mujoco(tmp_path):

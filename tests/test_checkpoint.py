@@ -4,10 +4,11 @@ checkpoint is named and the previous one used; loading never writes; the newest
 
 import hashlib
 import json
+from functools import partial
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
+from toy_run import CHECKPOINTED_RUN, compose_config, copy_run, run_and_close
 
 from coxq_torchrl.trainers import ConfigError, Trainer
 from coxq_torchrl.trainers.checkpoint import (
@@ -17,27 +18,7 @@ from coxq_torchrl.trainers.checkpoint import (
     verify_checkpoint,
 )
 
-REPO = Path(__file__).resolve().parents[1]
-TINY = [
-    "env=ToyHazard-v0", "frames=200", "collector.warmup_frames=40", "collector.num_envs=2",
-    "collector.frames_per_batch=2", "eval.every_frames=0", "logger.log_every_frames=40",
-    "checkpoint.every_frames=80", "algo.hidden=[16,16]", "algo.num_qvalue_nets=2",
-    "optim.batch_size=16", "progress_bar=false", "logger.backend=",
-]
-
-
-def cfg(*extra):
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        return compose("config", [*TINY, *extra])
-
-
-def train(run_dir, *extra):
-    trainer = Trainer(cfg(*extra), run_dir)
-    try:
-        trainer.run()
-    finally:
-        trainer.close()
-    return trainer
+cfg = partial(compose_config, *CHECKPOINTED_RUN)
 
 
 def digest(root: Path) -> dict[str, str]:
@@ -45,15 +26,8 @@ def digest(root: Path) -> dict[str, str]:
             for p in sorted(root.rglob("*")) if p.is_file()}
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    """One tiny run: checkpoints at 80 and 160, the final one at 200 (keep=2: 160 and 200)."""
-    run_dir = tmp_path_factory.mktemp("run")
-    train(run_dir)
-    return run_dir
-
-
-def test_final_checkpoint_and_keep(run):
+def test_final_checkpoint_and_keep(checkpointed_run):
+    run = checkpointed_run
     ckpts = sorted(p.name for p in (run / "checkpoints").glob("frames_*"))
     assert ckpts == ["frames_160", "frames_200"]
     assert (run / "checkpoints" / "latest").read_text().strip() == "frames_200"
@@ -66,7 +40,7 @@ def test_final_checkpoint_and_keep(run):
 
 
 def test_keep_one(tmp_path):
-    train(tmp_path, "checkpoint.keep=1")
+    run_and_close(Trainer(cfg("checkpoint.keep=1"), tmp_path))
     assert [p.name for p in (tmp_path / "checkpoints").glob("frames_*")] == ["frames_200"]
 
 
@@ -77,21 +51,14 @@ def test_checkpoint_keep_is_validated():
         validate_config(cfg("checkpoint.keep=0"))
 
 
-def _copy(run, tmp_path):
-    import shutil
-
-    dst = tmp_path / "copy"
-    shutil.copytree(run, dst)
-    return dst
-
-
 def _truncate(path: Path) -> None:
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 20])
 
 
-def test_truncated_replay_file_falls_back_to_the_previous_checkpoint(run, tmp_path, caplog):
-    run = _copy(run, tmp_path)
+def test_truncated_replay_file_falls_back_to_the_previous_checkpoint(checkpointed_run, tmp_path,
+                                                                    caplog):
+    run = copy_run(checkpointed_run, tmp_path)
     newest = run / "checkpoints" / "frames_200"
     replay_file = max((newest / "replay").rglob("*.memmap"), key=lambda p: p.stat().st_size)
     _truncate(replay_file)
@@ -111,8 +78,8 @@ def test_truncated_replay_file_falls_back_to_the_previous_checkpoint(run, tmp_pa
     assert digest(run / "checkpoints") == before, "loading wrote into the checkpoints"
 
 
-def test_training_on_after_a_fallback_keeps_intact_checkpoints(run, tmp_path):
-    run = _copy(run, tmp_path)
+def test_training_on_after_a_fallback_keeps_intact_checkpoints(checkpointed_run, tmp_path):
+    run = copy_run(checkpointed_run, tmp_path)
     _truncate(run / "checkpoints" / "frames_200" / "state.pt")
     resumed = Trainer(cfg(f"checkpoint.resume={run}", "frames=240"), tmp_path / "unused")
     try:
@@ -126,8 +93,8 @@ def test_training_on_after_a_fallback_keeps_intact_checkpoints(run, tmp_path):
     assert all(verify_checkpoint(run / "checkpoints" / k) is None for k in kept)
 
 
-def test_truncated_state_is_named_by_path(run, tmp_path, caplog):
-    run = _copy(run, tmp_path)
+def test_truncated_state_is_named_by_path(checkpointed_run, tmp_path, caplog):
+    run = copy_run(checkpointed_run, tmp_path)
     for name in ("frames_160", "frames_200"):
         _truncate(run / "checkpoints" / name / "state.pt")
     with pytest.raises(CheckpointError, match=r"no intact checkpoint; damaged: .*frames_200: "
@@ -135,14 +102,14 @@ def test_truncated_state_is_named_by_path(run, tmp_path, caplog):
         latest_checkpoint(run)
 
 
-def test_checkpoint_without_manifest_is_damaged(run, tmp_path):
-    run = _copy(run, tmp_path)
+def test_checkpoint_without_manifest_is_damaged(checkpointed_run, tmp_path):
+    run = copy_run(checkpointed_run, tmp_path)
     (run / "checkpoints" / "frames_200" / "manifest.json").unlink()
     assert latest_checkpoint(run) == run / "checkpoints" / "frames_160"
 
 
-def test_flipped_byte_is_caught_by_the_checksum(run, tmp_path):
-    run = _copy(run, tmp_path)
+def test_flipped_byte_is_caught_by_the_checksum(checkpointed_run, tmp_path):
+    run = copy_run(checkpointed_run, tmp_path)
     state = run / "checkpoints" / "frames_200" / "state.pt"
     data = bytearray(state.read_bytes())
     data[len(data) // 2] ^= 0xFF
@@ -150,8 +117,8 @@ def test_flipped_byte_is_caught_by_the_checksum(run, tmp_path):
     assert verify_checkpoint(state.parent) == "state.pt does not match its checksum"
 
 
-def test_loading_never_writes(run, tmp_path):
-    run = _copy(run, tmp_path)
+def test_loading_never_writes(checkpointed_run, tmp_path):
+    run = copy_run(checkpointed_run, tmp_path)
     before = digest(run / "checkpoints")
     resumed = Trainer(cfg(f"checkpoint.resume={run}", "frames=220"), tmp_path / "unused")
     try:

@@ -12,13 +12,14 @@ import subprocess
 import sys
 import time
 from collections import namedtuple
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
+from toy_run import CHECKPOINTED_RUN, compose_config, copy_run
 
 from coxq_torchrl.trainers import Trainer
 from coxq_torchrl.trainers import checkpoint as ckpt_mod
@@ -34,35 +35,7 @@ from coxq_torchrl.trainers.plain_state import decode, encode
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "train_coxq.py"
-TINY = [
-    "env=ToyHazard-v0", "frames=200", "collector.warmup_frames=40", "collector.num_envs=2",
-    "collector.frames_per_batch=2", "eval.every_frames=0", "logger.log_every_frames=40",
-    "checkpoint.every_frames=80", "algo.hidden=[16,16]", "algo.num_qvalue_nets=2",
-    "optim.batch_size=16", "progress_bar=false", "logger.backend=",
-]
-
-
-def cfg(*extra):
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        return compose("config", [*TINY, *extra])
-
-
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    """One tiny run: checkpoints at 80 and 160, the final one at 200 (keep=2: 160 and 200)."""
-    run_dir = tmp_path_factory.mktemp("run")
-    trainer = Trainer(cfg(), run_dir)
-    try:
-        trainer.run()
-    finally:
-        trainer.close()
-    return run_dir
-
-
-def _copy(run, tmp_path) -> Path:
-    dst = tmp_path / "copy"
-    shutil.copytree(run, dst)
-    return dst
+cfg = partial(compose_config, *CHECKPOINTED_RUN)
 
 
 def _ckpts(run: Path) -> list[str]:
@@ -70,8 +43,8 @@ def _ckpts(run: Path) -> list[str]:
 
 
 # ------------------------------------------------------------------ A: pruning by checksums
-def test_pruning_after_a_fallback_keeps_the_intact_checkpoint(run, tmp_path, caplog):
-    run = _copy(run, tmp_path)
+def test_pruning_after_a_fallback_keeps_the_intact_checkpoint(checkpointed_run, tmp_path, caplog):
+    run = copy_run(checkpointed_run, tmp_path)
     newest = run / "checkpoints" / "frames_200"
     memmap = max((newest / "replay").rglob("*.memmap"), key=lambda p: p.stat().st_size)
     data = bytearray(memmap.read_bytes())
@@ -221,7 +194,8 @@ def test_train_script_on_a_full_disk_exits_with_one_line(tmp_path):
         "    return real(obj, f, *a, **k)\n"
         "torch.save = save\n"
     )
-    proc = _script([*TINY, "frames=120", f"hydra.run.dir={run}"], tmp_path, prelude=prelude)
+    proc = _script([*CHECKPOINTED_RUN, "frames=120", f"hydra.run.dir={run}"], tmp_path,
+                   prelude=prelude)
     assert proc.returncode == 1, proc.stderr[-3000:]
     assert "Traceback" not in proc.stderr
     root = run / "checkpoints"
@@ -269,7 +243,7 @@ class Planted:
 
 def _plant(run, tmp_path) -> tuple[Path, Path, Path]:
     """A copy of ``run`` whose newest state.pt holds a Planted, its manifest made to match."""
-    run = _copy(run, tmp_path)
+    run = copy_run(run, tmp_path)
     marker = tmp_path / "code_ran"
     ckpt = run / "checkpoints" / "frames_200"
     state = torch.load(ckpt / "state.pt", weights_only=True)
@@ -285,30 +259,30 @@ def _refusal(path: Path) -> str:
             f"not loaded, because unpickling them could run code from the file.")
 
 
-def test_load_policy_never_runs_code_from_the_checkpoint(run, tmp_path):
+def test_load_policy_never_runs_code_from_the_checkpoint(checkpointed_run, tmp_path):
     from coxq_torchrl import load_policy
 
-    run, state_pt, marker = _plant(run, tmp_path)
+    run, state_pt, marker = _plant(checkpointed_run, tmp_path)
     with pytest.raises(UnsafeCheckpointError) as err:
         load_policy(run)
     assert str(err.value).startswith(_refusal(state_pt))
     assert not marker.exists()
 
 
-def test_coxq_eval_never_runs_code_from_the_checkpoint(run, tmp_path):
+def test_coxq_eval_never_runs_code_from_the_checkpoint(checkpointed_run, tmp_path):
     from coxq_torchrl.trainers.evaluate import main
 
-    run, state_pt, marker = _plant(run, tmp_path)
+    run, state_pt, marker = _plant(checkpointed_run, tmp_path)
     with pytest.raises(SystemExit) as err:
         main(["--run-dir", str(run), "--episodes", "1"])
     assert str(err.value.code).startswith("coxq-eval: " + _refusal(state_pt))
     assert not marker.exists()
 
 
-def test_resume_never_runs_code_from_state_pt(run, tmp_path):
+def test_resume_never_runs_code_from_state_pt(checkpointed_run, tmp_path):
     from coxq_torchrl.trainers.on_policy import make_trainer
 
-    run, state_pt, marker = _plant(run, tmp_path)
+    run, state_pt, marker = _plant(checkpointed_run, tmp_path)
     with pytest.raises(UnsafeCheckpointError, match="holds objects other than tensors"):
         make_trainer(cfg(f"checkpoint.resume={run}", "frames=240"), tmp_path / "unused")
     with pytest.raises(UnsafeCheckpointError) as err:
@@ -317,13 +291,13 @@ def test_resume_never_runs_code_from_state_pt(run, tmp_path):
     assert not marker.exists()
 
 
-def test_policy_and_eval_never_read_the_replay_buffer(run, tmp_path):
+def test_policy_and_eval_never_read_the_replay_buffer(checkpointed_run, tmp_path):
     """TorchRL unpickles its own replay metadata on resume (resuming trusts the run dir); a
     policy and an evaluation read state.pt alone."""
     from coxq_torchrl import load_policy
     from coxq_torchrl.trainers.evaluate import evaluate_run
 
-    run = _copy(run, tmp_path)
+    run = copy_run(checkpointed_run, tmp_path)
     marker = tmp_path / "code_ran"
     ckpt = run / "checkpoints" / "frames_200"
     for pkl in (ckpt / "replay").rglob("*.pkl"):
@@ -335,8 +309,8 @@ def test_policy_and_eval_never_read_the_replay_buffer(run, tmp_path):
     assert not marker.exists()
 
 
-def test_state_pt_holds_tensors_and_plain_data_only(run):
-    state_pt = run / "checkpoints" / "frames_200" / "state.pt"
+def test_state_pt_holds_tensors_and_plain_data_only(checkpointed_run):
+    state_pt = checkpointed_run / "checkpoints" / "frames_200" / "state.pt"
     assert torch.serialization.get_unsafe_globals_in_checkpoint(state_pt) == []
 
 

@@ -201,16 +201,14 @@ def test_workers_budget_without_a_schedule_starts_when_the_random_frames_end():
 
 # ------------------------------------------------------------------------- torchrl 0.15/0.16
 def _cox_policy(env):
-    from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic
-    from coxq_torchrl.objectives import TQCCostLoss
+    from conftest import coxq_loss_of
 
-    obs_dim = env.observation_spec["observation"].shape[-1]
-    actor = make_tanh_normal_actor(obs_dim, env.action_spec_unbatched, num_cells=[8])
-    critic = lambda: make_quantile_critic(obs_dim, 2, 4, num_cells=[8])  # noqa: E731
-    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=1.0, num_qvalue_nets=2,
-                       num_quantiles=4, top_quantiles_to_drop_per_net=1,
-                       bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
-    return COXExplorationModule(actor, loss, mode="cox")
+    from coxq_torchrl.modules import COXExplorationModule
+
+    loss = coxq_loss_of(seed=None, obs_dim=env.observation_spec["observation"].shape[-1],
+                        spec=env.action_spec_unbatched, hidden=[8], q_cost_limit=1.0,
+                        lambda_init=1.0)
+    return COXExplorationModule(loss.actor_network, loss, mode="cox")
 
 
 def test_plain_collector_with_the_exploration_policy_raises_no_future_warning():

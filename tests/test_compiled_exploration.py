@@ -7,13 +7,14 @@ import pickle
 import pytest
 import torch
 from autograd_critics import AutogradCritics
+from conftest import coxq_loss_of
 from tensordict import TensorDict
 from torch._dynamo.utils import counters
 from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
-from coxq_torchrl.objectives import TQCCostLoss, cost_cvar
+from coxq_torchrl.modules import COXExplorationModule
+from coxq_torchrl.objectives import cost_cvar
 
 OBS, ACT, M, N, B = 3, 2, 5, 2, 16
 FLOATS = ("action", "loc", "scale", ("cox", "eta"), ("cox", "shift_norm"))
@@ -21,16 +22,11 @@ FLAGS = (("cox", "cap_violated"), ("cox", "mgda_active"))
 
 
 def _setup(q_cost_limit: float = 1.0):
-    torch.manual_seed(0)
-    actor = make_tanh_normal_actor(OBS, Bounded(-1, 1, (ACT,)), num_cells=[16])
-    critic = lambda: make_quantile_critic(OBS, ACT, M, num_cells=[16])  # noqa: E731
-    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=q_cost_limit, num_qvalue_nets=N,
-                       num_quantiles=M, top_quantiles_to_drop_per_net=1,
-                       bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.4,
-                       lambda_init=0.5)
+    loss = coxq_loss_of(obs_dim=OBS, spec=Bounded(-1, 1, (ACT,)), q_cost_limit=q_cost_limit,
+                        num_qvalue_nets=N, num_quantiles=M, cvar_fraction=0.4, lambda_init=0.5)
     with torch.no_grad():  # costs above 0, as a cost critic learns them
         loss.cost_qvalue_network_params["module", "2", "bias"].add_(2.0)
-    return actor, loss
+    return loss.actor_network, loss
 
 
 def _states() -> TensorDict:

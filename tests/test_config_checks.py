@@ -1,22 +1,13 @@
 """Configs that would train nothing are rejected before anything is built, and the task's
 horizon and cost limit come from the task registry (an override reaches the env or fails)."""
 
-from pathlib import Path
-
 import pytest
-from hydra import compose, initialize_config_dir
+from toy_run import CONFIGS, compose_config, run_and_close
 
 from coxq_torchrl.envs import available_envs, get_task
 from coxq_torchrl.trainers import ConfigError, Trainer, builders, validate_config
 from coxq_torchrl.trainers.config import planned_updates
 from coxq_torchrl.trainers.on_policy import make_trainer
-
-REPO = Path(__file__).resolve().parents[1]
-
-
-def cfg(*overrides):
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        return compose("config", list(overrides))
 
 
 @pytest.mark.parametrize("overrides, message", [
@@ -46,20 +37,20 @@ def test_configs_that_train_nothing_are_rejected_before_building(overrides, mess
 
     monkeypatch.setattr(builders, "make_train_env", fail)
     with pytest.raises(ConfigError, match=message):
-        Trainer(cfg(*overrides), tmp_path)
+        Trainer(compose_config(*overrides), tmp_path)
 
 
 def test_horizon_and_cost_limit_come_from_the_registry():
     for env in ["ToyHazard-v0", "SafetyHopperVelocity-v1", "SafetyPointGoal1-v0",
                 "SafeCheetahRun-dmc"]:
-        resolved = validate_config(cfg(f"env={env}"))["env"]
+        resolved = validate_config(compose_config(f"env={env}"))["env"]
         task = get_task(env)
         assert (resolved["horizon"], resolved["episode_cost_limit"]) == (
             task.horizon, task.episode_cost_limit)
 
 
 def test_env_configs_do_not_repeat_the_registry():
-    for path in (REPO / "coxq_torchrl" / "configs" / "env").glob("*.yaml"):
+    for path in (CONFIGS / "env").glob("*.yaml"):
         text = path.read_text()
         for key in ("horizon", "episode_cost_limit"):
             lines = [ln for ln in text.splitlines() if ln.startswith(f"{key}:")]
@@ -67,23 +58,23 @@ def test_env_configs_do_not_repeat_the_registry():
 
 
 def test_a_horizon_kwarg_reaches_the_env_and_the_config():
-    full = validate_config(cfg("env=ToyHazard-v0", "+env.kwargs.horizon=20"))
+    full = validate_config(compose_config("env=ToyHazard-v0", "+env.kwargs.horizon=20"))
     resolved = full["env"]
     assert resolved["horizon"] == 20
     assert builders.q_cost_limit(full) == pytest.approx((2.0 / 20) / (1 - 0.95))
 
 
 def test_a_cost_limit_override_reaches_the_learner():
-    resolved = validate_config(cfg("env=ToyHazard-v0", "env.episode_cost_limit=4.0"))
+    resolved = validate_config(compose_config("env=ToyHazard-v0", "env.episode_cost_limit=4.0"))
     assert resolved["env"]["episode_cost_limit"] == 4.0
     assert builders.q_cost_limit(resolved) == pytest.approx((4.0 / 50) / 0.05)
 
 
 def test_every_env_config_validates():
-    names = {p.stem for p in (REPO / "coxq_torchrl" / "configs" / "env").glob("[!_]*.yaml")}
+    names = {p.stem for p in (CONFIGS / "env").glob("[!_]*.yaml")}
     assert names <= set(available_envs())
     for name in sorted(names):
-        validate_config(cfg(f"env={name}"))
+        validate_config(compose_config(f"env={name}"))
 
 
 @pytest.mark.parametrize("overrides, message", [
@@ -98,7 +89,7 @@ def test_every_env_config_validates():
 ])
 def test_multiplier_options_are_checked_by_the_multiplier_itself(overrides, message):
     with pytest.raises(ConfigError, match=message):
-        validate_config(cfg("env=ToyHazard-v0", "preset=toy", *overrides))
+        validate_config(compose_config("env=ToyHazard-v0", "preset=toy", *overrides))
 
 
 @pytest.mark.parametrize("overrides, message", [
@@ -132,12 +123,13 @@ def test_configs_that_train_other_than_asked_are_rejected_before_building(
 
     monkeypatch.setattr(builders, "make_train_env", fail)
     with pytest.raises(ConfigError, match=message):
-        make_trainer(cfg(*overrides), tmp_path)
+        make_trainer(compose_config(*overrides), tmp_path)
 
 
 def test_the_last_warmup_batch_before_frames_leaves_one_policy_batch():
-    plain = validate_config(cfg("env=ToyHazard-v0", "preset=toy",
-                                "collector.frames_per_batch=1000", "collector.warmup_frames=3000"))
+    plain = validate_config(compose_config("env=ToyHazard-v0", "preset=toy",
+                                           "collector.frames_per_batch=1000",
+                                           "collector.warmup_frames=3000"))
     # Random actions for frames 1-3000; updates (utd 1) after that batch and after the one
     # batch (frames 3001-4000) the policy collects.
     assert planned_updates(plain) == (2000, 2000)
@@ -147,16 +139,11 @@ def test_the_last_warmup_batch_before_frames_leaves_one_policy_batch():
 def test_planned_updates_are_the_updates_a_run_makes(utd, updates, tmp_path):
     # Warm-up 40 < optim.batch_size 50: the first update follows the batch of frames 49-50, so
     # optim.utd counts frames 49-240, 192 of them: 0.3 x 192 = 57.6 updates, 1.01 x 1 = 1.
-    config = cfg("env=ToyHazard-v0", "frames=240", "collector.warmup_frames=40",
-                 "collector.num_envs=2", "collector.frames_per_batch=2", "optim.batch_size=50",
-                 f"optim.utd={utd}", "algo.hidden=[16,16]", "algo.num_qvalue_nets=2",
-                 "eval.every_frames=0", "checkpoint.every_frames=0", "logger.backend=",
-                 "progress_bar=false")
+    config = compose_config("env=ToyHazard-v0", "frames=240", "collector.warmup_frames=40",
+                            "collector.num_envs=2", "collector.frames_per_batch=2",
+                            "optim.batch_size=50", f"optim.utd={utd}", "algo.hidden=[16,16]",
+                            "algo.num_qvalue_nets=2", "eval.every_frames=0",
+                            "checkpoint.every_frames=0", "logger.backend=", "progress_bar=false")
     plain = validate_config(config)
     assert planned_updates(plain) == (updates, 192)
-    trainer = Trainer(config, tmp_path)
-    try:
-        trainer.run()
-    finally:
-        trainer.close()
-    assert trainer.updates == updates
+    assert run_and_close(Trainer(config, tmp_path)).updates == updates

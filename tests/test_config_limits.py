@@ -5,7 +5,7 @@ does not know or refuses, and sizes that cannot fit in the machine's memory."""
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
+from toy_run import compose_config
 
 from coxq_torchrl.configs.schema import MAX_SEED
 from coxq_torchrl.trainers import ConfigError, Trainer, builders, validate_config
@@ -13,11 +13,6 @@ from coxq_torchrl.utils import seeding
 
 REPO = Path(__file__).resolve().parents[1]
 TOY = ["env=ToyHazard-v0", "preset=toy"]
-
-
-def cfg(*overrides):
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        return compose("config", list(overrides))
 
 
 @pytest.fixture
@@ -33,14 +28,14 @@ def no_env_built(monkeypatch):
 # ---------------------------------------------------------------------------- seed
 def test_the_seed_bound_is_seed_everythings():
     assert MAX_SEED == seeding._MAX_SEED == 2**32 - 1
-    assert validate_config(cfg(*TOY, f"seed={MAX_SEED}"))["seed"] == MAX_SEED
+    assert validate_config(compose_config(*TOY, f"seed={MAX_SEED}"))["seed"] == MAX_SEED
 
 
 @pytest.mark.parametrize("seed", [2**32, -1])
 def test_a_seed_outside_32_bits_is_refused_before_building(seed, no_env_built, tmp_path):
     with pytest.raises(ConfigError, match=rf"config key 'seed' must be an integer in "
                                           rf"\[0, 4294967295\], got {seed}\."):
-        Trainer(cfg(*TOY, f"seed={seed}"), tmp_path)
+        Trainer(compose_config(*TOY, f"seed={seed}"), tmp_path)
 
 
 # ---------------------------------------------------------------------------- env.kwargs
@@ -50,12 +45,13 @@ def test_a_seed_outside_32_bits_is_refused_before_building(seed, no_env_built, t
     "env.kwargs.hazard_radius=0.3",
 ])
 def test_env_kwargs_overrides_compose(override):
-    plain = validate_config(cfg(*TOY, override))
+    plain = validate_config(compose_config(*TOY, override))
     assert plain["env"]["kwargs"] == {"hazard_radius": 0.3}
 
 
 def test_a_dict_override_merges_into_the_env_configs_kwargs():
-    plain = validate_config(cfg("env=SafetyPointGoal1-v0", "env.kwargs={timestep:0.002}"))
+    plain = validate_config(compose_config("env=SafetyPointGoal1-v0",
+                                           "env.kwargs={timestep:0.002}"))
     assert plain["env"]["kwargs"] == {"fixed_layout": True, "layout_seed": 0, "timestep": 0.002}
 
 
@@ -63,7 +59,7 @@ def test_only_env_kwargs_is_open():
     from hydra.errors import ConfigCompositionException
 
     with pytest.raises(ConfigCompositionException, match=r"Could not override 'env.foo'"):
-        cfg(*TOY, "env.foo=1")
+        compose_config(*TOY, "env.foo=1")
 
 
 @pytest.mark.parametrize("overrides, message", [
@@ -84,7 +80,7 @@ def test_only_env_kwargs_is_open():
 def test_toy_kwargs_are_checked_by_its_constructor_before_building(overrides, message,
                                                                   no_env_built, tmp_path):
     with pytest.raises(ConfigError, match=message):
-        Trainer(cfg(*TOY, *overrides), tmp_path)
+        Trainer(compose_config(*TOY, *overrides), tmp_path)
 
 
 @pytest.mark.parametrize("env, override, message", [
@@ -109,7 +105,7 @@ def test_toy_kwargs_are_checked_by_its_constructor_before_building(overrides, me
 ])
 def test_other_families_check_their_kwargs(env, override, message):
     with pytest.raises(ConfigError, match=message):
-        validate_config(cfg(f"env={env}", override))
+        validate_config(compose_config(f"env={env}", override))
 
 
 def test_every_task_lists_or_builds_its_kwargs():
@@ -147,7 +143,7 @@ def test_toy_transition_bytes_from_its_specs():
 def test_estimate_memory_of_a_small_config_by_hand():
     from coxq_torchrl.trainers.memory import env_sizes, estimate_memory, mlp_parameters
 
-    plain = validate_config(cfg(*SMALL))
+    plain = validate_config(compose_config(*SMALL))
     sizes = env_sizes("ToyHazard-v0", {})
     est = estimate_memory(plain, sizes)
     assert sizes.transition_bytes == 66
@@ -171,7 +167,7 @@ def test_the_network_estimate_counts_what_the_trainer_builds(algo, tmp_path):
         overrides += ["collector.warmup_frames=0", "collector.frames_per_batch=128"]
     from coxq_torchrl.trainers.on_policy import make_trainer
 
-    trainer = make_trainer(cfg(*overrides), tmp_path)
+    trainer = make_trainer(compose_config(*overrides), tmp_path)
     try:
         trainable = sum(p.numel() for o in trainer.optimizers.values()
                         for g in o.param_groups for p in g["params"])
@@ -192,7 +188,7 @@ def test_the_network_estimate_counts_what_the_trainer_builds(algo, tmp_path):
 def test_the_machine_memory_is_the_bound(monkeypatch):
     from coxq_torchrl.trainers import memory
 
-    plain = validate_config(cfg(*SMALL))
+    plain = validate_config(compose_config(*SMALL))
     need = memory.check_memory(plain).in_memory
     monkeypatch.setattr(memory, "machine_memory_bytes", lambda: need)
     memory.check_memory(plain)
@@ -235,7 +231,7 @@ def test_sizes_that_cannot_fit_are_refused_before_building(overrides, message, n
 
     monkeypatch.setattr(memory, "machine_memory_bytes", lambda: 64 * 2**30)
     with pytest.raises(ConfigError, match=message):
-        Trainer(cfg(*TOY, *overrides), tmp_path)
+        Trainer(compose_config(*TOY, *overrides), tmp_path)
 
 
 def test_the_quantile_loss_estimate_follows_the_path_that_runs(monkeypatch):
@@ -248,7 +244,7 @@ def test_the_quantile_loss_estimate_follows_the_path_that_runs(monkeypatch):
     from coxq_torchrl.trainers import memory
 
     monkeypatch.setattr(memory, "machine_memory_bytes", lambda: 64 * 2**30)
-    big = cfg(*TOY, "algo.num_quantiles=20000")
+    big = compose_config(*TOY, "algo.num_quantiles=20000")
     plain = validate_config(big)
     est = memory.estimate_memory(plain, memory.EnvSizes(6, 2, 66))
     assert 1.0 * 2**30 < est.quantile_loss < 1.3 * 2**30

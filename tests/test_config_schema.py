@@ -6,19 +6,14 @@ otherwise."""
 import copy
 
 import pytest
-from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
 from hydra.errors import ConfigCompositionException
+from toy_run import compose_config
 
 from coxq_torchrl.configs import CONFIG_DIR
 from coxq_torchrl.configs.schema import SCHEMA_NAME, OptimConfig
 from coxq_torchrl.trainers import ConfigError, validate_config
 from coxq_torchrl.trainers.update_step import bf16_support
-
-
-def cfg(*overrides):
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose("config", list(overrides))
 
 
 def test_config_yaml_extends_the_stored_schema():
@@ -40,18 +35,18 @@ def test_config_yaml_extends_the_stored_schema():
 )
 def test_hydra_refuses_a_wrong_type_while_composing(override, key, reason):
     with pytest.raises(ConfigCompositionException, match="Error merging override") as info:
-        cfg("env=ToyHazard-v0", override)
+        compose_config("env=ToyHazard-v0", override)
     cause = str(info.value.__cause__)
     assert reason in cause and f"full_key: {key}" in cause
 
 
 def test_a_section_of_the_schema_cannot_be_deleted():
     with pytest.raises(ConfigCompositionException, match=r"~algo.pid"):
-        cfg("algo=cppo_pid", "~algo.pid")
+        compose_config("algo=cppo_pid", "~algo.pid")
 
 
 def test_a_mapping_goes_through_the_same_schema():
-    good = validate_config(cfg("env=ToyHazard-v0", "preset=toy"))
+    good = validate_config(compose_config("env=ToyHazard-v0", "preset=toy"))
     assert validate_config(good) == good
     bad = copy.deepcopy(good)
     bad["frames"] = "abc"
@@ -70,35 +65,36 @@ def test_a_mapping_goes_through_the_same_schema():
 
 
 def test_a_section_its_loss_reads_is_required():
-    plain = validate_config(cfg("algo=cppo_pid", "env=ToyHazard-v0"))
+    plain = validate_config(compose_config("algo=cppo_pid", "env=ToyHazard-v0"))
     del plain["algo"]["pid"]
     with pytest.raises(ConfigError, match=r"missing config key 'algo.pid.kp'"):
         validate_config(plain)
 
 
 def test_sections_of_other_losses_are_absent_or_rejected():
-    plain = validate_config(cfg())
+    plain = validate_config(compose_config())
     assert not {"cal", "ppo", "pid"} & set(plain["algo"])
     with pytest.raises(ConfigError, match=r"'algo.cal' is read only by algo.loss=cal, but "
                                           r"algo.loss='tqc_cost'"):
-        validate_config(cfg("algo.cal={num_cost_qvalue_nets: 8, ucb_k: 1.0}"))
+        validate_config(compose_config("algo.cal={num_cost_qvalue_nets: 8, ucb_k: 1.0}"))
 
 
 def test_keys_with_a_default_may_be_left_out_of_the_yaml():
-    plain = validate_config(cfg())
+    plain = validate_config(compose_config())
     for name in ("precision", "cudagraphs"):
         plain["optim"].pop(name)
     optim = validate_config(plain)["optim"]
     assert (optim["precision"], optim["cudagraphs"]) == ("fp32", False)
     if bf16_support("cpu")[0]:
-        assert validate_config(cfg("optim.precision=bf16"))["optim"]["precision"] == "bf16"
+        bf16 = validate_config(compose_config("optim.precision=bf16"))
+        assert bf16["optim"]["precision"] == "bf16"
     else:  # refused where the CPU would emulate bf16
         with pytest.raises(ConfigError, match=r"optim.precision=bf16 on device='cpu', which has "
                                               r"no native bf16 matrix units"):
-            validate_config(cfg("optim.precision=bf16"))
+            validate_config(compose_config("optim.precision=bf16"))
     with pytest.raises(ConfigError, match=r"config key 'optim.precision' must be one of "
                                           r"\['fp32', 'bf16'\], got 'fp16'"):
-        validate_config(cfg("optim.precision=fp16"))
+        validate_config(compose_config("optim.precision=fp16"))
 
 
 def test_a_section_checks_its_keys_when_built():

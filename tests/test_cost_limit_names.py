@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 import torch
 from conftest import SMALL_LOSS, actor_of, critics_of
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
+from toy_run import CONFIGS, compose_config
 
 from coxq_torchrl.envs import TaskInfo, get_task
 from coxq_torchrl.envs import registry as env_registry
@@ -29,8 +29,6 @@ from coxq_torchrl.trainers import ConfigError, builders, validate_config
 from coxq_torchrl.transforms import CostRecentBudget
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIGS = REPO / "coxq_torchrl" / "configs"
-
 Q_MESSAGE = (
     r"{} takes q_cost_limit \(d, the limit on the Q scale\), not cost_limit \(got "
     r"cost_limit=2\.0\); for an episodic limit D over horizon T with discount γ use "
@@ -41,11 +39,6 @@ D_MESSAGE = (
     r"cost_limit \(got cost_limit=2\.0\); a limit d on the Q scale over horizon T with discount "
     r"γ is D = d · \(1 − γ\) · T"
 )
-
-
-def compose_cfg(*overrides):
-    with initialize_config_dir(str(CONFIGS), version_base="1.3"):
-        return compose("config", list(overrides))
 
 
 # ------------------------------------------------------------- the old keyword is refused
@@ -171,7 +164,7 @@ def test_env_configs_leave_gamma_to_the_registry():
 @pytest.mark.parametrize("name", ["ToyHazard-v0", "SafetyHopperVelocity-v1",
                                   "SafetyPointGoal1-v0", "SpeedLimit2D-v0"])
 def test_a_validated_config_takes_gamma_and_d_from_the_registry(name):
-    full = validate_config(compose_cfg(f"env={name}"))
+    full = validate_config(compose_config(f"env={name}"))
     task = get_task(name)
     assert (full["env"]["gamma"], full["env"]["episode_cost_limit"]) == (
         task.gamma, task.episode_cost_limit)
@@ -181,18 +174,18 @@ def test_a_validated_config_takes_gamma_and_d_from_the_registry(name):
 def test_the_config_reads_gamma_from_the_registry_not_from_a_yaml(monkeypatch):
     toy = get_task("ToyHazard-v0")
     monkeypatch.setitem(env_registry._TASKS, "ToyHazard-v0", dataclasses.replace(toy, gamma=0.9))
-    full = validate_config(compose_cfg("env=ToyHazard-v0"))
+    full = validate_config(compose_config("env=ToyHazard-v0"))
     assert full["env"]["gamma"] == 0.9
     assert builders.q_cost_limit(full) == pytest.approx((2.0 / 50) / 0.1)  # 0.4
 
 
 def test_an_override_of_a_task_constant_still_wins():
-    full = validate_config(compose_cfg("env=ToyHazard-v0", "env.gamma=0.9",
-                                       "env.episode_cost_limit=4.0"))
+    full = validate_config(compose_config("env=ToyHazard-v0", "env.gamma=0.9",
+                                          "env.episode_cost_limit=4.0"))
     assert (full["env"]["gamma"], full["env"]["episode_cost_limit"]) == (0.9, 4.0)
     assert builders.q_cost_limit(full) == pytest.approx((4.0 / 50) / 0.1)  # 0.8
     # The navigation preset's d is its own value, not (D / T) / (1 − γ) = (10/1000)/0.025 = 0.4.
-    nav = validate_config(compose_cfg("env=SafetyPointGoal1-v0", "preset=navigation"))
+    nav = validate_config(compose_config("env=SafetyPointGoal1-v0", "preset=navigation"))
     assert nav["env"]["gamma"] == 0.975 and nav["algo"]["q_cost_limit"] == 1.0
     assert builders.q_cost_limit(nav) == 1.0
 
@@ -204,7 +197,7 @@ def test_an_override_of_a_task_constant_still_wins():
     ("algo.cost_limit", "set env.episode_cost_limit or algo.q_cost_limit instead"),
 ])
 def test_an_old_key_in_a_config_is_refused_with_its_new_name(key, new):
-    plain = validate_config(compose_cfg("env=ToyHazard-v0"))
+    plain = validate_config(compose_config("env=ToyHazard-v0"))
     section, name = key.split(".")
     old = {**plain, section: {**plain[section], name: 2.0}}
     with pytest.raises(ConfigError, match=rf"config key '{key}' is no longer a key: {new} "

@@ -7,8 +7,8 @@ import math
 import pytest
 import torch
 from tensordict import TensorDict
-from test_train import compose_cfg, tiny
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
+from toy_run import compose_config, run_and_close, tiny
 
 from coxq_torchrl._compat import storage_tensordict
 from coxq_torchrl.collectors import CostPrioritizedSampler, make_replay_buffer
@@ -161,7 +161,7 @@ def test_make_replay_buffer_picks_the_sampler():
 ])
 def test_bad_remedy_values_are_config_errors(override, message):
     with pytest.raises(ConfigError, match=message):
-        validate_config(compose_cfg([override]))
+        validate_config(compose_config(override))
 
 
 @pytest.mark.parametrize("override, default", [("replay.cost_priority=2", "1.0"),
@@ -169,7 +169,7 @@ def test_bad_remedy_values_are_config_errors(override, message):
 def test_on_policy_refuses_the_off_policy_remedies(override, default):
     with pytest.raises(ConfigError, match=rf"{override.split('=')[0]}=.* is an option of the "
                                           rf"off-policy algorithms; .*default \({default}\)"):
-        validate_config(compose_cfg(["algo=cppo_pid", "collector.warmup_frames=0", override]))
+        validate_config(compose_config("algo=cppo_pid", "collector.warmup_frames=0", override))
 
 
 def test_prioritised_run_trains_oversamples_and_resumes_exactly(tmp_path):
@@ -195,18 +195,13 @@ def test_prioritised_run_trains_oversamples_and_resumes_exactly(tmp_path):
     finally:
         full.close()
     assert expected and all(math.isfinite(v) for v in expected)
-    part = Trainer(tiny("coxq", *common, "frames=100", "checkpoint.every_frames=100"),
-                   tmp_path / "part")
-    try:
-        first = losses(part.run())
-    finally:
-        part.close()
-    resumed = Trainer(tiny("coxq", *common, "frames=160", "checkpoint.every_frames=100",
-                           f"checkpoint.resume={tmp_path / 'part'}"), tmp_path / "unused")
-    try:
-        rest = losses(resumed.run())
-    finally:
-        resumed.close()
+    part = run_and_close(Trainer(tiny("coxq", *common, "frames=100",
+                                      "checkpoint.every_frames=100"), tmp_path / "part"))
+    resumed = run_and_close(Trainer(tiny("coxq", *common, "frames=160",
+                                         "checkpoint.every_frames=100",
+                                         f"checkpoint.resume={tmp_path / 'part'}"),
+                                    tmp_path / "unused"))
+    first, rest = losses(part.history), losses(resumed.history)
     assert first + rest == expected
 
 

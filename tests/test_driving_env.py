@@ -137,21 +137,17 @@ def test_evaluation_command_counts_outcomes():
 
 
 def test_evaluation_loads_the_checkpointed_actor(tmp_path):
-    from pathlib import Path
-
-    from hydra import compose, initialize_config_dir
     from tensordict import TensorDict
     from torchrl.envs.utils import ExplorationType, set_exploration_type
+    from toy_run import compose_config
 
     from coxq_torchrl.trainers import builders
     from coxq_torchrl.trainers.checkpoint import save_checkpoint
     from coxq_torchrl.trainers.config import validate_config
     from coxq_torchrl.trainers.evaluate_driving import _make_policy
 
-    configs = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
-    overrides = ["env=SmartsTJunction-v0", "preset=driving", "algo.hidden=[8,8]"]
-    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
-        cfg = validate_config(compose("config", overrides=overrides))
+    cfg = validate_config(compose_config("env=SmartsTJunction-v0", "preset=driving",
+                                         "algo.hidden=[8,8]"))
     env = make_env("SmartsTJunction-v0", traffic_rate=0.0)
     try:
         trained, loss, _ = builders.make_loss(cfg, env, torch.device("cpu"))

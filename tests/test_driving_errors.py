@@ -83,17 +83,13 @@ def test_route_follower_stops_behind_a_car():
     "name", ["SmartsOvertaking-v0", "SmartsIntersection-v0", "SmartsTJunction-v0"]
 )
 def test_driving_configs_compose_and_validate(name):
-    from pathlib import Path
-
-    from hydra import compose, initialize_config_dir
+    from toy_run import compose_config
 
     from coxq_torchrl.trainers.builders import q_cost_limit
     from coxq_torchrl.trainers.config import validate_config
 
-    configs = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
-    overrides = [f"env={name}", "preset=driving", "+env.kwargs.traffic_rate=0.0"]
-    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
-        cfg = validate_config(compose("config", overrides=overrides))
+    cfg = validate_config(compose_config(f"env={name}", "preset=driving",
+                                         "+env.kwargs.traffic_rate=0.0"))
     assert (cfg["env"]["horizon"], cfg["env"]["episode_cost_limit"], cfg["env"]["gamma"]) == (
         250,
         1.0,

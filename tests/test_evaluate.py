@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+from toy_run import TOY_RUN, compose_config, run_and_close
 
 import coxq_torchrl
 from coxq_torchrl.envs import make_env
@@ -19,25 +19,13 @@ from coxq_torchrl.trainers import Trainer, builders, video
 from coxq_torchrl.trainers.evaluate import evaluate_run, main, summarise_episodes, table
 
 REPO = Path(__file__).resolve().parents[1]
-TINY = [
-    "env=ToyHazard-v0", "frames=120", "collector.warmup_frames=40", "collector.num_envs=2",
-    "collector.frames_per_batch=2", "eval.every_frames=0", "checkpoint.every_frames=0",
-    "algo.hidden=[16,16]", "algo.num_qvalue_nets=2", "optim.batch_size=16",
-    "progress_bar=false", "logger.backend=",
-]
+TINY = [*TOY_RUN, "frames=120", "eval.every_frames=0", "checkpoint.every_frames=0"]
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("run")
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        cfg = compose("config", TINY)
-    trainer = Trainer(cfg, run_dir)
-    try:
-        trainer.run()
-    finally:
-        trainer.close()
-    return run_dir, trainer.actor
+    return run_dir, run_and_close(Trainer(compose_config(*TINY), run_dir)).actor
 
 
 def test_load_policy_is_the_trained_actor_without_loss_or_critics(run, monkeypatch):
@@ -60,9 +48,7 @@ def test_load_policy_applies_the_runs_observation_normalisation(tmp_path):
     # The actor was trained on normalised observations: the loaded policy, given the raw
     # observation of a plain make_env env, must act as the trainer's actor on the
     # normalised one, and leave the rollout's observation raw.
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        cfg = compose("config", [*TINY, "env.normalize_observations=true"])
-    trainer = Trainer(cfg, tmp_path)
+    trainer = Trainer(compose_config(*TINY, "env.normalize_observations=true"), tmp_path)
     try:
         trainer.run()
         norm = builders.find_observation_norm(trainer.train_env)
@@ -265,16 +251,11 @@ needs_moviepy = pytest.mark.skipif(importlib.util.find_spec("moviepy") is None,
 @pytest.fixture(scope="module")
 def hopper_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("hopper")
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        cfg = compose("config", [
-            "env=SafetyHopperVelocity-v1", "frames=48", "collector.warmup_frames=16",
-            "eval.every_frames=0", "algo.num_qvalue_nets=2", "algo.hidden=[16,16]",
-            "optim.batch_size=8", "logger.backend=", "progress_bar=false"])
-    trainer = Trainer(cfg, run_dir)
-    try:
-        trainer.run()
-    finally:
-        trainer.close()
+    cfg = compose_config(
+        "env=SafetyHopperVelocity-v1", "frames=48", "collector.warmup_frames=16",
+        "eval.every_frames=0", "algo.num_qvalue_nets=2", "algo.hidden=[16,16]",
+        "optim.batch_size=8", "logger.backend=", "progress_bar=false")
+    run_and_close(Trainer(cfg, run_dir))
     return run_dir
 
 

@@ -6,6 +6,7 @@ import math
 import pytest
 import torch
 from autograd_critics import AutogradCritics
+from conftest import coxq_loss_of
 from tensordict import TensorDict
 from torch import nn
 from torchrl.collectors import Collector
@@ -132,16 +133,18 @@ def test_cox_over_budget_without_conflict_keeps_direction():
     assert out["cox", "shift_norm"].item() == pytest.approx(1.0, rel=1e-5)
 
 
+def _random_loss(*, seed=0, obs_dim=OBS, spec=None, q_cost_limit=2.5):
+    """conftest's small TQCCostLoss (N = 2 critics of M = 4 quantiles per signal, 16 hidden
+    units) on ``obs_dim`` observations, with the default λ = 1."""
+    return coxq_loss_of(seed=seed, obs_dim=obs_dim, spec=spec, q_cost_limit=q_cost_limit,
+                        lambda_init=1.0)
+
+
 def _random_setup(cost_bias=0.0, q_cost_limit=2.5):
-    torch.manual_seed(0)
-    actor = make_tanh_normal_actor(OBS, Bounded(-1, 1, (ACT,)), num_cells=[16])
-    critic = lambda: make_quantile_critic(OBS, ACT, M, num_cells=[16])  # noqa: E731
-    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=q_cost_limit, num_qvalue_nets=N,
-                       num_quantiles=M, top_quantiles_to_drop_per_net=1,
-                       bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
+    loss = _random_loss(q_cost_limit=q_cost_limit)
     with torch.no_grad():
         loss.cost_qvalue_network_params["module", "2", "bias"].add_(cost_bias)
-    return actor, loss
+    return loss.actor_network, loss
 
 
 @pytest.mark.parametrize("mode", ["optimistic", "cox"])
@@ -247,12 +250,9 @@ def test_constructor_errors():
 def test_inside_a_collector_with_the_budget_transform():
     env = make_env("ToyHazard-v0", num_envs=4, seed=0)
     env.append_transform(CostRecentBudget(q_cost_limit=1.0, gamma=0.99, window=64))
-    obs_dim = env.observation_spec["observation"].shape[-1]
-    actor = make_tanh_normal_actor(obs_dim, env.action_spec_unbatched, num_cells=[16])
-    critic = lambda: make_quantile_critic(obs_dim, 2, M, num_cells=[16])  # noqa: E731
-    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=1.0, num_qvalue_nets=N,
-                       num_quantiles=M, top_quantiles_to_drop_per_net=1,
-                       bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
+    loss = _random_loss(seed=None, obs_dim=env.observation_spec["observation"].shape[-1],
+                        spec=env.action_spec_unbatched, q_cost_limit=1.0)
+    actor = loss.actor_network
     policy = COXExplorationModule(actor, loss, mode="cox")
     collector = Collector(env, policy, frames_per_batch=32, total_frames=64)
     try:
@@ -282,12 +282,8 @@ def test_multiprocess_collector_workers_see_updated_critics():
     from torchrl.collectors import MultiSyncCollector
     from torchrl.weight_update import SharedMemWeightSyncScheme
 
-    obs_dim = 6
-    actor = make_tanh_normal_actor(obs_dim, Bounded(-1, 1, (2,)), num_cells=[16])
-    critic = lambda: make_quantile_critic(obs_dim, 2, M, num_cells=[16])  # noqa: E731
-    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=1.0, num_qvalue_nets=N,
-                       num_quantiles=M, top_quantiles_to_drop_per_net=1,
-                       bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
+    loss = _random_loss(seed=None, obs_dim=6, q_cost_limit=1.0)
+    actor = loss.actor_network
     with torch.no_grad():  # every state well under the cap at first
         loss.cost_qvalue_network_params["module", "2", "weight"].zero_()
         loss.cost_qvalue_network_params["module", "2", "bias"].fill_(-100.0)
@@ -699,13 +695,9 @@ def test_exploration_follows_optimiser_steps_and_loaded_weights():
 
 def test_hand_written_gradients_match_autograd_with_scaled_action_bounds(float64):
     # Action bounds other than [-1, 1]: the squash's slope includes (high − low) / 2.
-    torch.manual_seed(3)
     spec = Bounded(torch.tensor([-2.0, 0.0]), torch.tensor([0.5, 3.0]), (ACT,))
-    actor = make_tanh_normal_actor(OBS, spec, num_cells=[16])
-    critic = lambda: make_quantile_critic(OBS, ACT, M, num_cells=[16])  # noqa: E731
-    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=0.5, num_qvalue_nets=N,
-                       num_quantiles=M, top_quantiles_to_drop_per_net=1,
-                       bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5)
+    loss = _random_loss(seed=3, spec=spec, q_cost_limit=0.5)
+    actor = loss.actor_network
     fast = COXExplorationModule(actor, loss, mode="cox", delta=0.8)
     slow = COXExplorationModule(actor, AutogradCritics(loss), mode="cox", delta=0.8)
     td = TensorDict(observation=torch.randn(64, OBS) * 3, batch_size=[64])

@@ -25,12 +25,12 @@ import numpy as np
 import pytest
 import torch
 from autograd_critics import AutogradCritics
+from conftest import coxq_loss_of
 from tensordict import TensorDict
 from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
-from coxq_torchrl.objectives import TQCCostLoss
+from coxq_torchrl.modules import COXExplorationModule
 
 FIXTURE = Path(__file__).parent / "data" / "exploration_outputs.json"
 # float32's machine epsilon is 1.2e-7. Most recorded values move by a few of its multiples from
@@ -56,17 +56,14 @@ SETUPS = [(scaled, critics) for scaled in (False, True) for critics in ("loss", 
 
 
 def _setup(scaled: bool):
-    torch.manual_seed(1)
     spec = (Bounded(torch.tensor([-2.0, 0.0]), torch.tensor([0.5, 3.0]), (ACT,)) if scaled
             else Bounded(-1, 1, (ACT,)))
-    actor = make_tanh_normal_actor(OBS, spec, num_cells=[16])
-    critic = lambda: make_quantile_critic(OBS, ACT, M, num_cells=[16, 16])  # noqa: E731
-    # d = 0.05: a few states of the 16 are over the cap, so both branches of step 3 run.
-    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=0.05, num_qvalue_nets=N,
-                       num_quantiles=M, top_quantiles_to_drop_per_net=1,
-                       bottom_cost_quantiles_to_drop_per_net=1, cvar_fraction=0.5,
-                       lambda_init=0.7)
-    return actor, loss
+    # conftest's small loss (N = 2 critics of M = 4 quantiles, CVaR over the upper half) with
+    # 16x16 critics. d = 0.05: a few states of the 16 are over the cap, so both branches of
+    # step 3 run.
+    loss = coxq_loss_of(seed=1, obs_dim=OBS, spec=spec, hidden=[16], critic_hidden=[16, 16],
+                        q_cost_limit=0.05, num_qvalue_nets=N, num_quantiles=M, lambda_init=0.7)
+    return loss.actor_network, loss
 
 
 def _entries(out: TensorDict) -> dict[str, dict]:

@@ -2,42 +2,21 @@
 presets, observation normalisation (docs/ALGORITHM.md, "Presets")."""
 
 import math
-from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
+from toy_run import TOY_RUN, compose_config
 
 from coxq_torchrl.trainers import ConfigError, Trainer
 from coxq_torchrl.trainers.config import validate_config
 
-CONFIGS = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
-
-TINY = [
-    "env=ToyHazard-v0",
-    "frames=120",
-    "collector.warmup_frames=40",
-    "collector.num_envs=2",
-    "collector.frames_per_batch=2",
-    "eval.every_frames=0",
-    "logger.log_every_frames=10",
-    "logger.backend=",
-    "checkpoint.every_frames=0",
-    "algo.hidden=[16,16]",
-    "algo.num_qvalue_nets=2",
-    "optim.batch_size=16",
-    "progress_bar=false",
-]
-
-
-def compose_cfg(overrides=()):
-    with initialize_config_dir(str(CONFIGS), version_base="1.3"):
-        return compose("config", list(overrides))
+TINY = [*TOY_RUN, "frames=120", "eval.every_frames=0", "logger.log_every_frames=10",
+        "checkpoint.every_frames=0"]
 
 
 # ------------------------------------------------------------------------- δ in the warm-up
 def test_delta_stays_at_init_through_the_warmup_and_moves_after(tmp_path):
     # Budget lr large enough that one step is visible; the toy task's d keeps c̄ - d away from 0.
-    trainer = Trainer(compose_cfg([*TINY, "algo.exploration.budget.lr=1e-2"]), tmp_path)
+    trainer = Trainer(compose_config(*TINY, "algo.exploration.budget.lr=1e-2"), tmp_path)
     try:
         budget = trainer._budget
         assert budget.frozen and budget.unfreeze_after == 40
@@ -58,7 +37,7 @@ def _adam_steps(opt):
 
 
 def test_policy_delay_and_lambda_frozen_updates(tmp_path):
-    cfg = compose_cfg([*TINY, "optim.policy_delay=2", "optim.lambda_frozen_updates=30"])
+    cfg = compose_config(*TINY, "optim.policy_delay=2", "optim.lambda_frozen_updates=30")
     trainer = Trainer(cfg, tmp_path)
     try:
         trainer.run()
@@ -182,16 +161,16 @@ def _get(cfg, dotted):
 
 @pytest.mark.parametrize("overrides", list(AUTHORS), ids=lambda o: " ".join(o) or "velocity")
 def test_composed_presets_have_the_authors_values(overrides):
-    cfg = validate_config(compose_cfg(list(overrides)))
+    cfg = validate_config(compose_config(*overrides))
     got = {key: _get(cfg, key) for key in AUTHORS[overrides]}
     assert got == AUTHORS[overrides]
 
 
 def test_navigation_preset_reaches_the_parts(tmp_path):
-    cfg = compose_cfg(["env=SafetyPointGoal1-v0", "preset=navigation", "frames=20",
-                       "collector.warmup_frames=10", "optim.batch_size=8",
-                       "logger.backend=", "eval.every_frames=0", "checkpoint.every_frames=0",
-                       "algo.hidden=[8]", "progress_bar=false"])
+    cfg = compose_config("env=SafetyPointGoal1-v0", "preset=navigation", "frames=20",
+                         "collector.warmup_frames=10", "optim.batch_size=8",
+                         "logger.backend=", "eval.every_frames=0", "checkpoint.every_frames=0",
+                         "algo.hidden=[8]", "progress_bar=false")
     trainer = Trainer(cfg, tmp_path)
     try:
         assert trainer.q_cost_limit == 1.0 and trainer.loss.q_cost_limit.item() == 1.0
@@ -207,7 +186,7 @@ def test_navigation_preset_reaches_the_parts(tmp_path):
 
 
 def test_driving_preset_reaches_the_parts_on_any_env(tmp_path):
-    cfg = compose_cfg([*TINY, "preset=driving"])
+    cfg = compose_config(*TINY, "preset=driving")
     trainer = Trainer(cfg, tmp_path)
     try:
         loss, policy = trainer.loss, trainer.policy
@@ -239,7 +218,7 @@ def test_driving_preset_reaches_the_parts_on_any_env(tmp_path):
 def test_new_keys_are_validated(override, message):
     extra = ["algo.num_qvalue_nets=1"] if "bounds_std" in override else []
     with pytest.raises(ConfigError, match=message):
-        validate_config(compose_cfg([override, *extra]))
+        validate_config(compose_config(override, *extra))
 
 
 # ------------------------------------------------------------------ observation normalisation
@@ -252,7 +231,7 @@ def test_train_env_statistics_are_the_hand_computed_running_moments():
     from coxq_torchrl.trainers import builders
     from coxq_torchrl.transforms.observation_norm import find_observation_norm
 
-    cfg = validate_config(compose_cfg(NORM))
+    cfg = validate_config(compose_config(*NORM))
     env = builders.make_train_env(cfg)
     norm = find_observation_norm(env)
     td = env.rollout(7, break_when_any_done=False)  # 2 copies: 2 resets + 7 steps each
@@ -277,7 +256,7 @@ def test_one_normalisation_for_collection_replay_evaluation(tmp_path):
 
     from coxq_torchrl.transforms.observation_norm import find_observation_norm
 
-    trainer = Trainer(compose_cfg([*NORM, "eval.every_frames=60", "eval.episodes=2"]), tmp_path)
+    trainer = Trainer(compose_config(*NORM, "eval.every_frames=60", "eval.episodes=2"), tmp_path)
     try:
         trainer.run()
         norm = find_observation_norm(trainer.train_env)
@@ -311,21 +290,21 @@ def _stats(trainer):
 
 
 def test_resumed_run_continues_with_identical_statistics(tmp_path):
-    full = Trainer(compose_cfg([*NORM]), tmp_path / "full")
+    full = Trainer(compose_config(*NORM), tmp_path / "full")
     try:
         full.run()
         expected = _stats(full)
         expected_losses = [r["loss/qvalue"] for r in full.history if "loss/qvalue" in r]
     finally:
         full.close()
-    first = Trainer(compose_cfg([*NORM, "frames=60", "checkpoint.every_frames=60"]),
+    first = Trainer(compose_config(*NORM, "frames=60", "checkpoint.every_frames=60"),
                     tmp_path / "cut")
     try:
         first.run()
         at_cut = _stats(first)
     finally:
         first.close()
-    resumed = Trainer(compose_cfg([*NORM, f"checkpoint.resume={tmp_path / 'cut'}"]),
+    resumed = Trainer(compose_config(*NORM, f"checkpoint.resume={tmp_path / 'cut'}"),
                       tmp_path / "unused")
     try:
         for got, want in zip(_stats(resumed), at_cut, strict=True):
@@ -341,4 +320,4 @@ def test_resumed_run_continues_with_identical_statistics(tmp_path):
 
 def test_normalisation_with_collector_workers_is_a_config_error():
     with pytest.raises(ConfigError, match="env.normalize_observations=true with collector"):
-        validate_config(compose_cfg([*NORM, "collector.workers=2"]))
+        validate_config(compose_config(*NORM, "collector.workers=2"))

@@ -10,8 +10,8 @@ from pathlib import Path
 import faulty_envs
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
+from toy_run import CHECKPOINTED_RUN, compose_config
 
 from coxq_torchrl.envs import make_env
 from coxq_torchrl.trainers import Trainer, builders, validate_config
@@ -19,22 +19,12 @@ from coxq_torchrl.trainers.guards import TrainingDiverged, check_update
 from coxq_torchrl.transforms import NonFiniteSignalError
 
 REPO = Path(__file__).resolve().parents[1]
-TINY = [
-    "env=ToyHazard-v0", f"env.name={faulty_envs.NAME}", "frames=200",
-    "collector.warmup_frames=40", "collector.num_envs=2", "collector.frames_per_batch=2",
-    "eval.every_frames=0", "logger.log_every_frames=40", "checkpoint.every_frames=80",
-    "algo.hidden=[16,16]", "algo.num_qvalue_nets=2", "optim.batch_size=16",
-    "progress_bar=false", "logger.backend=",
-]
-
-
-def cfg_of(overrides):
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        return compose("config", overrides)
+# The checkpointed toy run on the faulty copy of the toy task (faulty only when told).
+TINY = [*CHECKPOINTED_RUN, f"env.name={faulty_envs.NAME}"]
 
 
 def cfg(*extra):
-    return cfg_of([*TINY, *extra])
+    return compose_config(*TINY, *extra)
 
 
 @pytest.mark.parametrize("key, kind", [("reward", "reward"), ("cost", "cost"),
@@ -142,9 +132,8 @@ def test_nan_in_the_evaluation_env_names_the_evaluation_key_and_frame(tmp_path, 
         return real({**c, "env": env})
 
     monkeypatch.setattr(builders, "make_eval_env", faulty_eval_env)
-    overrides = [o for o in TINY if not o.startswith(("env.name=", "eval.", "checkpoint."))]
-    trainer = Trainer(cfg_of([*overrides, "eval.every_frames=40", "eval.episodes=2",
-                              "checkpoint.every_frames=40"]), tmp_path)
+    trainer = Trainer(compose_config(*CHECKPOINTED_RUN, "eval.every_frames=40", "eval.episodes=2",
+                                     "checkpoint.every_frames=40"), tmp_path)
     try:
         with pytest.raises(TrainingDiverged) as info:
             trainer.run()

@@ -5,6 +5,7 @@ called)."""
 
 import pytest
 import torch
+from conftest import coxq_loss_of, safe_batch_of
 from tensordict import TensorDict
 from torchrl.data import Bounded
 
@@ -13,7 +14,7 @@ from coxq_torchrl.kernels import quantile as kernel_quantile
 from coxq_torchrl.kernels import stacked_mlp as kernel_stacked_mlp
 from coxq_torchrl.kernels import switch
 from coxq_torchrl.kernels.ensemble_vjp import EnsembleVJP
-from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
+from coxq_torchrl.modules import COXExplorationModule
 from coxq_torchrl.objectives import CALLoss, SACLagLoss, TQCCostLoss
 
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
@@ -23,36 +24,24 @@ OBS, ACT, B = 5, 3, 48
 TOL = dict(rtol=2e-5, atol=2e-6)
 
 
+# Each loss with its own default λ (TQCCostLoss's and SACLagLoss's 1.0, CALLoss's 0.6931).
+KINDS = {
+    "sac_lag": (SACLagLoss, dict(lambda_init=1.0)),
+    "cal": (CALLoss, dict(lambda_init=0.6931, num_cost_qvalue_nets=3)),
+    "tqc": (TQCCostLoss, dict(lambda_init=1.0, num_qvalue_nets=3, num_quantiles=8,
+                              bottom_cost_quantiles_to_drop_per_net=2)),
+}
+
+
 def _loss(kind: str):
-    torch.manual_seed(0)
-    actor = make_tanh_normal_actor(OBS, Bounded(-1, 1, (ACT,)), num_cells=[32, 32])
-    m = 1 if kind in ("sac_lag", "cal") else 8
-    critic = lambda: make_quantile_critic(OBS, ACT, m, num_cells=[32, 32])  # noqa: E731
-    if kind == "sac_lag":
-        loss = SACLagLoss(actor, critic(), critic(), q_cost_limit=0.3)
-    elif kind == "cal":
-        loss = CALLoss(actor, critic(), critic(), q_cost_limit=0.3, num_cost_qvalue_nets=3)
-    else:
-        loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=0.3, num_qvalue_nets=3,
-                           num_quantiles=m, top_quantiles_to_drop_per_net=1,
-                           bottom_cost_quantiles_to_drop_per_net=2, cvar_fraction=0.5)
-    loss.make_value_estimator(gamma=0.95)
-    return actor, loss
+    cls, options = KINDS[kind]
+    loss = coxq_loss_of(cls, obs_dim=OBS, spec=Bounded(-1, 1, (ACT,)), hidden=[32, 32],
+                        gamma=0.95, q_cost_limit=0.3, **options)
+    return loss.actor_network, loss
 
 
 def _batch(seed: int = 1) -> TensorDict:
-    g = torch.Generator().manual_seed(seed)
-    return TensorDict({
-        "observation": torch.randn(B, OBS, generator=g),
-        "action": torch.rand(B, ACT, generator=g) * 2 - 1,
-        "next": {
-            "observation": torch.randn(B, OBS, generator=g),
-            "reward": torch.randn(B, 1, generator=g),
-            "cost": (torch.rand(B, 1, generator=g) < 0.4).float(),
-            "done": torch.zeros(B, 1, dtype=torch.bool),
-            "terminated": torch.rand(B, 1, generator=g) < 0.2,
-        },
-    }, batch_size=[B])
+    return safe_batch_of(B, seed, OBS, ACT, cost_rate=0.4, terminated=0.2)
 
 
 def _update(loss, batch):

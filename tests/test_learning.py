@@ -53,12 +53,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
+from toy_run import compose_config, run_and_close
 
 from coxq_torchrl.trainers import Trainer, validate_config
-
-REPO = Path(__file__).resolve().parents[1]
-CONFIGS = REPO / "coxq_torchrl" / "configs"
 
 SEEDS = (0, 1, 2, 3, 4)  # COX-Q and ORAC, the same seeds
 BASELINE_SEED = 0  # TQC-Lag and SAC-Lag: one seed each, cheaper
@@ -109,17 +106,13 @@ def _train(algo: str, seed: int, run_dir: Path) -> Run:
             "checkpoint.every_frames=0",
             "progress_bar=false",
         ]
-        with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
-            cfg = compose("config", overrides)
+        cfg = compose_config(*overrides)
         # Fail fast rather than train for hours if the preset's keys did not reach the config
         # (coxq_torchrl/configs/config.yaml must list `preset` after `_self_` in its defaults).
         assert cfg.frames == PRESET_FRAMES, f"preset=toy did not apply: frames={cfg.frames}"
         start = time.perf_counter()
-        trainer = Trainer(cfg, run_dir=run_dir)
-        try:
-            history = trainer.run()
-        finally:
-            trainer.close()
+        trainer = run_and_close(Trainer(cfg, run_dir=run_dir))
+        history = trainer.history
         evals = [r for r in history if "eval/return" in r]
         train = [r for r in history if "train/cumulative_cost" in r]
         assert evals and train, "the run logged no evaluation or no training row"
@@ -147,8 +140,7 @@ def train(tmp_path_factory):
 
 def test_preset_is_the_one_the_docstring_measured():
     # The numbers above hold for this preset; a change to it should re-measure them.
-    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
-        cfg = compose("config", ["env=ToyHazard-v0", "preset=toy"])
+    cfg = compose_config("env=ToyHazard-v0", "preset=toy")
     resolved = validate_config(cfg)["env"]  # D and T come from the task registry
     assert resolved["episode_cost_limit"] == COST_LIMIT and resolved["horizon"] == 50
     assert cfg.frames == PRESET_FRAMES and cfg.collector.warmup_frames == 1000

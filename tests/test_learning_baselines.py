@@ -28,14 +28,12 @@ cppo_pid  50.98 / 49.98 / 50.82 (80000 fr.)   0.0 / 0.0 / 0.4         14 min
 ========  ==================================  ======================  ==========
 """
 
-from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
+from toy_run import compose_config, run_and_close
 
 from coxq_torchrl.trainers.on_policy import make_trainer
 
-REPO = Path(__file__).resolve().parents[1]
 SEEDS = (0, 1, 2)
 COST_LIMIT = 2.0  # D of ToyHazard-v0
 GOAL_RETURN = 45.0  # 0.9 x COX-Q's lowest final eval return (49.9)
@@ -57,15 +55,9 @@ pytestmark = pytest.mark.slow
 
 
 def _final_eval(overrides, seed, tmp_path):
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        cfg = compose("config", ["env=ToyHazard-v0", *overrides, f"seed={seed}",
-                                 "checkpoint.every_frames=0", "logger.backend=",
-                                 "progress_bar=false"])
-    trainer = make_trainer(cfg, tmp_path / f"seed{seed}")
-    try:
-        history = trainer.run()
-    finally:
-        trainer.close()
+    cfg = compose_config("env=ToyHazard-v0", *overrides, f"seed={seed}",
+                         "checkpoint.every_frames=0", "logger.backend=", "progress_bar=false")
+    history = run_and_close(make_trainer(cfg, tmp_path / f"seed{seed}")).history
     evals = [row for row in history if "eval/return" in row]
     return evals[-1]["eval/return"], evals[-1]["eval/cost"]
 

@@ -10,7 +10,6 @@ import inspect
 import pytest
 import torch
 from constant_critics import GAMMA, make_batch, make_loss, set_small_case
-from tensordict import TensorDict
 from torchrl.data import (
     LazyTensorStorage,
     TensorDictPrioritizedReplayBuffer,
@@ -74,31 +73,13 @@ PINNED = {
 }
 
 
-def pinned_batch(b=16):
-    """Costs that fire 30% of the time and 20% terminal transitions."""
-    g = torch.Generator().manual_seed(0)
-    return TensorDict(
-        {
-            "observation": torch.randn(b, 3, generator=g),
-            "action": torch.rand(b, 2, generator=g) * 2 - 1,
-            "next": {
-                "observation": torch.randn(b, 3, generator=g),
-                "reward": torch.randn(b, 1, generator=g),
-                "cost": (torch.rand(b, 1, generator=g) < 0.3).float(),
-                "done": torch.zeros(b, 1, dtype=torch.bool),
-                "terminated": torch.rand(b, 1, generator=g) < 0.2,
-            },
-        },
-        batch_size=[b],
-    )
-
-
 @pytest.mark.parametrize("case", sorted(PINNED))
-def test_forward_is_pinned_to_the_values_before_the_per_term_split(case, make_coxq_loss):
+def test_forward_is_pinned_to_the_values_before_the_per_term_split(case, make_coxq_loss,
+                                                                    make_safe_batch):
     cls, options = PINNED_OPTIONS[case]
     loss = make_coxq_loss(cls, seed=1, q_cost_limit=0.02, alpha_init=0.5, **options)
     torch.manual_seed(2)
-    out = loss(pinned_batch())
+    out = loss(make_safe_batch(16, cost_rate=0.3, terminated=0.2))  # 30% costly, 20% terminal
     sum(out[k] for k in TERMS).backward()
     grads = [p.grad.norm() for p in loss.parameters() if p.grad is not None]
     got = {k: out[k].item() for k in out.keys()}

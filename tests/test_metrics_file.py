@@ -4,26 +4,22 @@ resume, and the file a real run writes, read back by coxq-plot's loader."""
 import csv
 from pathlib import Path
 
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
+from toy_run import TOY_RUN, compose_config, run_and_close
 
 from coxq_torchrl.analysis import load_run, read_metrics
 from coxq_torchrl.analysis import runs as analysis_runs
 from coxq_torchrl.trainers import Trainer
 from coxq_torchrl.trainers.metrics_file import COLUMNS, FILE_NAME, MetricsFile
 
-REPO = Path(__file__).resolve().parents[1]
 TINY = [
-    "env=ToyHazard-v0", "frames=120", "collector.warmup_frames=40", "collector.num_envs=2",
-    "collector.frames_per_batch=2", "eval.every_frames=60", "eval.episodes=2",
-    "logger.log_every_frames=20", "checkpoint.every_frames=60", "algo.hidden=[16,16]",
-    "algo.num_qvalue_nets=2", "optim.batch_size=16", "progress_bar=false",
+    *TOY_RUN, "frames=120", "eval.every_frames=60", "eval.episodes=2",
+    "logger.log_every_frames=20", "checkpoint.every_frames=60",
 ]
 
 
 def _cfg(*overrides):
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        return compose("config", [*TINY, *overrides])
+    return compose_config(*TINY, *overrides)
 
 
 def _train(cfg, run_dir):
@@ -32,10 +28,7 @@ def _train(cfg, run_dir):
     if not cfg.checkpoint.resume:
         (Path(run_dir) / ".hydra").mkdir(parents=True, exist_ok=True)
         OmegaConf.save(cfg, Path(run_dir) / ".hydra" / "config.yaml")
-    try:
-        return trainer.run()
-    finally:
-        trainer.close()
+    return run_and_close(trainer).history
 
 
 def _rows(path):
@@ -92,7 +85,8 @@ def test_resume_from_an_older_checkpoint_logs_each_frame_once(tmp_path):
     first = _train(_cfg("logger.backend=csv"), run)
     before = _rows(run / FILE_NAME)
     # Continue from frames_60 as if the run had died after it: rows 80..120 are logged again.
-    resumed = _train(_cfg(f"checkpoint.resume={run / 'checkpoints' / 'frames_60'}"),
+    resumed = _train(_cfg("logger.backend=csv",
+                          f"checkpoint.resume={run / 'checkpoints' / 'frames_60'}"),
                      tmp_path / "unused")
     assert resumed[0]["frames"] == 80
     rows = _rows(run / FILE_NAME)

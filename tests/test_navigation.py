@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
+from toy_run import compose_config, run_and_close
 
 from coxq_torchrl.envs import available_envs, get_task, make_env
 from coxq_torchrl.envs.navigation import NAVIGATION_TASKS, SafeNavigationEnv, pseudo_lidar
@@ -491,19 +492,11 @@ def test_task_table_matches_the_specification():
 # ------------------------------------------------------------------------- hydra configs
 
 
-def _compose(overrides):
-    from hydra import compose, initialize_config_dir
-
-    configs = os.path.join(os.path.dirname(__file__), "..", "coxq_torchrl", "configs")
-    with initialize_config_dir(os.path.abspath(configs), version_base="1.3"):
-        return compose("config", list(overrides))
-
-
 @pytest.mark.parametrize("name", NAMES)
 def test_every_navigation_config_validates_with_coxq_settings(name):
     from coxq_torchrl.trainers.config import validate_config
 
-    cfg = validate_config(_compose([f"env={name}", "preset=navigation", "seed=4"]))
+    cfg = validate_config(compose_config(f"env={name}", "preset=navigation", "seed=4"))
     env = cfg["env"]
     assert env["name"] == name and env["episode_cost_limit"] == 10.0 and env["horizon"] == 1000
     assert env["gamma"] == 0.975  # the preset wins over the family default
@@ -515,18 +508,14 @@ def test_every_navigation_config_validates_with_coxq_settings(name):
 def test_training_runs_on_a_navigation_task_and_copies_share_the_layout(tmp_path):
     from coxq_torchrl.trainers import Trainer
 
-    cfg = _compose([
+    cfg = compose_config(
         "env=SafetyPointButton1-v0", "preset=navigation", "frames=60",
         "collector.warmup_frames=20", "collector.num_envs=2", "collector.frames_per_batch=2",
         "eval.every_frames=0", "logger.log_every_frames=20", "checkpoint.every_frames=0",
         "algo.hidden=[16,16]", "algo.num_qvalue_nets=2", "optim.batch_size=8",
         "logger.backend=", "progress_bar=false",
-    ])
-    trainer = Trainer(cfg, tmp_path)
-    try:
-        history = trainer.run()
-    finally:
-        trainer.close()
+    )
+    history = run_and_close(Trainer(cfg, tmp_path)).history
     losses = [r["loss/qvalue"] for r in history if "loss/qvalue" in r]
     assert losses and all(math.isfinite(v) for v in losses)
 

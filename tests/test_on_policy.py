@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from sigkill_resume import assert_resume_after_sigkill_matches
 from tensordict import TensorDict
 from torch import nn
 from torchrl.modules import ValueOperator
+from toy_run import compose_config, run_and_close
 
 from coxq_torchrl.modules.ppo_networks import RunningObservationNorm, make_ppo_networks
 from coxq_torchrl.objectives import PIDLagrangian
@@ -41,11 +41,6 @@ TINY = [
     "checkpoint.every_frames=0",
     "progress_bar=false",
 ]
-
-
-def compose_cfg(overrides=()):
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        return compose("config", list(overrides))
 
 
 # ---------------------------------------------------------------------------- GAE
@@ -216,7 +211,7 @@ def test_running_observation_norm_matches_the_pooled_moments():
 def test_algo_cppo_pid_has_omnisafe_defaults():
     from coxq_torchrl.trainers.config import validate_config
 
-    cfg = validate_config(compose_cfg(["algo=cppo_pid"]))
+    cfg = validate_config(compose_config("algo=cppo_pid"))
     ppo, pid = cfg["algo"]["ppo"], cfg["algo"]["pid"]
     assert (cfg["collector"]["frames_per_batch"], cfg["optim"]["batch_size"]) == (20000, 64)
     assert (ppo["epochs"], ppo["clip_epsilon"], ppo["target_kl"]) == (40, 0.2, 0.02)
@@ -238,7 +233,7 @@ def test_algo_cppo_pid_has_omnisafe_defaults():
 )
 def test_bad_cppo_pid_config_is_rejected(overrides, message, tmp_path):
     with pytest.raises(ConfigError, match=message):
-        OnPolicyTrainer(compose_cfg([*TINY, *overrides]), tmp_path)
+        OnPolicyTrainer(compose_config(*TINY, *overrides), tmp_path)
 
 
 def test_cppo_pid_with_the_toy_preset_is_the_measured_toy_setting():
@@ -251,8 +246,8 @@ def test_cppo_pid_with_the_toy_preset_is_the_measured_toy_setting():
     from coxq_torchrl.trainers.resume import differing_keys
     from coxq_torchrl.trainers.unused_keys import unread_keys
 
-    preset = validate_config(compose_cfg(["algo=cppo_pid", "env=ToyHazard-v0", "preset=toy"]))
-    measured = validate_config(compose_cfg(["env=ToyHazard-v0", *CPPO_PID]))
+    preset = validate_config(compose_config("algo=cppo_pid", "env=ToyHazard-v0", "preset=toy"))
+    measured = validate_config(compose_config("env=ToyHazard-v0", *CPPO_PID))
     assert (preset["frames"], preset["collector"]["frames_per_batch"]) == (80000, 2000)
     assert preset["collector"]["warmup_frames"] == 0
     unread = unread_keys(preset)
@@ -265,7 +260,7 @@ def test_unused_settings_are_only_the_keys_given_that_the_algo_does_not_read():
 
     overrides = ["algo=cppo_pid", "env=ToyHazard-v0", "preset=toy", "replay.memmap=true",
                  "replay.size=5000", "frames=4000", "algo.ppo.epochs=2", "optim.tau=0.01"]
-    cfg = compose_cfg(overrides)
+    cfg = compose_config(*overrides)
     assert unused_settings(cfg, overrides, "toy") == [
         "replay.memmap=true (command line)", "replay.size=5000 (command line)",
         "optim.tau=0.01 (command line)",
@@ -278,11 +273,11 @@ def test_unused_settings_are_only_the_keys_given_that_the_algo_does_not_read():
         "algo=cppo_pid (algo.loss=cppo_pid, algo.exploration.mode=none) does not read 9 key(s) "
         "set for this run, so they change nothing: replay.memmap=true (command line), ")
     # Defaults are never listed, and keys the algorithm reads are not either.
-    assert unused_settings(compose_cfg(["algo=cppo_pid"]), ["algo=cppo_pid"], None) == []
+    assert unused_settings(compose_config("algo=cppo_pid"), ["algo=cppo_pid"], None) == []
     coxq = ["env=ToyHazard-v0", "preset=toy", "replay.memmap=true"]
-    assert unused_settings(compose_cfg(coxq), coxq, "toy") == []
+    assert unused_settings(compose_config(*coxq), coxq, "toy") == []
     tqc = ["algo=tqc_lag", "algo.exploration.beta_r=2", "optim.tau=0.01"]
-    assert unused_settings(compose_cfg(tqc), tqc, None) == [
+    assert unused_settings(compose_config(*tqc), tqc, None) == [
         "algo.exploration.beta_r=2 (command line)"]
 
 
@@ -306,21 +301,17 @@ def test_script_runs_cppo_pid_with_the_toy_preset_and_warns_of_unused_keys(tmp_p
 
 def test_ppo_sections_are_rejected_for_other_algos(tmp_path):
     with pytest.raises(ConfigError, match=r"'algo.ppo' is read only by algo.loss=cppo_pid"):
-        make_trainer(compose_cfg(["algo=coxq", "+algo.ppo.epochs=3"]), tmp_path)
+        make_trainer(compose_config("algo=coxq", "+algo.ppo.epochs=3"), tmp_path)
 
 
 # ---------------------------------------------------------------------------- trainer
 
 
 def test_a_run_logs_documented_metrics_and_lambda_follows_the_pid(tmp_path):
-    trainer = make_trainer(compose_cfg([*TINY, "env.episode_cost_limit=0.0",
-                                        "logger.backend=csv"]),
-                           tmp_path)
+    trainer = make_trainer(compose_config(*TINY, "env.episode_cost_limit=0.0",
+                                          "logger.backend=csv"), tmp_path)
     assert isinstance(trainer, OnPolicyTrainer)
-    try:
-        history = trainer.run()
-    finally:
-        trainer.close()
+    history = run_and_close(trainer).history
     assert trainer.frames == 400 and trainer.iterations == 4 and trainer.updates == 4 * 2 * 2
     logged = {k for row in history for k in row if k != "frames"}
     assert logged <= set(METRICS)
@@ -366,16 +357,12 @@ def test_resume_after_sigkill_matches_an_uninterrupted_run(tmp_path):
 
 
 def test_resume_rejects_another_rollout_length(tmp_path):
-    trainer = OnPolicyTrainer(compose_cfg([*TINY, "checkpoint.every_frames=200",
-                                           "logger.backend="]), tmp_path)
-    try:
-        trainer.run()
-    finally:
-        trainer.close()
+    run_and_close(OnPolicyTrainer(compose_config(*TINY, "checkpoint.every_frames=200",
+                                                 "logger.backend="), tmp_path))
     with pytest.raises(ValueError,
                        match="collector.frames_per_batch: checkpoint 100, requested 50"):
-        OnPolicyTrainer(compose_cfg([*TINY, "collector.frames_per_batch=50",
-                                     f"checkpoint.resume={tmp_path}"]), tmp_path / "x")
+        OnPolicyTrainer(compose_config(*TINY, "collector.frames_per_batch=50",
+                                       f"checkpoint.resume={tmp_path}"), tmp_path / "x")
 
 
 def test_load_policy_of_a_cppo_pid_run_is_its_actor(tmp_path):
@@ -385,11 +372,7 @@ def test_load_policy_of_a_cppo_pid_run_is_its_actor(tmp_path):
     from coxq_torchrl.envs import make_env
     from coxq_torchrl.trainers.on_policy import OnPolicyTrainer
 
-    trainer = OnPolicyTrainer(compose_cfg([*TINY, "logger.backend="]), tmp_path)
-    try:
-        trainer.run()
-    finally:
-        trainer.close()
+    trainer = run_and_close(OnPolicyTrainer(compose_config(*TINY, "logger.backend="), tmp_path))
     policy = coxq_torchrl.load_policy(tmp_path)
     td = make_env("ToyHazard-v0", seed=1).reset()
     with set_exploration_type(ExplorationType.DETERMINISTIC):

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from omegaconf import OmegaConf
+from toy_run import write_run
 
 from coxq_torchrl import analysis
 from coxq_torchrl.analysis import (
@@ -56,12 +57,7 @@ def make_run(run_dir: Path, metrics: dict, *, seed: int = 0, algo: str = "coxq",
         "progress_bar": False,
         **top,
     }
-    (run_dir / ".hydra").mkdir(parents=True)
-    OmegaConf.save(OmegaConf.create(cfg), run_dir / ".hydra" / "config.yaml")
-    rows = sorted((s, name, v) for name, series in metrics.items() for s, v in series)
-    (run_dir / "metrics.csv").write_text(
-        "frames,metric,value\n" + "".join(f"{s},{name},{v}\n" for s, name, v in rows))
-    return run_dir
+    return write_run(run_dir, cfg, metrics)
 
 
 @pytest.fixture

@@ -1,34 +1,26 @@
 """The trainer's collection policy: what it registers, and its CUDA-graph wrapper on the CPU."""
 
 import warnings
-from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from conftest import coxq_loss_of
 from tensordict import TensorDict
-from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+from toy_run import compose_config
 
 from coxq_torchrl.modules import (
     COXExplorationModule,
     CudaGraphPolicy,
     cudagraph_policy,
-    make_quantile_critic,
-    make_tanh_normal_actor,
 )
-from coxq_torchrl.objectives import TQCCostLoss
 from coxq_torchrl.trainers import builders
 from coxq_torchrl.trainers.config import validate_config
 
-CONFIGS = Path(__file__).resolve().parents[1] / "coxq_torchrl" / "configs"
-
 
 def compose_cfg(overrides=()):
-    with initialize_config_dir(str(CONFIGS), version_base="1.3"):
-        cfg = compose("config", ["env=ToyHazard-v0", "algo.hidden=[8]", "frames=20000",
-                                 "collector.frames_per_batch=2", *overrides])
-    return validate_config(cfg)
+    return validate_config(compose_config("env=ToyHazard-v0", "algo.hidden=[8]", "frames=20000",
+                                          "collector.frames_per_batch=2", *overrides))
 
 
 def _actor_and_loss(cfg):
@@ -62,13 +54,9 @@ def test_make_policy_compiles_the_shift_with_collector_compile_policy(compile_po
 
 
 def _policy():
-    torch.manual_seed(0)
-    actor = make_tanh_normal_actor(3, Bounded(-1, 1, (2,)), num_cells=[8])
-    critic = lambda: make_quantile_critic(3, 2, 4, num_cells=[8])  # noqa: E731
-    loss = TQCCostLoss(actor, critic(), critic(), q_cost_limit=1.0, num_qvalue_nets=2,
-                       num_quantiles=4, top_quantiles_to_drop_per_net=1,
-                       bottom_cost_quantiles_to_drop_per_net=1)
-    return COXExplorationModule(actor, loss, mode="cox", delta=0.5)
+    # conftest's small loss at 8 hidden units, with the loss's default λ and CVaR fraction.
+    loss = coxq_loss_of(hidden=[8], q_cost_limit=1.0, lambda_init=1.0, cvar_fraction=13 / 25)
+    return COXExplorationModule(loss.actor_network, loss, mode="cox", delta=0.5)
 
 
 def test_cudagraph_policy_without_cuda_runs_the_policy_and_keeps_its_interface():

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from hydra import compose, initialize_config_dir
+from toy_run import TOY_RUN, compose_config, run_and_close
 
 from coxq_torchrl.train import _evaluation_line
 from coxq_torchrl.trainers import Trainer
@@ -49,17 +49,9 @@ def test_off_a_terminal_the_bar_redraws_at_most_every_few_seconds():
 def test_trainer_restarts_the_rate_when_the_warmup_ends(tmp_path, monkeypatch):
     seen = []
     monkeypatch.setattr(trainer_module, "restart_rate", lambda bar: seen.append(bar.n))
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        cfg = compose("config", [
-            "env=ToyHazard-v0", "frames=80", "collector.warmup_frames=40",
-            "collector.num_envs=2", "collector.frames_per_batch=2", "eval.every_frames=40",
-            "eval.episodes=2", "algo.hidden=[16,16]", "algo.num_qvalue_nets=2",
-            "optim.batch_size=16", "logger.backend=", "checkpoint.every_frames=0"])
-    trainer = Trainer(cfg, tmp_path)
-    try:
-        trainer.run()
-    finally:
-        trainer.close()
+    cfg = compose_config(*TOY_RUN, "progress_bar=true", "frames=80", "eval.every_frames=40",
+                         "eval.episodes=2", "checkpoint.every_frames=0")
+    trainer = run_and_close(Trainer(cfg, tmp_path))
     assert seen == [40]
     s = trainer.summary()
     assert s["frames"] == 80 and s["updates"] == 80 - 40 + 2
@@ -72,18 +64,8 @@ def test_trainer_restarts_the_rate_when_the_warmup_ends(tmp_path, monkeypatch):
 
 
 def _tiny_run(tmp_path, *extra):
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        cfg = compose("config", [
-            "env=ToyHazard-v0", "collector.warmup_frames=40", "collector.num_envs=2",
-            "collector.frames_per_batch=2", "eval.episodes=2", "algo.hidden=[16,16]",
-            "algo.num_qvalue_nets=2", "optim.batch_size=16", "logger.backend=",
-            "checkpoint.every_frames=0", "progress_bar=false", *extra])
-    trainer = Trainer(cfg, tmp_path)
-    try:
-        trainer.run()
-    finally:
-        trainer.close()
-    return trainer.summary()
+    cfg = compose_config(*TOY_RUN, "eval.episodes=2", "checkpoint.every_frames=0", *extra)
+    return run_and_close(Trainer(cfg, tmp_path)).summary()
 
 
 def test_summary_says_no_evaluation_ran_instead_of_nan(tmp_path):

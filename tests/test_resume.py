@@ -9,8 +9,8 @@ import time
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
+from toy_run import TOY_RUN, compose_config, run_and_close
 
 from coxq_torchrl.analysis import load_run
 from coxq_torchrl.trainers import ConfigError, Trainer
@@ -20,11 +20,8 @@ from coxq_torchrl.trainers.resume import resume_config
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "train_coxq.py"
 TINY = [
-    "env=ToyHazard-v0", "frames=120", "collector.warmup_frames=40", "collector.num_envs=2",
-    "collector.frames_per_batch=2", "eval.every_frames=60", "eval.episodes=2",
-    "logger.log_every_frames=20", "checkpoint.every_frames=0", "algo.hidden=[16,16]",
-    "algo.num_qvalue_nets=2", "optim.batch_size=16", "progress_bar=false",
-    "logger.backend=csv",
+    *TOY_RUN, "frames=120", "eval.every_frames=60", "eval.episodes=2",
+    "logger.log_every_frames=20", "checkpoint.every_frames=0", "logger.backend=csv",
 ]
 
 
@@ -160,19 +157,14 @@ def test_signal_saves_and_exits_with_its_code(tmp_path, sig, code):
     assert f"stopped by {signal.Signals(sig).name}; checkpoint saved at {ckpt}" in out + err
     assert f"checkpoint.resume={run}" in out + err
     # The saved state resumes where it stopped.
-    trainer = Trainer(_cfg([*TINY, f"checkpoint.resume={run}", f"frames={frames + 20}"]),
-                      tmp_path / "unused")
+    trainer = Trainer(compose_config(*TINY, f"checkpoint.resume={run}",
+                                     f"frames={frames + 20}"), tmp_path / "unused")
     try:
         assert trainer.frames == frames
         trainer.run()
         assert trainer.frames == frames + 20
     finally:
         trainer.close()
-
-
-def _cfg(overrides):
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        return compose("config", [o for o in overrides if not o.startswith("hydra.")])
 
 
 def test_resume_from_code_of_a_checkpoint_saved_before_newer_keys(tmp_path):
@@ -183,19 +175,14 @@ def test_resume_from_code_of_a_checkpoint_saved_before_newer_keys(tmp_path):
     from coxq_torchrl.trainers.checkpoint import _write_manifest
 
     run = tmp_path / "run"
-    cfg = _cfg([*TINY, "frames=60"])
-    trainer = Trainer(cfg, run)
-    try:
-        trainer.run()
-    finally:
-        trainer.close()
+    run_and_close(Trainer(compose_config(*TINY, "frames=60"), run))
     ckpt = latest_checkpoint(run)
     state = torch.load(ckpt / "state.pt", weights_only=False)
     for key in ("precision", "cudagraphs"):  # as a checkpoint written before these existed
         del state["config"]["optim"][key]
     torch.save(state, ckpt / "state.pt")
     _write_manifest(ckpt)
-    resumed = _cfg([*TINY, "frames=80", f"checkpoint.resume={run}"])
+    resumed = compose_config(*TINY, "frames=80", f"checkpoint.resume={run}")
     trainer = Trainer(resumed, tmp_path / "unused")
     try:
         assert trainer.frames == 60 and trainer.cfg["optim"]["precision"] == "fp32"
@@ -221,11 +208,7 @@ def test_a_checkpoint_saved_before_a_newer_rule_resumes_with_a_config_that_keeps
     from coxq_torchrl.trainers.checkpoint import _write_manifest
 
     run = tmp_path / "run"
-    trainer = Trainer(_cfg([*TINY, "frames=60"]), run)
-    try:
-        trainer.run()
-    finally:
-        trainer.close()
+    run_and_close(Trainer(compose_config(*TINY, "frames=60"), run))
     ckpt = latest_checkpoint(run)
     state = torch.load(ckpt / "state.pt", weights_only=False)
     state["config"]["frames"] = 61  # not a whole number of batches of 2: refused today
@@ -233,8 +216,10 @@ def test_a_checkpoint_saved_before_a_newer_rule_resumes_with_a_config_that_keeps
     _write_manifest(ckpt)
     with pytest.raises(ConfigError, match=r"frames=61 is not a multiple of "
                                           r"collector.frames_per_batch=2"):
-        Trainer(_cfg([*TINY, "frames=61", f"checkpoint.resume={run}"]), tmp_path / "unused")
-    trainer = Trainer(_cfg([*TINY, "frames=80", f"checkpoint.resume={run}"]), tmp_path / "unused")
+        Trainer(compose_config(*TINY, "frames=61", f"checkpoint.resume={run}"),
+                tmp_path / "unused")
+    trainer = Trainer(compose_config(*TINY, "frames=80", f"checkpoint.resume={run}"),
+                      tmp_path / "unused")
     try:
         assert trainer.frames == 60 and trainer.cfg["frames"] == 80
     finally:

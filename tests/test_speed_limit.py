@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict import TensorDictBase
 from torchrl.envs.utils import check_env_specs, step_mdp
+from toy_run import compose_config, run_and_close
 
 from coxq_torchrl.envs import (
     SpeedLimit1DEnv,
@@ -552,14 +552,9 @@ def test_task_kwargs_reach_the_env():
 # ----------------------------------------------------------------------------- hydra, trainer
 
 
-def _compose(overrides):
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        return validate_config(compose("config", overrides))
-
-
 @pytest.mark.parametrize("name", NAMES)
 def test_hydra_config_matches_the_registry(name):
-    cfg = _compose([f"env={name}", "preset=speed_limit"])
+    cfg = validate_config(compose_config(f"env={name}", "preset=speed_limit"))
     task = get_task(name)
     assert cfg["env"]["name"] == name
     assert (cfg["env"]["episode_cost_limit"], cfg["env"]["horizon"]) == (
@@ -570,16 +565,13 @@ def test_hydra_config_matches_the_registry(name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_trainer_runs_on_each_variant(name, tmp_path):
-    cfg = _compose([
+    cfg = validate_config(compose_config(
         f"env={name}", "preset=speed_limit", "frames=240", "collector.warmup_frames=80",
         "eval.every_frames=240", "eval.episodes=2", "logger.backend=", "progress_bar=false",
         "checkpoint.every_frames=0", "algo.hidden=[16,16]", "optim.batch_size=16",
-    ])
-    trainer = Trainer(cfg, tmp_path)
-    try:
-        history = trainer.run()
-    finally:
-        trainer.close()
+    ))
+    trainer = run_and_close(Trainer(cfg, tmp_path))
+    history = trainer.history
     assert trainer.frames == 240 and trainer.updates > 0
     evals = [row for row in history if "eval/return" in row]
     assert evals and math.isfinite(evals[-1]["eval/return"])
@@ -610,11 +602,8 @@ def test_trainer_resumes_mid_episode_exactly(tmp_path):
     ]
 
     def run(run_dir, *extra):
-        trainer = Trainer(_compose([*common, *extra]), run_dir)
-        try:
-            return trainer.run()
-        finally:
-            trainer.close()
+        return run_and_close(Trainer(validate_config(compose_config(*common, *extra)),
+                                     run_dir)).history
 
     def comparable(rows):
         return [

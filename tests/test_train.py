@@ -8,55 +8,27 @@ import sys
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 from sigkill_resume import assert_resume_after_sigkill_matches
+from toy_run import SMOKE_RUN, compose_config, run_and_close, tiny
 
 from coxq_torchrl.trainers import METRICS, ConfigError, Trainer, builders, metrics_table_markdown
 from coxq_torchrl.trainers.config import schema_for, validate_config
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIGS = REPO / "coxq_torchrl" / "configs"
 SCRIPT = REPO / "train_coxq.py"
 ALGOS = ["coxq", "tqc_lag", "orac", "sac_lag", "cal"]
-
-# A toy run that takes a few seconds: small networks, short warm-up, frequent logs.
-TINY = [
-    "env=ToyHazard-v0",
-    "frames=240",
-    "collector.warmup_frames=40",
-    "collector.num_envs=2",
-    "collector.frames_per_batch=2",
-    "eval.every_frames=120",
-    "eval.episodes=2",
-    "logger.log_every_frames=40",
-    "checkpoint.every_frames=0",
-    "algo.hidden=[16,16]",
-    "optim.batch_size=16",
-    "progress_bar=false",
-]
-
-
-def compose_cfg(overrides=()):
-    with initialize_config_dir(str(CONFIGS), version_base="1.3"):
-        return compose("config", list(overrides))
-
-
-def tiny(algo="coxq", *extra):
-    nets = [] if algo == "sac_lag" else ["algo.num_qvalue_nets=2"]
-    return compose_cfg([f"algo={algo}", *TINY, *nets, *extra])
-
 
 # ---------------------------------------------------------------------------- config
 
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_every_algo_config_validates(algo):
-    plain = validate_config(compose_cfg([f"algo={algo}"]))
+    plain = validate_config(compose_config(f"algo={algo}"))
     assert plain["algo"]["name"] == algo
 
 
 def test_defaults_are_the_paper_velocity_setting():
-    cfg = validate_config(compose_cfg())
+    cfg = validate_config(compose_config())
     assert cfg["env"]["name"] == "SafetyHopperVelocity-v1"
     env = cfg["env"]
     assert (env["episode_cost_limit"], env["horizon"], env["gamma"]) == (25, 1000, 0.99)
@@ -70,7 +42,7 @@ def test_defaults_are_the_paper_velocity_setting():
 
 
 def test_navigation_preset():
-    cfg = validate_config(compose_cfg(["preset=navigation"]))
+    cfg = validate_config(compose_config("preset=navigation"))
     assert cfg["env"]["episode_cost_limit"] == 10.0 and cfg["env"]["gamma"] == 0.975
     assert cfg["algo"]["num_quantiles"] == 32 and cfg["algo"]["multiplier"] == "linear"
     assert cfg["algo"]["cost_target_action"] == "mean" and cfg["algo"]["fixed_alpha"]
@@ -78,7 +50,7 @@ def test_navigation_preset():
 
 
 def test_command_line_beats_the_preset():
-    cfg = validate_config(compose_cfg(["env=ToyHazard-v0", "preset=toy", "frames=1236"]))
+    cfg = validate_config(compose_config("env=ToyHazard-v0", "preset=toy", "frames=1236"))
     assert cfg["frames"] == 1236 and cfg["collector"]["num_envs"] == 4
 
 
@@ -90,8 +62,8 @@ PRESET_ENVS = {"none": "SafetyHopperVelocity-v1", "toy": "ToyHazard-v0",
 @pytest.mark.parametrize("preset", list(PRESET_ENVS))
 @pytest.mark.parametrize("algo", [*ALGOS, "orac_authors", "cppo_pid"])
 def test_every_algo_validates_with_every_preset(algo, preset):
-    plain = validate_config(compose_cfg([f"algo={algo}", f"preset={preset}",
-                                         f"env={PRESET_ENVS[preset]}"]))
+    plain = validate_config(compose_config(f"algo={algo}", f"preset={preset}",
+                                           f"env={PRESET_ENVS[preset]}"))
     assert plain["algo"]["name"] == algo
 
 
@@ -99,7 +71,7 @@ def test_every_algo_validates_with_every_preset(algo, preset):
 def test_schema_matches_the_yaml_keys(algo):
     # The YAML files set every key of the schema (validation refuses a missing one) and the
     # validated config holds exactly the sections its loss reads.
-    composed = validate_config(compose_cfg([f"algo={algo}"]))
+    composed = validate_config(compose_config(f"algo={algo}"))
 
     def keys(tree, prefix=""):
         out = set()
@@ -142,7 +114,7 @@ def test_schema_matches_the_yaml_keys(algo):
 def test_bad_config_is_rejected_with_key_and_value(override, message):
     extra = ["collector.num_envs=2"] if "frames_per_batch" in override else []
     with pytest.raises(ConfigError, match=message):
-        validate_config(compose_cfg([override, *extra]))
+        validate_config(compose_config(override, *extra))
 
 
 def test_validation_happens_before_any_env_is_built(monkeypatch, tmp_path):
@@ -151,7 +123,7 @@ def test_validation_happens_before_any_env_is_built(monkeypatch, tmp_path):
 
     monkeypatch.setattr(builders, "make_train_env", fail)
     with pytest.raises(ConfigError, match="optim.batch_size"):
-        Trainer(compose_cfg(["optim.batch_size=-1"]), tmp_path)
+        Trainer(compose_config("optim.batch_size=-1"), tmp_path)
 
 
 def test_script_reports_config_errors_cleanly(tmp_path):
@@ -188,9 +160,8 @@ def _run_script(args, cwd, timeout=240):
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_script_smoke_on_the_toy(algo, tmp_path):
-    nets = [] if algo == "sac_lag" else ["algo.num_qvalue_nets=2"]
     proc = _run_script(
-        [f"algo={algo}", *TINY, *nets, "frames=60", "collector.warmup_frames=20",
+        [f"algo={algo}", *SMOKE_RUN, "frames=60", "collector.warmup_frames=20",
          "eval.every_frames=60", "logger.backend=", f"hydra.run.dir={tmp_path}"],
         cwd=tmp_path,
     )
@@ -212,15 +183,10 @@ def test_script_smoke_on_mujoco(tmp_path):
 
 
 def test_multiprocess_collection_with_weight_sync(tmp_path):
-    trainer = Trainer(
-        tiny("coxq", "collector.workers=2", "collector.frames_per_batch=4", "frames=200",
-             "logger.backend="),
-        tmp_path,
-    )
-    try:
-        history = trainer.run()
-    finally:
-        trainer.close()
+    cfg = tiny("coxq", "collector.workers=2", "collector.frames_per_batch=4", "frames=200",
+               "logger.backend=")
+    trainer = run_and_close(Trainer(cfg, tmp_path))
+    history = trainer.history
     assert trainer.frames == 200 and trainer.updates > 0
     rows = [r for r in history if "cox/eta_mean" in r]
     assert rows, "the exploration module ran in the worker processes"
@@ -231,11 +197,8 @@ def test_collector_workers_share_one_delta_logged_and_checkpointed(tmp_path):
     # a budget that never saw a transition (cox/delta stayed at e).
     cfg = tiny("coxq", "collector.workers=2", "collector.frames_per_batch=4", "frames=200",
                "logger.backend=", "eval.every_frames=0", "algo.exploration.budget.lr=1e-2")
-    trainer = Trainer(cfg, tmp_path)
-    try:
-        history = trainer.run()
-    finally:
-        trainer.close()
+    trainer = run_and_close(Trainer(cfg, tmp_path))
+    history = trainer.history
     deltas = {row["frames"]: row["cox/delta"] for row in history if "cox/delta" in row}
     init = cfg["algo"]["exploration"]["budget"]["delta_init"]
     assert deltas[40] == pytest.approx(init, abs=1e-12)  # warm-up: δ frozen
@@ -255,12 +218,9 @@ def test_collector_workers_share_one_delta_logged_and_checkpointed(tmp_path):
 
 
 def test_compiled_update_runs(tmp_path):
-    trainer = Trainer(tiny("coxq", "optim.compile=true", "frames=120", "logger.backend=",
-                           "eval.every_frames=0"), tmp_path)
-    try:
-        history = trainer.run()
-    finally:
-        trainer.close()
+    cfg = tiny("coxq", "optim.compile=true", "frames=120", "logger.backend=",
+               "eval.every_frames=0")
+    history = run_and_close(Trainer(cfg, tmp_path)).history
     losses = [r["loss/qvalue"] for r in history if "loss/qvalue" in r]
     assert losses and all(math.isfinite(v) for v in losses)
 
@@ -276,11 +236,8 @@ def test_metrics_doc_is_the_table():
 
 
 def test_a_run_logs_exactly_the_documented_metrics(tmp_path):
-    trainer = Trainer(tiny("coxq", "logger.backend=csv"), tmp_path)
-    try:
-        history = trainer.run()
-    finally:
-        trainer.close()
+    trainer = run_and_close(Trainer(tiny("coxq", "logger.backend=csv"), tmp_path))
+    history = trainer.history
     logged = {k for row in history for k in row if k != "frames"}
     assert logged == set(METRICS)
     csv_names = {
@@ -329,18 +286,13 @@ def test_same_seed_same_losses_for_200_updates(tmp_path):
 
 
 def test_resume_after_sigkill_matches_an_uninterrupted_run(tmp_path):
-    args = [*TINY, "algo.num_qvalue_nets=2", "frames=1200", "collector.warmup_frames=100",
-            "checkpoint.every_frames=300", "eval.every_frames=300", "logger.log_every_frames=50",
-            "logger.backend=csv"]
+    args = [*SMOKE_RUN, "frames=1200", "collector.warmup_frames=100",
+            "checkpoint.every_frames=300", "eval.every_frames=300", "logger.log_every_frames=50"]
     assert_resume_after_sigkill_matches(args, tmp_path, _run_script, frames=1200, wait_s=180)
 
 
 def test_resume_rejects_a_different_algo(tmp_path):
-    trainer = Trainer(tiny("coxq", "checkpoint.every_frames=120", "logger.backend="), tmp_path)
-    try:
-        trainer.run()
-    finally:
-        trainer.close()
+    run_and_close(Trainer(tiny("coxq", "checkpoint.every_frames=120", "logger.backend="), tmp_path))
     with pytest.raises(ConfigError, match=r"differing keys: .*algo.exploration.mode: checkpoint "
                                           r"'cox', requested 'optimistic'; algo.name: "
                                           r"checkpoint 'coxq', requested 'orac'"):
@@ -360,17 +312,13 @@ def test_missing_logger_package_is_a_config_error(monkeypatch):
         importlib.util, "find_spec", lambda name, *a: None if name == "wandb" else real(name, *a)
     )
     with pytest.raises(ConfigError, match=r"logger.backend='wandb' needs the 'wandb' package"):
-        validate_config(compose_cfg(["logger.backend=wandb"]))
+        validate_config(compose_config("logger.backend=wandb"))
 
 
 def test_memmap_replay_checkpoints_and_resumes(tmp_path):
     extra = ["replay.memmap=true", "checkpoint.every_frames=120", "logger.backend=",
              "eval.every_frames=0"]
-    trainer = Trainer(tiny("coxq", *extra), tmp_path)
-    try:
-        trainer.run()
-    finally:
-        trainer.close()
+    run_and_close(Trainer(tiny("coxq", *extra), tmp_path))
     assert (tmp_path / "replay_memmap").is_dir()
     resumed = Trainer(tiny("coxq", *extra, "frames=300", f"checkpoint.resume={tmp_path}"),
                       tmp_path / "unused")
@@ -383,14 +331,14 @@ def test_memmap_replay_checkpoints_and_resumes(tmp_path):
 
 
 def test_driving_exploration_options_validate_and_reach_the_module(tmp_path):
-    cfg = validate_config(compose_cfg(["algo.exploration.mgda=always",
-                                       "algo.exploration.rising_step=zero"]))
+    cfg = validate_config(compose_config("algo.exploration.mgda=always",
+                                         "algo.exploration.rising_step=zero"))
     assert cfg["algo"]["exploration"]["mgda"] == "always"
     with pytest.raises(ConfigError, match=r"'algo.exploration.mgda' must be one of"):
-        validate_config(compose_cfg(["algo.exploration.mgda=often"]))
+        validate_config(compose_config("algo.exploration.mgda=often"))
     # The driving preset composes with every algo (the options only act in mode=cox).
     for algo in ALGOS:
-        validate_config(compose_cfg([f"algo={algo}", "preset=driving"]))
+        validate_config(compose_config(f"algo={algo}", "preset=driving"))
     trainer = Trainer(tiny("coxq", "algo.exploration.mgda=always",
                            "algo.exploration.rising_step=zero", "frames=60",
                            "logger.backend=", "eval.every_frames=0"), tmp_path)

@@ -69,15 +69,13 @@ def test_bf16_accepted_with_amx(monkeypatch):
 
 
 def test_trainer_config_refuses_cudagraphs_on_cpu(tmp_path):
-    from hydra import compose, initialize_config_dir
+    from toy_run import compose_config
 
     from coxq_torchrl.trainers import Trainer
 
-    with initialize_config_dir(str(REPO / "coxq_torchrl" / "configs"), version_base="1.3"):
-        cfg = compose("config", ["env=ToyHazard-v0", "frames=200", "collector.warmup_frames=50",
-                                 "optim.batch_size=16",
-                                 "eval.every_frames=0", "logger.backend=", "progress_bar=false",
-                                 "algo.hidden=[8,8]", "optim.cudagraphs=true"])
+    cfg = compose_config("env=ToyHazard-v0", "frames=200", "collector.warmup_frames=50",
+                         "optim.batch_size=16", "eval.every_frames=0", "logger.backend=",
+                         "progress_bar=false", "algo.hidden=[8,8]", "optim.cudagraphs=true")
     with pytest.raises(ValueError, match=r"optim\.cudagraphs=true needs device=cuda"):
         Trainer(cfg, tmp_path)
 
