@@ -240,8 +240,8 @@ def test_the_quantile_loss_estimate_follows_the_path_that_runs(monkeypatch):
     # the closed form (the default) keeps float64 work arrays of 128 x (4 x 40000 + 12 x 40000)
     # numbers per signal, about 1.2 GiB in all, and such a run does train (measured: 2.1 GiB
     # peak for the whole process on the toy task).
-    from coxq_torchrl.kernels import use_kernels
     from coxq_torchrl.configs import memory
+    from coxq_torchrl.kernels import use_kernels
 
     monkeypatch.setattr(memory, "machine_memory_bytes", lambda: 64 * 2**30)
     big = compose_config(*TOY, "algo.num_quantiles=20000")
