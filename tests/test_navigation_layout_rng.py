@@ -40,9 +40,11 @@ def _sg_env(name: str, **kwargs) -> SafeNavigationEnv:
     return SafeNavigationEnv(**NAVIGATION_TASKS[name], layout_rng="safety_gymnasium", **kwargs)
 
 
-# --------------------------------------------------------- a literal Safety-Gymnasium oracle
+# ------------------------------------------------ a one-draw-at-a-time oracle of the same order
 class _Oracle:
-    """Safety-Gymnasium 1.0.0's RandomGenerator loops, transcribed one draw at a time."""
+    """Safety-Gymnasium 1.0.0's draw order (placements with rejection, yaws, then the goal),
+    written a second time as plain loops, one draw at a time, independently of the library's
+    batched implementation."""
 
     def __init__(self, seed: int) -> None:
         self.rs = np.random.RandomState(seed)
@@ -123,7 +125,7 @@ def test_safety_gymnasium_stream_gives_its_seed0_layout(name):
     ("SafetyCarPush1-v0", (4, 5)),
     ("SafetyPointButton1-v0", (6,)),
 ])
-def test_safety_gymnasium_stream_matches_the_literal_loops_bit_for_bit(name, seeds):
+def test_safety_gymnasium_stream_matches_the_plain_loops_bit_for_bit(name, seeds):
     env = _sg_env(name)
     for seed in seeds:
         env.reset(seed=seed)

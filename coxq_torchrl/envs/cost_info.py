@@ -10,7 +10,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Binary, Composite, Unbounded
 from torchrl.envs.gym_like import BaseInfoDictReader
 
-from coxq_torchrl.transforms.cost_signal import missing_cost_error
+from coxq_torchrl.errors import missing_cost_error
 
 __all__ = ["CostInfoReader", "gym_cost_env"]
 

@@ -11,8 +11,8 @@ from tensordict.utils import NestedKey
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
+from coxq_torchrl.errors import missing_cost_error
 from coxq_torchrl.limits import rejects_cost_limit
-from coxq_torchrl.transforms.cost_signal import missing_cost_error
 from coxq_torchrl.transforms.delta_adaptation import ADAM_BETAS, ADAM_EPS, DeltaAdaptation
 
 __all__ = ["CostRecentBudget"]

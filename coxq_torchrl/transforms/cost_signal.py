@@ -10,6 +10,8 @@ from tensordict.utils import NestedKey
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
+from coxq_torchrl.errors import missing_cost_error
+
 __all__ = ["CostSignal", "NonFiniteSignalError", "missing_cost_error"]
 
 
@@ -32,20 +34,6 @@ def _first_bad(value: torch.Tensor, batch_dims: int):
     pos = tuple(int(i) for i in (~torch.isfinite(value)).nonzero()[0])
     index = pos[:batch_dims]
     return (None if not index else index[0] if len(index) == 1 else index), value[pos].item()
-
-
-def missing_cost_error(key: NestedKey, where: str) -> KeyError:
-    """The error raised wherever a cost signal is expected but absent.
-
-    A constrained agent that silently reads a missing cost as zero believes it is perfectly safe,
-    so every component raises this instead of defaulting.
-    """
-    return KeyError(
-        f"cost signal {key!r} not found in {where}. COX-Q needs a per-step cost from the "
-        f"environment and never treats a missing one as zero: emit it as an observation entry "
-        f"(or an info entry read by coxq_torchrl.envs.CostInfoReader), or point `cost_key` at "
-        f"the entry your environment uses."
-    )
 
 
 class CostSignal(Transform):
