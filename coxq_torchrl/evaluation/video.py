@@ -67,7 +67,7 @@ try:
     renderer.render()
     renderer.close()
 except Exception as err:
-    sys.stdout.write(f"{type(err).__name__}: {err}".splitlines()[0] + "\n")
+    sys.stdout.write(f"{type(err).__name__}: {err}".splitlines()[0])
     sys.exit(1)
 """
 
