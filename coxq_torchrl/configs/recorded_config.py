@@ -32,7 +32,7 @@ from typing import Any
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
-from coxq_torchrl.configs.resume import is_safe_on_resume, override_key
+from coxq_torchrl.configs.resume import dotted_get, is_safe_on_resume, override_key
 
 __all__ = [
     "KeepRecordedConfig",
@@ -72,12 +72,6 @@ def restore_recorded_configs() -> list[Path]:
             path.write_text(text, encoding="utf-8")
             restored.append(path)
     return restored
-
-
-def _lookup(tree: Mapping[str, Any], key: str) -> Any:
-    for part in key.split("."):
-        tree = tree[part]
-    return tree
 
 
 def _assign(tree: dict[str, Any], key: str, value: Any) -> None:
@@ -140,7 +134,7 @@ def record_resumed_config(
             if not is_safe_on_resume(key):
                 continue
             try:
-                value = _lookup(cfg, key)
+                value = dotted_get(cfg, key)
             except (KeyError, TypeError):
                 continue  # a key the resumed config does not have (resume_config refused it)
             _assign(out, key, value)

@@ -16,7 +16,8 @@ from typing import Any
 from coxq_torchrl.configs.validation import ConfigError
 
 __all__ = [
-    "SAFE_ON_RESUME", "resume_config", "differing_keys", "is_safe_on_resume", "override_key",
+    "SAFE_ON_RESUME", "resume_config", "differing_keys", "dotted_get", "is_safe_on_resume",
+    "override_key",
 ]
 
 # Keys (or key prefixes) a resumed run may change.
@@ -51,7 +52,8 @@ def override_key(override: str) -> str:
     return _override_key(override)
 
 
-def _get(tree: Mapping[str, Any], key: str) -> Any:
+def dotted_get(tree: Mapping[str, Any], key: str) -> Any:
+    """``tree["a"]["b"]`` for the dotted key ``"a.b"``."""
     for part in key.split("."):
         tree = tree[part]
     return tree
@@ -115,7 +117,8 @@ def resume_config(
                     f"resumed run (it continues with its saved config); drop it."
                 )
             keys += [key] if _is_safe(key) else [
-                d for d in differing_keys(_get(saved, key), _get(requested, key), key + ".")
+                d for d in differing_keys(dotted_get(saved, key), dotted_get(requested, key),
+                                          key + ".")
             ]
     unsafe = [k for k in keys if not _is_safe(k)]
     if unsafe:
@@ -129,13 +132,13 @@ def resume_config(
         )
     out = copy.deepcopy(saved)
     for key in keys:
-        _set(out, key, _get(requested, key))
+        _set(out, key, dotted_get(requested, key))
     _set(out, "checkpoint.resume", requested["checkpoint"]["resume"])
     return out
 
 
 def _show(tree: Mapping[str, Any], key: str) -> str:
     try:
-        return repr(_get(tree, key))
+        return repr(dotted_get(tree, key))
     except (KeyError, TypeError):
         return "(absent)"
