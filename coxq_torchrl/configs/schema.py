@@ -71,6 +71,7 @@ __all__ = [
     "AlgoConfig",
     "ExplorationConfig",
     "BudgetConfig",
+    "CostFloorConfig",
     "CalConfig",
     "PPOConfig",
     "PIDConfig",
@@ -92,7 +93,7 @@ __all__ = [
 ]
 
 SCHEMA_NAME = "train_schema"
-ALGOS = ("coxq", "tqc_lag", "orac", "orac_authors", "sac_lag", "cal", "cppo_pid")
+ALGOS = ("coxq", "coxq_pid", "tqc_lag", "orac", "orac_authors", "sac_lag", "cal", "cppo_pid")
 LOSSES = ("tqc_cost", "sac_lag", "cal", "cppo_pid")
 # algo sub-sections read by one loss only: required with it, rejected with any other.
 LOSS_SECTIONS: dict[str, str] = {"cal": "cal", "ppo": "cppo_pid", "pid": "cppo_pid"}
@@ -217,6 +218,21 @@ class ExplorationConfig(Section):
 
 
 @dataclass
+class CostFloorConfig(Section):
+    """``algo.cost_floor``: the options of ``CollectionCostFloor`` (a floor on λ from the
+    realised collection cost), which checks them; off in the paper's algorithms."""
+
+    PATH: ClassVar[str] = "algo.cost_floor"
+    enabled: bool = key()
+    kp: float = key()
+    ki: float = key()
+    window: int = key()
+    length_window: int = key()
+    release: float = key()
+    lambda_max: float = key()
+
+
+@dataclass
 class CalConfig(Section):
     """``algo.cal`` (only with ``algo.loss=cal``): CAL's cost-critic ensemble and its UCB."""
 
@@ -300,6 +316,7 @@ class AlgoConfig(Section):
     alpha_init: float = key(number(0, lo_open=True))
     fixed_alpha: bool = key()
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
+    cost_floor: CostFloorConfig = field(default_factory=CostFloorConfig)
     cal: CalConfig | None = field(default_factory=CalConfig)
     ppo: PPOConfig | None = field(default_factory=PPOConfig)
     pid: PIDConfig | None = field(default_factory=PIDConfig)
@@ -319,6 +336,11 @@ class AlgoConfig(Section):
             raise ConfigError(
                 f"algo.exploration.mode={self.exploration.mode!r}: algo.loss={self.loss} "
                 f"acts with its own policy; use algo.exploration.mode=none."
+            )
+        if self.loss == "cppo_pid" and self.cost_floor.enabled:
+            raise ConfigError(
+                "algo.cost_floor.enabled=true: algo.loss=cppo_pid sets λ from its own PID "
+                "controller (algo.pid); use algo.cost_floor.enabled=false."
             )
         if self.exploration.bounds_std == "sample" and self.num_qvalue_nets < 2:
             raise ConfigError(

@@ -34,6 +34,7 @@ __all__ = ["ON_POLICY_UNREAD", "EXPLORATION_UNREAD", "unread_keys", "unused_sett
 # Keys (or sections) the on-policy loop never reads: its learner is PPO's networks, the PID
 # Lagrangian and the optimisers of optim.lr_actor and optim.lr_critic, on rollouts it drops.
 ON_POLICY_UNREAD = (
+    "algo.cost_floor",
     "collector.warmup_frames",
     "collector.compile_policy",
     "optim.utd",

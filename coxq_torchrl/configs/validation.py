@@ -249,6 +249,20 @@ def _component_checks(cfg: Mapping[str, Any]) -> None:
     budget = {k: v for k, v in algo["exploration"]["budget"].items() if k != "enabled"}
     _component("algo.exploration.budget.", lambda: CostRecentBudget(
         q_cost_limit=q_cost_limit(cfg), gamma=cfg["env"]["gamma"], **budget))
+    floor = algo["cost_floor"]
+    if floor["enabled"]:
+        from coxq_torchrl.objectives.collection_cost_floor import CollectionCostFloor
+
+        options = {k: v for k, v in floor.items() if k != "enabled"}
+        if not cfg["env"]["episode_cost_limit"] > 0:
+            raise ConfigError(
+                f"algo.cost_floor.enabled=true needs env.episode_cost_limit > 0 (the floor "
+                f"compares the realised cost per episode with D), got "
+                f"{cfg['env']['episode_cost_limit']!r}; set a positive limit or "
+                "algo.cost_floor.enabled=false."
+            )
+        _component("algo.cost_floor.", lambda: CollectionCostFloor(
+            cfg["env"]["episode_cost_limit"], horizon=cfg["env"]["horizon"], **options))
     if algo["loss"] == "cppo_pid":
         pid = {k: v for k, v in algo["pid"].items() if k != "cost_window"}
         _component("algo.pid.", lambda: PIDLagrangian(cfg["env"]["episode_cost_limit"], **pid))

@@ -1,4 +1,5 @@
-"""Losses (TQCCostLoss, SACLagLoss, CALLoss, PPOLagLoss) and their multipliers, on the math of
+"""Losses (TQCCostLoss, SACLagLoss, CALLoss, PPOLagLoss), their multipliers and the realised-cost
+floor on λ (CollectionCostFloor), on the math of
 :mod:`coxq_torchrl.functional` and the fast paths of :mod:`coxq_torchrl.kernels`, whose public
 functions are exported here too (docs/ALGORITHM.md)."""
 
@@ -15,6 +16,7 @@ from coxq_torchrl.functional.bounds import (
 from coxq_torchrl.functional.quantile import quantile_huber_loss_pairwise, quantile_midpoints
 from coxq_torchrl.kernels.quantile import quantile_huber_loss, truncated_pooled_atoms
 from coxq_torchrl.objectives.cal import CALLoss, cost_upper_bound
+from coxq_torchrl.objectives.collection_cost_floor import CollectionCostFloor
 from coxq_torchrl.objectives.multiplier import LagrangeMultiplier
 from coxq_torchrl.objectives.pid_lagrangian import PIDLagrangian
 from coxq_torchrl.objectives.sac_lag import SACLagLoss
@@ -22,6 +24,7 @@ from coxq_torchrl.objectives.tqc_cost import TQCCostLoss
 
 __all__ = [
     "CALLoss",
+    "CollectionCostFloor",
     "LagrangeMultiplier",
     "PIDLagrangian",
     "SACLagLoss",

@@ -22,6 +22,9 @@ class LagrangeMultiplier(nn.Module):
     * ``"log"``: ``λ = exp(m)`` (always > 0), optionally ``m >= log_lambda_min``;
     * ``"linear"``: ``λ = m``, projected onto ``[0, lambda_max]``.
 
+    :meth:`set_floor_` holds the λ the loss applies at a lower bound without touching ``m``
+    (:class:`~coxq_torchrl.objectives.CollectionCostFloor` sets it from the realised cost).
+
     Its loss, :meth:`loss`, is ``L_λ = f(m) · sg(d − Q_c)`` with ``f(m) = exp(m)`` or ``m``: a
     descent step on it raises λ while the cost value ``Q_c`` exceeds the limit ``d`` and lowers
     it otherwise (the dual ascent of the Lagrangian). The linear form's gradient is the slack
@@ -103,15 +106,38 @@ class LagrangeMultiplier(nn.Module):
         init = math.log(lambda_init) if parametrisation == "log" else float(lambda_init)
         self.param = nn.Parameter(torch.tensor(init, device=device))
         self.register_buffer("lambda_max", torch.tensor(float(lambda_max), device=device))
+        # A lower bound set from outside (CollectionCostFloor); 0 leaves λ as learned. Not
+        # saved with the multiplier: whoever sets it keeps its own state and sets it again.
+        self.register_buffer("floor", torch.zeros((), device=device), persistent=False)
 
     @property
     def value(self) -> Tensor:
-        """λ now (detached, 0-dim); a linear λ is projected first."""
+        """λ now (detached, 0-dim): ``max(f(m), floor)``; a linear λ is projected first."""
+        with torch.no_grad():
+            if self.parametrisation == "log":
+                learned = self.param.exp()
+            else:
+                self.project_()
+                learned = self.param.detach().clone()
+            return torch.maximum(learned, self.floor.to(learned.dtype))
+
+    @property
+    def learned(self) -> Tensor:
+        """λ as the multiplier's own loss has trained it (``f(m)``, no floor; detached)."""
         with torch.no_grad():
             if self.parametrisation == "log":
                 return self.param.exp()
             self.project_()
             return self.param.detach().clone()
+
+    def set_floor_(self, floor: float) -> None:
+        """Hold :attr:`value` at ``floor`` or above (``>= 0``; 0 removes the floor). The
+        multiplier's loss and parameter are unaffected."""
+        if isinstance(floor, bool) or not isinstance(floor, (int, float)) or not (
+            math.isfinite(floor) and floor >= 0
+        ):
+            raise ValueError(f"floor must be a finite number >= 0, got {floor!r}.")
+        self.floor.fill_(float(floor))
 
     def forward(self) -> Tensor:
         """λ now, as :attr:`value`."""

@@ -13,7 +13,7 @@ from coxq_torchrl.configs.run_plan import q_cost_limit
 from coxq_torchrl.envs import make_env
 from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
 from coxq_torchrl.modules.cudagraph import CudaGraphPolicy, cudagraph_policy
-from coxq_torchrl.objectives import CALLoss, SACLagLoss, TQCCostLoss
+from coxq_torchrl.objectives import CALLoss, CollectionCostFloor, SACLagLoss, TQCCostLoss
 from coxq_torchrl.transforms import CostRecentBudget
 from coxq_torchrl.transforms.observation_norm import (
     add_observation_norm,
@@ -141,6 +141,16 @@ class ForeachSoftUpdate(SoftUpdate):
             sources.extend(v.data for v in param.values(True, True))
             targets.extend(v.data for v in target.values(True, True))
         torch._foreach_lerp_(targets, sources, 1 - self.eps)
+
+
+def make_cost_floor(cfg: dict[str, Any]) -> CollectionCostFloor | None:
+    """``algo.cost_floor``'s controller, or ``None`` when it is off."""
+    floor = cfg["algo"]["cost_floor"]
+    if not floor["enabled"]:
+        return None
+    options = {k: v for k, v in floor.items() if k != "enabled"}
+    return CollectionCostFloor(
+        cfg["env"]["episode_cost_limit"], horizon=cfg["env"]["horizon"], **options)
 
 
 def make_loss(cfg: dict[str, Any], env: TransformedEnv, device: torch.device):

@@ -39,6 +39,12 @@ METRICS: dict[str, tuple[str, str]] = {
         "log", "mean Q_c^CVaR(s, a) over the last update's batch (buffer actions)"),
     "constraint/cost_limit_q": (
         "log", "d, the limit on the Q scale: algo.q_cost_limit when set, else (D / T) / (1 − γ)"),
+    "constraint/lambda_floor": (
+        "log", "algo.cost_floor only: CollectionCostFloor's λ_floor = max(0, Kp e + I) after the "
+        "last collected batch"),
+    "constraint/recent_episode_cost": (
+        "log", "algo.cost_floor only: Ĵ, the mean cost of the last W collected transitions × "
+        "the mean length of recent training episodes"),
     "constraint/penalty_weight": (
         "log", "mean actor penalty weight max(0, λ + c (Q_c^CVaR(s, a) − d)) in the last update"),
     "cox/delta": ("log", "exploration radius δ after the last collected step"),

@@ -99,6 +99,7 @@ class OnPolicyTrainer(Trainer):
     # ------------------------------------------------------------------ construction
     def _build_learner(self) -> None:
         cfg = self.cfg
+        self.cost_floor = None  # cppo_pid sets λ from its own PID controller
         algo, ppo, pid = cfg["algo"], cfg["algo"]["ppo"], cfg["algo"]["pid"]
         obs_dim = self.train_env.observation_spec["observation"].shape[-1]
         act_dim = self.train_env.action_spec_unbatched.shape[-1]

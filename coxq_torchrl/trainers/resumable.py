@@ -56,6 +56,7 @@ class ResumableTrainer:
             "utd_carry": self.utd_carry,
             "replay_capacity": None if self.replay is None else self.replay.storage.max_size,
             "loss": self.loss.state_dict(),
+            "cost_floor": None if self.cost_floor is None else self.cost_floor.state_dict(),
             "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
             # With collector workers too: δ's budget lives on this process's train env.
             "env_transform": self.train_env.transform.state_dict(),
@@ -101,6 +102,9 @@ class ResumableTrainer:
 
     def _load_learner_state(self, state: dict[str, Any]) -> None:
         self.loss.load_state_dict(state["loss"])
+        if self.cost_floor is not None and state.get("cost_floor") is not None:
+            self.cost_floor.load_state_dict(state["cost_floor"])
+            self.cost_floor.apply_(self.loss.lagrange)
         self._load_loop_state(state)
         self.utd_carry = state["utd_carry"]
         if not load_replay(self.replay, self.resume_from):

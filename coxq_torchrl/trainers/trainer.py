@@ -137,6 +137,7 @@ class Trainer(ResumableTrainer):
         self._grad_step = self._make_grad_step()
         transforms = self.train_env.transform
         self._budget = next((t for t in transforms if isinstance(t, CostRecentBudget)), None)
+        self.cost_floor = builders.make_cost_floor(cfg)
 
     def _make_replay(self) -> TensorDictReplayBuffer:
         size = self._replay_capacity()
@@ -186,6 +187,11 @@ class Trainer(ResumableTrainer):
         """What a collected batch is used for: store it, update, sync the workers' weights
         (and δ)."""
         self._store(batch)
+        if self.cost_floor is not None:
+            # The random warm-up's costs fill the window; only the policy's move the controller.
+            warm = self.frames - batch.numel() >= self.cfg["collector"]["warmup_frames"]
+            self.cost_floor.update(batch, control=warm)
+            self.cost_floor.apply_(self.loss.lagrange)
         self._update(batch.numel())
         if self.cfg["collector"]["workers"]:
             collector.update_policy_weights_()
@@ -245,6 +251,9 @@ class Trainer(ResumableTrainer):
         values = self.metrics.flush(self.frames, self.cfg["env"]["episode_cost_limit"])
         values.update(self._last_loss)
         values["constraint/cost_limit_q"] = self.q_cost_limit
+        if self.cost_floor is not None:
+            values["constraint/lambda_floor"] = float(self.cost_floor.floor)
+            values["constraint/recent_episode_cost"] = float(self.cost_floor.recent_episode_cost)
         if self._budget is not None:
             values["cox/delta"] = self._budget.delta
             values["cox/recent_cost"] = self._budget.recent_cost

@@ -19,6 +19,14 @@ log_lambda_min: null       # lower clamp of log lambda (multiplier=log); null = 
 cost_target_clamp: null    # [lo, hi]: clamp the bootstrapped cost atoms; null = no clamp
 alpha_init: 1.0            # initial entropy temperature
 fixed_alpha: false         # keep alpha at alpha_init
+cost_floor:                # beyond the paper (algo=coxq_pid turns it on): a floor on lambda from
+  enabled: false           # a PI controller on the realised recent cost per episode over D
+  kp: 1.0                  # proportional gain on e = J_recent / D - 1
+  ki: 1.0e-3               # integral gain per collected transition
+  window: 1000             # W recent collected transitions (all envs) in J_recent
+  length_window: 10        # ended training episodes in the mean episode length
+  release: 0.0             # tau: transitions over which an unneeded floor decays by a factor e (0: at once)
+  lambda_max: 100.0        # cap of the integral and of the floor
 exploration:
   mode: cox                # none | optimistic | cox
   beta_r: 4.0              # optimism of Q_r^UB (ensemble std multiplier)

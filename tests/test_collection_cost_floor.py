@@ -1,0 +1,172 @@
+"""CollectionCostFloor (the realised-cost PI floor on λ) and LagrangeMultiplier's floor."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from coxq_torchrl.limits import RenamedKeywordError
+from coxq_torchrl.objectives import CollectionCostFloor, LagrangeMultiplier
+
+
+def _batch(cost, done=None, steps=None) -> TensorDict:
+    """A collected batch of shape [envs, time] (or [time]) with the keys the floor reads."""
+    cost = torch.as_tensor(cost, dtype=torch.float32)
+    done = torch.zeros_like(cost, dtype=torch.bool) if done is None else torch.as_tensor(done)
+    steps = torch.ones_like(cost, dtype=torch.long) if steps is None else torch.as_tensor(steps)
+    return TensorDict(
+        {"next": {"cost": cost.unsqueeze(-1), "done": done.unsqueeze(-1),
+                  "step_count": steps.unsqueeze(-1)}},
+        batch_size=cost.shape,
+    )
+
+
+def test_recent_episode_cost_is_the_window_mean_times_the_horizon_before_any_episode_ends():
+    floor = CollectionCostFloor(5.0, horizon=200, window=4)
+    floor.update(_batch([0.0, 1.0, 1.0, 0.0, 1.0, 1.0]), control=False)  # window: 1, 0, 1, 1
+    assert floor.recent_episode_cost == pytest.approx(0.75 * 200)
+    assert floor.error == pytest.approx(0.75 * 200 / 5 - 1)
+    assert floor.floor.item() == 0.0 and floor.integral.item() == 0.0  # control=False
+
+
+def test_mean_length_of_ended_episodes_scales_the_per_step_cost():
+    # Two envs, 3 steps each; env 0's episode ends after 2 steps, env 1's after 3.
+    cost = [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    done = [[False, True, False], [False, False, True]]
+    steps = [[1, 2, 1], [1, 2, 3]]
+    floor = CollectionCostFloor(1.0, horizon=100, window=10, length_window=10)
+    floor.update(_batch(cost, done, steps), control=False)
+    assert floor.mean_episode_length == pytest.approx(2.5)  # (2 + 3) / 2, not T
+    assert floor.recent_episode_cost == pytest.approx(2 / 6 * 2.5)
+
+
+def test_window_keeps_the_newest_steps_in_time_order_for_a_multi_env_batch():
+    # [envs=2, time=3]: the newest step is time 2, costs 1 and 1; window 2 keeps exactly those.
+    floor = CollectionCostFloor(1.0, horizon=1, window=2)
+    floor.update(_batch([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]), control=False)
+    assert floor.recent_episode_cost == 1.0
+
+
+def test_pi_steps_by_hand():
+    # D = 2, T = 4, W = 4, kp = 1, ki = 0.1 per transition.
+    floor = CollectionCostFloor(2.0, horizon=4, kp=1.0, ki=0.1, window=4, release=0)
+    # J = 3/4 * 4 = 3: e = 0.5; I = 0.1 * 4 * 0.5 = 0.2; floor = 0.5 + 0.2
+    assert floor.update(_batch([1.0, 1.0, 1.0, 0.0])) == pytest.approx(0.7)
+    # [1, 1] overwrites the two oldest entries (1, 1): J = 3 again, e = 0.5;
+    # I = 0.2 + 0.1 * 2 * 0.5 = 0.3; floor = 0.5 + 0.3
+    assert floor.update(_batch([1.0, 1.0])) == pytest.approx(0.5 + 0.3)
+    # four zero-cost steps: J = 0, e = -1; I = max(0, 0.3 - 0.4) = 0; floor = max(0, -1 + 0)
+    assert floor.update(_batch([0.0] * 4)) == 0.0
+    assert floor.integral.item() == 0.0
+
+
+def test_floor_rises_at_once_and_is_released_with_time_constant_tau():
+    # kp = 1, no integral, W = 2, tau = 8 transitions, D = 1, T = 1.
+    floor = CollectionCostFloor(1.0, horizon=1, kp=1.0, ki=0.0, window=2, release=8.0)
+    assert floor.update(_batch([3.0, 3.0])) == pytest.approx(2.0)  # e = 3 - 1, up at once
+    # cost stops: e = -1, so P + I = -1; the floor decays by exp(-2 / 8) per 2 transitions
+    assert floor.update(_batch([0.0, 0.0])) == pytest.approx(2.0 * math.exp(-0.25))
+    assert floor.update(_batch([0.0] * 4)) == pytest.approx(2.0 * math.exp(-0.75))
+    # a larger demand takes over from the decayed floor at once
+    assert floor.update(_batch([5.0, 5.0])) == pytest.approx(4.0)
+
+
+def test_integral_and_floor_are_capped_at_lambda_max():
+    floor = CollectionCostFloor(1.0, horizon=10, kp=0.0, ki=1.0, window=1, lambda_max=3.0)
+    # e = 1 * 10 / 1 - 1 = 9 per step: one step of 4 transitions would add 36.
+    assert floor.update(_batch([1.0, 1.0, 1.0, 1.0])) == 3.0
+    assert floor.integral.item() == 3.0
+
+
+def test_zero_gains_give_no_floor():
+    floor = CollectionCostFloor(1.0, horizon=10, kp=0.0, ki=0.0)
+    assert floor.update(_batch([5.0] * 8)) == 0.0
+
+
+def test_multiplier_value_is_the_larger_of_learned_and_floor_and_its_loss_ignores_the_floor():
+    lag = LagrangeMultiplier(0.5)
+    lag.set_floor_(2.0)
+    assert lag.value.item() == 2.0
+    assert lag.learned.item() == pytest.approx(0.5)
+    loss = lag.loss(torch.tensor([3.0]), 1.0).sum()  # exp(m) (d - Q_c) = 0.5 * (-2)
+    loss.backward()
+    assert lag.param.grad.item() == pytest.approx(-1.0)  # the learned λ's gradient, unchanged
+    lag.set_floor_(0.1)
+    assert lag.value.item() == pytest.approx(0.5)
+    linear = LagrangeMultiplier(0.0, parametrisation="linear")
+    linear.set_floor_(0.25)
+    assert linear.value.item() == 0.25
+
+
+def test_floor_is_not_in_the_multipliers_state_dict():
+    # Checkpoints of the paper's algorithms (no floor) load into the multiplier unchanged.
+    lag = LagrangeMultiplier(1.0)
+    assert set(lag.state_dict()) == {"param", "lambda_max"}
+
+
+def test_state_dict_round_trip_resumes_the_controller_exactly():
+    a = CollectionCostFloor(2.0, horizon=4, kp=1.0, ki=0.1, window=4, release=10.0)
+    a.update(_batch([1.0, 0.0, 1.0], [False, False, True], [1, 2, 3]))
+    b = CollectionCostFloor(2.0, horizon=4, kp=1.0, ki=0.1, window=4, release=10.0)
+    b.load_state_dict(a.state_dict())
+    nxt = _batch([1.0, 1.0])
+    assert a.update(nxt) == b.update(nxt.clone())
+    assert a.mean_episode_length == b.mean_episode_length == 3.0
+
+
+def test_apply_sets_the_floor_of_a_loss_multiplier():
+    floor = CollectionCostFloor(1.0, horizon=2, kp=1.0, ki=0.0, window=2)
+    floor.update(_batch([1.0, 1.0]))  # J = 2, e = 1
+    lag = floor.apply_(LagrangeMultiplier(0.5))
+    assert lag.value.item() == 1.0
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(episode_cost_limit=0.0), "episode_cost_limit must be a finite number > 0, got 0.0"),
+        (dict(horizon=0), "horizon must be an integer >= 1, got 0"),
+        (dict(kp=-1.0), "kp must be a finite number >= 0, got -1.0"),
+        (dict(ki=math.inf), "ki must be a finite number >= 0, got inf"),
+        (dict(window=2.5), "window must be an integer >= 1, got 2.5"),
+        (dict(length_window=0), "length_window must be an integer >= 1, got 0"),
+        (dict(release=-1), "release must be a finite number >= 0, got -1"),
+        (dict(lambda_max=0.0), "lambda_max must be a finite number > 0, got 0.0"),
+    ],
+)
+def test_bad_arguments_name_the_parameter_and_the_value(kwargs, match):
+    args = dict(episode_cost_limit=1.0, horizon=10) | kwargs
+    limit = args.pop("episode_cost_limit")
+    with pytest.raises(ValueError, match=match):
+        CollectionCostFloor(limit, **args)
+
+
+def test_old_cost_limit_name_is_refused():
+    with pytest.raises(RenamedKeywordError, match="episode_cost_limit"):
+        CollectionCostFloor(cost_limit=1.0, horizon=10)
+
+
+def test_missing_cost_is_an_error_not_zero():
+    floor = CollectionCostFloor(1.0, horizon=10)
+    td = _batch([1.0, 0.0])
+    del td["next", "cost"]
+    with pytest.raises(KeyError, match="cost signal .*not found.*never treats a missing"):
+        floor.update(td)
+    td = _batch([1.0, 0.0])
+    del td["next", "step_count"]
+    with pytest.raises(KeyError, match="step count \\(StepCounter\\).*step_count_key="):
+        floor.update(td)
+
+
+def test_non_finite_cost_is_refused():
+    floor = CollectionCostFloor(1.0, horizon=10)
+    with pytest.raises(ValueError, match="non-finite"):
+        floor.update(_batch([1.0, math.nan]))
+
+
+def test_bad_floor_value_is_refused():
+    with pytest.raises(ValueError, match="floor must be a finite number >= 0, got -1.0"):
+        LagrangeMultiplier(1.0).set_floor_(-1.0)
