@@ -7,9 +7,11 @@ import math
 import pytest
 import torch
 from tensordict import TensorDict
+from toy_run import run_and_close, tiny
 
 from coxq_torchrl.limits import RenamedKeywordError
 from coxq_torchrl.objectives import CollectionCostFloor, LagrangeMultiplier
+from coxq_torchrl.trainers import Trainer
 
 
 def _batch(cost, done=None, steps=None) -> TensorDict:
@@ -170,3 +172,46 @@ def test_non_finite_cost_is_refused():
 def test_bad_floor_value_is_refused():
     with pytest.raises(ValueError, match="floor must be a finite number >= 0, got -1.0"):
         LagrangeMultiplier(1.0).set_floor_(-1.0)
+
+
+# ---------------------------------------------------------------------------- in the trainer
+
+
+# A speed limit that random actions cross often: the realised cost is far above D from the start.
+# The replay's capacity is fixed, so the part run and the full run sample alike.
+PAYS = ["env=SpeedLimit1D-v0", "env.kwargs={speed_limit: 0.05}", "replay.size=160",
+        "logger.backend=", "eval.every_frames=0", "logger.log_every_frames=20"]
+
+
+def _rows(history, key):
+    return [(r["frames"], r[key]) for r in history if key in r]
+
+
+def test_zero_gains_train_exactly_as_coxq(tmp_path):
+    common = ["logger.backend=", "eval.every_frames=0", "logger.log_every_frames=20"]
+    paper = run_and_close(Trainer(tiny("coxq", *common), tmp_path / "coxq")).history
+    floored = run_and_close(Trainer(tiny("coxq_pid", *common, "algo.cost_floor.kp=0",
+                                         "algo.cost_floor.ki=0"), tmp_path / "pid")).history
+    for key in ("loss/actor", "loss/cost_qvalue", "constraint/lambda", "train/cumulative_cost"):
+        assert _rows(floored, key) == _rows(paper, key)
+    assert {v for _, v in _rows(floored, "constraint/lambda_floor")} == {0.0}
+
+
+def test_the_floor_lifts_the_applied_multiplier_and_resumes_exactly(tmp_path):
+    full = run_and_close(Trainer(tiny("coxq_pid", *PAYS, "frames=160"), tmp_path / "full"))
+    floors = _rows(full.history, "constraint/lambda_floor")
+    lambdas = dict(_rows(full.history, "constraint/lambda"))
+    assert any(v > 0 for _, v in floors), floors
+    # λ as logged (the last update's) is never below the floor set before that update
+    for frame, floor in floors:
+        if frame in lambdas:
+            assert lambdas[frame] >= floor * (1 - 1e-6)
+    part = run_and_close(Trainer(tiny("coxq_pid", *PAYS, "frames=100",
+                                      "checkpoint.every_frames=100"), tmp_path / "part"))
+    resumed = run_and_close(Trainer(tiny("coxq_pid", *PAYS, "frames=160",
+                                         "checkpoint.every_frames=100",
+                                         f"checkpoint.resume={tmp_path / 'part'}"),
+                                    tmp_path / "unused"))
+    for key in ("constraint/lambda_floor", "constraint/recent_episode_cost",
+                "constraint/lambda", "loss/actor"):
+        assert _rows(part.history, key) + _rows(resumed.history, key) == _rows(full.history, key)

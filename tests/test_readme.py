@@ -85,3 +85,26 @@ def test_readme_foreign_env_recipe_gives_the_safe_env_contract():
     assert td["next", "cost"].dtype == td["next", "observation"].dtype == torch.float32
     assert td["next", "cost"].shape == td["next", "reward"].shape
     assert {"step_count", "episode_reward", "episode_cost"} <= set(td["next"].keys())
+
+
+def _floor_block() -> str:
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+    return next(b for b in blocks if "CollectionCostFloor" in b)
+
+
+def test_readme_cost_floor_lines_run_in_the_agent(capsys):
+    """The README's CollectionCostFloor lines, spliced into its agent where they say."""
+    marker = "# in the collection loop, right after replay.extend(batch):\n"
+    setup, loop = _floor_block().split(marker)
+    block = _agent_block().replace(MODE_LINE, 'TASK, MODE = "ToyHazard-v0", "cox"')
+    block = block.replace(FRAMES_LINE, "FRAMES, WARMUP = 240, 160")
+    assert "frames = 0\n" in block and "    replay.extend(batch)\n" in block
+    block = block.replace("frames = 0\n", setup + "frames = 0\n", 1)
+    indented = "".join(f"    {line}\n" for line in loop.splitlines() if line.strip())
+    block = block.replace("    replay.extend(batch)\n", "    replay.extend(batch)\n" + indented, 1)
+    scope: dict = {"__name__": "readme"}
+    exec(compile(block, str(README), "exec"), scope)  # noqa: S102
+    floor, loss = scope["floor"], scope["loss"]
+    assert int(floor.seen) == 240  # every collected transition went through the floor
+    assert loss.lagrange.floor.item() == pytest.approx(floor.value)
+    assert math.isfinite(floor.recent_episode_cost)

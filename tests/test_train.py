@@ -13,6 +13,7 @@ from toy_run import SMOKE_RUN, compose_config, run_and_close, tiny
 
 from coxq_torchrl.configs.validation import schema_for, validate_config
 from coxq_torchrl.trainers import METRICS, ConfigError, Trainer, builders, metrics_table_markdown
+from coxq_torchrl.trainers.metrics import COST_FLOOR_METRICS
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "train_coxq.py"
@@ -235,16 +236,19 @@ def test_metrics_doc_is_the_table():
     assert documented == set(METRICS)
 
 
-def test_a_run_logs_exactly_the_documented_metrics(tmp_path):
-    trainer = run_and_close(Trainer(tiny("coxq", "logger.backend=csv"), tmp_path))
+@pytest.mark.parametrize("algo", ["coxq", "coxq_pid"])
+def test_a_run_logs_exactly_the_documented_metrics(tmp_path, algo):
+    trainer = run_and_close(Trainer(tiny(algo, "logger.backend=csv"), tmp_path))
     history = trainer.history
     logged = {k for row in history for k in row if k != "frames"}
-    assert logged == set(METRICS)
+    # The cost floor's two metrics only where it is on (algo=coxq_pid).
+    expected = set(METRICS) - (set() if algo == "coxq_pid" else COST_FLOOR_METRICS)
+    assert logged == expected
     csv_names = {
         str(p.relative_to(next((tmp_path / "logs").glob("*/scalars"))))[: -len(".csv")]
         for p in (tmp_path / "logs").rglob("*.csv")
     }
-    assert csv_names == set(METRICS)
+    assert csv_names == expected
     last = [row for row in history if "train/cost_rate" in row][-1]
     assert last["train/cost_rate"] == pytest.approx(last["train/cumulative_cost"] / last["frames"])
     assert last["train/budget_cumulative"] == pytest.approx(2.0 * last["train/episodes"])

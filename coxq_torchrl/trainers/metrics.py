@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from tensordict import TensorDictBase
 
 __all__ = [
+    "COST_FLOOR_METRICS",
     "MAY_BE_UNDEFINED",
     "METRICS",
     "TrainMetrics",
@@ -82,6 +83,9 @@ MAY_BE_UNDEFINED = frozenset({
     "cox/shift_norm_mean",
     "cox/recent_cost",
 })
+
+# Logged only by runs with algo.cost_floor.enabled=true (CollectionCostFloor).
+COST_FLOOR_METRICS = frozenset({"constraint/lambda_floor", "constraint/recent_episode_cost"})
 
 _LOSS_KEYS = {
     "loss_actor": "loss/actor",
