@@ -26,7 +26,7 @@ goal-reaching policy above scores >= 48. So a mean eval return >= ``GOAL_RETURN 
 
 Measured on this setting (threads=1; final evaluation at 4000 frames, 10 episodes;
 "collection cost" = ``train/cumulative_cost`` at 4000 frames, warm-up included; the same runs
-as ``benchmarks/run_results.sh`` step 2, see docs/RESULTS.md):
+as the toy CMDP grid of earlier ``benchmarks/run_results.sh`` versions, in git history):
 
 =========  =================  ===========  =========  ===============================
 algo       seeds              eval return  eval cost  collection cost per seed (mean)
@@ -43,7 +43,7 @@ over seeds 0-2 alone the two means tie within 1 (an earlier build whose only dif
 float rounding in the tanh squashing gave 131.7 vs 165.0 on those seeds). The test therefore
 compares means over five seeds, and it is the weakest claim in this file: a change that only
 moves rounding can flip it. TQC-Lag (no exploration shift) collected 140.2 on average over the
-same five seeds (seeds 0-4 of the per-seed table in docs/RESULTS.md, which now has ten seeds),
+same five seeds (seeds 0-4 of the ten-seed toy table that docs/RESULTS.md once held),
 less than either, so on this toy optimistic exploration does not pay for itself in collection
 cost.
 """
