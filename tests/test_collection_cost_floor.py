@@ -7,8 +7,9 @@ import math
 import pytest
 import torch
 from tensordict import TensorDict
-from toy_run import run_and_close, tiny
+from toy_run import compose_config, run_and_close, tiny
 
+from coxq_torchrl.configs.validation import ConfigError, validate_config
 from coxq_torchrl.limits import RenamedKeywordError
 from coxq_torchrl.objectives import CollectionCostFloor, LagrangeMultiplier
 from coxq_torchrl.trainers import Trainer
@@ -215,3 +216,35 @@ def test_the_floor_lifts_the_applied_multiplier_and_resumes_exactly(tmp_path):
     for key in ("constraint/lambda_floor", "constraint/recent_episode_cost",
                 "constraint/lambda", "loss/actor"):
         assert _rows(part.history, key) + _rows(resumed.history, key) == _rows(full.history, key)
+
+
+# ---------------------------------------------------------------------------- config
+
+
+@pytest.mark.parametrize(
+    "overrides, match",
+    [
+        (["algo=coxq_pid", "algo.cost_floor.kp=-1"],
+         r"algo\.cost_floor\.kp must be a finite number >= 0, got -1"),
+        (["algo=coxq_pid", "algo.cost_floor.window=0"],
+         r"algo\.cost_floor\.window must be an integer >= 1, got 0"),
+        (["algo=coxq_pid", "env.episode_cost_limit=0"],
+         r"algo\.cost_floor\.enabled=true needs env\.episode_cost_limit > 0 .* got 0"),
+        (["algo=cppo_pid", "algo.cost_floor.enabled=true"],
+         r"algo\.cost_floor\.enabled=true: algo\.loss=cppo_pid sets λ from its own PID"),
+    ],
+)
+def test_bad_floor_configs_are_refused_before_building(overrides, match):
+    with pytest.raises(ConfigError, match=match):
+        validate_config(compose_config("env=ToyHazard-v0", *overrides))
+
+
+def test_floor_is_off_in_every_paper_algorithm_and_on_in_coxq_pid():
+    for algo in ("coxq", "tqc_lag", "orac", "orac_authors", "sac_lag", "cal", "cppo_pid"):
+        assert not compose_config(f"algo={algo}").algo.cost_floor.enabled, algo
+    pid = compose_config("algo=coxq_pid").algo
+    coxq = compose_config("algo=coxq").algo
+    assert pid.cost_floor.enabled and pid.name == "coxq_pid"
+    # everything else is COX-Q's
+    assert {k: v for k, v in pid.items() if k not in ("name", "cost_floor")} == {
+        k: v for k, v in coxq.items() if k not in ("name", "cost_floor")}

@@ -1,0 +1,75 @@
+#!/usr/bin/env bash
+# Regenerates docs/results/budget/: COX-Q with the realised-cost floor on λ (algo=coxq_pid) on the
+# speed-limit family (3 variants x seeds 0-9) and on SafetyHopperVelocity-v1 (seeds 0-4, the Safe
+# Velocity setting of docs/RESULTS.md), its ablations on SpeedLimit1D-v0 (seeds 0-4), and then
+# every_run.csv, claims.md and the per-run series with benchmarks/budget_table.py. The rows of
+# the paper's COX-Q, TQC-Lag, ORAC and SAC-Lag come from their committed per-run summaries
+# (docs/results/speed_limit/*, docs/results/velocity/SafetyHopperVelocity-v1).
+#
+# Usage: bash benchmarks/budget_runs.sh [OUT_DIR] [--dry-run]   (default OUT_DIR: results/budget)
+#   PYTHON=...  the interpreter (default .venv/bin/python)
+#   JOBS=N      jobs at a time (default 1; each uses threads=1, i.e. one core)
+# About 30 speed-limit runs of 3-4 min, 15 ablation runs of 3-4 min and 5 Hopper runs of about
+# 10 min on one core each: 3.3 core-hours.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=results/budget
+DRY=0
+for arg in "$@"; do
+    case "$arg" in
+        --dry-run) DRY=1 ;;
+        *) OUT="$arg" ;;
+    esac
+done
+PY="${PYTHON:-.venv/bin/python}"
+JOBS="${JOBS:-1}"
+LAUNCH=(hydra/launcher=joblib "hydra.launcher.n_jobs=$JOBS")
+COMMON=(checkpoint.every_frames=0 progress_bar=false threads=1)
+SEEDS=0,1,2,3,4,5,6,7,8,9
+HOPPER=(env=SafetyHopperVelocity-v1 frames=13000 collector.warmup_frames=3000
+        eval.every_frames=2500 eval.episodes=5 logger.log_every_frames=1000)
+TOTAL_MIN=0
+
+run() {  # run MINUTES_PER_RUN N_RUNS train_coxq.py-arguments...
+    local minutes=$1 n=$2
+    shift 2
+    TOTAL_MIN=$((TOTAL_MIN + minutes * n))
+    if [[ $DRY == 1 ]]; then
+        echo "$n runs x ~$minutes min: $PY train_coxq.py -m ${LAUNCH[*]} $* ${COMMON[*]}"
+    else
+        "$PY" train_coxq.py -m "${LAUNCH[@]}" "$@" "${COMMON[@]}"
+    fi
+}
+
+for task in SpeedLimit1D-v0 SpeedLimit2D-v0 SpeedLimitChain-v0; do
+    run 4 10 env=$task preset=speed_limit algo=coxq_pid seed=$SEEDS \
+        hydra.sweep.dir="$OUT/coxq_pid_$task"
+done
+run 10 5 "${HOPPER[@]}" algo=coxq_pid seed=0,1,2,3,4 hydra.sweep.dir="$OUT/coxq_pid_hopper"
+
+# Ablations on SpeedLimit1D-v0, seeds 0-4: no integral term; the floor on TQC-Lag (no
+# exploration shift); the floor with a slow release (tau = 4000 transitions).
+ABL=(env=SpeedLimit1D-v0 preset=speed_limit seed=0,1,2,3,4)
+run 4 5 "${ABL[@]}" algo=coxq_pid algo.cost_floor.ki=0 hydra.sweep.dir="$OUT/ablation_ki0"
+run 4 5 "${ABL[@]}" algo=tqc_lag algo.cost_floor.enabled=true \
+    hydra.sweep.dir="$OUT/ablation_tqc_lag_floor"
+run 4 5 "${ABL[@]}" algo=coxq_pid algo.cost_floor.release=4000 \
+    hydra.sweep.dir="$OUT/ablation_release4000"
+
+S=docs/results/speed_limit
+TABLE=(benchmarks/budget_table.py
+       --summaries "SpeedLimit1D-v0:5:$S/SpeedLimit1D-v0_current"
+                   "SpeedLimit2D-v0:5:$S/SpeedLimit2D-v0_current"
+                   "SpeedLimitChain-v0:5:$S/SpeedLimitChain-v0"
+                   "SafetyHopperVelocity-v1:25:docs/results/velocity/SafetyHopperVelocity-v1")
+if [[ $DRY == 1 ]]; then
+    echo "then: $PY ${TABLE[*]} --runs $OUT/coxq_pid_* --out docs/results/budget"
+    echo "and the ablation table into docs/results/budget/ablations"
+    echo "total: about $((TOTAL_MIN / 60)) h $((TOTAL_MIN % 60)) min on one core (JOBS=1)"
+    exit 0
+fi
+"$PY" "${TABLE[@]}" --runs "$OUT"/coxq_pid_* --out docs/results/budget
+"$PY" benchmarks/budget_table.py --runs "$OUT"/ablation_* "$OUT/coxq_pid_SpeedLimit1D-v0" \
+    --summaries "SpeedLimit1D-v0:5:$S/SpeedLimit1D-v0_current" --algos all \
+    --out docs/results/budget/ablations
+PYTHON="$PY" bash benchmarks/versions.sh > docs/results/budget/versions.txt
