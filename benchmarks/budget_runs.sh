@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Regenerates docs/results/budget/: COX-Q with the realised-cost floor on λ (algo=coxq_pid) on the
 # speed-limit family (3 variants x seeds 0-9) and on SafetyHopperVelocity-v1 (seeds 0-4, the Safe
-# Velocity setting of docs/RESULTS.md), its ablations on SpeedLimit1D-v0 (seeds 0-4), and then
+# Velocity setting of docs/RESULTS.md), its ablations on SpeedLimit1D-v0 (seeds 0-4), it and
+# COX-Q on the toy CMDP (seeds 0-9), and then
 # every_run.csv, claims.md and the per-run series with benchmarks/budget_table.py. The rows of
 # the paper's COX-Q, TQC-Lag, ORAC and SAC-Lag come from their committed per-run summaries
 # (docs/results/speed_limit/*, docs/results/velocity/SafetyHopperVelocity-v1).
@@ -9,8 +10,8 @@
 # Usage: bash benchmarks/budget_runs.sh [OUT_DIR] [--dry-run]   (default OUT_DIR: results/budget)
 #   PYTHON=...  the interpreter (default .venv/bin/python)
 #   JOBS=N      jobs at a time (default 1; each uses threads=1, i.e. one core)
-# About 30 speed-limit runs of 3-4 min, 15 ablation runs of 3-4 min and 5 Hopper runs of about
-# 10 min on one core each: 3.3 core-hours.
+# 30 speed-limit runs of 3-4 min, 15 ablation runs of 3-4 min, 5 Hopper runs of about 10 min
+# and 20 toy runs of under a minute, each on one core (--dry-run prints the total).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=results/budget
@@ -56,6 +57,9 @@ run 4 5 "${ABL[@]}" algo=tqc_lag algo.cost_floor.enabled=true \
 run 4 5 "${ABL[@]}" algo=coxq_pid algo.cost_floor.release=4000 \
     hydra.sweep.dir="$OUT/ablation_release4000"
 
+# The toy CMDP, COX-Q and coxq_pid, seeds 0-9 (tests/test_learning_budget.py's setting).
+run 1 20 env=ToyHazard-v0 preset=toy algo=coxq,coxq_pid seed=$SEEDS hydra.sweep.dir="$OUT/toy"
+
 S=docs/results/speed_limit
 TABLE=(benchmarks/budget_table.py
        --summaries "SpeedLimit1D-v0:5:$S/SpeedLimit1D-v0_current"
@@ -64,12 +68,13 @@ TABLE=(benchmarks/budget_table.py
                    "SafetyHopperVelocity-v1:25:docs/results/velocity/SafetyHopperVelocity-v1")
 if [[ $DRY == 1 ]]; then
     echo "then: $PY ${TABLE[*]} --runs $OUT/coxq_pid_* --out docs/results/budget"
-    echo "and the ablation table into docs/results/budget/ablations"
+    echo "and the ablation and toy tables into docs/results/budget/{ablations,toy}"
     echo "total: about $((TOTAL_MIN / 60)) h $((TOTAL_MIN % 60)) min on one core (JOBS=1)"
     exit 0
 fi
 "$PY" "${TABLE[@]}" --runs "$OUT"/coxq_pid_* --out docs/results/budget
 "$PY" benchmarks/budget_table.py --runs "$OUT"/ablation_* "$OUT/coxq_pid_SpeedLimit1D-v0" \
-    --summaries "SpeedLimit1D-v0:5:$S/SpeedLimit1D-v0_current" --algos all \
+    --summaries "SpeedLimit1D-v0:5:$S/SpeedLimit1D-v0_current" --algos all --seeds 0,1,2,3,4 \
     --out docs/results/budget/ablations
+"$PY" benchmarks/budget_table.py --runs "$OUT/toy" --algos all --out docs/results/budget/toy
 PYTHON="$PY" bash benchmarks/versions.sh > docs/results/budget/versions.txt

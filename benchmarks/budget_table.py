@@ -266,6 +266,8 @@ def main() -> None:
     parser.add_argument("--algos", default="coxq_pid,coxq,tqc_lag,orac,sac_lag",
                         help="comma-separated algorithms (variant labels) to keep, or 'all' "
                              "(default: %(default)s)")
+    parser.add_argument("--seeds", default=None,
+                        help="comma-separated seeds to keep (default: every seed)")
     parser.add_argument("--from-csv", type=Path, default=None,
                         help="only rewrite OUT/claims.md from this every_run.csv")
     parser.add_argument("--out", type=Path, required=True)
@@ -282,6 +284,9 @@ def main() -> None:
     for spec in args.summaries:
         task, limit, folder = spec.split(":", 2)
         rows += rows_from_summary(Path(folder), task, float(limit))
+    if args.seeds is not None:
+        seeds = {int(x) for x in args.seeds.split(",")}
+        rows = [r for r in rows if r["seed"] in seeds]
     if args.algos != "all":
         keep = set(args.algos.split(","))
         rows = [r for r in rows if r["algo"] in keep]

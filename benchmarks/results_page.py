@@ -17,8 +17,9 @@ per-seed file whose means disagree with the ``claims.csv`` written beside it. RE
 Statistics: means over seeds with the two-sided 95 % Student-t interval
 (``coxq_torchrl.analysis.stats.ci95_halfwidth``); "paired" is, seed by seed, one algorithm's
 value minus the other's on the same seed, with the same interval over those differences.
-Rows of the verdict table that begin ``| (7)`` belong to the page's budget section, which is
-filled from ``docs/results/budget/`` by other means; they are carried over as they stand.
+Row (7) of the verdict table and the tables of the page's budget section come from
+``docs/results/budget/`` (``every_run.csv`` and the ``ablations`` and ``toy`` folders), through
+``benchmarks/budget_table.py``'s own tables, so the page and ``claims.md`` there say the same.
 """
 
 from __future__ import annotations
@@ -33,6 +34,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from coxq_torchrl.analysis.stats import ci95_halfwidth
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import budget_table  # noqa: E402  (benchmarks/budget_table.py, beside this script)
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
@@ -60,6 +64,12 @@ class Family:
     folder: str
     algos: tuple[str, ...]
 
+
+# The task of each family in docs/results/budget/every_run.csv.
+BUDGET_TASKS = {"sl1d": "SpeedLimit1D-v0", "sl2d": "SpeedLimit2D-v0",
+                "chain": "SpeedLimitChain-v0", "hopper": "SafetyHopperVelocity-v1",
+                "cheetah": "SafetyHalfCheetahVelocity-v1"}
+BUDGET = RESULTS / "budget"
 
 FAMILIES = (
     Family("sl1d", "`SpeedLimit1D-v0`", "speed_limit/SpeedLimit1D-v0_current/with_cal_cppo_pid",
@@ -266,15 +276,54 @@ def verdict_rows(fams: tuple[Family, ...]) -> list[list[str]]:
     return rows
 
 
+def budget_verdict_row() -> list[str]:
+    """Row (7): coxq_pid's runs within their budget line, its peaks, and the paired cost per
+    episode against the paper's COX-Q (COX-Q − coxq_pid, in D)."""
+    rows = budget_table.read_table(BUDGET / "every_run.csv")
+    cells = ["(7) every run within its budget line: COX-Q with the realised-cost floor, "
+             "`algo=coxq_pid`"]
+    for f in FAMILIES:
+        task = BUDGET_TASKS[f.key]
+        pid = {r["seed"]: r for r in rows if r["task"] == task and r["algo"] == "coxq_pid"}
+        paper = {r["seed"]: r for r in rows if r["task"] == task and r["algo"] == "coxq"}
+        if not pid:
+            cells.append(bold("not tested"))
+            continue
+        within = sum(r["collection_cost"] <= r["budget_line"] for r in pid.values())
+        peaks = sum(r["peak_moving_cost_over_D"] > 2 for r in pid.values())
+        seeds = sorted(set(pid) & set(paper))
+        diff = stat([(paper[s]["collection_cost"] - pid[s]["collection_cost"])
+                     / pid[s]["budget_line"] for s in seeds])
+        verdict = "holds" if within == len(pid) else "fails"
+        cells.append(_cell(verdict, f"{of(within, len(pid))} runs within",
+                           f"peak above 2 D on {of(peaks, len(pid))}",
+                           f"COX-Q − coxq_pid cost / budget line {ci(diff, 3, True)}"))
+    return cells
+
+
 def verdict_table(old_block: str) -> str:
     header = ["claim"] + [f.title for f in FAMILIES]
-    text = table(header, verdict_rows(FAMILIES), right=False)
-    carried = [ln for ln in old_block.splitlines() if ln.startswith("| (7)")]
-    if not carried:
-        carried = ["| (7) every run within its budget line, `algo=coxq_pid` | "
-                   + " | ".join(["<!-- budget row: filled from docs/results/budget/ -->"]
-                                + [""] * (len(FAMILIES) - 1)) + " |"]
-    return text + "\n" + "\n".join(carried)
+    rows = verdict_rows(FAMILIES)
+    if (BUDGET / "every_run.csv").exists():
+        rows.append(budget_verdict_row())
+    return table(header, rows, right=False)
+
+
+def budget_blocks() -> dict[str, str]:
+    """The budget section's tables: budget_table's own, for the main grid, the ablations and
+    the toy CMDP."""
+    if not (BUDGET / "every_run.csv").exists():
+        return {}
+    main = budget_table.claims_tables(budget_table.read_table(BUDGET / "every_run.csv"),
+                                      "coxq_pid")
+    out = {f"budget_{k}": v for k, v in main.items()}
+    for sub in ("ablations", "toy"):
+        if (BUDGET / sub / "every_run.csv").exists():
+            t = budget_table.claims_tables(
+                budget_table.read_table(BUDGET / sub / "every_run.csv"), "coxq_pid")
+            out[f"budget_{sub}"] = t["per_task"]
+            out[f"budget_{sub}_paired"] = t["paired"]
+    return out
 
 
 # ---------------------------------------------------------------------------- family tables
@@ -443,6 +492,7 @@ def tables(old: dict[str, str]) -> dict[str, str]:
         "hopper": family_table(FAMILIES[3].folder, FIVE, small=True, rows=VELOCITY_ROWS),
         "hopper_100k": per_run_table("velocity/SafetyHopperVelocity-v1/long_100k"),
         "cheetah": family_table(FAMILIES[4].folder, FIVE, small=True, rows=VELOCITY_ROWS),
+        **budget_blocks(),
     }
 
 

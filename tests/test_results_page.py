@@ -81,14 +81,15 @@ def test_a_removed_table_and_an_unknown_one_are_reported(page, tmp_path, capsys)
     assert "table 'chains' is not one this script computes" in err
 
 
-def test_writing_restores_an_edited_page_and_keeps_the_budget_row(page, tmp_path):
+def test_writing_restores_an_edited_page_budget_row_included(page, tmp_path):
     results, readme = _copies(tmp_path)
     original = results.read_text()
     budget_row = next(ln for ln in original.splitlines() if ln.startswith("| (7)"))
-    results.write_text(original.replace("| 0.72 [0.61, 0.82] |", "| 9.99 [0.61, 0.82] |"))
+    edited = original.replace("| 0.72 [0.61, 0.82] |", "| 9.99 [0.61, 0.82] |")
+    edited = edited.replace(budget_row, budget_row.replace(" runs within", " runs  within", 1))
+    results.write_text(edited)
     assert page.main(["--page", str(results), "--readme", str(readme)]) == 0
     assert results.read_text() == original
-    assert budget_row in original
 
 
 def test_paired_intervals_are_the_t_interval_of_the_per_seed_differences(page):
