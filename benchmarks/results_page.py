@@ -440,6 +440,13 @@ def values_in_prose() -> dict[str, str]:
     ev = sum(count(r, "coxq", lambda x: x["final_eval_cost_within_D_seeds"] >= 1.0)[0]
              for r in speed)
     out["speed_limit_coxq_eval_within"] = of(ev, sum(len(r["coxq"]) for r in speed))
+    if (BUDGET / "every_run.csv").exists():
+        pid = [r for r in budget_table.read_table(BUDGET / "every_run.csv")
+               if r["algo"] == "coxq_pid" and r["task"] in budget_table.SPEED_LIMIT]
+        out["speed_limit_pid_within"] = of(
+            sum(r["collection_cost"] <= r["budget_line"] for r in pid), len(pid))
+        out["speed_limit_pid_peaks"] = of(
+            sum(r["peak_moving_cost_over_D"] > 2 for r in pid), len(pid))
     agg = read_aggregate("speed_limit/aggregate_3variants")
     for a in ("coxq", "tqc_lag"):
         g = agg[a]
