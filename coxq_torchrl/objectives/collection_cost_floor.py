@@ -56,18 +56,17 @@ class CollectionCostFloor(nn.Module):
     (``horizon`` until one ends). The budget line earns ``D`` per episode, so ``D / L̄`` per
     transition; ``e`` is the recent spending rate over that allowance, minus one. ``n`` is the
     number of transitions of the batch (``K_i`` is per transition, so the integral does not
-    depend on the batch size), and the integral winds up only while ``e > 0`` holds on
-    average: summed over transitions, ``e`` is (up to the window's smoothing) the distance above
-    the budget line in units of
-    ``D / L̄``, so ``I`` is the overspend still to be paid back. With ``release = τ > 0`` the
-    floor rises at once but falls no faster than ``e^{-n/τ}`` (off by default: on the
-    speed-limit tasks it cut the collection cost further at a loss of return). It is the PID
-    Lagrangian of Stooke et al. (2020) on the collection cost itself,
-    used as a floor: the multiplier the loss applies becomes ``max(λ, λ_floor)``
+    depend on the batch size). Summed over transitions, ``e`` is (up to the window's smoothing)
+    the distance above the budget line in units of ``D / L̄``, so ``I`` is the overspend still
+    to be paid back; it is clamped at 0, so savings are not banked. With ``release = τ > 0``
+    the floor rises at once but falls no faster than ``e^{-n/τ}`` (off by default: on
+    ``SpeedLimit1D-v0`` it cut the collection cost further and the return with it). It is the
+    PID Lagrangian of Stooke et al. (2020) on the collection cost itself, used as a floor: the
+    multiplier the loss applies becomes ``max(λ, λ_floor)``
     (:meth:`LagrangeMultiplier.set_floor_`), in the actor's penalty and in everything that
     reads ``loss.multiplier`` (COX exploration's rectified ``λ_in`` included). The learned λ
-    and its loss are unchanged, so once the realised cost is back under ``D`` the floor falls
-    to 0 and the paper's multiplier decides again. With ``kp = ki = 0`` the floor is 0 and
+    and its loss are unchanged, so once the realised cost is back under ``D`` and ``I`` is paid
+    back the floor is 0 and the paper's multiplier decides again. With ``kp = ki = 0`` the floor is 0 and
     training is the paper's.
 
     Call :meth:`update` once per collected batch (``control=False`` during a random warm-up,
