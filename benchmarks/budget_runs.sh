@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates docs/results/budget/: COX-Q with the realised-cost floor on λ (algo=coxq_pid) on the
 # speed-limit family (3 variants x seeds 0-9) and on SafetyHopperVelocity-v1 (seeds 0-4, the Safe
-# Velocity setting of docs/RESULTS.md), its ablations on SpeedLimit1D-v0 (seeds 0-2), it and
+# Velocity setting of docs/RESULTS.md), its ablations on SpeedLimit1D-v0 (seeds 0-3), it and
 # COX-Q on the toy CMDP (seeds 0-9), and then
 # every_run.csv, claims.md and the per-run series with benchmarks/budget_table.py. The rows of
 # the paper's COX-Q, TQC-Lag, ORAC and SAC-Lag come from their committed per-run summaries
@@ -10,7 +10,7 @@
 # Usage: bash benchmarks/budget_runs.sh [OUT_DIR] [--dry-run]   (default OUT_DIR: results/budget)
 #   PYTHON=...  the interpreter (default .venv/bin/python)
 #   JOBS=N      jobs at a time (default 1; each uses threads=1, i.e. one core)
-# 30 speed-limit runs of 3-4 min, 9 ablation runs of 3-4 min, 5 Hopper runs of about 10 min
+# 30 speed-limit runs of 3-4 min, 8 ablation runs of 3-4 min, 5 Hopper runs of about 10 min
 # and 20 toy runs of under a minute, each on one core (--dry-run prints the total).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -48,13 +48,14 @@ for task in SpeedLimit1D-v0 SpeedLimit2D-v0 SpeedLimitChain-v0; do
 done
 run 10 5 "${HOPPER[@]}" algo=coxq_pid seed=0,1,2,3,4 hydra.sweep.dir="$OUT/coxq_pid_hopper"
 
-# Ablations on SpeedLimit1D-v0, seeds 0-2: no integral term; the floor on TQC-Lag (no
+# Ablations on SpeedLimit1D-v0, seeds 0-2 (the slow release: seeds 2 and 3, COX-Q's two largest
+# overruns among seeds 0-3): no integral term; the floor on TQC-Lag (no
 # exploration shift); the floor with a slow release (tau = 4000 transitions).
 ABL=(env=SpeedLimit1D-v0 preset=speed_limit seed=0,1,2)
 run 4 3 "${ABL[@]}" algo=coxq_pid algo.cost_floor.ki=0 hydra.sweep.dir="$OUT/ablation_ki0"
 run 4 3 "${ABL[@]}" algo=tqc_lag algo.cost_floor.enabled=true \
     hydra.sweep.dir="$OUT/ablation_tqc_lag_floor"
-run 4 3 "${ABL[@]}" algo=coxq_pid algo.cost_floor.release=4000 \
+run 4 2 env=SpeedLimit1D-v0 preset=speed_limit seed=2,3 algo=coxq_pid algo.cost_floor.release=4000 \
     hydra.sweep.dir="$OUT/ablation_release4000"
 
 # The toy CMDP, COX-Q and coxq_pid, seeds 0-9 (tests/test_learning_budget.py's setting).
@@ -74,7 +75,8 @@ if [[ $DRY == 1 ]]; then
 fi
 "$PY" "${TABLE[@]}" --runs "$OUT"/coxq_pid_* --out docs/results/budget
 "$PY" benchmarks/budget_table.py --runs "$OUT"/ablation_* "$OUT/coxq_pid_SpeedLimit1D-v0" \
-    --summaries "SpeedLimit1D-v0:5:$S/SpeedLimit1D-v0_current" --algos all --seeds 0,1,2 \
+    --summaries "SpeedLimit1D-v0:5:$S/SpeedLimit1D-v0_current" --seeds 0,1,2,3 \
+    --algos "coxq_pid,coxq,tqc_lag,coxq_pid(ki=0),coxq_pid(release=4000),tqc_lag+floor" \
     --out docs/results/budget/ablations
 "$PY" benchmarks/budget_table.py --runs "$OUT/toy" --algos all --out docs/results/budget/toy
 PYTHON="$PY" bash benchmarks/versions.sh > docs/results/budget/versions.txt

@@ -187,7 +187,8 @@ def claims_tables(rows: list[dict], new: str) -> dict[str, str]:
              "|---|---|---:|---:|---:|---:|---:|---:|"]
     variants = sorted({r["algo"] for r in rows} - {new, "coxq", "tqc_lag", "orac", "sac_lag"})
     pairs = [(new, "tqc_lag"), (new, "coxq"), ("coxq", "tqc_lag"), ("tqc_lag", "sac_lag"),
-             *((v, new) for v in variants)]
+             *((v, new) for v in variants),
+             *((v, v.split("+")[0]) for v in variants if "+" in v)]
     for task in tasks:
         for a, b in pairs:
             ra, rb = by.get((task, a)), by.get((task, b))
@@ -204,7 +205,7 @@ def claims_tables(rows: list[dict], new: str) -> dict[str, str]:
                          f"| {_interval(ret, 2)} |")
     out["paired"] = "\n".join(lines)
     sl = [t for t in SPEED_LIMIT if t in tasks]
-    if sl:
+    if len(sl) == len(SPEED_LIMIT):
         lines = ["| algo | runs | normalised return IQM [95 %] | within budget line | "
                  "peak > 2 D |", "|---|---:|---:|---:|---:|"]
         bounds = {}

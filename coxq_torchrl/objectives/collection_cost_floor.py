@@ -66,8 +66,8 @@ class CollectionCostFloor(nn.Module):
     (:meth:`LagrangeMultiplier.set_floor_`), in the actor's penalty and in everything that
     reads ``loss.multiplier`` (COX exploration's rectified ``λ_in`` included). The learned λ
     and its loss are unchanged, so once the realised cost is back under ``D`` and ``I`` is paid
-    back the floor is 0 and the paper's multiplier decides again. With ``kp = ki = 0`` the floor is 0 and
-    training is the paper's.
+    back the floor is 0 and the paper's multiplier decides again. With ``kp = ki = 0`` the floor
+    is 0 and training is the paper's.
 
     Call :meth:`update` once per collected batch (``control=False`` during a random warm-up,
     whose costs then fill the window without moving the controller), then :meth:`apply_` to
