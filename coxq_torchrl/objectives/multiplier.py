@@ -113,13 +113,8 @@ class LagrangeMultiplier(nn.Module):
     @property
     def value(self) -> Tensor:
         """λ now (detached, 0-dim): ``max(f(m), floor)``; a linear λ is projected first."""
-        with torch.no_grad():
-            if self.parametrisation == "log":
-                learned = self.param.exp()
-            else:
-                self.project_()
-                learned = self.param.detach().clone()
-            return torch.maximum(learned, self.floor.to(learned.dtype))
+        learned = self.learned
+        return torch.maximum(learned, self.floor.to(learned.dtype))
 
     @property
     def learned(self) -> Tensor:

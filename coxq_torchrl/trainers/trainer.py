@@ -252,8 +252,8 @@ class Trainer(ResumableTrainer):
         values.update(self._last_loss)
         values["constraint/cost_limit_q"] = self.q_cost_limit
         if self.cost_floor is not None:
-            values["constraint/lambda_floor"] = float(self.cost_floor.floor)
-            values["constraint/recent_episode_cost"] = float(self.cost_floor.recent_episode_cost)
+            values["constraint/lambda_floor"] = self.cost_floor.value
+            values["constraint/recent_episode_cost"] = self.cost_floor.recent_episode_cost
         if self._budget is not None:
             values["cox/delta"] = self._budget.delta
             values["cox/recent_cost"] = self._budget.recent_cost
