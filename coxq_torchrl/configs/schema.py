@@ -72,6 +72,7 @@ __all__ = [
     "ExplorationConfig",
     "BudgetConfig",
     "CostFloorConfig",
+    "ShieldConfig",
     "CalConfig",
     "PPOConfig",
     "PIDConfig",
@@ -93,7 +94,7 @@ __all__ = [
 ]
 
 SCHEMA_NAME = "train_schema"
-ALGOS = ("coxq", "coxq_pid", "tqc_lag", "orac", "orac_authors", "sac_lag", "cal", "cppo_pid")
+ALGOS = ("coxq", "coxq_pid", "coxq_shield", "tqc_lag", "orac", "orac_authors", "sac_lag", "cal", "cppo_pid")
 LOSSES = ("tqc_cost", "sac_lag", "cal", "cppo_pid")
 # algo sub-sections read by one loss only: required with it, rejected with any other.
 LOSS_SECTIONS: dict[str, str] = {"cal": "cal", "ppo": "cppo_pid", "pid": "cppo_pid"}
@@ -233,6 +234,17 @@ class CostFloorConfig(Section):
 
 
 @dataclass
+class ShieldConfig(Section):
+    """``algo.shield``: the options of ``EpisodeBudgetShield`` (the warm-up's uniform behaviour
+    for the rest of an episode whose cost reached ``threshold × D``), which checks them; off in
+    the paper's algorithms."""
+
+    PATH: ClassVar[str] = "algo.shield"
+    enabled: bool = key()
+    threshold: float = key()
+
+
+@dataclass
 class CalConfig(Section):
     """``algo.cal`` (only with ``algo.loss=cal``): CAL's cost-critic ensemble and its UCB."""
 
@@ -317,6 +329,7 @@ class AlgoConfig(Section):
     fixed_alpha: bool = key()
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     cost_floor: CostFloorConfig = field(default_factory=CostFloorConfig)
+    shield: ShieldConfig = field(default_factory=ShieldConfig)
     cal: CalConfig | None = field(default_factory=CalConfig)
     ppo: PPOConfig | None = field(default_factory=PPOConfig)
     pid: PIDConfig | None = field(default_factory=PIDConfig)
@@ -341,6 +354,11 @@ class AlgoConfig(Section):
             raise ConfigError(
                 "algo.cost_floor.enabled=true: algo.loss=cppo_pid sets λ from its own PID "
                 "controller (algo.pid); use algo.cost_floor.enabled=false."
+            )
+        if self.loss == "cppo_pid" and self.shield.enabled:
+            raise ConfigError(
+                "algo.shield.enabled=true: algo.loss=cppo_pid is on-policy (its PPO update "
+                "needs the actions its own policy drew); use algo.shield.enabled=false."
             )
         if self.exploration.bounds_std == "sample" and self.num_qvalue_nets < 2:
             raise ConfigError(

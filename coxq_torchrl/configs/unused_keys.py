@@ -35,6 +35,7 @@ __all__ = ["ON_POLICY_UNREAD", "EXPLORATION_UNREAD", "unread_keys", "unused_sett
 # Lagrangian and the optimisers of optim.lr_actor and optim.lr_critic, on rollouts it drops.
 ON_POLICY_UNREAD = (
     "algo.cost_floor",
+    "algo.shield",
     "collector.warmup_frames",
     "collector.compile_policy",
     "optim.utd",

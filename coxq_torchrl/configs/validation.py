@@ -263,6 +263,19 @@ def _component_checks(cfg: Mapping[str, Any]) -> None:
             )
         _component("algo.cost_floor.", lambda: CollectionCostFloor(
             cfg["env"]["episode_cost_limit"], horizon=cfg["env"]["horizon"], **options))
+    shield = algo["shield"]
+    if shield["enabled"]:
+        from coxq_torchrl.modules.budget_shield import check_shield_options
+
+        if not cfg["env"]["episode_cost_limit"] > 0:
+            raise ConfigError(
+                f"algo.shield.enabled=true needs env.episode_cost_limit > 0 (the shield "
+                f"compares the episode's running cost with threshold x D), got "
+                f"{cfg['env']['episode_cost_limit']!r}; set a positive limit or "
+                "algo.shield.enabled=false."
+            )
+        _component("algo.shield.", lambda: check_shield_options(
+            cfg["env"]["episode_cost_limit"], shield["threshold"]))
     if algo["loss"] == "cppo_pid":
         pid = {k: v for k, v in algo["pid"].items() if k != "cost_window"}
         _component("algo.pid.", lambda: PIDLagrangian(cfg["env"]["episode_cost_limit"], **pid))

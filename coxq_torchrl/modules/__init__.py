@@ -15,6 +15,7 @@ from coxq_torchrl.modules.critic_source import (
     ExplorationCriticEnsembles,
     ExplorationCritics,
 )
+from coxq_torchrl.modules.budget_shield import EpisodeBudgetShield
 from coxq_torchrl.modules.cudagraph import CudaGraphPolicy, cudagraph_policy
 from coxq_torchrl.modules.exploration import COXExplorationModule
 from coxq_torchrl.modules.networks import make_quantile_critic, make_tanh_normal_actor
@@ -23,6 +24,7 @@ __all__ = [
     "COXExplorationModule",
     "CriticEnsemble",
     "CudaGraphPolicy",
+    "EpisodeBudgetShield",
     "ExplorationCriticEnsembles",
     "ExplorationCritics",
     "adaptive_step",

@@ -5,13 +5,20 @@ from __future__ import annotations
 from typing import Any
 
 import torch
+from tensordict.nn import TensorDictSequential
+from torchrl.data import TensorSpec
 from torchrl.envs import TransformedEnv
 from torchrl.objectives import SoftUpdate
 
 from coxq_torchrl import _compat
 from coxq_torchrl.configs.run_plan import q_cost_limit
 from coxq_torchrl.envs import make_env
-from coxq_torchrl.modules import COXExplorationModule, make_quantile_critic, make_tanh_normal_actor
+from coxq_torchrl.modules import (
+    COXExplorationModule,
+    EpisodeBudgetShield,
+    make_quantile_critic,
+    make_tanh_normal_actor,
+)
 from coxq_torchrl.modules.cudagraph import CudaGraphPolicy, cudagraph_policy
 from coxq_torchrl.objectives import CALLoss, CollectionCostFloor, SACLagLoss, TQCCostLoss
 from coxq_torchrl.transforms import CostRecentBudget
@@ -210,11 +217,15 @@ def make_loss(cfg: dict[str, Any], env: TransformedEnv, device: torch.device):
     return actor, loss, updater
 
 
-def make_policy(cfg: dict[str, Any], actor, loss) -> COXExplorationModule | CudaGraphPolicy:
+def make_policy(
+    cfg: dict[str, Any], actor, loss, action_spec: TensorSpec | None = None
+) -> COXExplorationModule | CudaGraphPolicy | TensorDictSequential:
     """The collection policy (the exploration module; ``mode=none`` is the plain actor).
 
     It holds the loss without registering it, unless collector workers need the critics in
     its weights; on CUDA with ``optim.cudagraphs`` its collection calls replay a CUDA graph.
+    With ``algo.shield.enabled`` an :class:`EpisodeBudgetShield` on ``action_spec`` (the
+    env's unbatched action spec) follows it.
     """
     exp = cfg["algo"]["exploration"]
     policy = COXExplorationModule(
@@ -240,7 +251,16 @@ def make_policy(cfg: dict[str, Any], actor, loss) -> COXExplorationModule | Cuda
         compile=cfg["collector"]["compile_policy"],
     )
     if cfg["optim"]["cudagraphs"] and torch.device(cfg["device"]).type == "cuda":
-        return cudagraph_policy(policy)
+        policy = cudagraph_policy(policy)
+    shield = cfg["algo"]["shield"]
+    if shield["enabled"]:
+        if action_spec is None:
+            raise ValueError(
+                "make_policy: algo.shield.enabled=true needs action_spec= (the env's "
+                "action_spec_unbatched) for the shield's uniform fallback."
+            )
+        policy = TensorDictSequential(policy, EpisodeBudgetShield(
+            action_spec, cfg["env"]["episode_cost_limit"], threshold=shield["threshold"]))
     return policy
 
 

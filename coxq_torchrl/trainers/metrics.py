@@ -14,6 +14,7 @@ from tensordict import TensorDictBase
 
 __all__ = [
     "COST_FLOOR_METRICS",
+    "SHIELD_METRICS",
     "MAY_BE_UNDEFINED",
     "METRICS",
     "TrainMetrics",
@@ -32,6 +33,9 @@ METRICS: dict[str, tuple[str, str]] = {
     "train/cost_rate": ("log", "train/cumulative_cost / frames (mean cost per transition)"),
     "train/budget_cumulative": (
         "log", "D × train/episodes: the collection budget line to compare cumulative cost with"),
+    "train/shielded_frac": (
+        "log", "algo.shield only: fraction of policy steps since the last log whose action "
+        "EpisodeBudgetShield replaced (episode's running cost ≥ ρ D)"),
     "eval/return": ("eval", "mean return of `eval.episodes` deterministic episodes"),
     "eval/cost": ("eval", "mean episodic cost of the same episodes"),
     "eval/episode_length": ("eval", "mean length of the same episodes"),
@@ -82,10 +86,13 @@ MAY_BE_UNDEFINED = frozenset({
     "cox/eta_mean",
     "cox/shift_norm_mean",
     "cox/recent_cost",
+    "train/shielded_frac",
 })
 
 # Logged only by runs with algo.cost_floor.enabled=true (CollectionCostFloor).
 COST_FLOOR_METRICS = frozenset({"constraint/lambda_floor", "constraint/recent_episode_cost"})
+# Logged only by runs with algo.shield.enabled=true (EpisodeBudgetShield).
+SHIELD_METRICS = frozenset({"train/shielded_frac"})
 
 _LOSS_KEYS = {
     "loss_actor": "loss/actor",
@@ -124,6 +131,8 @@ class TrainMetrics:
     mgda: float = 0.0
     eta: float = 0.0
     shift: float = 0.0
+    shield_steps: int = 0
+    shielded: float = 0.0
 
     def observe_batch(self, batch: TensorDictBase) -> None:
         """Account one collected batch (any batch shape; diagnostics only where present)."""
@@ -139,6 +148,9 @@ class TrainMetrics:
             self.mgda += float(batch.get(("cox", "mgda_active")).float().sum())
             self.eta += float(batch.get(("cox", "eta")).sum())
             self.shift += float(batch.get(("cox", "shift_norm")).sum())
+        if "shielded" in batch.keys():
+            self.shield_steps += batch.numel()
+            self.shielded += float(batch.get("shielded").float().sum())
 
     def flush(self, frames: int, episode_cost_limit: float) -> dict[str, float]:
         """The ``train/`` and ``cox/`` step metrics, then reset the since-last-log sums."""
@@ -157,9 +169,11 @@ class TrainMetrics:
             "cox/mgda_active_frac": self.mgda / n if n else nan,
             "cox/eta_mean": self.eta / n if n else nan,
             "cox/shift_norm_mean": self.shift / n if n else nan,
+            "train/shielded_frac": self.shielded / self.shield_steps if self.shield_steps else nan,
         })
         self.returns, self.costs = [], []
         self.policy_steps, self.violated, self.mgda, self.eta, self.shift = 0, 0.0, 0.0, 0.0, 0.0
+        self.shield_steps, self.shielded = 0, 0.0
         return out
 
     def state_dict(self) -> dict:

@@ -249,6 +249,7 @@ class OnPolicyTrainer(Trainer):
 
     def _train_metrics(self, fps: float) -> dict[str, float]:
         values = self.metrics.flush(self.frames, self.cfg["env"]["episode_cost_limit"])
+        values.pop("train/shielded_frac")  # no shield on-policy
         values.update(self._last_loss)
         values.update({
             "time/fps": fps,

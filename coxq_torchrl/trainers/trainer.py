@@ -129,7 +129,8 @@ class Trainer(ResumableTrainer):
         :meth:`_learn`, :meth:`state_dict` and :meth:`_load_learner_state`)."""
         cfg = self.cfg
         self.actor, self.loss, self.updater = builders.make_loss(cfg, self.train_env, self.device)
-        self.policy = builders.make_policy(cfg, self.actor, self.loss)
+        self.policy = builders.make_policy(
+            cfg, self.actor, self.loss, action_spec=self.train_env.action_spec_unbatched)
         self.optimizers = builders.make_optimizers(cfg, self.loss)
         self.replay = self._make_replay()
         self.q_cost_limit = builders.q_cost_limit(cfg)
@@ -251,6 +252,8 @@ class Trainer(ResumableTrainer):
         values = self.metrics.flush(self.frames, self.cfg["env"]["episode_cost_limit"])
         values.update(self._last_loss)
         values["constraint/cost_limit_q"] = self.q_cost_limit
+        if not self.cfg["algo"]["shield"]["enabled"]:
+            values.pop("train/shielded_frac")
         if self.cost_floor is not None:
             values["constraint/lambda_floor"] = self.cost_floor.value
             values["constraint/recent_episode_cost"] = self.cost_floor.recent_episode_cost

@@ -1,0 +1,143 @@
+"""EpisodeBudgetShield: the warm-up's uniform behaviour once an episode's cost allowance is spent."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, Unbounded
+from toy_run import compose_config, run_and_close, tiny
+
+from coxq_torchrl.configs.validation import ConfigError, validate_config
+from coxq_torchrl.modules import EpisodeBudgetShield
+from coxq_torchrl.trainers import Trainer
+
+
+def _td(spent, action):
+    spent = torch.as_tensor(spent, dtype=torch.float32).unsqueeze(-1)
+    return TensorDict({"episode_cost": spent, "action": torch.as_tensor(action)},
+                      batch_size=spent.shape[:-1])
+
+
+def test_actions_are_replaced_exactly_where_the_running_cost_reached_rho_d():
+    spec = Bounded(torch.tensor([-1.0, 0.0]), torch.tensor([1.0, 2.0]), shape=(2,))
+    shield = EpisodeBudgetShield(spec, 4.0, threshold=0.5)  # fallback from a running cost of 2
+    assert shield.limit == 2.0
+    action = torch.full((4, 2), 7.0)  # outside the box: a kept action stays 7
+    out = shield(_td([0.0, 1.9, 2.0, 9.0], action.clone()))
+    assert out["shielded"].squeeze(-1).tolist() == [False, False, True, True]
+    assert (out["action"][:2] == 7.0).all()
+    replaced = out["action"][2:]
+    assert ((replaced[:, 0] >= -1) & (replaced[:, 0] <= 1)).all()
+    assert ((replaced[:, 1] >= 0) & (replaced[:, 1] <= 2)).all()
+
+
+def test_the_fallback_is_uniform_on_the_box():
+    torch.manual_seed(0)
+    spec = Bounded(torch.tensor([-1.0, 0.0]), torch.tensor([1.0, 2.0]), shape=(2,))
+    out = EpisodeBudgetShield(spec, 1.0)(_td(torch.ones(20000), torch.zeros(20000, 2)))
+    a = out["action"]
+    # U[lo, hi]: mean (lo + hi) / 2, variance (hi - lo)^2 / 12 = 1/3 for both entries
+    assert a.mean(0).tolist() == pytest.approx([0.0, 1.0], abs=0.02)
+    assert a.var(0).tolist() == pytest.approx([1 / 3, 1 / 3], abs=0.02)
+
+
+def test_nothing_is_drawn_while_no_env_is_over_the_limit():
+    spec = Bounded(-1.0, 1.0, shape=(1,))
+    torch.manual_seed(3)
+    state = torch.get_rng_state()
+    out = EpisodeBudgetShield(spec, 5.0)(_td([0.0, 4.0], torch.zeros(2, 1)))
+    assert not out["shielded"].any()
+    assert torch.equal(torch.get_rng_state(), state)  # a run that never fires is unchanged
+
+
+def test_batched_env_dims_and_a_batched_spec_are_accepted():
+    spec = Bounded(-torch.ones(3, 1), torch.ones(3, 1), shape=(3, 1))  # an env's batched spec
+    out = EpisodeBudgetShield(spec, 1.0)(_td([[0.0], [1.0], [0.5]], torch.full((3, 1, 1), 5.0)))
+    assert out["shielded"].shape == (3, 1, 1)
+    assert out["action"].flatten().tolist()[0] == 5.0 and out["action"][1].abs().item() <= 1
+
+
+@pytest.mark.parametrize(
+    "args, kwargs, match",
+    [
+        ((0.0,), {}, r"episode_cost_limit must be a finite number > 0, got 0\.0"),
+        ((5.0,), {"threshold": 0}, r"threshold must be a finite number > 0, got 0"),
+        ((5.0,), {"threshold": float("nan")}, r"threshold must be a finite number > 0, got nan"),
+        ((5.0,), {"threshold": True}, r"threshold must be a finite number > 0, got True"),
+    ],
+)
+def test_bad_arguments_name_the_parameter_and_the_value(args, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        EpisodeBudgetShield(Bounded(-1.0, 1.0, shape=(1,)), *args, **kwargs)
+
+
+def test_an_unbounded_action_spec_is_refused():
+    with pytest.raises(ValueError, match=r"action_spec must be a bounded box .* got Unbounded"):
+        EpisodeBudgetShield(Unbounded(shape=(1,)), 5.0)
+
+
+def test_a_missing_running_cost_is_an_error_that_names_the_fix():
+    shield = EpisodeBudgetShield(Bounded(-1.0, 1.0, shape=(1,)), 5.0)
+    td = TensorDict({"action": torch.zeros(2, 1)}, batch_size=[2])
+    with pytest.raises(KeyError, match=r"'episode_cost' .* add coxq_torchrl\.transforms\.EpisodeSum"):
+        shield(td)
+
+
+# ---------------------------------------------------------------------------- trainer
+
+PAYS = ["env=SpeedLimit1D-v0", "env.kwargs={speed_limit: 0.05}", "replay.size=160",
+        "logger.backend=", "eval.every_frames=0", "logger.log_every_frames=20"]
+
+
+def _rows(history, key):
+    return [(r["frames"], r[key]) for r in history if key in r]
+
+
+def test_a_shield_that_never_fires_trains_exactly_as_without_it(tmp_path):
+    paper = run_and_close(Trainer(tiny("coxq", *PAYS, "frames=120"), tmp_path / "a")).history
+    shielded = run_and_close(Trainer(tiny("coxq", *PAYS, "frames=120", "algo.shield.enabled=true",
+                                          "algo.shield.threshold=1e6"), tmp_path / "b")).history
+    for key in ("loss/actor", "loss/cost_qvalue", "constraint/lambda", "train/cumulative_cost"):
+        assert _rows(shielded, key) == _rows(paper, key)
+    assert {v for _, v in _rows(shielded, "train/shielded_frac")} == {0.0}
+    assert not any("train/shielded_frac" in r for r in paper)
+
+
+def test_the_shield_replaces_collection_actions_and_resumes_exactly(tmp_path):
+    extra = [*PAYS, "algo.shield.enabled=true", "algo.shield.threshold=0.01"]
+    full = run_and_close(Trainer(tiny("coxq", *extra, "frames=160"), tmp_path / "full"))
+    fracs = [v for f, v in _rows(full.history, "train/shielded_frac") if f > 40]  # after warm-up
+    assert fracs and all(v > 0 for v in fracs), fracs
+    part = run_and_close(Trainer(tiny("coxq", *extra, "frames=100",
+                                      "checkpoint.every_frames=100"), tmp_path / "part"))
+    resumed = run_and_close(Trainer(tiny("coxq", *extra, "frames=160",
+                                         "checkpoint.every_frames=100",
+                                         f"checkpoint.resume={tmp_path / 'part'}"),
+                                    tmp_path / "unused"))
+    for key in ("train/shielded_frac", "train/cumulative_cost", "loss/actor"):
+        assert _rows(part.history, key) + _rows(resumed.history, key) == _rows(full.history, key)
+
+
+# ---------------------------------------------------------------------------- config
+
+
+@pytest.mark.parametrize(
+    "overrides, match",
+    [
+        (["algo.shield.enabled=true", "algo.shield.threshold=0"],
+         r"algo\.shield\.threshold must be a finite number > 0, got 0"),
+        (["algo.shield.enabled=true", "env.episode_cost_limit=0"],
+         r"algo\.shield\.enabled=true needs env\.episode_cost_limit > 0 .* got 0"),
+        (["algo=cppo_pid", "algo.shield.enabled=true"],
+         r"algo\.shield\.enabled=true: algo\.loss=cppo_pid is on-policy"),
+    ],
+)
+def test_bad_shield_configs_are_refused_before_building(overrides, match):
+    with pytest.raises(ConfigError, match=match):
+        validate_config(compose_config("env=ToyHazard-v0", *overrides))
+
+
+def test_shield_is_off_in_every_paper_algorithm():
+    for algo in ("coxq", "tqc_lag", "orac", "orac_authors", "sac_lag", "cal", "cppo_pid"):
+        assert not compose_config(f"algo={algo}").algo.shield.enabled, algo
