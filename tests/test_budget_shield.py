@@ -1,4 +1,4 @@
-"""EpisodeBudgetShield: the warm-up's uniform behaviour once an episode's cost allowance is spent."""
+"""EpisodeBudgetShield: the warm-up's uniform behaviour once an episode's allowance is spent."""
 
 from __future__ import annotations
 
@@ -80,7 +80,8 @@ def test_an_unbounded_action_spec_is_refused():
 def test_a_missing_running_cost_is_an_error_that_names_the_fix():
     shield = EpisodeBudgetShield(Bounded(-1.0, 1.0, shape=(1,)), 5.0)
     td = TensorDict({"action": torch.zeros(2, 1)}, batch_size=[2])
-    with pytest.raises(KeyError, match=r"'episode_cost' .* add coxq_torchrl\.transforms\.EpisodeSum"):
+    with pytest.raises(KeyError,
+                       match=r"'episode_cost' .* add coxq_torchrl\.transforms\.EpisodeSum"):
         shield(td)
 
 
@@ -141,3 +142,12 @@ def test_bad_shield_configs_are_refused_before_building(overrides, match):
 def test_shield_is_off_in_every_paper_algorithm():
     for algo in ("coxq", "tqc_lag", "orac", "orac_authors", "sac_lag", "cal", "cppo_pid"):
         assert not compose_config(f"algo={algo}").algo.shield.enabled, algo
+
+
+def test_coxq_shield_is_coxq_with_the_shield_on_and_nothing_else_changed():
+    shield = compose_config("algo=coxq_shield").algo
+    coxq = compose_config("algo=coxq").algo
+    assert shield.shield.enabled and shield.shield.threshold == 0.8
+    assert shield.name == "coxq_shield" and not shield.cost_floor.enabled
+    assert {k: v for k, v in shield.items() if k not in ("name", "shield")} == {
+        k: v for k, v in coxq.items() if k not in ("name", "shield")}

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from coxq_torchrl.envs import get_task
+from coxq_torchrl.modules import EpisodeBudgetShield
 from coxq_torchrl.transforms import CostRecentBudget
 
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -108,3 +109,23 @@ def test_readme_cost_floor_lines_run_in_the_agent(capsys):
     assert int(floor.seen) == 240  # every collected transition went through the floor
     assert loss.lagrange.floor.item() == pytest.approx(floor.value)
     assert math.isfinite(floor.recent_episode_cost)
+
+
+def test_readme_shield_lines_run_in_the_agent():
+    """The README's EpisodeBudgetShield lines, spliced in right after its agent's policy."""
+    shield_block = next(b for b in re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+                        if "EpisodeBudgetShield(" in b)
+    policy_line = "policy = COXExplorationModule(actor, loss, mode=MODE, delta=math.e)"
+    block = _agent_block().replace(MODE_LINE, 'TASK, MODE = "ToyHazard-v0", "cox"')
+    block = block.replace(FRAMES_LINE, "FRAMES, WARMUP = 240, 160")
+    line = next(ln for ln in block.splitlines() if ln.startswith(policy_line))
+    # a tiny threshold, so that the shield fires within the few frames of the test
+    spliced = shield_block.replace("threshold=0.8", "threshold=1e-6")
+    assert spliced != shield_block, "the README shield lines changed shape"
+    block = block.replace(line + "\n", line + "\n" + spliced, 1)
+    scope: dict = {"__name__": "readme"}
+    exec(compile(block, str(README), "exec"), scope)  # noqa: S102
+    policy, batch = scope["policy"], scope["batch"]
+    assert isinstance(policy[-1], EpisodeBudgetShield)
+    assert batch["shielded"].dtype == torch.bool
+    assert batch["shielded"].shape == batch["next", "cost"].shape

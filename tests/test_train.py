@@ -13,7 +13,7 @@ from toy_run import SMOKE_RUN, compose_config, run_and_close, tiny
 
 from coxq_torchrl.configs.validation import schema_for, validate_config
 from coxq_torchrl.trainers import METRICS, ConfigError, Trainer, builders, metrics_table_markdown
-from coxq_torchrl.trainers.metrics import COST_FLOOR_METRICS
+from coxq_torchrl.trainers.metrics import COST_FLOOR_METRICS, SHIELD_METRICS
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "train_coxq.py"
@@ -236,13 +236,15 @@ def test_metrics_doc_is_the_table():
     assert documented == set(METRICS)
 
 
-@pytest.mark.parametrize("algo", ["coxq", "coxq_pid"])
+@pytest.mark.parametrize("algo", ["coxq", "coxq_pid", "coxq_shield"])
 def test_a_run_logs_exactly_the_documented_metrics(tmp_path, algo):
     trainer = run_and_close(Trainer(tiny(algo, "logger.backend=csv"), tmp_path))
     history = trainer.history
     logged = {k for row in history for k in row if k != "frames"}
-    # The cost floor's two metrics only where it is on (algo=coxq_pid).
-    expected = set(METRICS) - (set() if algo == "coxq_pid" else COST_FLOOR_METRICS)
+    # The cost floor's two metrics only where it is on (algo=coxq_pid), the shield's only where
+    # that is (algo=coxq_shield).
+    expected = set(METRICS) - (set() if algo == "coxq_pid" else COST_FLOOR_METRICS) - (
+        set() if algo == "coxq_shield" else SHIELD_METRICS)
     assert logged == expected
     csv_names = {
         str(p.relative_to(next((tmp_path / "logs").glob("*/scalars"))))[: -len(".csv")]

@@ -10,12 +10,12 @@ from coxq_torchrl.functional.geometry import (
     sigma_inner,
     sigma_norm,
 )
+from coxq_torchrl.modules.budget_shield import EpisodeBudgetShield
 from coxq_torchrl.modules.critic_source import (
     CriticEnsemble,
     ExplorationCriticEnsembles,
     ExplorationCritics,
 )
-from coxq_torchrl.modules.budget_shield import EpisodeBudgetShield
 from coxq_torchrl.modules.cudagraph import CudaGraphPolicy, cudagraph_policy
 from coxq_torchrl.modules.exploration import COXExplorationModule
 from coxq_torchrl.modules.networks import make_quantile_critic, make_tanh_normal_actor

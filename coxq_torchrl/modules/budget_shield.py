@@ -42,7 +42,10 @@ class EpisodeBudgetShield(TensorDictModuleBase):
     it replaces the policy's action by a draw from the uniform distribution on the action box,
     the behaviour of the warm-up (whose own cost per episode the run has measured), for the
     rest of that episode. An episode then pays at most ``ρ D`` plus what it pays while the
-    fallback behaviour slows it down, whatever the critics believe.
+    fallback behaviour slows it down, whatever the critics believe. It is a shield with a
+    backup behaviour in the sense of Alshiekh et al. (2018), triggered by the cost already paid
+    instead of a model of the dynamics (docs/ALGORITHM.md, "Beyond the paper: the warm-up's
+    behaviour once an episode's allowance is spent"; ``algo=coxq_shield`` uses ``ρ = 0.8``).
 
     The executed action is what is written under ``action_key``, so the replay buffer and the
     critics see the transitions that really happened: nothing about the loss changes. The
@@ -60,7 +63,8 @@ class EpisodeBudgetShield(TensorDictModuleBase):
 
     Keyword Args:
         threshold: ``ρ``, the fraction of ``D`` at which the fallback starts (``> 0``, default
-            1).
+            1: the episode's whole allowance; below 1 leaves room for the costly steps the
+            fallback may take before it has slowed down).
         episode_cost_key: the running episode cost (default ``"episode_cost"``).
         action_key: the action to replace (default ``"action"``).
         shielded_key: where the mask goes (default ``"shielded"``).
