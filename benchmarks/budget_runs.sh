@@ -1,17 +1,19 @@
 #!/usr/bin/env bash
-# Regenerates docs/results/budget/: COX-Q with the realised-cost floor on λ (algo=coxq_pid) on the
+# Regenerates docs/results/budget/: COX-Q with the episode shield (algo=coxq_shield) on the
 # speed-limit family (3 variants x seeds 0-9) and on SafetyHopperVelocity-v1 (seeds 0-4, the Safe
-# Velocity setting of docs/RESULTS.md), its ablations on SpeedLimit1D-v0 (seeds 0-3), it and
-# COX-Q on the toy CMDP (seeds 0-9), and then
-# every_run.csv, claims.md and the per-run series with benchmarks/budget_table.py. The rows of
-# the paper's COX-Q, TQC-Lag, ORAC and SAC-Lag come from their committed per-run summaries
-# (docs/results/speed_limit/*, docs/results/velocity/SafetyHopperVelocity-v1).
+# Velocity setting of docs/RESULTS.md); the ablations: COX-Q with the realised-cost floor
+# (algo=coxq_pid) on the same grid, the floor's own variants on SpeedLimit1D-v0, and the shield
+# at rho = 1, alone and with the floor, and at rho = 0.5 with the floor, on four probe seeds;
+# COX-Q, coxq_pid and coxq_shield on the toy CMDP (seeds 0-9); then every_run.csv, claims.md and
+# the per-run series with benchmarks/budget_table.py. The rows of the paper's COX-Q, TQC-Lag,
+# ORAC and SAC-Lag come from their committed per-run summaries (docs/results/speed_limit/*,
+# docs/results/velocity/SafetyHopperVelocity-v1).
 #
 # Usage: bash benchmarks/budget_runs.sh [OUT_DIR] [--dry-run]   (default OUT_DIR: results/budget)
 #   PYTHON=...  the interpreter (default .venv/bin/python)
 #   JOBS=N      jobs at a time (default 1; each uses threads=1, i.e. one core)
-# 30 speed-limit runs of 3-4 min, 8 ablation runs of 3-4 min, 5 Hopper runs of about 10 min
-# and 20 toy runs of under a minute, each on one core (--dry-run prints the total).
+# Speed-limit runs take 3-4 min, Hopper runs about 10 min and toy runs under a minute, each on
+# one core (--dry-run prints the total).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=results/budget
@@ -42,14 +44,16 @@ run() {  # run MINUTES_PER_RUN N_RUNS train_coxq.py-arguments...
     fi
 }
 
-for task in SpeedLimit1D-v0 SpeedLimit2D-v0 SpeedLimitChain-v0; do
-    run 4 10 env=$task preset=speed_limit algo=coxq_pid seed=$SEEDS \
-        hydra.sweep.dir="$OUT/coxq_pid_$task"
+for algo in coxq_shield coxq_pid; do
+    for task in SpeedLimit1D-v0 SpeedLimit2D-v0 SpeedLimitChain-v0; do
+        run 4 10 env=$task preset=speed_limit algo=$algo seed=$SEEDS \
+            hydra.sweep.dir="$OUT/${algo}_$task"
+    done
+    run 10 5 "${HOPPER[@]}" algo=$algo seed=0,1,2,3,4 hydra.sweep.dir="$OUT/${algo}_hopper"
 done
-run 10 5 "${HOPPER[@]}" algo=coxq_pid seed=0,1,2,3,4 hydra.sweep.dir="$OUT/coxq_pid_hopper"
 
-# Ablations on SpeedLimit1D-v0, seeds 0-2 (the slow release: seeds 2 and 3, COX-Q's two largest
-# overruns among seeds 0-3): no integral term; the floor on TQC-Lag (no
+# The floor's ablations on SpeedLimit1D-v0, seeds 0-2 (the slow release: seeds 2 and 3, COX-Q's
+# two largest overruns among seeds 0-3): no integral term; the floor on TQC-Lag (no
 # exploration shift); the floor with a slow release (tau = 4000 transitions).
 ABL=(env=SpeedLimit1D-v0 preset=speed_limit seed=0,1,2)
 run 4 3 "${ABL[@]}" algo=coxq_pid algo.cost_floor.ki=0 hydra.sweep.dir="$OUT/ablation_ki0"
@@ -58,8 +62,24 @@ run 4 3 "${ABL[@]}" algo=tqc_lag algo.cost_floor.enabled=true \
 run 4 2 env=SpeedLimit1D-v0 preset=speed_limit seed=2,3 algo=coxq_pid algo.cost_floor.release=4000 \
     hydra.sweep.dir="$OUT/ablation_release4000"
 
-# The toy CMDP, COX-Q and coxq_pid, seeds 0-9 (tests/test_learning_budget.py's setting).
-run 1 20 env=ToyHazard-v0 preset=toy algo=coxq,coxq_pid seed=$SEEDS hydra.sweep.dir="$OUT/toy"
+# The shield's probes: 1D seeds 4 and 5, 2D seed 0 and chain seed 2 (the floor's largest
+# peaks and its lowest return): rho = 1 alone, rho = 1 and rho = 0.5 with the floor.
+PROBES=("SpeedLimit1D-v0 4,5" "SpeedLimit2D-v0 0" "SpeedLimitChain-v0 2")
+for probe in "${PROBES[@]}"; do
+    read -r task seeds <<< "$probe"
+    P=(env=$task preset=speed_limit seed=$seeds)
+    n=$(( $(tr -cd , <<< "$seeds" | wc -c) + 1 ))
+    run 4 $n "${P[@]}" algo=coxq_shield algo.shield.threshold=1 \
+        hydra.sweep.dir="$OUT/ablation_shield1_$task"
+    run 4 $n "${P[@]}" algo=coxq_pid algo.shield.enabled=true algo.shield.threshold=1 \
+        hydra.sweep.dir="$OUT/ablation_pid_shield1_$task"
+    run 4 $n "${P[@]}" algo=coxq_pid algo.shield.enabled=true algo.shield.threshold=0.5 \
+        hydra.sweep.dir="$OUT/ablation_pid_shield05_$task"
+done
+
+# The toy CMDP, seeds 0-9 (tests/test_learning_budget.py's setting).
+run 1 30 env=ToyHazard-v0 preset=toy algo=coxq,coxq_pid,coxq_shield seed=$SEEDS \
+    hydra.sweep.dir="$OUT/toy"
 
 S=docs/results/speed_limit
 TABLE=(benchmarks/budget_table.py
@@ -68,15 +88,15 @@ TABLE=(benchmarks/budget_table.py
                    "SpeedLimitChain-v0:5:$S/SpeedLimitChain-v0"
                    "SafetyHopperVelocity-v1:25:docs/results/velocity/SafetyHopperVelocity-v1")
 if [[ $DRY == 1 ]]; then
-    echo "then: $PY ${TABLE[*]} --runs $OUT/coxq_pid_* --out docs/results/budget"
+    echo "then: $PY ${TABLE[*]} --runs $OUT/coxq_shield_* --out docs/results/budget"
     echo "and the ablation and toy tables into docs/results/budget/{ablations,toy}"
     echo "total: about $((TOTAL_MIN / 60)) h $((TOTAL_MIN % 60)) min on one core (JOBS=1)"
     exit 0
 fi
-"$PY" "${TABLE[@]}" --runs "$OUT"/coxq_pid_* --out docs/results/budget
-"$PY" benchmarks/budget_table.py --runs "$OUT"/ablation_* "$OUT/coxq_pid_SpeedLimit1D-v0" \
-    --summaries "SpeedLimit1D-v0:5:$S/SpeedLimit1D-v0_current" --seeds 0,1,2,3 \
-    --algos "coxq_pid,coxq,tqc_lag,coxq_pid(ki=0),coxq_pid(release=4000),tqc_lag+floor" \
-    --out docs/results/budget/ablations
+"$PY" "${TABLE[@]}" --runs "$OUT"/coxq_shield_* --out docs/results/budget
+"$PY" "${TABLE[@]}" --runs "$OUT"/ablation_* "$OUT"/coxq_pid_* "$OUT"/coxq_shield_* \
+    --algos "coxq_shield,coxq,tqc_lag,coxq_pid,coxq_pid(ki=0),coxq_pid(release=4000),\
+tqc_lag+floor,coxq_shield(threshold=1),coxq_pid+shield(threshold=1),\
+coxq_pid+shield(threshold=0.5)" --out docs/results/budget/ablations
 "$PY" benchmarks/budget_table.py --runs "$OUT/toy" --algos all --out docs/results/budget/toy
 PYTHON="$PY" bash benchmarks/versions.sh > docs/results/budget/versions.txt

@@ -44,7 +44,7 @@ COLUMNS = ["algo", "task", "seed", "train_episodes", "collection_cost", "budget_
            "peak_moving_cost_over_D", "eval_return", "eval_cost"]
 SERIES = ["train/episode_cost", "train/cumulative_cost", "train/budget_cumulative",
           "constraint/lambda", "constraint/lambda_floor", "constraint/recent_episode_cost",
-          "cox/delta", "eval/return", "eval/cost"]
+          "train/shielded_frac", "cox/delta", "eval/return", "eval/cost"]
 SPEED_LIMIT = ("SpeedLimit1D-v0", "SpeedLimit2D-v0", "SpeedLimitChain-v0")
 
 
@@ -54,19 +54,24 @@ def _last(run, metric: str) -> float:
 
 
 def variant_label(run) -> str:
-    """``algo.name``, with ``+floor`` where the cost floor is on in an algorithm that leaves it
-    off, and every ``algo.cost_floor`` option that differs from the default, e.g.
-    ``coxq_pid(ki=0)`` or ``tqc_lag+floor``."""
+    """``algo.name`` with the beyond-the-paper parts it turns on that its own config leaves off,
+    and every option of theirs that differs from ``algo/coxq.yaml``'s default, e.g.
+    ``coxq_pid(ki=0)``, ``tqc_lag+floor``, ``coxq_shield(threshold=1)`` (``algo=coxq`` with the
+    shield on is ``coxq_shield``) or ``coxq_pid+shield(threshold=0.5)``."""
     name = run.get("algo.name")
-    floor = run.get("algo.cost_floor") or {}
-    if not floor.get("enabled"):
-        return name
-    if name != "coxq_pid":
-        name += "+floor"
-    defaults = OmegaConf.to_container(
-        OmegaConf.load(CONFIG_DIR / "algo" / "coxq.yaml"))["cost_floor"]
-    changed = [f"{k}={floor[k]:g}" for k in defaults
-               if k != "enabled" and k in floor and floor[k] != defaults[k]]
+    defaults = OmegaConf.to_container(OmegaConf.load(CONFIG_DIR / "algo" / "coxq.yaml"))
+    parts = {"cost_floor": ("coxq_pid", "+floor"), "shield": ("coxq_shield", "+shield")}
+    changed = []
+    for section, (own, suffix) in parts.items():
+        options = run.get(f"algo.{section}") or {}
+        if not options.get("enabled"):
+            continue
+        if section == "shield" and name == "coxq":
+            name = own
+        elif name != own:
+            name += suffix
+        changed += [f"{k}={options[k]:g}" for k in defaults[section]
+                    if k != "enabled" and k in options and options[k] != defaults[section][k]]
     return f"{name}({','.join(changed)})" if changed else name
 
 
@@ -186,9 +191,12 @@ def claims_tables(rows: list[dict], new: str) -> dict[str, str]:
              "lower on | final eval return | lower on |",
              "|---|---|---:|---:|---:|---:|---:|---:|"]
     variants = sorted({r["algo"] for r in rows} - {new, "coxq", "tqc_lag", "orac", "sac_lag"})
+    def base(v: str) -> str:  # the algorithm a variant label starts from
+        return v.split("(")[0].split("+")[0]
+
     pairs = [(new, "tqc_lag"), (new, "coxq"), ("coxq", "tqc_lag"), ("tqc_lag", "sac_lag"),
              *((v, new) for v in variants),
-             *((v, v.split("+")[0]) for v in variants if "+" in v)]
+             *((v, base(v)) for v in variants if base(v) not in (v, new))]
     for task in tasks:
         for a, b in pairs:
             ra, rb = by.get((task, a)), by.get((task, b))
@@ -263,8 +271,8 @@ def main() -> None:
     parser.add_argument("--runs", nargs="*", default=[], help="run or sweep dirs")
     parser.add_argument("--summaries", nargs="*", default=[],
                         help="TASK:D:DIR, a coxq-plot --claims dir of runs of TASK with limit D")
-    parser.add_argument("--new", default="coxq_pid", help="the algorithm the claims lead with")
-    parser.add_argument("--algos", default="coxq_pid,coxq,tqc_lag,orac,sac_lag",
+    parser.add_argument("--new", default="coxq_shield", help="the algorithm the claims lead with")
+    parser.add_argument("--algos", default="coxq_shield,coxq,tqc_lag,orac,sac_lag",
                         help="comma-separated algorithms (variant labels) to keep, or 'all' "
                              "(default: %(default)s)")
     parser.add_argument("--seeds", default=None,
