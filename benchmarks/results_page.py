@@ -70,6 +70,8 @@ BUDGET_TASKS = {"sl1d": "SpeedLimit1D-v0", "sl2d": "SpeedLimit2D-v0",
                 "chain": "SpeedLimitChain-v0", "hopper": "SafetyHopperVelocity-v1",
                 "cheetah": "SafetyHalfCheetahVelocity-v1"}
 BUDGET = RESULTS / "budget"
+# The beyond-the-paper algorithm of the budget section and of verdict row (7).
+NEW = "coxq_shield"
 
 FAMILIES = (
     Family("sl1d", "`SpeedLimit1D-v0`", "speed_limit/SpeedLimit1D-v0_current/with_cal_cppo_pid",
@@ -277,27 +279,27 @@ def verdict_rows(fams: tuple[Family, ...]) -> list[list[str]]:
 
 
 def budget_verdict_row() -> list[str]:
-    """Row (7): coxq_pid's runs within their budget line, its peaks, and the paired cost per
-    episode against the paper's COX-Q (COX-Q − coxq_pid, in D)."""
+    """Row (7): the runs of :data:`NEW` within their budget line, its peaks, and the paired
+    collection cost against the paper's COX-Q (COX-Q − NEW, over the budget line)."""
     rows = budget_table.read_table(BUDGET / "every_run.csv")
-    cells = ["(7) every run within its budget line: COX-Q with the realised-cost floor, "
-             "`algo=coxq_pid`"]
+    cells = ["(7) every run within its budget line: COX-Q with the episode shield, "
+             f"`algo={NEW}`"]
     for f in FAMILIES:
         task = BUDGET_TASKS[f.key]
-        pid = {r["seed"]: r for r in rows if r["task"] == task and r["algo"] == "coxq_pid"}
+        new = {r["seed"]: r for r in rows if r["task"] == task and r["algo"] == NEW}
         paper = {r["seed"]: r for r in rows if r["task"] == task and r["algo"] == "coxq"}
-        if not pid:
+        if not new:
             cells.append(bold("not tested"))
             continue
-        within = sum(r["collection_cost"] <= r["budget_line"] for r in pid.values())
-        peaks = sum(r["peak_moving_cost_over_D"] > 2 for r in pid.values())
-        seeds = sorted(set(pid) & set(paper))
-        diff = stat([(paper[s]["collection_cost"] - pid[s]["collection_cost"])
-                     / pid[s]["budget_line"] for s in seeds])
-        verdict = "holds" if within == len(pid) else "fails"
-        cells.append(_cell(verdict, f"{of(within, len(pid))} runs within",
-                           f"peak above 2 D on {of(peaks, len(pid))}",
-                           f"COX-Q − coxq_pid cost / budget line {ci(diff, 3, True)}"))
+        within = sum(r["collection_cost"] <= r["budget_line"] for r in new.values())
+        peaks = sum(r["peak_moving_cost_over_D"] > 2 for r in new.values())
+        seeds = sorted(set(new) & set(paper))
+        diff = stat([(paper[s]["collection_cost"] - new[s]["collection_cost"])
+                     / new[s]["budget_line"] for s in seeds])
+        verdict = "holds" if within == len(new) else "fails"
+        cells.append(_cell(verdict, f"{of(within, len(new))} runs within",
+                           f"peak above 2 D on {of(peaks, len(new))}",
+                           f"COX-Q − {NEW} cost / budget line {ci(diff, 3, True)}"))
     return cells
 
 
@@ -314,13 +316,12 @@ def budget_blocks() -> dict[str, str]:
     the toy CMDP."""
     if not (BUDGET / "every_run.csv").exists():
         return {}
-    main = budget_table.claims_tables(budget_table.read_table(BUDGET / "every_run.csv"),
-                                      "coxq_pid")
+    main = budget_table.claims_tables(budget_table.read_table(BUDGET / "every_run.csv"), NEW)
     out = {f"budget_{k}": v for k, v in main.items()}
     for sub in ("ablations", "toy"):
         if (BUDGET / sub / "every_run.csv").exists():
             t = budget_table.claims_tables(
-                budget_table.read_table(BUDGET / sub / "every_run.csv"), "coxq_pid")
+                budget_table.read_table(BUDGET / sub / "every_run.csv"), NEW)
             out[f"budget_{sub}"] = t["per_task"]
             out[f"budget_{sub}_paired"] = t["paired"]
     return out
@@ -441,12 +442,12 @@ def values_in_prose() -> dict[str, str]:
              for r in speed)
     out["speed_limit_coxq_eval_within"] = of(ev, sum(len(r["coxq"]) for r in speed))
     if (BUDGET / "every_run.csv").exists():
-        pid = [r for r in budget_table.read_table(BUDGET / "every_run.csv")
-               if r["algo"] == "coxq_pid" and r["task"] in budget_table.SPEED_LIMIT]
-        out["speed_limit_pid_within"] = of(
-            sum(r["collection_cost"] <= r["budget_line"] for r in pid), len(pid))
-        out["speed_limit_pid_peaks"] = of(
-            sum(r["peak_moving_cost_over_D"] > 2 for r in pid), len(pid))
+        new = [r for r in budget_table.read_table(BUDGET / "every_run.csv")
+               if r["algo"] == NEW and r["task"] in budget_table.SPEED_LIMIT]
+        out["speed_limit_shield_within"] = of(
+            sum(r["collection_cost"] <= r["budget_line"] for r in new), len(new))
+        out["speed_limit_shield_peaks"] = of(
+            sum(r["peak_moving_cost_over_D"] > 2 for r in new), len(new))
     agg = read_aggregate("speed_limit/aggregate_3variants")
     for a in ("coxq", "tqc_lag"):
         g = agg[a]

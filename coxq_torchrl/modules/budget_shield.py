@@ -53,9 +53,13 @@ class EpisodeBudgetShield(TensorDictModuleBase):
 
     It writes ``shielded_key`` (bool, ``batch + (1,)``), true where the action was replaced.
 
-    **When it is the wrong tool.** The fallback is only as safe as the uniform behaviour: where
-    random actions themselves cost more than ``D`` per episode (a hazard-dense navigation
-    layout), compare the warm-up's ``train/episode_cost`` with ``D`` first.
+    **When it is the wrong tool.** The fallback is only as safe as the uniform behaviour from
+    the states where it fires. Where drag or friction brings the agent back under a speed limit
+    it ends the costly steps within a few; where the learned policy has driven into a hazard
+    region, a random walk may stay there and pay on every step (the project's toy CMDP), and
+    where random actions themselves cost more than ``D`` per episode (a hazard-dense navigation
+    layout) it spends more, not less. There, floor λ with
+    :class:`~coxq_torchrl.objectives.CollectionCostFloor` instead.
 
     Args:
         action_spec: the env's action spec (a bounded box; its batch size may be the env's).
