@@ -3,7 +3,8 @@
 # speed-limit family (3 variants x seeds 0-9) and on SafetyHopperVelocity-v1 (seeds 0-4, the Safe
 # Velocity setting of docs/RESULTS.md); the ablations: COX-Q with the realised-cost floor
 # (algo=coxq_pid) on the same grid, the floor's own variants on SpeedLimit1D-v0, and the shield
-# at rho = 1, alone and with the floor, and at rho = 0.5 with the floor, on four probe seeds;
+# at rho = 1, alone and with the floor, and at rho = 0.5 with the floor, on four probe seeds, and
+# at rho = 2 alone on four 1D seeds;
 # COX-Q, coxq_pid and coxq_shield on the toy CMDP (seeds 0-9); then every_run.csv, claims.md and
 # the per-run series with benchmarks/budget_table.py. The rows of the paper's COX-Q, TQC-Lag,
 # ORAC and SAC-Lag come from their committed per-run summaries (docs/results/speed_limit/*,
@@ -77,6 +78,10 @@ for probe in "${PROBES[@]}"; do
         hydra.sweep.dir="$OUT/ablation_pid_shield05_$task"
 done
 
+# The shield's allowance: rho = 2 on 1D seeds 0, 1, 4 and 5 (is the 1D return lost to the cap?).
+run 4 4 env=SpeedLimit1D-v0 preset=speed_limit seed=0,1,4,5 algo=coxq_shield \
+    algo.shield.threshold=2 hydra.sweep.dir="$OUT/ablation_shield2_SpeedLimit1D-v0"
+
 # The toy CMDP, seeds 0-9 (tests/test_learning_budget.py's setting).
 run 1 30 env=ToyHazard-v0 preset=toy algo=coxq,coxq_pid,coxq_shield seed=$SEEDS \
     hydra.sweep.dir="$OUT/toy"
@@ -96,7 +101,7 @@ fi
 "$PY" "${TABLE[@]}" --runs "$OUT"/coxq_shield_* --out docs/results/budget
 "$PY" "${TABLE[@]}" --runs "$OUT"/ablation_* "$OUT"/coxq_pid_* "$OUT"/coxq_shield_* \
     --algos "coxq_shield,coxq,tqc_lag,coxq_pid,coxq_pid(ki=0),coxq_pid(release=4000),\
-tqc_lag+floor,coxq_shield(threshold=1),coxq_pid+shield(threshold=1),\
-coxq_pid+shield(threshold=0.5)" --out docs/results/budget/ablations
+tqc_lag+floor,coxq_shield(threshold=1),coxq_shield(threshold=2),\
+coxq_pid+shield(threshold=1),coxq_pid+shield(threshold=0.5)" --out docs/results/budget/ablations
 "$PY" benchmarks/budget_table.py --runs "$OUT/toy" --algos all --out docs/results/budget/toy
 PYTHON="$PY" bash benchmarks/versions.sh > docs/results/budget/versions.txt
