@@ -27,7 +27,7 @@ cost_floor:                # beyond the paper (algo=coxq_pid turns it on): a flo
   length_window: 10        # ended training episodes in the mean episode length
   release: 0.0             # tau: transitions over which an unneeded floor decays by a factor e (0: at once)
   lambda_max: 100.0        # cap of the integral and of the floor
-shield:                    # beyond the paper (algo=coxq_pid turns it on): once an episode's running
+shield:                    # beyond the paper (algo=coxq_shield turns it on): once an episode's running
   enabled: false           # cost reaches threshold x D, the rest of it is collected with uniform actions
   threshold: 0.8           # rho: the fraction of D at which the fallback starts
 exploration:
