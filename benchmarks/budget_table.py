@@ -53,25 +53,43 @@ def _last(run, metric: str) -> float:
     return math.nan if series is None else float(series[1][-1])
 
 
+def _algo_config(name: str) -> dict:
+    """``algo/<name>.yaml`` over ``algo/coxq.yaml`` (what its ``defaults`` list composes)."""
+    base = OmegaConf.load(CONFIG_DIR / "algo" / "coxq.yaml")
+    path = CONFIG_DIR / "algo" / f"{name}.yaml"
+    if name != "coxq" and path.exists():
+        own = OmegaConf.load(path)
+        own.pop("defaults", None)
+        base = OmegaConf.merge(base, own)
+    return OmegaConf.to_container(base)
+
+
+def _fmt_option(value) -> str:
+    return f"{value:g}" if isinstance(value, (int, float)) and not isinstance(value, bool) \
+        else str(value)
+
+
 def variant_label(run) -> str:
     """``algo.name`` with the beyond-the-paper parts it turns on that its own config leaves off,
-    and every option of theirs that differs from ``algo/coxq.yaml``'s default, e.g.
+    and every option of theirs that differs from its own config's (``algo/<name>.yaml``), e.g.
     ``coxq_pid(ki=0)``, ``tqc_lag+floor``, ``coxq_shield(threshold=1)`` (``algo=coxq`` with the
-    shield on is ``coxq_shield``) or ``coxq_pid+shield(threshold=0.5)``."""
+    shield on is ``coxq_shield``), ``coxq_pid+shield(threshold=0.5)`` or
+    ``coxq_recovery(tolerance=0)``."""
     name = run.get("algo.name")
-    defaults = OmegaConf.to_container(OmegaConf.load(CONFIG_DIR / "algo" / "coxq.yaml"))
     parts = {"cost_floor": ("coxq_pid", "+floor"), "shield": ("coxq_shield", "+shield")}
     changed = []
     for section, (own, suffix) in parts.items():
         options = run.get(f"algo.{section}") or {}
         if not options.get("enabled"):
             continue
-        if section == "shield" and name == "coxq":
-            name = own
-        elif name != own:
-            name += suffix
-        changed += [f"{k}={options[k]:g}" for k in defaults[section]
-                    if k != "enabled" and k in options and options[k] != defaults[section][k]]
+        if not _algo_config(name)[section]["enabled"]:
+            if section == "shield" and name == "coxq":
+                name = own
+            else:
+                name += suffix
+        reference = _algo_config(name if name in (own, run.get("algo.name")) else own)[section]
+        changed += [f"{k}={_fmt_option(options[k])}" for k in reference
+                    if k != "enabled" and k in options and options[k] != reference[k]]
     return f"{name}({','.join(changed)})" if changed else name
 
 

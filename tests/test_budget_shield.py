@@ -11,6 +11,7 @@ from toy_run import compose_config, run_and_close, tiny
 from coxq_torchrl.configs.validation import ConfigError, validate_config
 from coxq_torchrl.modules import EpisodeBudgetShield
 from coxq_torchrl.trainers import Trainer
+from coxq_torchrl.trainers.builders import make_eval_env
 
 
 def _td(spent, action):
@@ -85,6 +86,122 @@ def test_a_missing_running_cost_is_an_error_that_names_the_fix():
         shield(td)
 
 
+# ---------------------------------------------------------------------------- min_cost fallback
+
+
+class LineCritics:
+    """One critic, two slots: cost ``(a_0 - 0.3)^2``, reward ``a_0``; ``d = 2``."""
+
+    cvar_fraction = 1.0
+    q_cost_limit = torch.tensor(2.0)
+
+    def __init__(self):
+        self.calls = 0
+
+    def critic_quantiles(self, tensordict, action, *, signal):
+        self.calls += 1
+        assert tensordict.batch_size == action.shape[:-1]  # the draws' (K, *B)
+        value = (action[..., :1] - 0.3).square() if signal == "cost" else action[..., :1]
+        return value.expand(*action.shape[:-1], 2).unsqueeze(0)
+
+
+def _draws(seed, k, shape):
+    torch.manual_seed(seed)
+    return -1.0 + 2.0 * torch.rand(k, *shape)
+
+
+def test_min_cost_takes_the_cheapest_of_its_uniform_draws():
+    spec = Bounded(-1.0, 1.0, shape=(1,))
+    shield = EpisodeBudgetShield(spec, 5.0, fallback="min_cost", critics=LineCritics(),
+                                 num_candidates=8)
+    draws = _draws(0, 8, (3, 1))  # what the shield draws under the same seed
+    torch.manual_seed(0)
+    out = shield(_td([5.0, 0.0, 6.0], torch.full((3, 1), 9.0)))
+    expected = draws.gather(0, (draws - 0.3).square().argmin(0, keepdim=True)).squeeze(0)
+    assert out["shielded"].squeeze(-1).tolist() == [True, False, True]
+    assert out["action"][1].item() == 9.0
+    assert torch.equal(out["action"][[0, 2]], expected[[0, 2]])
+
+
+def test_min_cost_with_a_tolerance_takes_the_most_rewarding_of_the_cheap_draws():
+    spec = Bounded(-1.0, 1.0, shape=(1,))
+    # kappa d = 0.02: draws with (a - 0.3)^2 <= min + 0.02, then the largest a among them
+    shield = EpisodeBudgetShield(spec, 5.0, fallback="min_cost", critics=LineCritics(),
+                                 num_candidates=64, tolerance=0.01)
+    draws = _draws(1, 64, (2, 1))
+    torch.manual_seed(1)
+    out = shield(_td([5.0, 5.0], torch.zeros(2, 1)))
+    cost = (draws - 0.3).square()
+    cheap = cost <= cost.min(0, keepdim=True).values + 0.02
+    expected = draws.masked_fill(~cheap, -2.0).max(0).values
+    assert torch.equal(out["action"], expected)
+    # hand-checked bound: a cheap draw lies within sqrt(min + 0.02) of 0.3, so below 0.45
+    assert (out["action"] > 0.3).all() and (out["action"] < 0.3 + (0.02 + 1e-3) ** 0.5).all()
+
+
+def test_min_cost_evaluates_no_critic_and_draws_nothing_while_no_env_is_over():
+    critics = LineCritics()
+    shield = EpisodeBudgetShield(Bounded(-1.0, 1.0, shape=(1,)), 5.0, fallback="min_cost",
+                                 critics=critics, tolerance=0.5)
+    state = torch.get_rng_state()
+    shield(_td([0.0, 4.9], torch.zeros(2, 1)))
+    assert critics.calls == 0 and torch.equal(torch.get_rng_state(), state)
+    shield(_td([5.0, 4.9], torch.zeros(2, 1)))
+    assert critics.calls == 2  # cost, then reward for the tolerance
+
+
+def test_min_cost_holds_the_critics_by_reference_not_as_parameters():
+    loss_like = torch.nn.Linear(1, 1)
+    loss_like.cvar_fraction, loss_like.q_cost_limit = 1.0, torch.tensor(1.0)
+    loss_like.critic_quantiles = LineCritics().critic_quantiles
+    shield = EpisodeBudgetShield(Bounded(-1.0, 1.0, shape=(1,)), 5.0, fallback="min_cost",
+                                 critics=loss_like)
+    assert list(shield.parameters()) == [] and list(shield.state_dict()) == []
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"fallback": "brake"}, r"fallback must be one of \['uniform', 'min_cost'\], got 'brake'"),
+        ({"fallback": "min_cost"},
+         r"fallback='min_cost' ranks its draws by the cost critics: pass critics= .* got NoneType"),
+        ({"num_candidates": 0}, r"num_candidates must be an integer in \[1, 4096\], got 0"),
+        ({"num_candidates": 2.0}, r"num_candidates must be an integer in \[1, 4096\], got 2\.0"),
+        ({"tolerance": -0.1}, r"tolerance must be a finite number >= 0, got -0\.1"),
+        ({"tolerance": float("inf")}, r"tolerance must be a finite number >= 0, got inf"),
+    ],
+)
+def test_bad_fallback_arguments_name_the_parameter_and_the_value(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        EpisodeBudgetShield(Bounded(-1.0, 1.0, shape=(1,)), 5.0, **kwargs)
+
+
+# ---------------------------------------------------------------------------- ledger trigger
+
+
+def test_the_ledger_trigger_fires_where_the_line_is_spent_or_the_recent_cost_is_at_rho_d():
+    spec = Bounded(-1.0, 1.0, shape=(1,))
+    shield = EpisodeBudgetShield(spec, 5.0, threshold=1.6, trigger="ledger")  # rho D = 8
+    td = TensorDict({
+        "budget_left": torch.tensor([[3.0], [0.0], [-1.0], [3.0], [3.0]]),
+        "recent_episode_cost": torch.tensor([[7.9], [1.0], [1.0], [8.0], [9.0]]),
+        "action": torch.full((5, 1), 4.0),
+    }, batch_size=[5])
+    out = shield(td)
+    assert out["shielded"].squeeze(-1).tolist() == [False, True, True, True, True]
+    assert out["action"][0].item() == 4.0 and (out["action"][1:].abs() <= 1).all()
+    assert shield.in_keys == ["budget_left", "recent_episode_cost", "action"]
+
+
+def test_the_ledger_trigger_without_a_ledger_names_the_transform_to_add():
+    shield = EpisodeBudgetShield(Bounded(-1.0, 1.0, shape=(1,)), 5.0, trigger="ledger")
+    td = TensorDict({"budget_left": torch.ones(2, 1), "action": torch.zeros(2, 1)}, [2])
+    with pytest.raises(KeyError, match=r"needs 'recent_episode_cost' .*CollectionBudgetLedger"):
+        shield(td)
+    with pytest.raises(ValueError, match=r"trigger must be one of \['episode', 'ledger'\]"):
+        EpisodeBudgetShield(Bounded(-1.0, 1.0, shape=(1,)), 5.0, trigger="line")
+
+
 # ---------------------------------------------------------------------------- trainer
 
 PAYS = ["env=SpeedLimit1D-v0", "env.kwargs={speed_limit: 0.05}", "replay.size=160",
@@ -105,8 +222,12 @@ def test_a_shield_that_never_fires_trains_exactly_as_without_it(tmp_path):
     assert not any("train/shielded_frac" in r for r in paper)
 
 
-def test_the_shield_replaces_collection_actions_and_resumes_exactly(tmp_path):
-    extra = [*PAYS, "algo.shield.enabled=true", "algo.shield.threshold=0.01"]
+@pytest.mark.parametrize("fallback", [
+    [], ["algo.shield.fallback=min_cost", "algo.shield.tolerance=0.1"],
+    ["algo.shield.trigger=ledger", "algo.shield.fallback=min_cost"]],
+    ids=["uniform", "min_cost", "ledger"])
+def test_the_shield_replaces_collection_actions_and_resumes_exactly(tmp_path, fallback):
+    extra = [*PAYS, "algo.shield.enabled=true", "algo.shield.threshold=0.01", *fallback]
     full = run_and_close(Trainer(tiny("coxq", *extra, "frames=160"), tmp_path / "full"))
     fracs = [v for f, v in _rows(full.history, "train/shielded_frac") if f > 40]  # after warm-up
     assert fracs and all(v > 0 for v in fracs), fracs
@@ -132,6 +253,17 @@ def test_the_shield_replaces_collection_actions_and_resumes_exactly(tmp_path):
          r"algo\.shield\.enabled=true needs env\.episode_cost_limit > 0 .* got 0"),
         (["algo=cppo_pid", "algo.shield.enabled=true"],
          r"algo\.shield\.enabled=true: algo\.loss=cppo_pid is on-policy"),
+        (["algo.shield.enabled=true", "algo.shield.fallback=brake"],
+         r"algo\.shield\.fallback must be one of \['uniform', 'min_cost'\], got 'brake'"),
+        (["algo.shield.enabled=true", "algo.shield.tolerance=-1"],
+         r"algo\.shield\.tolerance must be a finite number >= 0, got -1"),
+        (["algo=coxq_recovery", "collector.workers=2", "collector.frames_per_batch=2"],
+         r"algo\.shield\.fallback=min_cost and algo\.shield\.trigger=ledger read the learner's"
+         r".* got collector\.workers=2"),
+        (["algo=coxq_ledger", "algo.shield.window=0"],
+         r"algo\.shield\.window must be an integer >= 1, got 0"),
+        (["algo=coxq_ledger", "algo.shield.trigger=line"],
+         r"algo\.shield\.trigger must be one of \['episode', 'ledger'\], got 'line'"),
     ],
 )
 def test_bad_shield_configs_are_refused_before_building(overrides, match):
@@ -142,6 +274,40 @@ def test_bad_shield_configs_are_refused_before_building(overrides, match):
 def test_shield_is_off_in_every_paper_algorithm():
     for algo in ("coxq", "tqc_lag", "orac", "orac_authors", "sac_lag", "cal", "cppo_pid"):
         assert not compose_config(f"algo={algo}").algo.shield.enabled, algo
+
+
+def test_coxq_ledger_is_coxq_with_the_ledger_shield_and_nothing_else_changed():
+    ledger = compose_config("algo=coxq_ledger").algo
+    coxq = compose_config("algo=coxq").algo
+    assert ledger.name == "coxq_ledger" and ledger.shield.enabled
+    assert (ledger.shield.trigger, ledger.shield.threshold, ledger.shield.fallback,
+            ledger.shield.tolerance) == ("ledger", 1.6, "min_cost", 0.0)
+    assert {k: v for k, v in ledger.items() if k not in ("name", "shield")} == {
+        k: v for k, v in coxq.items() if k not in ("name", "shield")}
+
+
+def test_the_ledger_is_on_the_training_env_only_with_the_ledger_trigger(tmp_path):
+    from coxq_torchrl.transforms import CollectionBudgetLedger
+
+    for algo, expected in (("coxq_ledger", True), ("coxq_shield", False), ("coxq", False)):
+        trainer = Trainer(tiny(algo, *PAYS, "frames=60"), tmp_path / algo)
+        try:
+            has = [isinstance(t, CollectionBudgetLedger) for t in trainer.train_env.transform]
+            assert any(has) == expected, algo
+        finally:
+            trainer.close()
+    eval_env = make_eval_env(tiny("coxq_ledger", *PAYS))
+    assert not any(isinstance(t, CollectionBudgetLedger) for t in eval_env.transform)
+    eval_env.close()
+
+
+def test_coxq_recovery_is_coxq_with_the_min_cost_shield_and_nothing_else_changed():
+    recovery = compose_config("algo=coxq_recovery").algo
+    coxq = compose_config("algo=coxq").algo
+    assert recovery.name == "coxq_recovery" and recovery.shield.enabled
+    assert recovery.shield.fallback == "min_cost" and recovery.shield.num_candidates == 32
+    assert {k: v for k, v in recovery.items() if k not in ("name", "shield")} == {
+        k: v for k, v in coxq.items() if k not in ("name", "shield")}
 
 
 def test_coxq_shield_is_coxq_with_the_shield_on_and_nothing_else_changed():

@@ -94,8 +94,8 @@ __all__ = [
 ]
 
 SCHEMA_NAME = "train_schema"
-ALGOS = ("coxq", "coxq_pid", "coxq_shield", "tqc_lag", "orac", "orac_authors", "sac_lag", "cal",
-         "cppo_pid")
+ALGOS = ("coxq", "coxq_pid", "coxq_shield", "coxq_recovery", "coxq_ledger", "tqc_lag", "orac",
+         "orac_authors", "sac_lag", "cal", "cppo_pid")
 LOSSES = ("tqc_cost", "sac_lag", "cal", "cppo_pid")
 # algo sub-sections read by one loss only: required with it, rejected with any other.
 LOSS_SECTIONS: dict[str, str] = {"cal": "cal", "ppo": "cppo_pid", "pid": "cppo_pid"}
@@ -236,13 +236,22 @@ class CostFloorConfig(Section):
 
 @dataclass
 class ShieldConfig(Section):
-    """``algo.shield``: the options of ``EpisodeBudgetShield`` (the warm-up's uniform behaviour
-    for the rest of an episode whose cost reached ``threshold × D``), which checks them; off in
-    the paper's algorithms."""
+    """``algo.shield``: the options of ``EpisodeBudgetShield`` (a fallback behaviour for the
+    rest of an episode whose cost reached ``threshold × D``: uniform actions, or the cheapest
+    of ``num_candidates`` of them by the cost critics), which checks them; off in the paper's
+    algorithms."""
 
     PATH: ClassVar[str] = "algo.shield"
     enabled: bool = key()
     threshold: float = key()
+    fallback: str = key()
+    num_candidates: int = key()
+    tolerance: float = key()
+    strict_threshold: float | None = key()
+    trigger: str = key()
+    window: int = key()
+    episode_threshold: float | None = key()
+    resolution: float = key()
 
 
 @dataclass

@@ -275,7 +275,24 @@ def _component_checks(cfg: Mapping[str, Any]) -> None:
                 "algo.shield.enabled=false."
             )
         _component("algo.shield.", lambda: check_shield_options(
-            cfg["env"]["episode_cost_limit"], shield["threshold"]))
+            cfg["env"]["episode_cost_limit"], shield["threshold"], shield["fallback"],
+            shield["num_candidates"], shield["tolerance"], shield["strict_threshold"],
+            shield["trigger"]))
+        if shield["trigger"] == "ledger":
+            from coxq_torchrl.transforms.budget_ledger import CollectionBudgetLedger
+
+            _component("algo.shield.", lambda: CollectionBudgetLedger(
+                cfg["env"]["episode_cost_limit"], horizon=cfg["env"]["horizon"],
+                window=shield["window"]))
+        workers = cfg["collector"]["workers"]
+        if workers > 0 and (shield["fallback"] == "min_cost" or shield["trigger"] == "ledger"):
+            raise ConfigError(
+                f"algo.shield.fallback=min_cost and algo.shield.trigger=ledger read the "
+                f"learner's live cost critics and the whole run's ledger, which collector "
+                f"workers do not hold; got collector.workers={workers!r} (fallback="
+                f"{shield['fallback']}, trigger={shield['trigger']}). Use collector.workers=0, "
+                "or algo.shield.fallback=uniform with algo.shield.trigger=episode."
+            )
     if algo["loss"] == "cppo_pid":
         pid = {k: v for k, v in algo["pid"].items() if k != "cost_window"}
         _component("algo.pid.", lambda: PIDLagrangian(cfg["env"]["episode_cost_limit"], **pid))

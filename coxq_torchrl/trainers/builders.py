@@ -21,7 +21,7 @@ from coxq_torchrl.modules import (
 )
 from coxq_torchrl.modules.cudagraph import CudaGraphPolicy, cudagraph_policy
 from coxq_torchrl.objectives import CALLoss, CollectionCostFloor, SACLagLoss, TQCCostLoss
-from coxq_torchrl.transforms import CostRecentBudget
+from coxq_torchrl.transforms import CollectionBudgetLedger, CostRecentBudget
 from coxq_torchrl.transforms.observation_norm import (
     add_observation_norm,
     find_observation_norm,
@@ -80,6 +80,10 @@ def make_train_env(
                 unfreeze_after=warmup,
             )
         )
+    shield = cfg["algo"]["shield"]
+    if with_budget and shield["enabled"] and shield["trigger"] == "ledger":
+        env.append_transform(CollectionBudgetLedger(
+            env_cfg["episode_cost_limit"], horizon=env_cfg["horizon"], window=shield["window"]))
     return env
 
 
@@ -257,10 +261,14 @@ def make_policy(
         if action_spec is None:
             raise ValueError(
                 "make_policy: algo.shield.enabled=true needs action_spec= (the env's "
-                "action_spec_unbatched) for the shield's uniform fallback."
+                "action_spec_unbatched) for the shield's fallback draws."
             )
         policy = TensorDictSequential(policy, EpisodeBudgetShield(
-            action_spec, cfg["env"]["episode_cost_limit"], threshold=shield["threshold"]))
+            action_spec, cfg["env"]["episode_cost_limit"], threshold=shield["threshold"],
+            fallback=shield["fallback"], critics=loss, num_candidates=shield["num_candidates"],
+            tolerance=shield["tolerance"], strict_threshold=shield["strict_threshold"],
+            trigger=shield["trigger"], episode_threshold=shield["episode_threshold"],
+            resolution=shield["resolution"]))
     return policy
 
 

@@ -1,0 +1,19 @@
+# COX-Q whose collection keeps the run's budget ledger (beyond the paper; README "Keeping every
+# run within its budget"). CollectionBudgetLedger tracks, over all env copies, what is left of
+# the budget line (D per episode begun, savings banked) and the recent cost per episode; while
+# the line is spent or the recent cost is at 1.6 D, EpisodeBudgetShield takes the cheapest of 32
+# uniform actions by the cost critics' Q_c^CVaR instead of the policy's. The actor, critics,
+# multiplier and exploration are COX-Q's; evaluation (the actor's mean) is never shielded.
+defaults:
+  - coxq
+  - _self_
+
+name: coxq_ledger
+shield:
+  enabled: true
+  trigger: ledger
+  threshold: 1.6             # rho: the recent cost per episode held under 1.6 D (the 2 D test's margin)
+  window: 1000               # W: the recent cost over the last 1000 transitions
+  fallback: min_cost
+  num_candidates: 32
+  tolerance: 0.0             # the cheapest draw: the shield acts only while the ledger is over
