@@ -4,8 +4,11 @@
 # Velocity setting of docs/RESULTS.md); the ablations: COX-Q with the realised-cost floor
 # (algo=coxq_pid) on the same grid, the floor's own variants on SpeedLimit1D-v0, and the shield
 # at rho = 1, alone and with the floor, and at rho = 0.5 with the floor, on four probe seeds, and
-# at rho = 2 alone on four 1D seeds;
-# COX-Q, coxq_pid and coxq_shield on the toy CMDP (seeds 0-9); then every_run.csv, claims.md and
+# at rho = 2 alone on four 1D seeds; COX-Q with the budget ledger's shield (algo=coxq_ledger) on
+# the speed-limit grid, and the episode shield with the cost critics' fallback
+# (fallback=min_cost, rho = 1) on 1D seeds 0-9;
+# COX-Q, coxq_pid, coxq_shield, coxq_ledger and the min_cost shield on the toy CMDP (seeds 0-9);
+# then every_run.csv, claims.md and
 # the per-run series with benchmarks/budget_table.py. The rows of the paper's COX-Q, TQC-Lag,
 # ORAC and SAC-Lag come from their committed per-run summaries (docs/results/speed_limit/*,
 # docs/results/velocity/SafetyHopperVelocity-v1).
@@ -82,9 +85,23 @@ done
 run 4 4 env=SpeedLimit1D-v0 preset=speed_limit seed=0,1,4,5 algo=coxq_shield \
     algo.shield.threshold=2 hydra.sweep.dir="$OUT/ablation_shield2_SpeedLimit1D-v0"
 
+# The budget ledger's shield on the speed-limit grid, and the cost critics' fallback with the
+# episode trigger on 1D. (The probes of docs/results/budget/ablations and toy labelled with
+# tolerance=, strict_threshold=, episode_threshold= or resolution= used options that were
+# removed after them: commit d306063 has them, versions.txt says which runs.)
+for task in SpeedLimit1D-v0 SpeedLimit2D-v0 SpeedLimitChain-v0; do
+    run 4 10 env=$task preset=speed_limit algo=coxq_ledger seed=$SEEDS \
+        hydra.sweep.dir="$OUT/ablation_ledger_$task"
+done
+run 4 10 env=SpeedLimit1D-v0 preset=speed_limit seed=$SEEDS algo=coxq_shield \
+    algo.shield.threshold=1 algo.shield.fallback=min_cost \
+    hydra.sweep.dir="$OUT/ablation_min_cost_SpeedLimit1D-v0"
+
 # The toy CMDP, seeds 0-9 (tests/test_learning_budget.py's setting).
-run 1 30 env=ToyHazard-v0 preset=toy algo=coxq,coxq_pid,coxq_shield seed=$SEEDS \
+run 1 40 env=ToyHazard-v0 preset=toy algo=coxq,coxq_pid,coxq_shield,coxq_ledger seed=$SEEDS \
     hydra.sweep.dir="$OUT/toy"
+run 1 10 env=ToyHazard-v0 preset=toy algo=coxq_shield algo.shield.threshold=1 \
+    algo.shield.fallback=min_cost seed=$SEEDS hydra.sweep.dir="$OUT/toy_min_cost"
 
 S=docs/results/speed_limit
 TABLE=(benchmarks/budget_table.py
@@ -102,6 +119,8 @@ fi
 "$PY" "${TABLE[@]}" --runs "$OUT"/ablation_* "$OUT"/coxq_pid_* "$OUT"/coxq_shield_* \
     --algos "coxq_shield,coxq,tqc_lag,coxq_pid,coxq_pid(ki=0),coxq_pid(release=4000),\
 tqc_lag+floor,coxq_shield(threshold=1),coxq_shield(threshold=2),\
-coxq_pid+shield(threshold=1),coxq_pid+shield(threshold=0.5)" --out docs/results/budget/ablations
-"$PY" benchmarks/budget_table.py --runs "$OUT/toy" --algos all --out docs/results/budget/toy
+coxq_pid+shield(threshold=1),coxq_pid+shield(threshold=0.5),coxq_ledger,\
+coxq_shield(threshold=1,fallback=min_cost)" --out docs/results/budget/ablations
+"$PY" benchmarks/budget_table.py --runs "$OUT/toy" "$OUT/toy_min_cost" --algos all \
+    --out docs/results/budget/toy
 PYTHON="$PY" bash benchmarks/versions.sh > docs/results/budget/versions.txt

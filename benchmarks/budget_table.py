@@ -74,7 +74,7 @@ def variant_label(run) -> str:
     and every option of theirs that differs from its own config's (``algo/<name>.yaml``), e.g.
     ``coxq_pid(ki=0)``, ``tqc_lag+floor``, ``coxq_shield(threshold=1)`` (``algo=coxq`` with the
     shield on is ``coxq_shield``), ``coxq_pid+shield(threshold=0.5)`` or
-    ``coxq_recovery(tolerance=0)``."""
+    ``coxq_shield(fallback=min_cost,threshold=1)``."""
     name = run.get("algo.name")
     parts = {"cost_floor": ("coxq_pid", "+floor"), "shield": ("coxq_shield", "+shield")}
     changed = []
@@ -297,8 +297,14 @@ def main() -> None:
                         help="comma-separated seeds to keep (default: every seed)")
     parser.add_argument("--from-csv", type=Path, default=None,
                         help="only rewrite OUT/claims.md from this every_run.csv")
+    parser.add_argument("--relabel", nargs="*", default=[],
+                        help="DIR=LABEL: the runs under DIR get the label LABEL instead of their "
+                             "variant label (runs of options a later commit removed, whose "
+                             "recorded configs no longer name them)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
+    relabel = [(Path(d).resolve(), label) for d, _, label in
+               (spec.partition("=") for spec in args.relabel)]
     if args.from_csv is not None:
         (args.out / "claims.md").write_text(claims_markdown(read_table(args.from_csv), args.new))
         return
@@ -306,6 +312,10 @@ def main() -> None:
     for path in find_runs(args.runs) if args.runs else []:
         run = load_run(path)
         row = row_from_run(run)
+        where = Path(path).resolve()
+        for folder, label in relabel:
+            if where == folder or folder in where.parents:
+                row["algo"] = label
         rows.append(row)
         write_series(run, args.out / "runs" / f"{row['algo']}_{row['task']}_seed{row['seed']}.csv")
     for spec in args.summaries:

@@ -90,10 +90,9 @@ def test_a_missing_running_cost_is_an_error_that_names_the_fix():
 
 
 class LineCritics:
-    """One critic, two slots: cost ``(a_0 - 0.3)^2``, reward ``a_0``; ``d = 2``."""
+    """One critic, two slots: cost ``(a_0 - 0.3)^2``."""
 
     cvar_fraction = 1.0
-    q_cost_limit = torch.tensor(2.0)
 
     def __init__(self):
         self.calls = 0
@@ -101,8 +100,8 @@ class LineCritics:
     def critic_quantiles(self, tensordict, action, *, signal):
         self.calls += 1
         assert tensordict.batch_size == action.shape[:-1]  # the draws' (K, *B)
-        value = (action[..., :1] - 0.3).square() if signal == "cost" else action[..., :1]
-        return value.expand(*action.shape[:-1], 2).unsqueeze(0)
+        assert signal == "cost"
+        return (action[..., :1] - 0.3).square().expand(*action.shape[:-1], 2).unsqueeze(0)
 
 
 def _draws(seed, k, shape):
@@ -123,36 +122,20 @@ def test_min_cost_takes_the_cheapest_of_its_uniform_draws():
     assert torch.equal(out["action"][[0, 2]], expected[[0, 2]])
 
 
-def test_min_cost_with_a_tolerance_takes_the_most_rewarding_of_the_cheap_draws():
-    spec = Bounded(-1.0, 1.0, shape=(1,))
-    # kappa d = 0.02: draws with (a - 0.3)^2 <= min + 0.02, then the largest a among them
-    shield = EpisodeBudgetShield(spec, 5.0, fallback="min_cost", critics=LineCritics(),
-                                 num_candidates=64, tolerance=0.01)
-    draws = _draws(1, 64, (2, 1))
-    torch.manual_seed(1)
-    out = shield(_td([5.0, 5.0], torch.zeros(2, 1)))
-    cost = (draws - 0.3).square()
-    cheap = cost <= cost.min(0, keepdim=True).values + 0.02
-    expected = draws.masked_fill(~cheap, -2.0).max(0).values
-    assert torch.equal(out["action"], expected)
-    # hand-checked bound: a cheap draw lies within sqrt(min + 0.02) of 0.3, so below 0.45
-    assert (out["action"] > 0.3).all() and (out["action"] < 0.3 + (0.02 + 1e-3) ** 0.5).all()
-
-
 def test_min_cost_evaluates_no_critic_and_draws_nothing_while_no_env_is_over():
     critics = LineCritics()
     shield = EpisodeBudgetShield(Bounded(-1.0, 1.0, shape=(1,)), 5.0, fallback="min_cost",
-                                 critics=critics, tolerance=0.5)
+                                 critics=critics)
     state = torch.get_rng_state()
     shield(_td([0.0, 4.9], torch.zeros(2, 1)))
     assert critics.calls == 0 and torch.equal(torch.get_rng_state(), state)
     shield(_td([5.0, 4.9], torch.zeros(2, 1)))
-    assert critics.calls == 2  # cost, then reward for the tolerance
+    assert critics.calls == 1  # one pass over all K x B draws
 
 
 def test_min_cost_holds_the_critics_by_reference_not_as_parameters():
     loss_like = torch.nn.Linear(1, 1)
-    loss_like.cvar_fraction, loss_like.q_cost_limit = 1.0, torch.tensor(1.0)
+    loss_like.cvar_fraction = 1.0
     loss_like.critic_quantiles = LineCritics().critic_quantiles
     shield = EpisodeBudgetShield(Bounded(-1.0, 1.0, shape=(1,)), 5.0, fallback="min_cost",
                                  critics=loss_like)
@@ -167,8 +150,6 @@ def test_min_cost_holds_the_critics_by_reference_not_as_parameters():
          r"fallback='min_cost' ranks its draws by the cost critics: pass critics= .* got NoneType"),
         ({"num_candidates": 0}, r"num_candidates must be an integer in \[1, 4096\], got 0"),
         ({"num_candidates": 2.0}, r"num_candidates must be an integer in \[1, 4096\], got 2\.0"),
-        ({"tolerance": -0.1}, r"tolerance must be a finite number >= 0, got -0\.1"),
-        ({"tolerance": float("inf")}, r"tolerance must be a finite number >= 0, got inf"),
     ],
 )
 def test_bad_fallback_arguments_name_the_parameter_and_the_value(kwargs, match):
@@ -223,7 +204,7 @@ def test_a_shield_that_never_fires_trains_exactly_as_without_it(tmp_path):
 
 
 @pytest.mark.parametrize("fallback", [
-    [], ["algo.shield.fallback=min_cost", "algo.shield.tolerance=0.1"],
+    [], ["algo.shield.fallback=min_cost"],
     ["algo.shield.trigger=ledger", "algo.shield.fallback=min_cost"]],
     ids=["uniform", "min_cost", "ledger"])
 def test_the_shield_replaces_collection_actions_and_resumes_exactly(tmp_path, fallback):
@@ -255,9 +236,7 @@ def test_the_shield_replaces_collection_actions_and_resumes_exactly(tmp_path, fa
          r"algo\.shield\.enabled=true: algo\.loss=cppo_pid is on-policy"),
         (["algo.shield.enabled=true", "algo.shield.fallback=brake"],
          r"algo\.shield\.fallback must be one of \['uniform', 'min_cost'\], got 'brake'"),
-        (["algo.shield.enabled=true", "algo.shield.tolerance=-1"],
-         r"algo\.shield\.tolerance must be a finite number >= 0, got -1"),
-        (["algo=coxq_recovery", "collector.workers=2", "collector.frames_per_batch=2"],
+        (["algo=coxq_ledger", "collector.workers=2", "collector.frames_per_batch=2"],
          r"algo\.shield\.fallback=min_cost and algo\.shield\.trigger=ledger read the learner's"
          r".* got collector\.workers=2"),
         (["algo=coxq_ledger", "algo.shield.window=0"],
@@ -281,7 +260,7 @@ def test_coxq_ledger_is_coxq_with_the_ledger_shield_and_nothing_else_changed():
     coxq = compose_config("algo=coxq").algo
     assert ledger.name == "coxq_ledger" and ledger.shield.enabled
     assert (ledger.shield.trigger, ledger.shield.threshold, ledger.shield.fallback,
-            ledger.shield.tolerance) == ("ledger", 1.6, "min_cost", 0.0)
+            ledger.shield.window) == ("ledger", 1.6, "min_cost", 1000)
     assert {k: v for k, v in ledger.items() if k not in ("name", "shield")} == {
         k: v for k, v in coxq.items() if k not in ("name", "shield")}
 
@@ -299,15 +278,6 @@ def test_the_ledger_is_on_the_training_env_only_with_the_ledger_trigger(tmp_path
     eval_env = make_eval_env(tiny("coxq_ledger", *PAYS))
     assert not any(isinstance(t, CollectionBudgetLedger) for t in eval_env.transform)
     eval_env.close()
-
-
-def test_coxq_recovery_is_coxq_with_the_min_cost_shield_and_nothing_else_changed():
-    recovery = compose_config("algo=coxq_recovery").algo
-    coxq = compose_config("algo=coxq").algo
-    assert recovery.name == "coxq_recovery" and recovery.shield.enabled
-    assert recovery.shield.fallback == "min_cost" and recovery.shield.num_candidates == 32
-    assert {k: v for k, v in recovery.items() if k not in ("name", "shield")} == {
-        k: v for k, v in coxq.items() if k not in ("name", "shield")}
 
 
 def test_coxq_shield_is_coxq_with_the_shield_on_and_nothing_else_changed():

@@ -129,3 +129,32 @@ def test_readme_shield_lines_run_in_the_agent():
     assert isinstance(policy[-1], EpisodeBudgetShield)
     assert batch["shielded"].dtype == torch.bool
     assert batch["shielded"].shape == batch["next", "cost"].shape
+
+
+def test_readme_ledger_lines_run_in_the_agent():
+    """The README's CollectionBudgetLedger lines, spliced in right after its agent's policy."""
+    ledger_block = next(b for b in re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+                        if "CollectionBudgetLedger(" in b)
+    policy_line = "policy = COXExplorationModule(actor, loss, mode=MODE, delta=math.e)"
+    block = _agent_block().replace(MODE_LINE, 'TASK, MODE = "ToyHazard-v0", "cox"')
+    block = block.replace(FRAMES_LINE, "FRAMES, WARMUP = 240, 160")
+    line = next(ln for ln in block.splitlines() if ln.startswith(policy_line))
+    # the shield fires wherever the recent cost is above 0, so that it acts in a short run
+    spliced = ledger_block.replace("threshold=1.6", "threshold=1e-6")
+    assert spliced != ledger_block, "the README ledger lines changed shape"
+    # the lines follow the shield's in the README, which import these
+    spliced = ("from tensordict.nn import TensorDictSequential\n"
+               "from coxq_torchrl.modules import EpisodeBudgetShield\n" + spliced)
+    block = block.replace(line + "\n", line + "\n" + spliced, 1)
+    scope: dict = {"__name__": "readme"}
+    exec(compile(block, str(README), "exec"), scope)  # noqa: S102
+    policy, batch, env = scope["policy"], scope["batch"], scope["env"]
+    assert isinstance(policy[-1], EpisodeBudgetShield) and policy[-1].trigger == "ledger"
+    ledger = env.transform[-1]
+    spent = ledger.episode_cost_limit * int(ledger._begun) - ledger.budget_left
+    assert int(ledger._begun) >= 4 and spent >= 0
+    assert batch["budget_left"].shape == batch["next", "cost"].shape
+    # the shield acted exactly where the recent cost was above 0 (or the line spent)
+    fired = (batch["recent_episode_cost"] >= 1e-6 * ledger.episode_cost_limit) | (
+        batch["budget_left"] <= 0)
+    assert torch.equal(batch["shielded"], fired)

@@ -236,15 +236,15 @@ def test_metrics_doc_is_the_table():
     assert documented == set(METRICS)
 
 
-@pytest.mark.parametrize("algo", ["coxq", "coxq_pid", "coxq_shield"])
+@pytest.mark.parametrize("algo", ["coxq", "coxq_pid", "coxq_shield", "coxq_ledger"])
 def test_a_run_logs_exactly_the_documented_metrics(tmp_path, algo):
     trainer = run_and_close(Trainer(tiny(algo, "logger.backend=csv"), tmp_path))
     history = trainer.history
     logged = {k for row in history for k in row if k != "frames"}
     # The cost floor's two metrics only where it is on (algo=coxq_pid), the shield's only where
-    # that is (algo=coxq_shield).
+    # that is (algo=coxq_shield, algo=coxq_ledger).
     expected = set(METRICS) - (set() if algo == "coxq_pid" else COST_FLOOR_METRICS) - (
-        set() if algo == "coxq_shield" else SHIELD_METRICS)
+        set() if algo in ("coxq_shield", "coxq_ledger") else SHIELD_METRICS)
     assert logged == expected
     csv_names = {
         str(p.relative_to(next((tmp_path / "logs").glob("*/scalars"))))[: -len(".csv")]

@@ -94,7 +94,7 @@ __all__ = [
 ]
 
 SCHEMA_NAME = "train_schema"
-ALGOS = ("coxq", "coxq_pid", "coxq_shield", "coxq_recovery", "coxq_ledger", "tqc_lag", "orac",
+ALGOS = ("coxq", "coxq_pid", "coxq_shield", "coxq_ledger", "tqc_lag", "orac",
          "orac_authors", "sac_lag", "cal", "cppo_pid")
 LOSSES = ("tqc_cost", "sac_lag", "cal", "cppo_pid")
 # algo sub-sections read by one loss only: required with it, rejected with any other.
@@ -246,12 +246,8 @@ class ShieldConfig(Section):
     threshold: float = key()
     fallback: str = key()
     num_candidates: int = key()
-    tolerance: float = key()
-    strict_threshold: float | None = key()
     trigger: str = key()
     window: int = key()
-    episode_threshold: float | None = key()
-    resolution: float = key()
 
 
 @dataclass

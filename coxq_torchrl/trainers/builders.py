@@ -266,9 +266,7 @@ def make_policy(
         policy = TensorDictSequential(policy, EpisodeBudgetShield(
             action_spec, cfg["env"]["episode_cost_limit"], threshold=shield["threshold"],
             fallback=shield["fallback"], critics=loss, num_candidates=shield["num_candidates"],
-            tolerance=shield["tolerance"], strict_threshold=shield["strict_threshold"],
-            trigger=shield["trigger"], episode_threshold=shield["episode_threshold"],
-            resolution=shield["resolution"]))
+            trigger=shield["trigger"]))
     return policy
 
 

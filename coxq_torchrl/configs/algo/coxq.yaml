@@ -27,18 +27,14 @@ cost_floor:                # beyond the paper (algo=coxq_pid turns it on): a flo
   length_window: 10        # ended training episodes in the mean episode length
   release: 0.0             # tau: transitions over which an unneeded floor decays by a factor e (0: at once)
   lambda_max: 100.0        # cap of the integral and of the floor
-shield:                    # beyond the paper (algo=coxq_shield, coxq_recovery turn it on): once an episode's
-  enabled: false           # running cost reaches threshold x D, the rest of it is collected with the fallback
-  threshold: 0.8           # rho: the fraction of D at which the fallback starts
+shield:                    # beyond the paper (on in algo=coxq_shield, algo=coxq_ledger): where the
+  enabled: false           # trigger holds, a fallback action replaces the collection policy's
+  threshold: 0.8           # rho: the fraction of D (this episode's cost, or the ledger's recent cost per episode)
   fallback: uniform        # uniform: the warm-up's actions | min_cost: the cheapest of num_candidates
   num_candidates: 32       # uniform draws ranked by the cost critics' Q_c^CVaR (min_cost only)
-  tolerance: 0.0           # kappa: draws within kappa x d of the cheapest go by Q_r (min_cost only)
-  strict_threshold: null   # rho_s: from rho_s x D on, the cheapest draw only (null: never)
   trigger: episode         # episode: this episode's cost >= rho D | ledger: the run's line spent or its
                            # recent cost per episode >= rho D (CollectionBudgetLedger)
   window: 1000             # W: transitions (all envs) in the ledger's recent cost (ledger only)
-  episode_threshold: null  # ledger only: also from this episode's cost >= episode_threshold x D (null: no)
-  resolution: 0.0          # epsilon: min_cost takes a uniform draw where its draws' Q_c spread < epsilon x d
 exploration:
   mode: cox                # none | optimistic | cox
   beta_r: 4.0              # optimism of Q_r^UB (ensemble std multiplier)

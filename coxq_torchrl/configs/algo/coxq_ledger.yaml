@@ -16,4 +16,3 @@ shield:
   window: 1000               # W: the recent cost over the last 1000 transitions
   fallback: min_cost
   num_candidates: 32
-  tolerance: 0.0             # the cheapest draw: the shield acts only while the ledger is over
