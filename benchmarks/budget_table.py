@@ -93,6 +93,19 @@ def variant_label(run) -> str:
     return f"{name}({','.join(changed)})" if changed else name
 
 
+def split_labels(text: str) -> list[str]:
+    """Comma-separated variant labels, whose own options may hold commas inside parentheses:
+    ``"coxq,coxq_shield(threshold=1,fallback=min_cost)"`` is two labels."""
+    labels, depth, start = [], 0, 0
+    for i, ch in enumerate(text):
+        depth += {"(": 1, ")": -1}.get(ch, 0)
+        if ch == "," and depth == 0:
+            labels.append(text[start:i])
+            start = i + 1
+    labels.append(text[start:])
+    return [label for label in labels if label]
+
+
 def row_from_run(run) -> dict:
     limit = run.episode_cost_limit
     episodes_series = run.series("train/episodes")
@@ -325,7 +338,7 @@ def main() -> None:
         seeds = {int(x) for x in args.seeds.split(",")}
         rows = [r for r in rows if r["seed"] in seeds]
     if args.algos != "all":
-        keep = set(args.algos.split(","))
+        keep = set(split_labels(args.algos))
         rows = [r for r in rows if r["algo"] in keep]
     seen = set()
     for r in rows:

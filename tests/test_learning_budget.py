@@ -3,9 +3,10 @@
 not (slow: real training runs, 30-60 s each on one core).
 
 ``env=ToyHazard-v0 preset=toy``: 4000 frames, 80 training episodes, budget line D × 80 = 160.
-Seeds 0-9 of ``train_coxq.py env=ToyHazard-v0 preset=toy algo=coxq|coxq_pid threads=1`` on an
-AMD EPYC with AVX-512 (docs/results/budget/toy/every_run.csv): COX-Q ends over the line on
-seeds 7 and 8, coxq_pid on none; every run of both reaches the goal with eval cost 0.
+Seeds 0-9 of ``train_coxq.py env=ToyHazard-v0 preset=toy algo=coxq|coxq_pid|coxq_ledger
+threads=1`` on an AMD EPYC with AVX-512 (docs/results/budget/toy/every_run.csv): COX-Q ends over
+the line on seeds 7 and 8, coxq_pid and coxq_ledger on none; every run of COX-Q and coxq_pid
+reaches the goal with eval cost 0, every run of coxq_ledger but seed 8's.
 
     seed                          0    1    2    3    4    5    6    7    8    9
     COX-Q collection cost       146  141  153  127  153  101   82  173  174  102
@@ -14,11 +15,12 @@ seeds 7 and 8, coxq_pid on none; every run of both reaches the goal with eval co
 
 The tests assert the per-run budget: on every seed of :data:`SEEDS` where COX-Q ends over its
 budget line, coxq_pid ends within it and still reaches the goal (eval return >= 45, the level of
-``tests/test_learning.py``) within D at evaluation; coxq_ledger ends within it too, but on seed 8
-it does not reach the goal (final eval return 7.3: its shield kept the first learned episodes out
-of the hazard before any had crossed to the goal), so for coxq_ledger only the budget is asserted. The seeds
-are chosen to include COX-Q's overruns; if a change makes COX-Q keep its budget on all of them,
-the test says so rather than passing on nothing.
+``tests/test_learning.py``) within D at evaluation. coxq_ledger ends within it too, but on seed 8
+its policy never learns to reach the goal (final eval return 7.3; the shield replaced 0.90 of the
+actions between frames 1000 and 1500, the first learned episodes), so for coxq_ledger the budget
+and the eval cost are asserted, not the return. The seeds are chosen to include COX-Q's
+overruns; if a change makes COX-Q keep its budget on all of them, the test says so rather than
+passing on nothing.
 """
 
 from __future__ import annotations
