@@ -85,3 +85,23 @@ def test_it_is_an_env_transform_only():
     ledger = CollectionBudgetLedger(5.0, horizon=10)
     with pytest.raises(RuntimeError, match="env transform"):
         ledger(TensorDict({"cost": torch.zeros(2, 1)}, batch_size=[2]))
+
+
+def test_a_partial_step_counts_only_the_copies_that_moved():
+    ledger = CollectionBudgetLedger(5.0, horizon=10, window=8)
+    reset = TensorDict({"cost": torch.zeros(2, 1)}, batch_size=[2])
+    ledger._reset(None, reset)  # two episodes begun: 10
+
+    def step(cost, moved=None, done=(False, False)):
+        root = TensorDict({} if moved is None else {"_step": torch.tensor(moved)}, [2])
+        nxt = TensorDict({"cost": torch.tensor(cost).unsqueeze(-1),
+                          "done": torch.tensor(done).unsqueeze(-1)}, [2])
+        return ledger._step(root, nxt)
+
+    step([1.0, 1.0])
+    out = step([1.0, 5.0], moved=[True, False], done=(True, True))  # copy 1 did not move
+    assert ledger.budget_left == 10.0 - 3.0 and int(ledger._fill) == 3
+    assert int(ledger._ended) == 1 and int(ledger._ended_frames) == 2  # copy 0, after 2 steps
+    assert ledger._steps.tolist() == [0, 1]
+    assert out["budget_left"].flatten().tolist() == [7.0, 7.0]
+    assert ledger.recent_episode_cost == pytest.approx(1.0 * 2)  # mean 1, L = 2

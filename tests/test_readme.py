@@ -111,20 +111,28 @@ def test_readme_cost_floor_lines_run_in_the_agent(capsys):
     assert math.isfinite(floor.recent_episode_cost)
 
 
-def test_readme_shield_lines_run_in_the_agent():
-    """The README's EpisodeBudgetShield lines, spliced in right after its agent's policy."""
-    shield_block = next(b for b in re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
-                        if "EpisodeBudgetShield(" in b)
+def _run_with_lines_after_the_policy(marker: str, old: str, new: str, prefix: str = "") -> dict:
+    """The README agent on the toy CMDP (240 frames) with the README block that holds
+    ``marker`` spliced in right after its policy line, ``old`` replaced by ``new`` in it."""
+    lines = next(b for b in re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+                 if marker in b)
+    spliced = lines.replace(old, new)
+    assert spliced != lines, f"the README lines with {marker} changed shape"
     policy_line = "policy = COXExplorationModule(actor, loss, mode=MODE, delta=math.e)"
     block = _agent_block().replace(MODE_LINE, 'TASK, MODE = "ToyHazard-v0", "cox"')
     block = block.replace(FRAMES_LINE, "FRAMES, WARMUP = 240, 160")
     line = next(ln for ln in block.splitlines() if ln.startswith(policy_line))
-    # a tiny threshold, so that the shield fires within the few frames of the test
-    spliced = shield_block.replace("threshold=0.8", "threshold=1e-6")
-    assert spliced != shield_block, "the README shield lines changed shape"
-    block = block.replace(line + "\n", line + "\n" + spliced, 1)
+    block = block.replace(line + "\n", line + "\n" + prefix + spliced, 1)
     scope: dict = {"__name__": "readme"}
     exec(compile(block, str(README), "exec"), scope)  # noqa: S102
+    return scope
+
+
+def test_readme_shield_lines_run_in_the_agent():
+    """The README's EpisodeBudgetShield lines, spliced in right after its agent's policy."""
+    # a tiny threshold, so that the shield fires within the few frames of the test
+    scope = _run_with_lines_after_the_policy("EpisodeBudgetShield(", "threshold=0.8",
+                                             "threshold=1e-6")
     policy, batch = scope["policy"], scope["batch"]
     assert isinstance(policy[-1], EpisodeBudgetShield)
     assert batch["shielded"].dtype == torch.bool
@@ -133,21 +141,12 @@ def test_readme_shield_lines_run_in_the_agent():
 
 def test_readme_ledger_lines_run_in_the_agent():
     """The README's CollectionBudgetLedger lines, spliced in right after its agent's policy."""
-    ledger_block = next(b for b in re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
-                        if "CollectionBudgetLedger(" in b)
-    policy_line = "policy = COXExplorationModule(actor, loss, mode=MODE, delta=math.e)"
-    block = _agent_block().replace(MODE_LINE, 'TASK, MODE = "ToyHazard-v0", "cox"')
-    block = block.replace(FRAMES_LINE, "FRAMES, WARMUP = 240, 160")
-    line = next(ln for ln in block.splitlines() if ln.startswith(policy_line))
-    # the shield fires wherever the recent cost is above 0, so that it acts in a short run
-    spliced = ledger_block.replace("threshold=1.6", "threshold=1e-6")
-    assert spliced != ledger_block, "the README ledger lines changed shape"
-    # the lines follow the shield's in the README, which import these
-    spliced = ("from tensordict.nn import TensorDictSequential\n"
-               "from coxq_torchrl.modules import EpisodeBudgetShield\n" + spliced)
-    block = block.replace(line + "\n", line + "\n" + spliced, 1)
-    scope: dict = {"__name__": "readme"}
-    exec(compile(block, str(README), "exec"), scope)  # noqa: S102
+    # the shield fires wherever the recent cost is above 0, so that it acts in a short run; the
+    # lines follow the shield's in the README, which import what they use
+    scope = _run_with_lines_after_the_policy(
+        "CollectionBudgetLedger(", "threshold=1.6", "threshold=1e-6",
+        prefix="from tensordict.nn import TensorDictSequential\n"
+               "from coxq_torchrl.modules import EpisodeBudgetShield\n")
     policy, batch, env = scope["policy"], scope["batch"], scope["env"]
     assert isinstance(policy[-1], EpisodeBudgetShield) and policy[-1].trigger == "ledger"
     ledger = env.transform[-1]

@@ -11,6 +11,7 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
 from coxq_torchrl.errors import missing_cost_error
+from coxq_torchrl.transforms.cost_signal import transition_costs
 
 __all__ = ["CollectionBudgetLedger"]
 
@@ -129,8 +130,18 @@ class CollectionBudgetLedger(Transform):
         length = self.horizon if ended == 0 else int(self._ended_frames) / ended
         return float(self._costs[:fill].mean()) * length
 
-    def _observe(self, costs: torch.Tensor, done: torch.Tensor | None) -> None:
+    def _observe(
+        self, costs: torch.Tensor, done: torch.Tensor | None, moved: torch.Tensor | None = None
+    ) -> None:
         costs = costs.detach().to(torch.float64).reshape(-1).cpu()
+        steps = self._episode_steps(costs.numel())
+        if moved is not None:  # a partial step: only the copies that moved collected anything
+            moved = moved.cpu()
+            steps = steps + moved
+            costs = costs[moved]
+            done = None if done is None else done.cpu() & moved
+        else:
+            steps = steps + 1
         n = costs.numel()
         self._spent += costs.sum()
         idx = (int(self._next) + torch.arange(n)) % self.window
@@ -139,7 +150,6 @@ class CollectionBudgetLedger(Transform):
         self._costs[idx] = costs
         self._next.fill_((int(self._next) + n) % self.window)
         self._fill.fill_(min(self.window, int(self._fill) + n))
-        steps = self._episode_steps(n) + 1
         if done is not None:
             done = done.reshape(-1).cpu()
             self._ended += int(done.sum())
@@ -162,17 +172,10 @@ class CollectionBudgetLedger(Transform):
     # ------------------------------------------------------------------ Transform
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        cost = next_tensordict.get(self.cost_key, None)
-        if cost is None:
-            raise missing_cost_error(self.cost_key, "the step output")
-        batch = next_tensordict.batch_size
-        if cost.numel() != batch.numel():
-            raise ValueError(
-                f"CollectionBudgetLedger expects one cost per transition: {self.cost_key!r} has "
-                f"shape {tuple(cost.shape)} for a batch of {tuple(batch)}."
-            )
+        cost, moved = transition_costs(tensordict, next_tensordict, self.cost_key,
+                                       "CollectionBudgetLedger")
         done = next_tensordict.get("done", None)
-        self._observe(cost, None if done is None else done.reshape(-1).bool())
+        self._observe(cost, None if done is None else done.reshape(-1).bool(), moved)
         return self._write(next_tensordict, cost.shape)
 
     def _reset(

@@ -13,6 +13,7 @@ from torchrl.envs.transforms import Transform
 
 from coxq_torchrl.errors import missing_cost_error
 from coxq_torchrl.limits import rejects_cost_limit
+from coxq_torchrl.transforms.cost_signal import transition_costs
 from coxq_torchrl.transforms.delta_adaptation import ADAM_BETAS, ADAM_EPS, DeltaAdaptation
 
 __all__ = ["CostRecentBudget"]
@@ -254,20 +255,10 @@ class CostRecentBudget(DeltaAdaptation, Transform):
         return data
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        cost = next_tensordict.get(self.cost_key, None)
-        if cost is None:
-            raise missing_cost_error(self.cost_key, "the step output")
-        batch = next_tensordict.batch_size
-        if cost.numel() != batch.numel():
-            raise ValueError(
-                f"CostRecentBudget expects one cost per transition: {self.cost_key!r} has shape "
-                f"{tuple(cost.shape)} for a batch of {tuple(batch)}."
-            )
-        collected = cost.reshape(batch.numel())
-        stepped = tensordict.get("_step", None) if tensordict is not None else None
-        if stepped is not None and stepped.numel() == batch.numel():
-            collected = collected[stepped.reshape(-1).to(collected.device)]
-        self.observe(collected)
+        cost, moved = transition_costs(tensordict, next_tensordict, self.cost_key,
+                                       "CostRecentBudget")
+        collected = cost.reshape(-1)
+        self.observe(collected if moved is None else collected[moved])
         return self._write_delta(next_tensordict, cost.shape)
 
     def _reset(

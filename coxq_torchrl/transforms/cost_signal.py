@@ -152,3 +152,31 @@ class CostSignal(Transform):
             device=observation_spec.device,
         )
         return observation_spec
+
+
+def transition_costs(
+    tensordict: TensorDictBase | None,
+    next_tensordict: TensorDictBase,
+    cost_key: NestedKey,
+    owner: str,
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """A step's cost entry, checked, and the mask of the env copies that moved.
+
+    For the env transforms that keep a record of what is collected (``CostRecentBudget``,
+    ``CollectionBudgetLedger``): the cost must be in the step output, one per transition
+    (``owner`` names the transform in the error); the mask is the input's partial-step entry
+    ``"_step"`` flattened to the batch, ``None`` where every copy moved.
+    """
+    cost = next_tensordict.get(cost_key, None)
+    if cost is None:
+        raise missing_cost_error(cost_key, "the step output")
+    batch = next_tensordict.batch_size
+    if cost.numel() != batch.numel():
+        raise ValueError(
+            f"{owner} expects one cost per transition: {cost_key!r} has shape "
+            f"{tuple(cost.shape)} for a batch of {tuple(batch)}."
+        )
+    moved = tensordict.get("_step", None) if tensordict is not None else None
+    if moved is not None and moved.numel() == batch.numel():
+        return cost, moved.reshape(-1).to(cost.device).bool()
+    return cost, None
