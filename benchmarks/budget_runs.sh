@@ -93,6 +93,7 @@ for task in SpeedLimit1D-v0 SpeedLimit2D-v0 SpeedLimitChain-v0; do
     run 4 10 env=$task preset=speed_limit algo=coxq_ledger seed=$SEEDS \
         hydra.sweep.dir="$OUT/ablation_ledger_$task"
 done
+run 10 5 "${HOPPER[@]}" algo=coxq_ledger seed=0,1,2,3,4 hydra.sweep.dir="$OUT/ablation_ledger_hopper"
 run 4 10 env=SpeedLimit1D-v0 preset=speed_limit seed=$SEEDS algo=coxq_shield \
     algo.shield.threshold=1 algo.shield.fallback=min_cost \
     hydra.sweep.dir="$OUT/ablation_min_cost_SpeedLimit1D-v0"

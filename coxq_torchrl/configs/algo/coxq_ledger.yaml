@@ -4,6 +4,8 @@
 # the line is spent or the recent cost is at 1.6 D, EpisodeBudgetShield takes the cheapest of 32
 # uniform actions by the cost critics' Q_c^CVaR instead of the policy's. The actor, critics,
 # multiplier and exploration are COX-Q's; evaluation (the actor's mean) is never shielded.
+# Measured: it keeps the budget line on every speed-limit and toy run, not the 2 D peak of the
+# speed-limit runs (docs/results/budget/ablations).
 defaults:
   - coxq
   - _self_
@@ -12,7 +14,7 @@ name: coxq_ledger
 shield:
   enabled: true
   trigger: ledger
-  threshold: 1.6             # rho: the recent cost per episode held under 1.6 D (the 2 D test's margin)
+  threshold: 1.6             # rho: the fallback acts while the recent cost per episode is >= 1.6 D
   window: 1000               # W: the recent cost over the last 1000 transitions
   fallback: min_cost
   num_candidates: 32
