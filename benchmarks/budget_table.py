@@ -74,7 +74,7 @@ def variant_label(run) -> str:
     and every option of theirs that differs from its own config's (``algo/<name>.yaml``), e.g.
     ``coxq_pid(ki=0)``, ``tqc_lag+floor``, ``coxq_shield(threshold=1)`` (``algo=coxq`` with the
     shield on is ``coxq_shield``), ``coxq_pid+shield(threshold=0.5)`` or
-    ``coxq_shield(fallback=min_cost,threshold=1)``."""
+    ``coxq_shield(threshold=1,fallback=min_cost)``."""
     name = run.get("algo.name")
     parts = {"cost_floor": ("coxq_pid", "+floor"), "shield": ("coxq_shield", "+shield")}
     changed = []
@@ -82,12 +82,12 @@ def variant_label(run) -> str:
         options = run.get(f"algo.{section}") or {}
         if not options.get("enabled"):
             continue
-        if not _algo_config(name)[section]["enabled"]:
-            if section == "shield" and name == "coxq":
-                name = own
-            else:
-                name += suffix
-        reference = _algo_config(name if name in (own, run.get("algo.name")) else own)[section]
+        reference = _algo_config(run.get("algo.name"))[section]
+        if not reference["enabled"]:
+            # A part the run's algo leaves off: name it, and compare its options with those of
+            # the algo that turns it on.
+            name = own if section == "shield" and name == "coxq" else name + suffix
+            reference = _algo_config(own)[section]
         changed += [f"{k}={_fmt_option(options[k])}" for k in reference
                     if k != "enabled" and k in options and options[k] != reference[k]]
     return f"{name}({','.join(changed)})" if changed else name

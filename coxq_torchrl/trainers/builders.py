@@ -46,8 +46,10 @@ def make_train_env(
     cfg: dict[str, Any], seed: int | None = None, *, with_budget: bool = True
 ) -> TransformedEnv:
     """The collection env: ``num_envs`` copies, the running observation normalisation when
-    ``env.normalize_observations``, and ``CostRecentBudget`` when enabled (and ``with_budget``: the
-    envs of collector workers have none, their δ is the main process's)."""
+    ``env.normalize_observations``, ``CostRecentBudget`` when enabled and
+    ``CollectionBudgetLedger`` with ``algo.shield.trigger=ledger`` (both only ``with_budget``: the
+    envs of collector workers have none, their δ is the main process's, and the ledger is refused
+    with workers)."""
     env_cfg, col = cfg["env"], cfg["collector"]
     env = make_env(
         env_cfg["name"],

@@ -151,7 +151,7 @@ class CollectionBudgetLedger(Transform):
         self._next.fill_((int(self._next) + n) % self.window)
         self._fill.fill_(min(self.window, int(self._fill) + n))
         if done is not None:
-            done = done.reshape(-1).cpu()
+            done = done.cpu()
             self._ended += int(done.sum())
             self._ended_frames += int(steps[done].sum())
             steps = torch.where(done, 0, steps)
