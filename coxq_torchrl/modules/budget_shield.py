@@ -18,7 +18,7 @@ from coxq_torchrl.modules.critic_source import ExplorationCritics
 __all__ = ["EpisodeBudgetShield", "check_shield_options", "SHIELD_FALLBACKS", "SHIELD_TRIGGERS"]
 
 SHIELD_FALLBACKS = ("uniform", "min_cost")
-SHIELD_TRIGGERS = ("episode", "ledger", "pace")
+SHIELD_TRIGGERS = ("episode", "ledger")
 
 
 def check_shield_options(
@@ -27,12 +27,10 @@ def check_shield_options(
     fallback: str = "uniform",
     num_candidates: int = 32,
     trigger: str = "episode",
-    horizon: int | None = None,
 ) -> tuple[float, float]:
     """``(D, ρ)`` as floats; a ``ValueError`` naming the argument unless both are finite > 0,
     ``fallback`` is one of :data:`SHIELD_FALLBACKS`, ``num_candidates`` an integer in
-    ``[1, 4096]`` and ``trigger`` one of :data:`SHIELD_TRIGGERS` (``"pace"``: ``ρ <= 1`` and
-    ``horizon`` an integer ``>= 1``)."""
+    ``[1, 4096]`` and ``trigger`` one of :data:`SHIELD_TRIGGERS`."""
     for name, value in (("episode_cost_limit", episode_cost_limit), ("threshold", threshold)):
         if (
             isinstance(value, bool)
@@ -51,17 +49,6 @@ def check_shield_options(
         raise ValueError(f"num_candidates must be an integer in [1, 4096], got {num_candidates!r}.")
     if trigger not in SHIELD_TRIGGERS:
         raise ValueError(f"trigger must be one of {list(SHIELD_TRIGGERS)}, got {trigger!r}.")
-    if trigger == "pace":
-        if threshold > 1:
-            raise ValueError(
-                f"threshold must be <= 1 with trigger='pace' (the share of D an episode may "
-                f"spend before the rest accrues step by step), got {threshold!r}."
-            )
-        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-            raise ValueError(
-                f"horizon must be an integer >= 1 with trigger='pace' (the episode length T "
-                f"over which the allowance accrues), got {horizon!r}."
-            )
     return float(episode_cost_limit), float(threshold)
 
 
@@ -174,10 +161,8 @@ class EpisodeBudgetShield(TensorDictModuleBase):
         fallback: Literal["uniform", "min_cost"] = "uniform",
         critics: ExplorationCritics | None = None,
         num_candidates: int = 32,
-        trigger: Literal["episode", "ledger", "pace"] = "episode",
-        horizon: int | None = None,
+        trigger: Literal["episode", "ledger"] = "episode",
         episode_cost_key: NestedKey = "episode_cost",
-        step_count_key: NestedKey = "step_count",
         budget_left_key: NestedKey = "budget_left",
         recent_cost_key: NestedKey = "recent_episode_cost",
         action_key: NestedKey = "action",
@@ -185,7 +170,7 @@ class EpisodeBudgetShield(TensorDictModuleBase):
     ) -> None:
         super().__init__()
         self.episode_cost_limit, self.threshold = check_shield_options(
-            episode_cost_limit, threshold, fallback, num_candidates, trigger, horizon)
+            episode_cost_limit, threshold, fallback, num_candidates, trigger)
         if not isinstance(action_spec, Bounded):
             raise ValueError(
                 f"action_spec must be a bounded box (torchrl Bounded), "
@@ -210,14 +195,11 @@ class EpisodeBudgetShield(TensorDictModuleBase):
         self.__dict__["critics"] = critics
         self.num_candidates = num_candidates
         self.trigger = trigger
-        self.horizon = horizon
         self.episode_cost_key = episode_cost_key
-        self.step_count_key = step_count_key
         self.budget_left_key, self.recent_cost_key = budget_left_key, recent_cost_key
         self.action_key = action_key
         self.shielded_key = shielded_key
-        keys = {"episode": [episode_cost_key], "pace": [episode_cost_key, step_count_key],
-                "ledger": [budget_left_key, recent_cost_key]}[trigger]
+        keys = [episode_cost_key] if trigger == "episode" else [budget_left_key, recent_cost_key]
         self.in_keys = [*keys, action_key]
         self.out_keys = [action_key, shielded_key]
 
@@ -243,15 +225,8 @@ class EpisodeBudgetShield(TensorDictModuleBase):
         index = best.reshape(1, *best.shape, 1).expand(1, *action.shape)
         return draws.gather(0, index).squeeze(0)
 
-    def allowance(self, step_count: torch.Tensor) -> torch.Tensor:
-        """``"pace"``: what an episode may have spent after ``t`` steps,
-        ``D (ρ + (1 - ρ) min(t, T) / T)``."""
-        rho, limit = self.threshold, self.episode_cost_limit
-        t = step_count.to(torch.float32).clamp(max=self.horizon)
-        return limit * (rho + (1.0 - rho) * t / self.horizon)
-
     def _triggered(self, tensordict: TensorDictBase) -> torch.Tensor:
-        if self.trigger in ("episode", "pace"):
+        if self.trigger == "episode":
             spent = tensordict.get(self.episode_cost_key, None)
             if spent is None:
                 raise KeyError(
@@ -260,16 +235,7 @@ class EpisodeBudgetShield(TensorDictModuleBase):
                     f"coxq_torchrl.transforms.EpisodeSum() to the env (coxq_torchrl.envs."
                     f"make_env does), or set episode_cost_key."
                 )
-            if self.trigger == "episode":
-                return spent >= self.limit  # batch + (1,), like the cost
-            steps = tensordict.get(self.step_count_key, None)
-            if steps is None:
-                raise KeyError(
-                    f"EpisodeBudgetShield(trigger='pace') needs the episode's step count "
-                    f"{self.step_count_key!r} in the policy's input; add torchrl's StepCounter "
-                    f"to the env (coxq_torchrl.envs.make_env does), or set step_count_key."
-                )
-            return spent >= self.allowance(steps).reshape(spent.shape)
+            return spent >= self.limit  # batch + (1,), like the cost
         left = tensordict.get(self.budget_left_key, None)
         recent = tensordict.get(self.recent_cost_key, None)
         if left is None or recent is None:

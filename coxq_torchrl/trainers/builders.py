@@ -268,8 +268,7 @@ def make_policy(
         policy = TensorDictSequential(policy, EpisodeBudgetShield(
             action_spec, cfg["env"]["episode_cost_limit"], threshold=shield["threshold"],
             fallback=shield["fallback"], critics=loss, num_candidates=shield["num_candidates"],
-            trigger=shield["trigger"],
-            horizon=cfg["env"]["horizon"] if shield["trigger"] == "pace" else None))
+            trigger=shield["trigger"]))
     return policy
 
 
