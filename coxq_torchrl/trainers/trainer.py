@@ -198,11 +198,6 @@ class Trainer(ResumableTrainer):
             collector.update_policy_weights_()
 
     def _store(self, batch: TensorDictBase) -> None:
-        if "shielded" in batch.keys():  # probe: keep only the policy's own transitions
-            keep = ~batch["shielded"].reshape(batch.shape)
-            if not keep.any():
-                return
-            batch = batch[keep]
         self.replay.extend(batch)  # the buffer keeps only what the loss reads
 
     def _update(self, n_frames: int) -> None:
