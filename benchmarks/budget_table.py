@@ -74,7 +74,8 @@ def variant_label(run) -> str:
     and every option of theirs that differs from its own config's (``algo/<name>.yaml``), e.g.
     ``coxq_pid(ki=0)``, ``tqc_lag+floor``, ``coxq_shield(threshold=1)`` (``algo=coxq`` with the
     shield on is ``coxq_shield``), ``coxq_pid+shield(threshold=0.5)`` or
-    ``coxq_shield(threshold=1,fallback=min_cost)``."""
+    ``coxq_shield(threshold=1,fallback=min_cost)``; a changed Q-scale limit is named too
+    (``coxq_shield(q_cost_limit=5)``)."""
     name = run.get("algo.name")
     parts = {"cost_floor": ("coxq_pid", "+floor"), "shield": ("coxq_shield", "+shield")}
     changed = []
@@ -90,6 +91,9 @@ def variant_label(run) -> str:
             reference = _algo_config(own)[section]
         changed += [f"{k}={_fmt_option(options[k])}" for k in reference
                     if k != "enabled" and k in options and options[k] != reference[k]]
+    d, own_d = run.get("algo.q_cost_limit"), _algo_config(run.get("algo.name"))["q_cost_limit"]
+    if d != own_d:
+        changed.append(f"q_cost_limit={_fmt_option(d)}")
     return f"{name}({','.join(changed)})" if changed else name
 
 
