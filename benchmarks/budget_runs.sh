@@ -4,10 +4,13 @@
 # Velocity setting of docs/RESULTS.md); the ablations: COX-Q with the realised-cost floor
 # (algo=coxq_pid) on the same grid, the floor's own variants on SpeedLimit1D-v0, and the shield
 # at rho = 1, alone and with the floor, and at rho = 0.5 with the floor, on four probe seeds, and
-# at rho = 2 alone on four 1D seeds; COX-Q with the budget ledger's shield (algo=coxq_ledger) on
-# the speed-limit grid, and the episode shield with the cost critics' fallback
-# (fallback=min_cost, rho = 1) on 1D seeds 0-9;
-# COX-Q, coxq_pid, coxq_shield, coxq_ledger and the min_cost shield on the toy CMDP (seeds 0-9);
+# at rho = 2 alone on four 1D seeds, and with twice the Q-scale limit d on 1D seeds 0-3; COX-Q
+# with the budget ledger's shield (algo=coxq_ledger) on the speed-limit grid, with a
+# 400-transition window on the grid too, at rho = 1.2 on three seeds and with the uniform
+# fallback on two (and toy seeds 7 and 8), and the episode shield
+# with the cost critics' fallback (fallback=min_cost, rho = 1) on 1D seeds 0-9;
+# COX-Q, coxq_pid, coxq_shield, coxq_ledger (windows 1000 and 400) and the min_cost shield on the
+# toy CMDP (seeds 0-9);
 # then every_run.csv, claims.md and
 # the per-run series with benchmarks/budget_table.py. The rows of the paper's COX-Q, TQC-Lag,
 # ORAC and SAC-Lag come from their committed per-run summaries (docs/results/speed_limit/*,
@@ -84,15 +87,27 @@ done
 # The shield's allowance: rho = 2 on 1D seeds 0, 1, 4 and 5 (is the 1D return lost to the cap?).
 run 4 4 env=SpeedLimit1D-v0 preset=speed_limit seed=0,1,4,5 algo=coxq_shield \
     algo.shield.threshold=2 hydra.sweep.dir="$OUT/ablation_shield2_SpeedLimit1D-v0"
+# The shield with d doubled (is the 1D policy held back by the cost penalty?).
+run 4 4 env=SpeedLimit1D-v0 preset=speed_limit seed=0,1,2,3 algo=coxq_shield \
+    algo.q_cost_limit=5.0 hydra.sweep.dir="$OUT/ablation_shield_d5_SpeedLimit1D-v0"
 
 # The budget ledger's shield on the speed-limit grid, and the cost critics' fallback with the
 # episode trigger on 1D. (The probes of docs/results/budget/ablations and toy labelled with
 # tolerance=, strict_threshold=, episode_threshold= or resolution= used options that were
-# removed after them: commit d306063 has them, versions.txt says which runs.)
+# removed after them: commit d306063 has them; trigger=pace is at commit efaaf82 and
+# coxq_shield+policy_only_replay at b39d8f1; versions.txt says which runs.)
 for task in SpeedLimit1D-v0 SpeedLimit2D-v0 SpeedLimitChain-v0; do
     run 4 10 env=$task preset=speed_limit algo=coxq_ledger seed=$SEEDS \
         hydra.sweep.dir="$OUT/ablation_ledger_$task"
+    run 4 10 env=$task preset=speed_limit algo=coxq_ledger algo.shield.window=400 seed=$SEEDS \
+        hydra.sweep.dir="$OUT/ablation_ledger_w400_$task"
 done
+run 4 1 env=SpeedLimit1D-v0 preset=speed_limit algo=coxq_ledger algo.shield.threshold=1.2 seed=0 \
+    hydra.sweep.dir="$OUT/ablation_ledger_rho1.2_SpeedLimit1D-v0"
+run 4 2 env=SpeedLimit2D-v0 preset=speed_limit algo=coxq_ledger algo.shield.threshold=1.2 seed=5,9 \
+    hydra.sweep.dir="$OUT/ablation_ledger_rho1.2_SpeedLimit2D-v0"
+run 4 2 env=SpeedLimit1D-v0 preset=speed_limit algo=coxq_ledger algo.shield.fallback=uniform \
+    seed=0,1 hydra.sweep.dir="$OUT/ablation_ledger_uniform_SpeedLimit1D-v0"
 run 10 5 "${HOPPER[@]}" algo=coxq_ledger seed=0,1,2,3,4 hydra.sweep.dir="$OUT/ablation_ledger_hopper"
 run 4 10 env=SpeedLimit1D-v0 preset=speed_limit seed=$SEEDS algo=coxq_shield \
     algo.shield.threshold=1 algo.shield.fallback=min_cost \
@@ -103,6 +118,10 @@ run 1 40 env=ToyHazard-v0 preset=toy algo=coxq,coxq_pid,coxq_shield,coxq_ledger 
     hydra.sweep.dir="$OUT/toy"
 run 1 10 env=ToyHazard-v0 preset=toy algo=coxq_shield algo.shield.threshold=1 \
     algo.shield.fallback=min_cost seed=$SEEDS hydra.sweep.dir="$OUT/toy_min_cost"
+run 1 10 env=ToyHazard-v0 preset=toy algo=coxq_ledger algo.shield.window=400 seed=$SEEDS \
+    hydra.sweep.dir="$OUT/toy_ledger_w400"
+run 1 2 env=ToyHazard-v0 preset=toy algo=coxq_ledger algo.shield.fallback=uniform seed=7,8 \
+    hydra.sweep.dir="$OUT/toy_ledger_uniform"
 
 S=docs/results/speed_limit
 TABLE=(benchmarks/budget_table.py
@@ -121,7 +140,10 @@ fi
     --algos "coxq_shield,coxq,tqc_lag,coxq_pid,coxq_pid(ki=0),coxq_pid(release=4000),\
 tqc_lag+floor,coxq_shield(threshold=1),coxq_shield(threshold=2),\
 coxq_pid+shield(threshold=1),coxq_pid+shield(threshold=0.5),coxq_ledger,\
-coxq_shield(threshold=1,fallback=min_cost)" --out docs/results/budget/ablations
-"$PY" benchmarks/budget_table.py --runs "$OUT/toy" "$OUT/toy_min_cost" --algos all \
+coxq_shield(threshold=1,fallback=min_cost),coxq_shield(q_cost_limit=5),\
+coxq_ledger(window=400),coxq_ledger(threshold=1.2),coxq_ledger(fallback=uniform)" \
+    --out docs/results/budget/ablations
+"$PY" benchmarks/budget_table.py --runs "$OUT/toy" "$OUT/toy_min_cost" "$OUT/toy_ledger_w400" \
+    "$OUT/toy_ledger_uniform" --algos all \
     --out docs/results/budget/toy
 PYTHON="$PY" bash benchmarks/versions.sh > docs/results/budget/versions.txt
