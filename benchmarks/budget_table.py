@@ -77,13 +77,14 @@ def variant_label(run) -> str:
     ``coxq_shield(threshold=1,fallback=min_cost)``; a changed Q-scale limit is named too
     (``coxq_shield(q_cost_limit=5)``)."""
     name = run.get("algo.name")
+    own_config = _algo_config(name)
     parts = {"cost_floor": ("coxq_pid", "+floor"), "shield": ("coxq_shield", "+shield")}
     changed = []
     for section, (own, suffix) in parts.items():
         options = run.get(f"algo.{section}") or {}
         if not options.get("enabled"):
             continue
-        reference = _algo_config(run.get("algo.name"))[section]
+        reference = own_config[section]
         if not reference["enabled"]:
             # A part the run's algo leaves off: name it, and compare its options with those of
             # the algo that turns it on.
@@ -91,8 +92,8 @@ def variant_label(run) -> str:
             reference = _algo_config(own)[section]
         changed += [f"{k}={_fmt_option(options[k])}" for k in reference
                     if k != "enabled" and k in options and options[k] != reference[k]]
-    d, own_d = run.get("algo.q_cost_limit"), _algo_config(run.get("algo.name"))["q_cost_limit"]
-    if d != own_d:
+    d = run.get("algo.q_cost_limit")
+    if d != own_config["q_cost_limit"]:
         changed.append(f"q_cost_limit={_fmt_option(d)}")
     return f"{name}({','.join(changed)})" if changed else name
 
