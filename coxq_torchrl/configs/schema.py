@@ -248,6 +248,7 @@ class ShieldConfig(Section):
     num_candidates: int = key()
     trigger: str = key()
     window: int = key()
+    rate_after_warmup: bool = key()
 
 
 @dataclass

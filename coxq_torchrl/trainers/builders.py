@@ -84,8 +84,10 @@ def make_train_env(
         )
     shield = cfg["algo"]["shield"]
     if with_budget and shield["enabled"] and shield["trigger"] == "ledger":
+        rate_start = col["warmup_frames"] if shield["rate_after_warmup"] else 0
         env.append_transform(CollectionBudgetLedger(
-            env_cfg["episode_cost_limit"], horizon=env_cfg["horizon"], window=shield["window"]))
+            env_cfg["episode_cost_limit"], horizon=env_cfg["horizon"], window=shield["window"],
+            rate_start=rate_start))
     return env
 
 

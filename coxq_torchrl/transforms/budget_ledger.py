@@ -55,6 +55,13 @@ class CollectionBudgetLedger(Transform):
     ones, the warm-up's included, which is what lets a run pay for the costly episodes that
     teach its critics where the cost lies without going over its line.
 
+    ``rate_start`` keeps the run's first transitions (the random warm-up's) out of the recent
+    mean, not out of ``left``: a warm-up that paid nothing would otherwise fill the window with
+    zeros, so that the first learned steps above the limit move ``recent`` slowly and the
+    first learned episodes spend the window's share at once. From ``rate_start`` on the mean is
+    over the learned transitions only (fewer than ``window`` at first), so the rate test is
+    strictest while the critics have seen least.
+
     The ledger's counters are buffers (part of the transform's ``state_dict``, hence of a
     checkpoint). An env that evaluates or demonstrates should not carry it.
 
@@ -64,6 +71,8 @@ class CollectionBudgetLedger(Transform):
     Keyword Args:
         horizon: the episode length assumed before any episode has ended (``>= 1``).
         window: ``W``, transitions (all copies) in the recent mean (default 1000).
+        rate_start: transitions (all copies) collected before the recent mean starts counting
+            (default 0; the warm-up's frames to leave its zero-cost transitions out).
         cost_key: the per-step cost (default ``"cost"``, an observation entry).
         left_key: where ``left`` goes (default ``"budget_left"``).
         recent_key: where ``recent`` goes (default ``"recent_episode_cost"``).
@@ -87,6 +96,7 @@ class CollectionBudgetLedger(Transform):
         *,
         horizon: int,
         window: int = 1000,
+        rate_start: int = 0,
         cost_key: NestedKey = "cost",
         left_key: NestedKey = "budget_left",
         recent_key: NestedKey = "recent_episode_cost",
@@ -95,6 +105,11 @@ class CollectionBudgetLedger(Transform):
         self.episode_cost_limit = _check_positive("episode_cost_limit", episode_cost_limit)
         self.horizon = _check_positive("horizon", horizon, integer=True)
         self.window = _check_positive("window", window, integer=True)
+        if isinstance(rate_start, bool) or not isinstance(rate_start, int) or rate_start < 0:
+            raise ValueError(
+                f"rate_start must be an integer >= 0 (transitions before the recent mean "
+                f"counts, e.g. the warm-up's frames), got {rate_start!r}.")
+        self.rate_start = rate_start
         self.cost_key, self.left_key, self.recent_key = cost_key, left_key, recent_key
         f64 = torch.float64
         self.register_buffer("_spent", torch.zeros((), dtype=f64))
@@ -105,12 +120,16 @@ class CollectionBudgetLedger(Transform):
         self.register_buffer("_fill", torch.zeros((), dtype=torch.int64))
         self.register_buffer("_next", torch.zeros((), dtype=torch.int64))
         self.register_buffer("_steps", torch.zeros(0, dtype=torch.int64))
+        self.register_buffer("_seen", torch.zeros((), dtype=torch.int64))
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         # The per-copy step counters take the env's batch size, unknown until the first reset.
         steps = state_dict.get(prefix + "_steps")
         if steps is not None:
             self._steps = torch.zeros_like(steps)
+        if prefix + "_seen" not in state_dict and self.rate_start == 0:
+            # Written before rate_start existed; without it the count only matters from 1 on.
+            state_dict[prefix + "_seen"] = torch.zeros((), dtype=torch.int64)
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     # ------------------------------------------------------------------ the ledger
@@ -142,8 +161,12 @@ class CollectionBudgetLedger(Transform):
             done = None if done is None else done.cpu() & moved
         else:
             steps = steps + 1
-        n = costs.numel()
         self._spent += costs.sum()
+        seen = int(self._seen)
+        self._seen += costs.numel()
+        if seen < self.rate_start:  # the warm-up's transitions count for the line only
+            costs = costs[max(0, self.rate_start - seen):]
+        n = costs.numel()
         idx = (int(self._next) + torch.arange(n)) % self.window
         if n >= self.window:  # only the last ``window`` survive
             idx, costs = idx[-self.window:], costs[-self.window:]
@@ -210,6 +233,7 @@ class CollectionBudgetLedger(Transform):
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(episode_cost_limit={self.episode_cost_limit}, "
-            f"horizon={self.horizon}, window={self.window}, budget_left={self.budget_left:.4g}, "
+            f"horizon={self.horizon}, window={self.window}, rate_start={self.rate_start}, "
+            f"budget_left={self.budget_left:.4g}, "
             f"recent_episode_cost={self.recent_episode_cost:.4g})"
         )

@@ -35,6 +35,7 @@ shield:                    # beyond the paper (on in algo=coxq_shield, algo=coxq
   trigger: episode         # episode: this episode's cost >= rho D | ledger: the run's line spent or its
                            # recent cost per episode >= rho D (CollectionBudgetLedger)
   window: 1000             # W: transitions (all envs) in the ledger's recent cost (ledger only)
+  rate_after_warmup: false # true: the warm-up's transitions stay out of that recent cost (ledger only)
 exploration:
   mode: cox                # none | optimistic | cox
   beta_r: 4.0              # optimism of Q_r^UB (ensemble std multiplier)
