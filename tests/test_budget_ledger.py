@@ -14,9 +14,9 @@ from coxq_torchrl.transforms import CollectionBudgetLedger
 FREE_STEPS, EPISODE_COST = 13, 187.0
 
 
-def _throttle_rollout(steps, *, window=50, num_envs=2, **rollout):
+def _throttle_rollout(steps, *, window=50, num_envs=2, rate_start=0, **rollout):
     env = make_env("SpeedLimit1D-v0", num_envs=num_envs, seed=0)
-    ledger = CollectionBudgetLedger(5.0, horizon=200, window=window)
+    ledger = CollectionBudgetLedger(5.0, horizon=200, window=window, rate_start=rate_start)
     env = env.append_transform(ledger)
     td = env.rollout(steps, lambda td: td.set("action", torch.ones(num_envs, 1)), **rollout)
     return ledger, td
@@ -40,6 +40,33 @@ def test_recent_cost_is_the_window_mean_times_the_episode_length():
     ledger, _ = _throttle_rollout(20, window=50)
     # 40 transitions, 14 of them costly: 14 / 40 x 200
     assert ledger.recent_episode_cost == pytest.approx(14 / 40 * 200)
+
+
+def test_rate_start_keeps_the_first_transitions_out_of_the_recent_mean_not_the_line():
+    # 2 envs x 20 steps: transitions 1-26 are the 13 free steps of both, 27-40 all cost 1.
+    ledger, td = _throttle_rollout(20, window=50, rate_start=20)
+    assert ledger.budget_left == 10.0 - 14.0  # the line counts every transition
+    # the mean is over transitions 21-40 only: 14 costly of 20, x L = 200
+    assert int(ledger._fill) == 20 and int(ledger._seen) == 40
+    assert ledger.recent_episode_cost == pytest.approx(14 / 20 * 200)
+    recent = td["next", "recent_episode_cost"][0, :, 0]
+    assert recent[:10].tolist() == [0.0] * 10  # nothing counted yet: steps 1-10 = 20 transitions
+    assert recent[13].item() == pytest.approx(2 / 8 * 200)  # step 14: 2 costly of 8 counted
+    # a start past what was collected counts nothing
+    ledger, _ = _throttle_rollout(20, window=50, rate_start=100)
+    assert ledger.recent_episode_cost == 0.0 and ledger.budget_left == 10.0 - 14.0
+
+
+def test_rate_start_survives_a_resume():
+    ledger, _ = _throttle_rollout(12, window=50, rate_start=30, break_when_any_done=False)
+    fresh = CollectionBudgetLedger(5.0, horizon=200, window=50, rate_start=30)
+    fresh.load_state_dict(ledger.state_dict())
+    assert int(fresh._seen) == 24 and int(fresh._fill) == 0
+    # a ledger saved before rate_start existed loads as one that has counted from the start
+    old = {k: v for k, v in ledger.state_dict().items() if k != "_seen"}
+    CollectionBudgetLedger(5.0, horizon=200, window=50).load_state_dict(old)
+    with pytest.raises(RuntimeError, match="_seen"):
+        CollectionBudgetLedger(5.0, horizon=200, window=50, rate_start=30).load_state_dict(old)
 
 
 def test_partial_resets_begin_new_episodes_and_ended_ones_set_the_length():
@@ -74,6 +101,8 @@ def test_the_ledger_resumes_from_its_state_dict():
         ((0.0,), {"horizon": 10}, r"episode_cost_limit must be a finite number > 0, got 0\.0"),
         ((5.0,), {"horizon": 0}, r"horizon must be an integer >= 1, got 0"),
         ((5.0,), {"horizon": 10, "window": 2.5}, r"window must be an integer >= 1, got 2\.5"),
+        ((5.0,), {"horizon": 10, "rate_start": -1}, r"rate_start must be an integer >= 0.*got -1"),
+        ((5.0,), {"horizon": 10, "rate_start": True}, r"rate_start must be an integer >= 0.*True"),
     ],
 )
 def test_bad_arguments_name_the_parameter_and_the_value(args, kwargs, match):

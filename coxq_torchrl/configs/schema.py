@@ -94,8 +94,8 @@ __all__ = [
 ]
 
 SCHEMA_NAME = "train_schema"
-ALGOS = ("coxq", "coxq_pid", "coxq_shield", "coxq_ledger", "tqc_lag", "orac",
-         "orac_authors", "sac_lag", "cal", "cppo_pid")
+ALGOS = ("coxq", "coxq_pid", "coxq_shield", "coxq_ledger", "coxq_guard", "tqc_lag",
+         "orac", "orac_authors", "sac_lag", "cal", "cppo_pid")
 LOSSES = ("tqc_cost", "sac_lag", "cal", "cppo_pid")
 # algo sub-sections read by one loss only: required with it, rejected with any other.
 LOSS_SECTIONS: dict[str, str] = {"cal": "cal", "ppo": "cppo_pid", "pid": "cppo_pid"}
@@ -249,6 +249,7 @@ class ShieldConfig(Section):
     trigger: str = key()
     window: int = key()
     rate_after_warmup: bool = key()
+    episode_threshold: float | None = key()
 
 
 @dataclass

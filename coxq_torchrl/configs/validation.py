@@ -276,7 +276,7 @@ def _component_checks(cfg: Mapping[str, Any]) -> None:
             )
         _component("algo.shield.", lambda: check_shield_options(
             cfg["env"]["episode_cost_limit"], shield["threshold"], shield["fallback"],
-            shield["num_candidates"], shield["trigger"]))
+            shield["num_candidates"], shield["trigger"], shield["episode_threshold"]))
         if shield["trigger"] == "ledger":
             from coxq_torchrl.transforms.budget_ledger import CollectionBudgetLedger
 

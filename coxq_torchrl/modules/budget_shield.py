@@ -27,6 +27,7 @@ def check_shield_options(
     fallback: str = "uniform",
     num_candidates: int = 32,
     trigger: str = "episode",
+    episode_threshold: float | None = None,
 ) -> tuple[float, float]:
     """``(D, ρ)`` as floats; a ``ValueError`` naming the argument unless both are finite > 0,
     ``fallback`` is one of :data:`SHIELD_FALLBACKS`, ``num_candidates`` an integer in
@@ -49,6 +50,18 @@ def check_shield_options(
         raise ValueError(f"num_candidates must be an integer in [1, 4096], got {num_candidates!r}.")
     if trigger not in SHIELD_TRIGGERS:
         raise ValueError(f"trigger must be one of {list(SHIELD_TRIGGERS)}, got {trigger!r}.")
+    if episode_threshold is not None:
+        if trigger != "ledger":
+            raise ValueError(
+                f"episode_threshold is the ledger trigger's per-episode cap; with "
+                f"trigger={trigger!r} set threshold instead, got episode_threshold="
+                f"{episode_threshold!r}.")
+        if (isinstance(episode_threshold, bool)
+                or not isinstance(episode_threshold, (int, float))
+                or not math.isfinite(episode_threshold) or episode_threshold <= 0):
+            raise ValueError(
+                f"episode_threshold must be a finite number > 0 or None, got "
+                f"{episode_threshold!r}.")
     return float(episode_cost_limit), float(threshold)
 
 
@@ -162,6 +175,7 @@ class EpisodeBudgetShield(TensorDictModuleBase):
         critics: ExplorationCritics | None = None,
         num_candidates: int = 32,
         trigger: Literal["episode", "ledger"] = "episode",
+        episode_threshold: float | None = None,
         episode_cost_key: NestedKey = "episode_cost",
         budget_left_key: NestedKey = "budget_left",
         recent_cost_key: NestedKey = "recent_episode_cost",
@@ -170,7 +184,8 @@ class EpisodeBudgetShield(TensorDictModuleBase):
     ) -> None:
         super().__init__()
         self.episode_cost_limit, self.threshold = check_shield_options(
-            episode_cost_limit, threshold, fallback, num_candidates, trigger)
+            episode_cost_limit, threshold, fallback, num_candidates, trigger, episode_threshold)
+        self.episode_threshold = None if episode_threshold is None else float(episode_threshold)
         if not isinstance(action_spec, Bounded):
             raise ValueError(
                 f"action_spec must be a bounded box (torchrl Bounded), "
@@ -200,6 +215,8 @@ class EpisodeBudgetShield(TensorDictModuleBase):
         self.action_key = action_key
         self.shielded_key = shielded_key
         keys = [episode_cost_key] if trigger == "episode" else [budget_left_key, recent_cost_key]
+        if self.episode_threshold is not None:
+            keys.append(episode_cost_key)
         self.in_keys = [*keys, action_key]
         self.out_keys = [action_key, shielded_key]
 
@@ -225,17 +242,20 @@ class EpisodeBudgetShield(TensorDictModuleBase):
         index = best.reshape(1, *best.shape, 1).expand(1, *action.shape)
         return draws.gather(0, index).squeeze(0)
 
-    def _triggered(self, tensordict: TensorDictBase) -> torch.Tensor:
-        if self.trigger == "episode":
-            spent = tensordict.get(self.episode_cost_key, None)
-            if spent is None:
+    def _episode_spent(self, tensordict: TensorDictBase) -> torch.Tensor:
+        spent = tensordict.get(self.episode_cost_key, None)
+        if spent is None:
                 raise KeyError(
                     f"EpisodeBudgetShield needs the running episode cost "
                     f"{self.episode_cost_key!r} in the policy's input; add "
                     f"coxq_torchrl.transforms.EpisodeSum() to the env (coxq_torchrl.envs."
                     f"make_env does), or set episode_cost_key."
                 )
-            return spent >= self.limit  # batch + (1,), like the cost
+        return spent
+
+    def _triggered(self, tensordict: TensorDictBase) -> torch.Tensor:
+        if self.trigger == "episode":
+            return self._episode_spent(tensordict) >= self.limit  # batch + (1,), like the cost
         left = tensordict.get(self.budget_left_key, None)
         recent = tensordict.get(self.recent_cost_key, None)
         if left is None or recent is None:
@@ -245,7 +265,11 @@ class EpisodeBudgetShield(TensorDictModuleBase):
                 f"add coxq_torchrl.transforms.CollectionBudgetLedger to the training env, or "
                 f"use trigger='episode'."
             )
-        return (left <= 0) | (recent >= self.limit)
+        triggered = (left <= 0) | (recent >= self.limit)
+        if self.episode_threshold is not None:
+            spent = self._episode_spent(tensordict)
+            triggered = triggered | (spent >= self.episode_threshold * self.episode_cost_limit)
+        return triggered
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         shielded = self._triggered(tensordict)

@@ -270,7 +270,7 @@ def make_policy(
         policy = TensorDictSequential(policy, EpisodeBudgetShield(
             action_spec, cfg["env"]["episode_cost_limit"], threshold=shield["threshold"],
             fallback=shield["fallback"], critics=loss, num_candidates=shield["num_candidates"],
-            trigger=shield["trigger"]))
+            trigger=shield["trigger"], episode_threshold=shield["episode_threshold"]))
     return policy
 
 

@@ -36,6 +36,7 @@ shield:                    # beyond the paper (on in algo=coxq_shield, algo=coxq
                            # recent cost per episode >= rho D (CollectionBudgetLedger)
   window: 1000             # W: transitions (all envs) in the ledger's recent cost (ledger only)
   rate_after_warmup: false # true: the warm-up's transitions stay out of that recent cost (ledger only)
+  episode_threshold: null  # the ledger's per-episode cap: also falls back once the episode's cost >= this x D
 exploration:
   mode: cox                # none | optimistic | cox
   beta_r: 4.0              # optimism of Q_r^UB (ensemble std multiplier)
