@@ -174,6 +174,39 @@ def test_the_ledger_trigger_fires_where_the_line_is_spent_or_the_recent_cost_is_
     assert shield.in_keys == ["budget_left", "recent_episode_cost", "action"]
 
 
+def test_the_ledger_trigger_with_an_episode_cap_also_fires_on_each_copys_own_episode():
+    spec = Bounded(-1.0, 1.0, shape=(1,))
+    shield = EpisodeBudgetShield(spec, 5.0, threshold=1.6, trigger="ledger",
+                                 episode_threshold=1.2)  # rho D = 8, the cap 1.2 D = 6
+    td = TensorDict({
+        "budget_left": torch.tensor([[3.0], [3.0], [3.0], [0.0]]),
+        "recent_episode_cost": torch.tensor([[1.0], [1.0], [1.0], [1.0]]),
+        "episode_cost": torch.tensor([[5.9], [6.0], [7.0], [0.0]]),
+        "action": torch.full((4, 1), 4.0),
+    }, batch_size=[4])
+    assert shield(td)["shielded"].squeeze(-1).tolist() == [False, True, True, True]
+    assert shield.in_keys == ["budget_left", "recent_episode_cost", "episode_cost", "action"]
+    del td["episode_cost"]
+    with pytest.raises(KeyError, match=r"running episode cost 'episode_cost'.*EpisodeSum"):
+        shield(td)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"trigger": "episode", "episode_threshold": 1.2},
+         r"episode_threshold is the ledger trigger's per-episode cap; with trigger='episode'"),
+        ({"trigger": "ledger", "episode_threshold": 0.0},
+         r"episode_threshold must be a finite number > 0 or None, got 0\.0"),
+        ({"trigger": "ledger", "episode_threshold": float("inf")},
+         r"episode_threshold must be a finite number > 0 or None, got inf"),
+    ],
+)
+def test_bad_episode_caps_name_the_parameter_and_the_value(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        EpisodeBudgetShield(Bounded(-1.0, 1.0, shape=(1,)), 5.0, **kwargs)
+
+
 def test_the_ledger_trigger_without_a_ledger_names_the_transform_to_add():
     shield = EpisodeBudgetShield(Bounded(-1.0, 1.0, shape=(1,)), 5.0, trigger="ledger")
     td = TensorDict({"budget_left": torch.ones(2, 1), "action": torch.zeros(2, 1)}, [2])
@@ -243,6 +276,10 @@ def test_the_shield_replaces_collection_actions_and_resumes_exactly(tmp_path, fa
          r"algo\.shield\.window must be an integer >= 1, got 0"),
         (["algo=coxq_ledger", "algo.shield.trigger=line"],
          r"algo\.shield\.trigger must be one of \['episode', 'ledger'\], got 'line'"),
+        (["algo=coxq_guard", "algo.shield.episode_threshold=-1"],
+         r"algo\.shield\.episode_threshold must be a finite number > 0 or None, got -1"),
+        (["algo=coxq_guard", "algo.shield.trigger=episode"],
+         r"algo\.shield\.episode_threshold is the ledger trigger's per-episode cap"),
     ],
 )
 def test_bad_shield_configs_are_refused_before_building(overrides, match):
@@ -263,6 +300,36 @@ def test_coxq_ledger_is_coxq_with_the_ledger_shield_and_nothing_else_changed():
             ledger.shield.window) == ("ledger", 1.6, "min_cost", 1000)
     assert {k: v for k, v in ledger.items() if k not in ("name", "shield")} == {
         k: v for k, v in coxq.items() if k not in ("name", "shield")}
+
+
+def test_coxq_guard_is_the_ledger_with_the_warmup_out_of_the_rate_and_an_episode_cap():
+    guard = compose_config("algo=coxq_guard").algo
+    ledger = compose_config("algo=coxq_ledger").algo
+    assert guard.name == "coxq_guard"
+    assert (guard.shield.rate_after_warmup, guard.shield.episode_threshold) == (True, 1.2)
+    assert (ledger.shield.rate_after_warmup, ledger.shield.episode_threshold) == (False, None)
+    changed = ("rate_after_warmup", "episode_threshold")
+    assert {k: v for k, v in guard.shield.items() if k not in changed} == {
+        k: v for k, v in ledger.shield.items() if k not in changed}
+    assert {k: v for k, v in guard.items() if k not in ("name", "shield")} == {
+        k: v for k, v in ledger.items() if k not in ("name", "shield")}
+
+
+def test_coxq_guard_builds_a_ledger_that_starts_its_rate_after_the_warmup(tmp_path):
+    from coxq_torchrl.transforms import CollectionBudgetLedger
+
+    for algo, start in (("coxq_guard", 20), ("coxq_ledger", 0)):
+        cfg = tiny(algo, *PAYS, "frames=60", "collector.warmup_frames=20")
+        trainer = Trainer(cfg, tmp_path / algo)
+        try:
+            ledger, = [t for t in trainer.train_env.transform
+                       if isinstance(t, CollectionBudgetLedger)]
+            assert ledger.rate_start == start, algo
+            shield = trainer.policy[-1] if algo == "coxq_guard" else None
+            if shield is not None:
+                assert shield.episode_threshold == 1.2
+        finally:
+            trainer.close()
 
 
 def test_the_ledger_is_on_the_training_env_only_with_the_ledger_trigger(tmp_path):
