@@ -157,3 +157,24 @@ def test_readme_ledger_lines_run_in_the_agent():
     fired = (batch["recent_episode_cost"] >= 1e-6 * ledger.episode_cost_limit) | (
         batch["budget_left"] <= 0)
     assert torch.equal(batch["shielded"], fired)
+
+
+def test_readme_guard_lines_run_in_the_agent():
+    """The README's ``algo=coxq_guard`` lines (the ledger with ``rate_start`` and the per-episode
+    cap), spliced in right after its agent's policy."""
+    # the rate test never fires and the cap fires on any cost paid in the episode, so that the
+    # cap acts in a short run
+    scope = _run_with_lines_after_the_policy(
+        "rate_start=WARMUP", 'threshold=1.6, trigger="ledger",\n    episode_threshold=1.2',
+        'threshold=1e6, trigger="ledger",\n    episode_threshold=1e-6',
+        prefix="from tensordict.nn import TensorDictSequential\n"
+               "from coxq_torchrl.modules import EpisodeBudgetShield\n"
+               "from coxq_torchrl.transforms import CollectionBudgetLedger\n")
+    policy, batch, env = scope["policy"], scope["batch"], scope["env"]
+    ledger = env.transform[-1]
+    assert ledger.rate_start == 160 and int(ledger._seen) == 240
+    assert policy[-1].episode_threshold == 1e-6
+    assert batch["shielded"].any()  # the toy's agent has paid by its last batch
+    fired = (batch["episode_cost"] >= 1e-6 * ledger.episode_cost_limit) | (
+        batch["budget_left"] <= 0)
+    assert torch.equal(batch["shielded"], fired)
