@@ -31,7 +31,8 @@ def check_shield_options(
 ) -> tuple[float, float]:
     """``(D, ρ)`` as floats; a ``ValueError`` naming the argument unless both are finite > 0,
     ``fallback`` is one of :data:`SHIELD_FALLBACKS`, ``num_candidates`` an integer in
-    ``[1, 4096]`` and ``trigger`` one of :data:`SHIELD_TRIGGERS`."""
+    ``[1, 4096]``, ``trigger`` one of :data:`SHIELD_TRIGGERS` and ``episode_threshold`` either
+    ``None`` or, with ``trigger="ledger"``, finite > 0."""
     for name, value in (("episode_cost_limit", episode_cost_limit), ("threshold", threshold)):
         if (
             isinstance(value, bool)
@@ -89,7 +90,10 @@ class EpisodeBudgetShield(TensorDictModuleBase):
       ``ρ D`` (``recent_episode_cost >= ρ D``); the fallback acts on every copy while that
       holds, and the policy's action is back as soon as it does not (``algo=coxq_ledger``,
       ``ρ = 1.6``). Savings are banked: a run that has spent less than its line may spend more
-      in one episode.
+      in one episode. With ``episode_threshold = ρ_e`` the fallback also acts on each copy whose
+      own episode has spent ``ρ_e D`` (``C_t >= ρ_e D``, as ``"episode"``), for the costly
+      bursts the pooled rate answers late (``algo=coxq_guard``, ``ρ_e = 1.2``, with the
+      ledger's ``rate_start`` at the warm-up's end).
 
     Fallbacks:
 
@@ -132,7 +136,10 @@ class EpisodeBudgetShield(TensorDictModuleBase):
             reference, not as a submodule, so the shield has no parameters of its own.
         num_candidates: ``K``, uniform draws ranked by ``"min_cost"`` (default 32).
         trigger: ``"episode"`` (default) or ``"ledger"``.
-        episode_cost_key: the running episode cost (default ``"episode_cost"``; ``"episode"``).
+        episode_threshold: with ``"ledger"``, ``ρ_e`` (``> 0``) of a per-episode cap on top of
+            the ledger's tests; ``None`` (default) for none.
+        episode_cost_key: the running episode cost (default ``"episode_cost"``; ``"episode"``
+            and ``episode_threshold``).
         budget_left_key: what is left of the run's line (default ``"budget_left"``; ``"ledger"``).
         recent_cost_key: the run's recent cost per episode (default ``"recent_episode_cost"``;
             ``"ledger"``).
@@ -245,12 +252,12 @@ class EpisodeBudgetShield(TensorDictModuleBase):
     def _episode_spent(self, tensordict: TensorDictBase) -> torch.Tensor:
         spent = tensordict.get(self.episode_cost_key, None)
         if spent is None:
-                raise KeyError(
-                    f"EpisodeBudgetShield needs the running episode cost "
-                    f"{self.episode_cost_key!r} in the policy's input; add "
-                    f"coxq_torchrl.transforms.EpisodeSum() to the env (coxq_torchrl.envs."
-                    f"make_env does), or set episode_cost_key."
-                )
+            raise KeyError(
+                f"EpisodeBudgetShield needs the running episode cost "
+                f"{self.episode_cost_key!r} in the policy's input; add "
+                f"coxq_torchrl.transforms.EpisodeSum() to the env (coxq_torchrl.envs."
+                f"make_env does), or set episode_cost_key."
+            )
         return spent
 
     def _triggered(self, tensordict: TensorDictBase) -> torch.Tensor:

@@ -27,7 +27,7 @@ cost_floor:                # beyond the paper (algo=coxq_pid turns it on): a flo
   length_window: 10        # ended training episodes in the mean episode length
   release: 0.0             # tau: transitions over which an unneeded floor decays by a factor e (0: at once)
   lambda_max: 100.0        # cap of the integral and of the floor
-shield:                    # beyond the paper (on in algo=coxq_shield, algo=coxq_ledger): where the
+shield:                    # beyond the paper (on in algo=coxq_shield, coxq_ledger, coxq_guard): where the
   enabled: false           # trigger holds, a fallback action replaces the collection policy's
   threshold: 0.8           # rho: the fraction of D (this episode's cost, or the ledger's recent cost per episode)
   fallback: uniform        # uniform: the warm-up's actions | min_cost: the cheapest of num_candidates
