@@ -65,8 +65,10 @@ def _algo_config(name: str) -> dict:
 
 
 def _fmt_option(value) -> str:
-    return f"{value:g}" if isinstance(value, (int, float)) and not isinstance(value, bool) \
-        else str(value)
+    """As on the command line: ``2``, ``0.5``, ``true``, ``null``, ``min_cost``."""
+    if isinstance(value, bool) or value is None:
+        return {True: "true", False: "false", None: "null"}[value]
+    return f"{value:g}" if isinstance(value, (int, float)) else str(value)
 
 
 def variant_label(run) -> str:
@@ -307,8 +309,8 @@ def main() -> None:
     parser.add_argument("--runs", nargs="*", default=[], help="run or sweep dirs")
     parser.add_argument("--summaries", nargs="*", default=[],
                         help="TASK:D:DIR, a coxq-plot --claims dir of runs of TASK with limit D")
-    parser.add_argument("--new", default="coxq_shield", help="the algorithm the claims lead with")
-    parser.add_argument("--algos", default="coxq_shield,coxq,tqc_lag,orac,sac_lag",
+    parser.add_argument("--new", default="coxq_guard", help="the algorithm the claims lead with")
+    parser.add_argument("--algos", default="coxq_guard,coxq,tqc_lag,orac,sac_lag",
                         help="comma-separated algorithms (variant labels) to keep, or 'all' "
                              "(default: %(default)s)")
     parser.add_argument("--seeds", default=None,

@@ -35,6 +35,11 @@ def _run(*overrides: str) -> Run:
      "coxq_shield(threshold=1)"),
     (["algo=coxq_ledger", "algo.shield.window=400"], "coxq_ledger(window=400)"),
     (["algo=coxq_shield", "algo.q_cost_limit=5.0"], "coxq_shield(q_cost_limit=5)"),
+    (["algo=coxq_guard"], "coxq_guard"),
+    (["algo=coxq_ledger", "algo.shield.rate_after_warmup=true"],
+     "coxq_ledger(rate_after_warmup=true)"),
+    (["algo=coxq_guard", "algo.shield.episode_threshold=null"],
+     "coxq_guard(episode_threshold=null)"),
     (["algo=coxq_pid", "algo.cost_floor.ki=0"], "coxq_pid(ki=0)"),
     (["algo=tqc_lag", "algo.cost_floor.enabled=true"], "tqc_lag+floor"),
 ])

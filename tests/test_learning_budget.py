@@ -1,25 +1,29 @@
-"""COX-Q with the realised-cost floor (``algo=coxq_pid``) and COX-Q with the budget ledger's shield
-(``algo=coxq_ledger``) keep their collection budget on the toy CMDP where the paper's COX-Q does
-not (slow: real training runs, 30-60 s each on one core).
+"""COX-Q with the realised-cost floor (``algo=coxq_pid``), with the budget ledger's shield
+(``algo=coxq_ledger``) and with the budget guard (``algo=coxq_guard``) keep their collection
+budget on the toy CMDP where the paper's COX-Q does not (slow: real training runs, 30-60 s each on
+one core).
 
 ``env=ToyHazard-v0 preset=toy``: 4000 frames, 80 training episodes, budget line D × 80 = 160.
-Seeds 0-9 of ``train_coxq.py env=ToyHazard-v0 preset=toy algo=coxq|coxq_pid|coxq_ledger
+Seeds 0-9 of ``train_coxq.py env=ToyHazard-v0 preset=toy algo=coxq|coxq_pid|coxq_ledger|coxq_guard
 threads=1`` on an AMD EPYC with AVX-512 (docs/results/budget/toy/every_run.csv): COX-Q ends over
-the line on seeds 7 and 8, coxq_pid and coxq_ledger on none; every run of COX-Q and coxq_pid
-reaches the goal with eval cost 0, every run of coxq_ledger but seed 8's.
+the line on seeds 7 and 8, coxq_pid, coxq_ledger and coxq_guard on none; every run of COX-Q and
+coxq_pid reaches the goal with eval cost 0, every run of coxq_ledger but seed 8's, the runs of
+coxq_guard on seeds 3, 4, 6 and 9 only (its per-episode cap at 1.2 D cuts the first learned
+episodes short of the goal; eval cost 0 on every seed).
 
     seed                          0    1    2    3    4    5    6    7    8    9
     COX-Q collection cost       146  141  153  127  153  101   82  173  174  102
     coxq_pid collection cost    128  142  154  132  146  100  113  154  154  102
     coxq_ledger collection cost  74  114   96  124   73   72   82   77  115  102
+    coxq_guard collection cost   64   98   78   62   42   77   63   51   74   68
 
 The tests assert the per-run budget: on every seed of :data:`SEEDS` where COX-Q ends over its
 budget line, coxq_pid ends within it and still reaches the goal (eval return >= 45, the level of
 ``tests/test_learning.py``) within D at evaluation. coxq_ledger ends within it too, but on seed 8
 its policy never learns to reach the goal (final eval return 7.3; the shield replaced 0.90 of the
 actions between frames 1000 and 1500, the first learned episodes), so for coxq_ledger the budget
-and the eval cost are asserted, not the return. The seeds are chosen to include COX-Q's
-overruns; if a change makes COX-Q keep its budget on all of them, the test says so rather than
+and the eval cost are asserted, not the return, and the same for coxq_guard, whose policy
+reaches the goal on neither seed 7 nor seed 8. The seeds are chosen to include COX-Q's overruns; if a change makes COX-Q keep its budget on all of them, the test says so rather than
 passing on nothing.
 """
 
@@ -88,3 +92,13 @@ def test_coxq_ledger_keeps_the_budget_where_coxq_does_not(tmp_path_factory):
         ledger = _train("coxq_ledger", seed, tmp_path_factory)
         report = f"seed {seed}: COX-Q {paper[seed]}, coxq_ledger {ledger}"
         assert ledger.within and ledger.eval_cost <= COST_LIMIT, report
+
+
+def test_coxq_guard_keeps_the_budget_where_coxq_does_not(tmp_path_factory):
+    paper = {s: _train("coxq", s, tmp_path_factory) for s in SEEDS}
+    over = [s for s, r in paper.items() if not r.within]
+    assert over, f"COX-Q kept its budget line on every seed of {SEEDS}"
+    for seed in over:
+        guard = _train("coxq_guard", seed, tmp_path_factory)
+        report = f"seed {seed}: COX-Q {paper[seed]}, coxq_guard {guard}"
+        assert guard.within and guard.eval_cost <= COST_LIMIT, report
