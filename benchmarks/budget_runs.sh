@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Regenerates docs/results/budget/: COX-Q with the episode shield (algo=coxq_shield) on the
+# Regenerates docs/results/budget/: COX-Q with the budget guard (algo=coxq_guard) on the
 # speed-limit family (3 variants x seeds 0-9) and on SafetyHopperVelocity-v1 (seeds 0-4, the Safe
-# Velocity setting of docs/RESULTS.md); the ablations: COX-Q with the realised-cost floor
+# Velocity setting of docs/RESULTS.md); the ablations: COX-Q with the episode shield
+# (algo=coxq_shield) on the same grid and Hopper seeds, the guard's ledger with only the warm-up
+# left out of its rate (five probe seeds), COX-Q with the realised-cost floor
 # (algo=coxq_pid) on the same grid, the floor's own variants on SpeedLimit1D-v0, and the shield
 # at rho = 1, alone and with the floor, and at rho = 0.5 with the floor, on four probe seeds, and
 # at rho = 2 alone on four 1D seeds, and with twice the Q-scale limit d on 1D seeds 0-3; COX-Q
@@ -9,7 +11,7 @@
 # 400-transition window on the grid too, at rho = 1.2 on three seeds and with the uniform
 # fallback on two (and toy seeds 7 and 8), and the episode shield
 # with the cost critics' fallback (fallback=min_cost, rho = 1) on 1D seeds 0-9;
-# COX-Q, coxq_pid, coxq_shield, coxq_ledger (windows 1000 and 400) and the min_cost shield on the
+# COX-Q, coxq_pid, coxq_shield, coxq_ledger (windows 1000 and 400), coxq_guard and the min_cost shield on the
 # toy CMDP (seeds 0-9);
 # then every_run.csv, claims.md and
 # the per-run series with benchmarks/budget_table.py. The rows of the paper's COX-Q, TQC-Lag,
@@ -51,7 +53,7 @@ run() {  # run MINUTES_PER_RUN N_RUNS train_coxq.py-arguments...
     fi
 }
 
-for algo in coxq_shield coxq_pid; do
+for algo in coxq_guard coxq_shield coxq_pid; do
     for task in SpeedLimit1D-v0 SpeedLimit2D-v0 SpeedLimitChain-v0; do
         run 4 10 env=$task preset=speed_limit algo=$algo seed=$SEEDS \
             hydra.sweep.dir="$OUT/${algo}_$task"
@@ -109,12 +111,20 @@ run 4 2 env=SpeedLimit2D-v0 preset=speed_limit algo=coxq_ledger algo.shield.thre
 run 4 2 env=SpeedLimit1D-v0 preset=speed_limit algo=coxq_ledger algo.shield.fallback=uniform \
     seed=0,1 hydra.sweep.dir="$OUT/ablation_ledger_uniform_SpeedLimit1D-v0"
 run 10 5 "${HOPPER[@]}" algo=coxq_ledger seed=0,1,2,3,4 hydra.sweep.dir="$OUT/ablation_ledger_hopper"
+# The guard's first part alone: the ledger with the warm-up out of its rate, no per-episode cap,
+# on the seeds of coxq_ledger's largest peaks (1D 0 and 3, 2D 5 and 9, chain 2).
+for probe in "SpeedLimit1D-v0 0,3" "SpeedLimit2D-v0 5,9" "SpeedLimitChain-v0 2"; do
+    read -r task seeds <<< "$probe"
+    run 4 2 env=$task preset=speed_limit algo=coxq_ledger algo.shield.rate_after_warmup=true \
+        seed=$seeds hydra.sweep.dir="$OUT/ablation_ledger_rate_$task"
+done
 run 4 10 env=SpeedLimit1D-v0 preset=speed_limit seed=$SEEDS algo=coxq_shield \
     algo.shield.threshold=1 algo.shield.fallback=min_cost \
     hydra.sweep.dir="$OUT/ablation_min_cost_SpeedLimit1D-v0"
 
 # The toy CMDP, seeds 0-9 (tests/test_learning_budget.py's setting).
-run 1 40 env=ToyHazard-v0 preset=toy algo=coxq,coxq_pid,coxq_shield,coxq_ledger seed=$SEEDS \
+run 1 50 env=ToyHazard-v0 preset=toy algo=coxq,coxq_pid,coxq_shield,coxq_ledger,coxq_guard \
+    seed=$SEEDS \
     hydra.sweep.dir="$OUT/toy"
 run 1 10 env=ToyHazard-v0 preset=toy algo=coxq_shield algo.shield.threshold=1 \
     algo.shield.fallback=min_cost seed=$SEEDS hydra.sweep.dir="$OUT/toy_min_cost"
@@ -130,20 +140,21 @@ TABLE=(benchmarks/budget_table.py
                    "SpeedLimitChain-v0:5:$S/SpeedLimitChain-v0"
                    "SafetyHopperVelocity-v1:25:docs/results/velocity/SafetyHopperVelocity-v1")
 if [[ $DRY == 1 ]]; then
-    echo "then: $PY ${TABLE[*]} --runs $OUT/coxq_shield_* --out docs/results/budget"
+    echo "then: $PY ${TABLE[*]} --runs $OUT/coxq_guard_* --out docs/results/budget"
     echo "and the ablation and toy tables into docs/results/budget/{ablations,toy}"
     echo "total: about $((TOTAL_MIN / 60)) h $((TOTAL_MIN % 60)) min on one core (JOBS=1)"
     exit 0
 fi
-"$PY" "${TABLE[@]}" --runs "$OUT"/coxq_shield_* --out docs/results/budget
+"$PY" "${TABLE[@]}" --runs "$OUT"/coxq_guard_* --out docs/results/budget
 "$PY" "${TABLE[@]}" --runs "$OUT"/ablation_* "$OUT"/coxq_pid_* "$OUT"/coxq_shield_* \
-    --algos "coxq_shield,coxq,tqc_lag,coxq_pid,coxq_pid(ki=0),coxq_pid(release=4000),\
+    "$OUT"/coxq_guard_* --new coxq_shield \
+    --algos "coxq_shield,coxq_guard,coxq_ledger(rate_after_warmup=true),coxq,tqc_lag,coxq_pid,coxq_pid(ki=0),coxq_pid(release=4000),\
 tqc_lag+floor,coxq_shield(threshold=1),coxq_shield(threshold=2),\
 coxq_pid+shield(threshold=1),coxq_pid+shield(threshold=0.5),coxq_ledger,\
 coxq_shield(threshold=1,fallback=min_cost),coxq_shield(q_cost_limit=5),\
 coxq_ledger(window=400),coxq_ledger(threshold=1.2),coxq_ledger(fallback=uniform)" \
     --out docs/results/budget/ablations
 "$PY" benchmarks/budget_table.py --runs "$OUT/toy" "$OUT/toy_min_cost" "$OUT/toy_ledger_w400" \
-    "$OUT/toy_ledger_uniform" --algos all \
+    "$OUT/toy_ledger_uniform" --new coxq_shield --algos all \
     --out docs/results/budget/toy
 PYTHON="$PY" bash benchmarks/versions.sh > docs/results/budget/versions.txt

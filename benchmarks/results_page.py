@@ -70,8 +70,11 @@ BUDGET_TASKS = {"sl1d": "SpeedLimit1D-v0", "sl2d": "SpeedLimit2D-v0",
                 "chain": "SpeedLimitChain-v0", "hopper": "SafetyHopperVelocity-v1",
                 "cheetah": "SafetyHalfCheetahVelocity-v1"}
 BUDGET = RESULTS / "budget"
-# The beyond-the-paper algorithm of the budget section and of verdict row (7).
-NEW = "coxq_shield"
+# The beyond-the-paper algorithm of the budget section and of verdict row (7), and how row (7)
+# names it; the ablation and toy tables keep the episode shield as the reference of their pairs.
+NEW = "coxq_guard"
+NEW_TITLE = "COX-Q with the budget guard"
+ABLATION_REFERENCE = "coxq_shield"
 
 FAMILIES = (
     Family("sl1d", "`SpeedLimit1D-v0`", "speed_limit/SpeedLimit1D-v0_current/with_cal_cppo_pid",
@@ -282,8 +285,7 @@ def budget_verdict_row() -> list[str]:
     """Row (7): the runs of :data:`NEW` within their budget line, its peaks, and the paired
     collection cost against the paper's COX-Q (COX-Q − NEW, over the budget line)."""
     rows = budget_table.read_table(BUDGET / "every_run.csv")
-    cells = ["(7) every run within its budget line: COX-Q with the episode shield, "
-             f"`algo={NEW}`"]
+    cells = [f"(7) every run within its budget line: {NEW_TITLE}, `algo={NEW}`"]
     for f in FAMILIES:
         task = BUDGET_TASKS[f.key]
         new = {r["seed"]: r for r in rows if r["task"] == task and r["algo"] == NEW}
@@ -321,7 +323,7 @@ def budget_blocks() -> dict[str, str]:
     for sub in ("ablations", "toy"):
         if (BUDGET / sub / "every_run.csv").exists():
             t = budget_table.claims_tables(
-                budget_table.read_table(BUDGET / sub / "every_run.csv"), NEW)
+                budget_table.read_table(BUDGET / sub / "every_run.csv"), ABLATION_REFERENCE)
             out[f"budget_{sub}"] = t["per_task"]
             out[f"budget_{sub}_paired"] = t["paired"]
     return out
@@ -444,9 +446,9 @@ def values_in_prose() -> dict[str, str]:
     if (BUDGET / "every_run.csv").exists():
         new = [r for r in budget_table.read_table(BUDGET / "every_run.csv")
                if r["algo"] == NEW and r["task"] in budget_table.SPEED_LIMIT]
-        out["speed_limit_shield_within"] = of(
+        out["speed_limit_new_within"] = of(
             sum(r["collection_cost"] <= r["budget_line"] for r in new), len(new))
-        out["speed_limit_shield_peaks"] = of(
+        out["speed_limit_new_peaks"] = of(
             sum(r["peak_moving_cost_over_D"] > 2 for r in new), len(new))
     agg = read_aggregate("speed_limit/aggregate_3variants")
     for a in ("coxq", "tqc_lag"):
