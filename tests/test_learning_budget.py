@@ -23,8 +23,9 @@ budget line, coxq_pid ends within it and still reaches the goal (eval return >= 
 its policy never learns to reach the goal (final eval return 7.3; the shield replaced 0.90 of the
 actions between frames 1000 and 1500, the first learned episodes), so for coxq_ledger the budget
 and the eval cost are asserted, not the return, and the same for coxq_guard, whose policy
-reaches the goal on neither seed 7 nor seed 8. The seeds are chosen to include COX-Q's overruns; if a change makes COX-Q keep its budget on all of them, the test says so rather than
-passing on nothing.
+reaches the goal on neither seed 7 nor seed 8. The seeds are chosen to include COX-Q's overruns;
+if a change makes COX-Q keep its budget on all of them, the test says so rather than passing on
+nothing.
 """
 
 from __future__ import annotations
