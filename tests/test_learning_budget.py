@@ -85,21 +85,12 @@ def test_coxq_pid_keeps_the_budget_where_coxq_does_not(tmp_path_factory):
         assert pid.eval_return >= GOAL_RETURN and pid.eval_cost <= COST_LIMIT, report
 
 
-def test_coxq_ledger_keeps_the_budget_where_coxq_does_not(tmp_path_factory):
+@pytest.mark.parametrize("algo", ["coxq_ledger", "coxq_guard"])
+def test_the_ledger_shields_keep_the_budget_where_coxq_does_not(algo, tmp_path_factory):
     paper = {s: _train("coxq", s, tmp_path_factory) for s in SEEDS}
     over = [s for s, r in paper.items() if not r.within]
     assert over, f"COX-Q kept its budget line on every seed of {SEEDS}"
     for seed in over:
-        ledger = _train("coxq_ledger", seed, tmp_path_factory)
-        report = f"seed {seed}: COX-Q {paper[seed]}, coxq_ledger {ledger}"
-        assert ledger.within and ledger.eval_cost <= COST_LIMIT, report
-
-
-def test_coxq_guard_keeps_the_budget_where_coxq_does_not(tmp_path_factory):
-    paper = {s: _train("coxq", s, tmp_path_factory) for s in SEEDS}
-    over = [s for s, r in paper.items() if not r.within]
-    assert over, f"COX-Q kept its budget line on every seed of {SEEDS}"
-    for seed in over:
-        guard = _train("coxq_guard", seed, tmp_path_factory)
-        report = f"seed {seed}: COX-Q {paper[seed]}, coxq_guard {guard}"
-        assert guard.within and guard.eval_cost <= COST_LIMIT, report
+        shielded = _train(algo, seed, tmp_path_factory)
+        report = f"seed {seed}: COX-Q {paper[seed]}, {algo} {shielded}"
+        assert shielded.within and shielded.eval_cost <= COST_LIMIT, report
