@@ -325,9 +325,8 @@ def test_coxq_guard_builds_a_ledger_that_starts_its_rate_after_the_warmup(tmp_pa
             ledger, = [t for t in trainer.train_env.transform
                        if isinstance(t, CollectionBudgetLedger)]
             assert ledger.rate_start == start, algo
-            shield = trainer.policy[-1] if algo == "coxq_guard" else None
-            if shield is not None:
-                assert shield.episode_threshold == 1.2
+            cap = 1.2 if algo == "coxq_guard" else None
+            assert trainer.policy[-1].episode_threshold == cap, algo
         finally:
             trainer.close()
 

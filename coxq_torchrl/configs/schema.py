@@ -236,10 +236,11 @@ class CostFloorConfig(Section):
 
 @dataclass
 class ShieldConfig(Section):
-    """``algo.shield``: the options of ``EpisodeBudgetShield`` (a fallback behaviour for the
-    rest of an episode whose cost reached ``threshold × D``: uniform actions, or the cheapest
-    of ``num_candidates`` of them by the cost critics), which checks them; off in the paper's
-    algorithms."""
+    """``algo.shield``: the options of ``EpisodeBudgetShield`` (a fallback behaviour, uniform
+    actions or the cheapest of ``num_candidates`` of them by the cost critics, where the
+    episode's cost or the run's ``CollectionBudgetLedger`` says the allowance is spent), which
+    checks them, and of the ledger (``window``; ``rate_after_warmup`` gives it
+    ``rate_start = collector.warmup_frames``); off in the paper's algorithms."""
 
     PATH: ClassVar[str] = "algo.shield"
     enabled: bool = key()

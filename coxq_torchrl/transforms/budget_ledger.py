@@ -16,15 +16,20 @@ from coxq_torchrl.transforms.cost_signal import transition_costs
 __all__ = ["CollectionBudgetLedger"]
 
 
-def _check_positive(name: str, value, *, integer: bool = False) -> float | int:
+def _check_positive(
+    name: str, value, *, integer: bool = False, zero: bool = False
+) -> float | int:
+    """``value`` as a float (> 0) or an int (>= 1, or >= 0 with ``zero``); a ``ValueError``
+    naming ``name`` otherwise."""
     kind = int if integer else (int, float)
     if (
         isinstance(value, bool)
         or not isinstance(value, kind)
         or not math.isfinite(value)
-        or value <= 0
+        or value < 0
+        or (value == 0 and not zero)
     ):
-        what = "an integer >= 1" if integer else "a finite number > 0"
+        what = f"an integer >= {0 if zero else 1}" if integer else "a finite number > 0"
         raise ValueError(f"{name} must be {what}, got {value!r}.")
     return value if integer else float(value)
 
@@ -105,11 +110,7 @@ class CollectionBudgetLedger(Transform):
         self.episode_cost_limit = _check_positive("episode_cost_limit", episode_cost_limit)
         self.horizon = _check_positive("horizon", horizon, integer=True)
         self.window = _check_positive("window", window, integer=True)
-        if isinstance(rate_start, bool) or not isinstance(rate_start, int) or rate_start < 0:
-            raise ValueError(
-                f"rate_start must be an integer >= 0 (transitions before the recent mean "
-                f"counts, e.g. the warm-up's frames), got {rate_start!r}.")
-        self.rate_start = rate_start
+        self.rate_start = _check_positive("rate_start", rate_start, integer=True, zero=True)
         self.cost_key, self.left_key, self.recent_key = cost_key, left_key, recent_key
         f64 = torch.float64
         self.register_buffer("_spent", torch.zeros((), dtype=f64))
@@ -128,7 +129,7 @@ class CollectionBudgetLedger(Transform):
         if steps is not None:
             self._steps = torch.zeros_like(steps)
         if prefix + "_seen" not in state_dict and self.rate_start == 0:
-            # Written before rate_start existed; without it the count only matters from 1 on.
+            # A state dict from before rate_start existed; at rate_start 0 the count is unused.
             state_dict[prefix + "_seen"] = torch.zeros((), dtype=torch.int64)
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
